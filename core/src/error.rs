@@ -8,9 +8,19 @@ use core::fmt;
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Error {
     /// The reset space itself is malformed (no dimensions, bad bounds, duplicate names, ...).
-    InvalidSpace { field: String, reason: String },
+    InvalidSpace {
+        /// Path of the offending field.
+        field: String,
+        /// Why it was rejected.
+        reason: String,
+    },
     /// An argument other than the space is malformed (a state, an outcome, a config value, ...).
-    InvalidInput { field: String, reason: String },
+    InvalidInput {
+        /// Path of the offending field.
+        field: String,
+        /// Why it was rejected.
+        reason: String,
+    },
 }
 
 impl Error {
