@@ -130,8 +130,9 @@ pub fn chunk_rewards(rewards: &[f64], gamma: f64, h: u32, terminated: bool) -> R
 
 /// λ-returns of a sequence, computed by one backward pass:
 /// `G_t = r_t + d_t ((1 − λ) v_t + λ G_{t+1})`, starting from `G_{T−1} = r_{T−1} + d_{T−1} v_{T−1}`,
-/// where `v_t` is the value of the state *after* step `t`. Identical to
-/// `rlax.lambda_returns(r_t, discount_t, v_t, lambda_)` (same recursion, same operation order).
+/// where `v_t` is the value of the state *after* step `t`. The same recursion as
+/// `rlax.lambda_returns(r_t, discount_t, v_t, lambda_)`, equal to it up to rounding (see
+/// [`lambda_returns_into`] for the evaluation order).
 ///
 /// Applied to chunk-level sequences (`rewards` = [`ChunkRewards::sums`], `discounts` =
 /// [`ChunkRewards::discounts`], `values[k] = V(s)` after chunk `k`) this is eq. 3:
@@ -141,33 +142,85 @@ pub fn chunk_rewards(rewards: &[f64], gamma: f64, h: u32, terminated: bool) -> R
 /// (Π_{i<n} d_{k+i}) v_{k+n−1}` the n-chunk target. That is, the λ-return is truncated at the end
 /// of the episode and the whole remaining weight `λ^{N−1}` goes to the longest target, which
 /// bootstraps from the last value times the last discount: 0 after a done (terminal), `γ^len` after
-/// a truncation. λ = 0 gives the one-step targets of eq. 2; λ = 1 the discounted return to the end
-/// of the episode (bootstrapped if truncated).
-///
-/// O(T), one allocation (the output); the element checks are fused into the pass.
+/// a truncation. λ = 0 gives the one-step targets of eq. 2 exactly; λ = 1 the discounted return to
+/// the end of the episode (bootstrapped if truncated).
 ///
 /// Errors: empty or unequal lengths (`rewards`, `discounts`, `values`), non-finite
-/// `rewards[i]`/`values[i]`, `discounts[i]` outside [0, 1], `lambda` outside [0, 1].
+/// `rewards[i]`/`values[i]`, `discounts[i]` outside [0, 1], `lambda` outside [0, 1], and returns
+/// that overflow `f64` (named `rewards`).
 pub fn lambda_returns(rewards: &[f64], discounts: &[f64], values: &[f64], lambda: f64) -> Result<Vec<f64>> {
     let len = sequence_lengths(rewards, discounts, values)?;
+    let mut out = vec![0.0; len];
+    lambda_returns_into(&mut out, rewards, discounts, values, lambda)?;
+    Ok(out)
+}
+
+/// [`lambda_returns`] into a caller-provided buffer `out` of the same length (no allocation).
+/// On error the contents of `out` are unspecified.
+///
+/// O(T), one backward pass with the input checks fused in. To halve the floating-point
+/// dependency chain the recursion is evaluated as `G_t = a_t + b_t G_{t+1}` with
+/// `a_t = r_t + d_t ((1 − λ) v_t)` and `b_t = d_t λ` (off the chain), two steps at a time:
+/// `G_t = (a_t + b_t a_{t+1}) + (b_t b_{t+1}) G_{t+2}`. The result differs from rlax's
+/// operation order by rounding only (≲ 1e-13 relative on the oracle fixtures).
+///
+/// Errors: as [`lambda_returns`], and `out` of the wrong length.
+pub fn lambda_returns_into(
+    out: &mut [f64],
+    rewards: &[f64],
+    discounts: &[f64],
+    values: &[f64],
+    lambda: f64,
+) -> Result<()> {
+    let len = sequence_lengths(rewards, discounts, values)?;
+    same_len("out", out, len, "rewards")?;
     unit("lambda", lambda)?;
     let Some(&last) = values.last() else {
         return Err(Error::input("values", "must not be empty"));
     };
-    let mut out = vec![0.0; len];
+    if !lambda_kernel(out, rewards, discounts, values, lambda, last) {
+        // Something is off: report the first bad input, or else the overflow.
+        sequence_elements(rewards, discounts, values)?;
+        return Err(Error::input("rewards", "the λ-returns overflow f64"));
+    }
+    Ok(())
+}
+
+/// The λ-return pass over equal-length slices; false if a discount is outside [0, 1] or any
+/// return is not finite. Every non-finite reward or value makes the return at its step
+/// non-finite (through `a_t`), so checking the outputs covers the inputs' finiteness.
+#[inline]
+fn lambda_kernel(out: &mut [f64], rewards: &[f64], discounts: &[f64], values: &[f64], lambda: f64, last: f64) -> bool {
     let one_minus = 1.0 - lambda;
+    // d ∈ [0, 1] ⇔ d (1 − d) ≥ 0 (false for NaN and ±∞): one multiply instead of two branches.
+    let unit = |d: f64| d * (1.0 - d) >= 0.0;
     let mut acc = last;
     let mut ok = true;
-    for (((g, &r), &d), &v) in out.iter_mut().zip(rewards).zip(discounts).zip(values).rev() {
-        // Non-short-circuiting `&`: the checks stay off the critical path of the recursion.
-        ok &= r.is_finite() & v.is_finite() & (d >= 0.0) & (d <= 1.0);
-        acc = r + d * (one_minus * v + lambda * acc);
+    let mut o_it = out.rchunks_exact_mut(2);
+    let mut r_it = rewards.rchunks_exact(2);
+    let mut d_it = discounts.rchunks_exact(2);
+    let mut v_it = values.rchunks_exact(2);
+    for (((o, r), d), v) in (&mut o_it).zip(&mut r_it).zip(&mut d_it).zip(&mut v_it) {
+        let (r0, r1, d0, d1, v0, v1) = (r[0], r[1], d[0], d[1], v[0], v[1]);
+        let a1 = r1 + d1 * (one_minus * v1);
+        let b1 = d1 * lambda;
+        let a0 = r0 + d0 * (one_minus * v0);
+        let b0 = d0 * lambda;
+        let g1 = a1 + b1 * acc;
+        acc = (a0 + b0 * a1) + (b0 * b1) * acc;
+        // Non-short-circuiting `&`: the checks stay off the critical path.
+        ok &= unit(d0) & unit(d1) & g1.is_finite() & acc.is_finite();
+        o[1] = g1;
+        o[0] = acc;
+    }
+    // An odd length leaves the first step.
+    let rest = o_it.into_remainder().iter_mut().zip(r_it.remainder()).zip(d_it.remainder()).zip(v_it.remainder());
+    for (((g, &r), &d), &v) in rest {
+        acc = (r + d * (one_minus * v)) + (d * lambda) * acc;
+        ok &= unit(d) & acc.is_finite();
         *g = acc;
     }
-    if !ok {
-        sequence_elements(rewards, discounts, values)?;
-    }
-    Ok(out)
+    ok
 }
 
 /// n-step bootstrapped returns `G_t = Σ_{k<m} (Π_{j<k} d_{t+j}) r_{t+k} + (Π_{j<m} d_{t+j}) v_b`
@@ -432,7 +485,7 @@ fn hl_gauss(row: &mut [f64], y: f64, support: &Support, sigma: f64) -> bool {
         z += mass;
         (x_a, t_a) = (x_b, t_b);
     }
-    if !(z >= f64::MIN_POSITIVE) {
+    if !(z.is_normal() && z > 0.0) {
         return false;
     }
     for p in row.iter_mut() {
@@ -493,7 +546,7 @@ pub fn categorical_projection(targets: &[f64], v_min: f64, v_max: f64, bins: u32
 pub fn categorical_expectation(probs: &[f64], v_min: f64, v_max: f64, bins: u32) -> Result<Vec<f64>> {
     let support = Support::new(v_min, v_max, bins)?;
     non_empty("probs", probs)?;
-    if probs.len() % support.bins != 0 {
+    if !probs.len().is_multiple_of(support.bins) {
         return Err(Error::input(
             "probs",
             format!("length {} is not a multiple of bins = {}", probs.len(), support.bins),
@@ -578,6 +631,18 @@ mod tests {
         assert_eq!(field(lambda_returns(&ok, &ok, &[f64::NAN, 0.0], 0.5)), "values[0]");
         // The first bad field in argument order wins.
         assert_eq!(field(lambda_returns(&[f64::NAN, 0.0], &[2.0, 0.0], &ok, 0.5)), "rewards[0]");
+        // Odd length (the unpaired first step) and an infinite value hidden by d = 0, λ = 1.
+        assert_eq!(field(lambda_returns(&[0.0; 3], &[0.0; 3], &[f64::INFINITY, 0.0, 0.0], 1.0)), "values[0]");
+        assert_eq!(field(lambda_returns(&[0.0; 3], &[0.0; 3], &[0.0, 0.0, f64::INFINITY], 1.0)), "values[2]");
+        assert_eq!(field(lambda_returns(&[0.0; 3], &[1.0, 1.0, 1.5], &[0.0; 3], 0.5)), "discounts[2]");
+        // Finite inputs whose returns overflow.
+        let big = [f64::MAX, f64::MAX];
+        assert_eq!(field(lambda_returns(&big, &[1.0, 1.0], &big, 0.5)), "rewards");
+        let mut out = [0.0; 3];
+        assert_eq!(field(lambda_returns_into(&mut out, &ok, &ok, &ok, 0.5)), "out");
+        let mut out = [0.0; 2];
+        lambda_returns_into(&mut out, &[1.0, 2.0], &[0.5, 0.5], &[4.0, 8.0], 0.0).unwrap();
+        assert_eq!(out, [3.0, 6.0]);
     }
 
     #[test]
@@ -716,7 +781,7 @@ mod tests {
             let sigma = sigma_rel * span / f64::from(bins);
             let p = categorical_projection(&ys, lo, hi, bins, sigma).unwrap();
             for row in p.chunks_exact(bins as usize) {
-                prop_assert!(row.iter().all(|&x| x >= 0.0 && x <= 1.0));
+                prop_assert!(row.iter().all(|x| (0.0..=1.0).contains(x)));
                 let s: f64 = row.iter().sum();
                 prop_assert!((s - 1.0).abs() < 1e-13, "row sums to {}", s);
             }
@@ -759,7 +824,31 @@ mod tests {
             let v: Vec<f64> = rdv.iter().map(|x| x.2).collect();
             let g = lambda_returns(&r, &d, &v, 1.0).unwrap();
             let full = n_step_returns(&r, &d, &v, r.len() as u32).unwrap();
-            prop_assert_eq!(g, full);
+            let scale = 1.0 + r.iter().map(|x| x.abs()).sum::<f64>() + v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            for t in 0..r.len() {
+                prop_assert!((g[t] - full[t]).abs() <= 1e-13 * scale, "{} vs {}", g[t], full[t]);
+            }
+        }
+
+        #[test]
+        fn lambda_returns_name_any_bad_element(
+            rdv in proptest::collection::vec((finite(), prop_oneof![Just(0.0), Just(1.0), 0.0..=1.0f64], finite()), 1..12),
+            at in 0usize..12, bad in 0usize..8, lambda in prop_oneof![Just(0.0), Just(0.5), Just(1.0)],
+        ) {
+            let (mut r, mut d, mut v): (Vec<f64>, Vec<f64>, Vec<f64>) =
+                (rdv.iter().map(|x| x.0).collect(), rdv.iter().map(|x| x.1).collect(), rdv.iter().map(|x| x.2).collect());
+            let at = at % r.len();
+            let want = match bad {
+                0 => { r[at] = f64::NAN; "rewards" }
+                1 => { r[at] = f64::NEG_INFINITY; "rewards" }
+                2 => { v[at] = f64::NAN; "values" }
+                3 => { v[at] = f64::INFINITY; "values" }
+                4 => { v[at] = f64::NEG_INFINITY; "values" }
+                5 => { d[at] = 1.0 + f64::EPSILON; "discounts" }
+                6 => { d[at] = -f64::MIN_POSITIVE; "discounts" }
+                _ => { d[at] = f64::NAN; "discounts" }
+            };
+            prop_assert_eq!(field(lambda_returns(&r, &d, &v, lambda)), format!("{want}[{at}]"));
         }
 
         #[test]
