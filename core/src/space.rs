@@ -177,7 +177,8 @@ impl ResetSpace {
 #[inline(always)]
 pub(crate) fn axis_gap(periodic: bool, a: f64, b: f64) -> f64 {
     let d = (a - b).abs();
-    if periodic { d.min(1.0 - d) } else { d }
+    // The same comparison as the fill's inner loop, so both give the same bits.
+    if periodic && 1.0 - d < d { 1.0 - d } else { d }
 }
 
 /// Squared normalized distance between two points of the unit cube. Every distance the selection

@@ -269,7 +269,8 @@ fn bad_inputs_are_typed_errors_naming_the_field() {
     let ok = vec![0.0, 0.0, 1.0];
     let cfg = SelectConfig { budget: 5, promotion_cap: 2, candidates: 64, ..Default::default() };
     let fail = |state: Vec<f64>| Outcome { state, success: false, failed_stage: Some(0) };
-    let cases: Vec<(Vec<Vec<f64>>, Vec<Outcome>, Vec<Outcome>, SelectConfig, &str)> = vec![
+    type Case<'a> = (Vec<Vec<f64>>, Vec<Outcome>, Vec<Outcome>, SelectConfig, &'a str);
+    let cases: Vec<Case> = vec![
         (vec![vec![f64::NAN, 0.0, 1.0]], vec![], vec![], cfg.clone(), "collected[0][0]"),
         (vec![ok.clone(), vec![0.2, 0.0, 1.0]], vec![], vec![], cfg.clone(), "collected[1][0]"),
         (vec![vec![0.0, 0.0]], vec![], vec![], cfg.clone(), "collected[0]"),
@@ -289,7 +290,7 @@ fn bad_inputs_are_typed_errors_naming_the_field() {
         assert!(matches!(err, Error::InvalidInput { .. }), "{err}");
         assert_eq!(err.field(), field, "{err}");
     }
-    let plan = select_initial_states(&s, &[ok.clone()], &[], &[], &cfg).unwrap();
+    let plan = select_initial_states(&s, std::slice::from_ref(&ok), &[], &[], &cfg).unwrap();
     assert_eq!(replace_with_counterfactual(&plan, 99).unwrap_err().field(), "at");
     assert_eq!(replace_with_counterfactual(&plan, 4).unwrap_err().field(), "at");
     let cf = replace_with_counterfactual(&plan, 0).unwrap();

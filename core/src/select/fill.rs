@@ -25,11 +25,15 @@ use alloc::vec::Vec;
 use core::cmp::{Ordering, Reverse};
 
 use super::hardness::Weights;
-use super::index::{IndexStrategy, Pruner, box_min_sq};
+use super::index::{IndexStrategy, Pruner, box_min_sq, tighten};
 use crate::space::ResetSpace;
 
 /// Target number of candidates per box.
-const LEAF: u32 = 128;
+const LEAF: u32 = 32;
+
+/// How many fixed points nearest a box's centre give it its first upper bounds.
+const SEED_POINTS: usize = 4;
+
 
 /// Relative slack when skipping a pick for a box: a pick is applied unless it is clearly too far.
 const SLACK: f64 = 1e-9;
@@ -58,21 +62,25 @@ impl Boxes {
         let mut aos = Vec::new();
         crate::sobol::unit_points_f32(d, seed, 0, count, &mut aos);
 
-        // A dyadic grid with about n / LEAF cells, bits dealt to dimensions round-robin.
+        // A dyadic grid with about n / LEAF cells. Cell ids interleave the coordinates' bits
+        // (Morton order, dimensions round-robin), so neighbouring boxes are stored together.
         let cells_wanted = (count / LEAF).max(1);
         let total_bits = 31 - cells_wanted.leading_zeros();
         let mut bits = vec![0u32; d];
-        for b in 0..total_bits as usize {
-            bits[b % d] += 1;
+        for l in 0..total_bits as usize {
+            bits[l % d] += 1;
         }
-        let cell_of = |p: &[f32]| -> u32 {
-            let mut id = 0u32;
+        // Level l of the id (most significant first) is bit `shift[l]` of dimension `l % d`.
+        let shift: Vec<u32> = (0..total_bits as usize).map(|l| bits[l % d] - 1 - (l / d) as u32).collect();
+        let scale: Vec<f64> = bits.iter().map(|&b| (1u32 << b) as f64).collect();
+        let mut c = vec![0u32; d];
+        let mut cell_of = |p: &[f32]| -> u32 {
             for k in 0..d {
-                if bits[k] > 0 {
-                    let m = 1u32 << bits[k];
-                    let c = ((p[k] as f64 * m as f64) as u32).min(m - 1);
-                    id = (id << bits[k]) | c;
-                }
+                c[k] = ((p[k] as f64 * scale[k]) as u32).min(scale[k] as u32 - 1);
+            }
+            let mut id = 0u32;
+            for (l, &sh) in shift.iter().enumerate() {
+                id = (id << 1) | ((c[l % d] >> sh) & 1);
             }
             id
         };
@@ -87,31 +95,58 @@ impl Boxes {
         for c in 0..cells {
             counts[c + 1] += counts[c];
         }
+        // Non-empty cells only.
         let mut start: Vec<u32> = counts.to_vec();
         start.dedup();
-        // Stable counting sort: within a cell, ascending original index.
-        let mut index = vec![0u32; n];
-        let mut next = counts;
-        for (i, &c) in cell_ids.iter().enumerate() {
-            index[next[c as usize] as usize] = i as u32;
-            next[c as usize] += 1;
+        // Stable counting sort by cell (within a cell, ascending original index), in two passes
+        // so that memory is touched in a cache-friendly order: first by the top bits of the
+        // cell id into buckets (sequential writes to a few hundred streams), then within each
+        // bucket to the final position (writes confined to the bucket's range).
+        let top = total_bits.min(8);
+        let low = total_bits - top;
+        let mut bucket_start = vec![0u32; (1usize << top) + 1];
+        for &c in &cell_ids {
+            bucket_start[(c >> low) as usize + 1] += 1;
+        }
+        for b in 0..1usize << top {
+            bucket_start[b + 1] += bucket_start[b];
+        }
+        let (mut b_index, mut b_cell, mut b_aos) = (vec![0u32; n], vec![0u32; n], vec![0f32; n * d]);
+        let mut fill = bucket_start.clone();
+        for (i, (&c, p)) in cell_ids.iter().zip(aos.chunks_exact(d)).enumerate() {
+            let at = &mut fill[(c >> low) as usize];
+            let q = *at as usize;
+            *at += 1;
+            b_index[q] = i as u32;
+            b_cell[q] = c;
+            b_aos[q * d..(q + 1) * d].copy_from_slice(p);
         }
         drop(cell_ids);
+        drop(aos);
+        let mut index = vec![0u32; n];
         let mut coords = vec![0f32; n * d];
-        for (pos, &i) in index.iter().enumerate() {
+        let mut next = counts;
+        for q in 0..n {
+            let c = b_cell[q] as usize;
+            let pos = next[c] as usize;
+            next[c] += 1;
+            index[pos] = b_index[q];
             for k in 0..d {
-                coords[k * n + pos] = aos[i as usize * d + k];
+                coords[k * n + pos] = b_aos[q * d + k];
             }
         }
-        drop(aos);
+        drop((b_index, b_cell, b_aos));
         let boxes = start.len() - 1;
         let (mut lo, mut hi) = (vec![f64::INFINITY; boxes * d], vec![f64::NEG_INFINITY; boxes * d]);
         for b in 0..boxes {
             for k in 0..d {
+                let (mut l, mut h) = (f32::INFINITY, f32::NEG_INFINITY);
                 for &v in &coords[k * n + start[b] as usize..k * n + start[b + 1] as usize] {
-                    lo[b * d + k] = lo[b * d + k].min(v as f64);
-                    hi[b * d + k] = hi[b * d + k].max(v as f64);
+                    l = if v < l { v } else { l };
+                    h = if v > h { v } else { h };
                 }
+                lo[b * d + k] = l as f64;
+                hi[b * d + k] = h as f64;
             }
         }
         Self { d, n, coords, index, start, lo, hi }
@@ -134,7 +169,8 @@ impl Boxes {
     }
 
     /// `dsq[i] = min(dsq[i], ‖candidate i − p‖²)` for the positions of box `b`; `acc` is scratch.
-    fn apply(&self, b: usize, periodic: &[bool], p: &[f64], dsq: &mut [f64], acc: &mut Vec<f64>) {
+    /// Returns the box's new largest squared distance.
+    fn apply(&self, b: usize, periodic: &[bool], p: &[f64], dsq: &mut [f64], acc: &mut Vec<f64>) -> f64 {
         let r = self.range(b);
         acc.clear();
         acc.resize(r.len(), 0.0);
@@ -144,7 +180,8 @@ impl Boxes {
             if periodic[k] {
                 for (a, &v) in acc.iter_mut().zip(col) {
                     let g = (v as f64 - pk).abs();
-                    let g = g.min(1.0 - g);
+                    let w = 1.0 - g;
+                    let g = if w < g { w } else { g }; // = g.min(1 − g) without NaN handling
                     *a += g * g;
                 }
             } else {
@@ -154,9 +191,16 @@ impl Boxes {
                 }
             }
         }
+        let mut max = PICKED;
         for (x, &a) in dsq[r].iter_mut().zip(acc.iter()) {
-            *x = x.min(a);
+            if a < *x {
+                *x = a;
+            }
+            if *x > max {
+                max = *x;
+            }
         }
+        max
     }
 }
 
@@ -191,10 +235,12 @@ impl Ord for Key {
 /// Per-box state between refreshes.
 #[derive(Clone, Copy)]
 struct Standing {
-    /// Largest squared distance of an unpicked candidate (for skipping far picks).
+    /// Largest squared distance of an unpicked candidate (an upper bound until `exact`).
     max_dsq: f64,
     /// How many picks have been applied.
     applied: u32,
+    /// Whether the candidates' distances to the fixed points have been computed.
+    exact: bool,
 }
 
 /// Picks `n` candidates of the Sobol set `(seed, 0..count)` by farthest-point selection from
@@ -219,19 +265,6 @@ pub(crate) fn farthest_points(
     let mut acc = Vec::new();
     let mut near = Vec::new();
 
-    // Initial distances to the fixed points, box by box.
-    let pruner = Pruner::new(strategy, periodic, fixed);
-    if !fixed.is_empty() {
-        for b in 0..boxes.count() {
-            let (lo, hi) = boxes.bounds(b);
-            pruner.for_box(lo, hi, &mut near);
-            for &j in &near {
-                boxes.apply(b, periodic, &fixed[j as usize * d..(j as usize + 1) * d], &mut dsq, &mut acc);
-            }
-        }
-    }
-    drop(pruner);
-
     // Score factors (1 + bias·h)² per candidate, when the fill is biased.
     let factor: Option<Vec<f64>> = (!weights.is_uniform()).then(|| {
         let mut f = vec![1.0; boxes.n];
@@ -252,17 +285,24 @@ pub(crate) fn farthest_points(
         f
     });
 
-    let standing_of = |b: usize, dsq: &[f64], applied: u32| -> (Standing, Key) {
+    // Exact distances to the fixed points wait until a box nears the top; until then each box
+    // holds upper bounds: the distances to the few fixed points nearest its centre.
+    let pruner = (!fixed.is_empty()).then(|| Pruner::new(strategy, periodic, fixed));
+    let standing_of = |b: usize, dsq: &[f64], applied: u32, exact: bool| -> (Standing, Key) {
         let r = boxes.range(b);
         let mut max_dsq = PICKED;
         let mut best = Key { score: f64::NEG_INFINITY, index: u32::MAX, pos: r.start as u32, block: b as u32 };
         for pos in r.clone() {
             let x = dsq[pos];
-            max_dsq = max_dsq.max(x);
+            if x > max_dsq {
+                max_dsq = x;
+            }
             let s = match &factor {
                 Some(f) if x >= 0.0 => x * f[pos],
                 _ => x,
             };
+
+
             // Ascending positions are ascending indices: a strict `>` keeps the lowest on ties.
             if s > best.score {
                 best.score = s;
@@ -270,15 +310,35 @@ pub(crate) fn farthest_points(
                 best.pos = pos as u32;
             }
         }
-        (Standing { max_dsq, applied }, best)
+        (Standing { max_dsq, applied, exact }, best)
     };
 
+    let mut centre = vec![0.0; d];
+    let mut superset = Vec::new();
     let mut standing = Vec::with_capacity(boxes.count());
     let mut heap = BinaryHeap::with_capacity(boxes.count());
     for b in 0..boxes.count() {
-        let (s, key) = standing_of(b, &dsq, 0);
-        standing.push(s);
-        heap.push(key);
+        let r = boxes.range(b);
+        let first = Key { score: f64::INFINITY, index: boxes.index[r.start], pos: r.start as u32, block: b as u32 };
+        match &pruner {
+            // Nothing to be far from: every distance is +inf and already exact.
+            None => standing.push(Standing { max_dsq: f64::INFINITY, applied: 0, exact: true }),
+            Some(pruner) => {
+                let (lo, hi) = boxes.bounds(b);
+                for k in 0..d {
+                    centre[k] = 0.5 * (lo[k] + hi[k]);
+                }
+                pruner.nearest(&centre, SEED_POINTS, &mut near);
+                for &j in &near {
+                    boxes.apply(b, periodic, &fixed[j as usize * d..(j as usize + 1) * d], &mut dsq, &mut acc);
+                }
+                let (st, key) = standing_of(b, &dsq, 0, false);
+                standing.push(st);
+                heap.push(key);
+                continue;
+            }
+        }
+        heap.push(first);
     }
 
     let mut picks: Vec<(u32, Vec<f64>)> = Vec::with_capacity(n);
@@ -286,17 +346,35 @@ pub(crate) fn farthest_points(
         let Some(top) = heap.pop() else { break };
         let b = top.block as usize;
         let st = standing[b];
-        if (st.applied as usize) < picks.len() {
-            // Stale: apply the picks made since the last refresh, skipping those too far to matter.
+        if !st.exact || (st.applied as usize) < picks.len() {
             let (lo, hi) = boxes.bounds(b);
             let mut max_dsq = st.max_dsq;
-            for (_, p) in &picks[st.applied as usize..] {
+            let mut from = st.applied as usize;
+            if !st.exact {
+                // First time near the top: exact distances to the fixed points, then every pick.
+                // Every candidate's nearest fixed point is within its bound, so within
+                // √max_dsq + r of the box centre (r: the box's half diagonal).
+                if let Some(pruner) = &pruner {
+                    let (mut r2, mut centre) = (0.0, Vec::with_capacity(d));
+                    for k in 0..d {
+                        centre.push(0.5 * (lo[k] + hi[k]));
+                        r2 += 0.25 * (hi[k] - lo[k]) * (hi[k] - lo[k]);
+                    }
+                    pruner.within(&centre, libm::sqrt(max_dsq) + libm::sqrt(r2), &mut superset);
+                    tighten(periodic, fixed, &superset, lo, hi, &mut near);
+                }
+                for &j in &near {
+                    max_dsq = boxes.apply(b, periodic, &fixed[j as usize * d..(j as usize + 1) * d], &mut dsq, &mut acc);
+                }
+                from = 0;
+            }
+            // Apply the picks made since the last refresh, skipping those too far to matter.
+            for (_, p) in &picks[from..] {
                 if box_min_sq(periodic, p, lo, hi) <= max_dsq * (1.0 + SLACK) {
-                    boxes.apply(b, periodic, p, &mut dsq, &mut acc);
-                    max_dsq = boxes.range(b).map(|pos| dsq[pos]).fold(PICKED, f64::max);
+                    max_dsq = boxes.apply(b, periodic, p, &mut dsq, &mut acc);
                 }
             }
-            let (s, key) = standing_of(b, &dsq, picks.len() as u32);
+            let (s, key) = standing_of(b, &dsq, picks.len() as u32, true);
             standing[b] = s;
             heap.push(key);
             continue;
@@ -307,7 +385,7 @@ pub(crate) fn farthest_points(
         dsq[pos] = PICKED; // `apply` keeps it: min(PICKED, distance) = PICKED
         boxes.apply(b, periodic, &unit, &mut dsq, &mut acc);
         picks.push((top.index, unit));
-        let (s, key) = standing_of(b, &dsq, picks.len() as u32);
+        let (s, key) = standing_of(b, &dsq, picks.len() as u32, true);
         standing[b] = s;
         heap.push(key);
     }

@@ -5,13 +5,18 @@
 //! [`unit_sq_distance`](crate::space::unit_sq_distance) over it. So every strategy yields the same
 //! minimum distances, bit for bit, and the same picks — the index changes only the speed.
 //!
-//! - [`IndexStrategy::Scan`] (always available, `no_std`): for each box, one pass over the points.
-//!   Let U be the smallest over points of the farthest a box point can be from it; a point whose
-//!   box distance exceeds U cannot be nearest to anything in the box.
+//! The rule that decides ([`tighten`]): let U be the smallest, over points, of the farthest a box
+//! point can be from that point; a point whose nearest approach to the box exceeds U cannot be
+//! nearest to anything in the box. It is applied to a superset of the candidates:
+//!
+//! - [`IndexStrategy::Scan`] (always available, `no_std`): all points.
 //! - [`IndexStrategy::KdTree`] (feature `std`): a `kiddo` k-d tree over the points (periodic axes
 //!   through kiddo's periodic boundary conditions): the nearest point to the box centre `c` at
 //!   distance `d1` bounds every box point's nearest distance by `d1 + r` (r = the box's half
-//!   diagonal), so all candidates lie within `d1 + 2r` of `c`. Used for up to 8 dimensions.
+//!   diagonal), so all candidates — and the point attaining U — lie within `d1 + 2r` of `c`.
+//!   Used for up to 8 dimensions.
+//!
+//! Both give the same list (the rule's result does not depend on the superset it starts from).
 
 use alloc::vec::Vec;
 
@@ -88,13 +93,31 @@ impl<'a> Pruner<'a> {
         Pruner::Scan(Scan { periodic, points })
     }
 
-    /// Appends to `out` the indices of every point that may be nearest to some point of the box.
-    pub(crate) fn for_box(&self, lo: &[f64], hi: &[f64], out: &mut Vec<u32>) {
+    /// Replaces `out` with the (up to) `k` points nearest to `x` (ties and order unspecified).
+    pub(crate) fn nearest(&self, x: &[f64], k: usize, out: &mut Vec<u32>) {
         out.clear();
         match self {
-            Pruner::Scan(s) => s.for_box(lo, hi, out),
+            Pruner::Scan(s) => s.nearest(x, k, out),
             #[cfg(feature = "std")]
-            Pruner::Kd(q) => q.for_box(lo, hi, out),
+            Pruner::Kd(q) => q.nearest(x, k, out),
+        }
+    }
+
+    /// Replaces `out` with every point within `radius` of `x` (and perhaps a few more), in
+    /// ascending order.
+    pub(crate) fn within(&self, x: &[f64], radius: f64, out: &mut Vec<u32>) {
+        out.clear();
+        let reach = radius * (1.0 + SLACK) + 1e-12;
+        match self {
+            Pruner::Scan(s) => {
+                let reach2 = reach * reach;
+                let d = s.periodic.len();
+                out.extend((0..(s.points.len() / d) as u32).filter(|&j| {
+                    crate::space::unit_sq_distance(s.periodic, x, &s.points[j as usize * d..(j as usize + 1) * d]) <= reach2
+                }));
+            }
+            #[cfg(feature = "std")]
+            Pruner::Kd(q) => q.within(x, reach, out),
         }
     }
 }
@@ -105,35 +128,61 @@ pub(crate) struct Scan<'a> {
 }
 
 impl Scan<'_> {
-    fn for_box(&self, lo: &[f64], hi: &[f64], out: &mut Vec<u32>) {
-        let d = self.periodic.len();
-        let mut best_far = f64::INFINITY;
-        for p in self.points.chunks_exact(d) {
-            let mut far = 0.0;
-            for k in 0..d {
-                let g = axis_range(self.periodic[k], p[k], lo[k], hi[k]).1;
-                far += g * g;
-            }
-            best_far = best_far.min(far);
-        }
-        let limit = best_far * (1.0 + SLACK) + f64::MIN_POSITIVE;
-        for (i, p) in self.points.chunks_exact(d).enumerate() {
-            if box_min_sq(self.periodic, p, lo, hi) <= limit {
-                out.push(i as u32);
+    fn nearest(&self, x: &[f64], k: usize, out: &mut Vec<u32>) {
+        let mut best: Vec<(f64, u32)> = Vec::with_capacity(k + 1);
+        for (j, p) in self.points.chunks_exact(self.periodic.len()).enumerate() {
+            let q = crate::space::unit_sq_distance(self.periodic, x, p);
+            if best.len() < k || q < best[best.len() - 1].0 {
+                let at = best.partition_point(|e| e.0 <= q);
+                best.insert(at, (q, j as u32));
+                best.truncate(k);
             }
         }
+        out.extend(best.iter().map(|e| e.1));
     }
+}
+
+/// U for the box `[lo, hi]` over `subset`: the smallest, over those points, of the squared
+/// farthest distance from the point to the box. It bounds every box point's squared distance to
+/// its nearest point from above.
+pub(crate) fn farthest_bound(periodic: &[bool], points: &[f64], subset: &[u32], lo: &[f64], hi: &[f64]) -> f64 {
+    let d = periodic.len();
+    subset.iter().map(|&j| farthest_sq(periodic, &points[j as usize * d..(j as usize + 1) * d], lo, hi)).fold(f64::INFINITY, f64::min)
+}
+
+/// Squared largest distance from `x` to a point of the box `[lo, hi]`.
+#[inline]
+pub(crate) fn farthest_sq(periodic: &[bool], x: &[f64], lo: &[f64], hi: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for k in 0..periodic.len() {
+        let g = axis_range(periodic[k], x[k], lo[k], hi[k]).1;
+        s += g * g;
+    }
+    s
+}
+
+/// Replaces `out` with the points of `subset` that may be nearest to some point of the box
+/// `[lo, hi]`: with U the smallest, over `subset`, of the farthest a box point can be from a
+/// point, those whose nearest approach to the box is within U. `subset` must contain every such
+/// point and the point attaining U (true of any superset from [`Pruner`], and of the result of
+/// this function for any enclosing box). Ascending order is kept.
+pub(crate) fn tighten(periodic: &[bool], points: &[f64], subset: &[u32], lo: &[f64], hi: &[f64], out: &mut Vec<u32>) {
+    let d = periodic.len();
+    let point = |j: u32| &points[j as usize * d..(j as usize + 1) * d];
+    let limit = farthest_bound(periodic, points, subset, lo, hi) * (1.0 + SLACK) + f64::MIN_POSITIVE;
+    out.clear();
+    out.extend(subset.iter().copied().filter(|&j| box_min_sq(periodic, point(j), lo, hi) <= limit));
 }
 
 #[cfg(feature = "std")]
 mod kd {
-    use super::SLACK;
     use kiddo::{ImmutableKdTree, SquaredEuclidean};
     use std::boxed::Box;
     use std::vec::Vec;
 
     pub(crate) trait BoxQuery {
-        fn for_box(&self, lo: &[f64], hi: &[f64], out: &mut Vec<u32>);
+        fn within(&self, x: &[f64], reach: f64, out: &mut Vec<u32>);
+        fn nearest(&self, x: &[f64], k: usize, out: &mut Vec<u32>);
     }
 
     struct Tree<const K: usize> {
@@ -144,21 +193,19 @@ mod kd {
     }
 
     impl<const K: usize> BoxQuery for Tree<K> {
-        fn for_box(&self, lo: &[f64], hi: &[f64], out: &mut Vec<u32>) {
-            let mut c = [0.0; K];
-            let mut r2 = 0.0;
-            for k in 0..K {
-                c[k] = 0.5 * (lo[k] + hi[k]);
-                let h = 0.5 * (hi[k] - lo[k]);
-                r2 += h * h;
-            }
-            let r = libm::sqrt(r2);
-            let d1 = if self.any_periodic {
-                self.tree.query(&c).periodic_boundary_condition(&self.period).nearest_one::<SquaredEuclidean<f64>>().execute().distance
+        fn nearest(&self, x: &[f64], k: usize, out: &mut Vec<u32>) {
+            let Some(k) = core::num::NonZero::new(k) else { return };
+            let c: [f64; K] = core::array::from_fn(|i| x[i]);
+            let found = if self.any_periodic {
+                self.tree.query(&c).periodic_boundary_condition(&self.period).nearest_n::<SquaredEuclidean<f64>>(k).execute()
             } else {
-                self.tree.query(&c).nearest_one::<SquaredEuclidean<f64>>().execute().distance
+                self.tree.query(&c).nearest_n::<SquaredEuclidean<f64>>(k).execute()
             };
-            let reach = (libm::sqrt(d1) + 2.0 * r) * (1.0 + SLACK) + 1e-12;
+            out.extend(found.into_iter().map(|hit| hit.item));
+        }
+
+        fn within(&self, x: &[f64], reach: f64, out: &mut Vec<u32>) {
+            let c: [f64; K] = core::array::from_fn(|i| x[i]);
             let reach2 = reach * reach;
             let found = if self.any_periodic {
                 self.tree.query(&c).periodic_boundary_condition(&self.period).within::<SquaredEuclidean<f64>>(reach2).execute()
@@ -166,6 +213,7 @@ mod kd {
                 self.tree.query(&c).within::<SquaredEuclidean<f64>>(reach2).execute()
             };
             out.extend(found.into_iter().map(|hit| hit.item));
+            out.sort_unstable();
         }
     }
 
