@@ -4,6 +4,44 @@
 //! starts its episodes and *what the numbers say*, with no I/O, clocks or threads, so it runs the
 //! same natively, in a WebAssembly component and on a bare target.
 //!
+//! ```
+//! use mulligan_core::select::{select_initial_states, Outcome, SelectConfig};
+//! use mulligan_core::sobol::{derive_seed, sobol, Purpose};
+//! use mulligan_core::space::{Dimension, ResetSpace};
+//!
+//! // The reset space: where the operator may place the objects.
+//! let space = ResetSpace::new(vec![
+//!     Dimension::linear("nut_x", "m", -0.115, 0.115),
+//!     Dimension::linear("nut_y", "m", -0.255, 0.255),
+//!     Dimension::periodic("nut_yaw", "rad", 0.0, std::f64::consts::TAU),
+//! ])?;
+//! // Round 0: demonstrations at scrambled-Sobol states; round 1's evaluation block.
+//! let campaign = 42;
+//! let collected = sobol(&space, derive_seed(campaign, Purpose::BaseDemos, 0)?, 0, 20)?;
+//! let block = sobol(&space, derive_seed(campaign, Purpose::Evaluation, 1)?, 0, 10)?;
+//! let evaluation: Vec<Outcome> = block
+//!     .into_iter()
+//!     .map(|state| {
+//!         let failed = state[1] < -0.1; // this policy fails on the near side
+//!         Outcome { state, success: !failed, failed_stage: failed.then_some(0) }
+//!     })
+//!     .collect();
+//! // Analyze: retry up to 3 failures, fill the rest of the 8 episodes where coverage is thinnest.
+//! let config = SelectConfig {
+//!     budget: 8,
+//!     promotion_cap: 3,
+//!     candidates: 4096,
+//!     seed: derive_seed(campaign, Purpose::Candidates, 1)?,
+//!     ..Default::default()
+//! };
+//! let plan = select_initial_states(&space, &collected, &evaluation, &[], &config)?;
+//! assert_eq!(plan.len(), 8);
+//! for pick in &plan {
+//!     println!("{:<16} {:?}", pick.reason.as_str(), pick.state);
+//! }
+//! # Ok::<(), mulligan_core::Error>(())
+//! ```
+//!
 //! - [`space`]: reset spaces (named, bounded, optionally periodic dimensions) and the normalized
 //!   distance used for coverage.
 //! - [`sobol`]: Owen-scrambled Sobol points mapped to a space, and per-purpose seed derivation.
