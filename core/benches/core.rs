@@ -69,7 +69,8 @@ fn main() {
                 (arg(&args, 1, "P"), arg(&args, 2, "M"), arg(&args, 3, "C"), arg(&args, 4, "D"));
             let space = unit_space(d);
             let collected = sobol(&space, COLLECTED_SEED, 0, p).expect("collected states");
-            let cfg = SelectConfig { budget: m, promotion_cap: 0, candidates: c, seed: CANDIDATE_SEED, ..Default::default() };
+            let cfg =
+                SelectConfig { budget: m, promotion_cap: 0, candidates: c, seed: CANDIDATE_SEED, ..Default::default() };
             if args[0] == "memory" {
                 let before = peak_rss_mb();
                 let plan = select_initial_states(&space, &collected, &[], &[], &cfg).expect("select");
@@ -87,7 +88,8 @@ fn main() {
                 let flat: Vec<f64> = collected.iter().flatten().copied().collect();
                 write_f64(&dir.join("collected.f64"), &flat);
             }
-            let (median, min, plan) = time(reps, || select_initial_states(&space, &collected, &[], &[], &cfg).expect("select"));
+            let (median, min, plan) =
+                time(reps, || select_initial_states(&space, &collected, &[], &[], &cfg).expect("select"));
             let picks: Vec<String> = plan.iter().map(|p| p.candidate_index.unwrap_or(u32::MAX).to_string()).collect();
             println!(
                 "{{\"case\":\"select\",\"P\":{p},\"M\":{m},\"C\":{c},\"d\":{d},\"median_s\":{median:.6},\"min_s\":{min:.6},\"picks\":[{}]}}",
@@ -98,7 +100,9 @@ fn main() {
             let (n, d, reps): (u32, usize, usize) = (arg(&args, 1, "N"), arg(&args, 2, "D"), arg(&args, 3, "REPS"));
             let (median, min, pts) = time(reps, || sobol_unit(d, CANDIDATE_SEED, 0, n).expect("sobol"));
             let mean = pts.iter().sum::<f64>() / pts.len() as f64;
-            println!("{{\"case\":\"sobol\",\"N\":{n},\"d\":{d},\"median_s\":{median:.6},\"min_s\":{min:.6},\"mean\":{mean:.6}}}");
+            println!(
+                "{{\"case\":\"sobol\",\"N\":{n},\"d\":{d},\"median_s\":{median:.6},\"min_s\":{min:.6},\"mean\":{mean:.6}}}"
+            );
         }
         Some("lambda") => {
             let (n, reps): (usize, usize) = (arg(&args, 1, "N"), arg(&args, 2, "REPS"));

@@ -31,7 +31,13 @@ fn main() -> Result<(), mulligan_core::Error> {
         .map(|s| {
             let grasp_fails = s[1] < -0.12 && s[2] > 3.0;
             let insert_fails = (s[3] - s[0]).hypot(s[4] - s[1]) > 0.42;
-            let failed_stage = if grasp_fails { Some(0) } else if insert_fails { Some(1) } else { None };
+            let failed_stage = if grasp_fails {
+                Some(0)
+            } else if insert_fails {
+                Some(1)
+            } else {
+                None
+            };
             Outcome { state: s, success: failed_stage.is_none(), failed_stage }
         })
         .collect();
@@ -48,9 +54,19 @@ fn main() -> Result<(), mulligan_core::Error> {
     };
     let plan = select_initial_states(&space, &demos, &evaluation, &evaluation, &config)?;
     println!("plan for round 2 ({} episodes):", plan.len());
-    println!("{:>3}  {:<16} {:>5}  {}", "#", "reason", "from", space.dimensions().iter().map(|d| format!("{:>9}", d.name)).collect::<String>());
+    println!(
+        "{:>3}  {:<16} {:>5}  {}",
+        "#",
+        "reason",
+        "from",
+        space.dimensions().iter().map(|d| format!("{:>9}", d.name)).collect::<String>()
+    );
     for (i, p) in plan.iter().enumerate() {
-        let from = p.evaluation_index.map(|e| format!("e{e}")).or(p.candidate_index.map(|c| format!("c{c}"))).unwrap_or_default();
+        let from = p
+            .evaluation_index
+            .map(|e| format!("e{e}"))
+            .or(p.candidate_index.map(|c| format!("c{c}")))
+            .unwrap_or_default();
         let values: String = p.state.iter().map(|v| format!("{v:>9.3}")).collect();
         println!("{i:>3}  {:<16} {from:>6} {values}", p.reason.as_str());
     }

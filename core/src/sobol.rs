@@ -24,7 +24,10 @@ pub const MAX_VALUES: u64 = 1 << 26;
 /// Checks a `skip`/`count` request against the sequence length and [`MAX_VALUES`].
 fn check_request(dims: usize, skip: u32, count: u32) -> Result<()> {
     if skip as u64 + count as u64 > 1 << 32 {
-        return Err(Error::input("count", format!("skip + count = {} exceeds the 2^32 points of the sequence", skip as u64 + count as u64)));
+        return Err(Error::input(
+            "count",
+            format!("skip + count = {} exceeds the 2^32 points of the sequence", skip as u64 + count as u64),
+        ));
     }
     if count as u64 * dims as u64 > MAX_VALUES {
         return Err(Error::input(
@@ -197,7 +200,8 @@ mod tests {
     fn first_power_of_two_points_are_stratified() {
         // Owen scrambling keeps the (0, m, s)-net property in the first two dimensions: each of
         // 16 × 16 cells holds exactly one of the first 256 points.
-        let s = ResetSpace::new(vec![Dimension::linear("a", "", 0.0, 1.0), Dimension::linear("b", "", 0.0, 1.0)]).unwrap();
+        let s =
+            ResetSpace::new(vec![Dimension::linear("a", "", 0.0, 1.0), Dimension::linear("b", "", 0.0, 1.0)]).unwrap();
         let cells: BTreeSet<(u32, u32)> =
             sobol(&s, 9, 0, 256).unwrap().iter().map(|p| ((p[0] * 16.0) as u32, (p[1] * 16.0) as u32)).collect();
         assert_eq!(cells.len(), 256);
@@ -205,16 +209,14 @@ mod tests {
 
     #[test]
     fn long_sequences_continue_in_independent_blocks() {
-        let s = ResetSpace::new(vec![Dimension::linear("a", "", 0.0, 1.0), Dimension::linear("b", "", 0.0, 1.0)]).unwrap();
+        let s =
+            ResetSpace::new(vec![Dimension::linear("a", "", 0.0, 1.0), Dimension::linear("b", "", 0.0, 1.0)]).unwrap();
         let first = sobol(&s, 5, 0, 4).unwrap();
         let block1 = sobol(&s, 5, 1 << 16, 4).unwrap();
         assert_ne!(first, block1);
         // Block 1 is itself stratified: 256 of its points fill the 16 × 16 cells once each.
-        let cells: BTreeSet<(u32, u32)> = sobol(&s, 5, 1 << 16, 256)
-            .unwrap()
-            .iter()
-            .map(|p| ((p[0] * 16.0) as u32, (p[1] * 16.0) as u32))
-            .collect();
+        let cells: BTreeSet<(u32, u32)> =
+            sobol(&s, 5, 1 << 16, 256).unwrap().iter().map(|p| ((p[0] * 16.0) as u32, (p[1] * 16.0) as u32)).collect();
         assert_eq!(cells.len(), 256);
         // The last point of the sequence is reachable.
         assert_eq!(sobol(&s, 5, u32::MAX, 1).unwrap().len(), 1);
@@ -232,7 +234,14 @@ mod tests {
     #[test]
     fn derived_seeds_are_distinct_per_purpose_and_round() {
         let mut seen = BTreeSet::new();
-        for purpose in [Purpose::BaseDemos, Purpose::Evaluation, Purpose::Candidates, Purpose::Uniform, Purpose::Other(0), Purpose::Other(255)] {
+        for purpose in [
+            Purpose::BaseDemos,
+            Purpose::Evaluation,
+            Purpose::Candidates,
+            Purpose::Uniform,
+            Purpose::Other(0),
+            Purpose::Other(255),
+        ] {
             for round in 0..500 {
                 assert!(seen.insert(derive_seed(12345, purpose, round).unwrap()));
             }

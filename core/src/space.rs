@@ -159,10 +159,7 @@ impl ResetSpace {
     /// The result lies within `[low, high]` in every dimension.
     pub fn from_unit(&self, unit: &[f64]) -> Vec<f64> {
         debug_assert_eq!(unit.len(), self.len());
-        unit.iter()
-            .zip(&self.dimensions)
-            .map(|(&u, d)| (d.low + u * d.span()).clamp(d.low, d.high))
-            .collect()
+        unit.iter().zip(&self.dimensions).map(|(&u, d)| (d.low + u * d.span()).clamp(d.low, d.high)).collect()
     }
 
     /// Normalized Euclidean distance between two physical states (both checked).

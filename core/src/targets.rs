@@ -30,10 +30,7 @@ fn same_len(field: &str, xs: &[f64], expected: usize, reference: &str) -> Result
     if xs.len() == expected {
         Ok(())
     } else {
-        Err(Error::input(
-            field,
-            format!("has length {} but `{reference}` has length {expected}", xs.len()),
-        ))
+        Err(Error::input(field, format!("has length {} but `{reference}` has length {expected}", xs.len())))
     }
 }
 
@@ -52,11 +49,7 @@ fn unit_slice(field: &str, xs: &[f64]) -> Result<()> {
 }
 
 fn unit(field: &str, x: f64) -> Result<()> {
-    if (0.0..=1.0).contains(&x) {
-        Ok(())
-    } else {
-        Err(Error::input(field, format!("must be in [0, 1], got {x}")))
-    }
+    if (0.0..=1.0).contains(&x) { Ok(()) } else { Err(Error::input(field, format!("must be in [0, 1], got {x}"))) }
 }
 
 /// Shared checks of the three equal-length per-step sequences of the return functions (the
@@ -297,8 +290,7 @@ impl LambdaSchedule {
 /// `start` forever for the linear schedule and reject the cosine one; use `start = 0` for no
 /// λ-return phase).
 pub fn lambda_schedule(step: u64, schedule: &LambdaSchedule) -> Result<f64> {
-    let (LambdaSchedule::Linear { start, anneal_steps } | LambdaSchedule::Cosine { start, anneal_steps }) =
-        *schedule;
+    let (LambdaSchedule::Linear { start, anneal_steps } | LambdaSchedule::Cosine { start, anneal_steps }) = *schedule;
     unit("schedule.start", start)?;
     if anneal_steps == 0 {
         return Err(Error::input("schedule.anneal_steps", "must be at least 1"));
@@ -318,11 +310,7 @@ pub fn lambda_schedule(step: u64, schedule: &LambdaSchedule) -> Result<f64> {
 fn expectile_inputs(diffs: &[f64], tau: f64) -> Result<()> {
     non_empty("diffs", diffs)?;
     finite_slice("diffs", diffs)?;
-    if tau > 0.0 && tau < 1.0 {
-        Ok(())
-    } else {
-        Err(Error::input("tau", format!("must be in (0, 1), got {tau}")))
-    }
+    if tau > 0.0 && tau < 1.0 { Ok(()) } else { Err(Error::input("tau", format!("must be in (0, 1), got {tau}"))) }
 }
 
 #[inline]
@@ -355,11 +343,7 @@ pub fn expectile_loss(diffs: &[f64], tau: f64) -> Result<f64> {
         sum = next;
     }
     let loss = (sum + comp) / diffs.len() as f64;
-    if loss.is_finite() {
-        Ok(loss)
-    } else {
-        Err(Error::input("diffs", "squared differences overflow f64"))
-    }
+    if loss.is_finite() { Ok(loss) } else { Err(Error::input("diffs", "squared differences overflow f64")) }
 }
 
 // ---------------------------------------------------------------------------------------------

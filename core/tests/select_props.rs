@@ -1,13 +1,13 @@
 //! Property tests of Alg. 2 (SELECTINITIALSTATES) against a brute-force reference: the plain
 //! O(C·M) farthest-point loop and a direct reading of the promotion rule.
 
+use mulligan_core::Error;
 use mulligan_core::select::{
     IndexStrategy, Outcome, Pick, PickReason, SelectConfig, replace_with_counterfactual, select_initial_states,
     select_initial_states_using,
 };
 use mulligan_core::sobol::sobol_unit;
 use mulligan_core::space::{Dimension, ResetSpace};
-use mulligan_core::Error;
 use proptest::prelude::*;
 
 /// Squared normalized distance, written out independently of the crate (same arithmetic order).
@@ -25,7 +25,12 @@ fn sq(periodic: &[bool], a: &[f64], b: &[f64]) -> f64 {
 
 /// The reference: promotion by (stage, index) with unknown stage last, distinct states, ≤ cap;
 /// then plain farthest-point selection over all candidates, ties to the lowest index.
-fn reference(space: &ResetSpace, collected: &[Vec<f64>], evaluation: &[Outcome], cfg: &SelectConfig) -> Vec<(PickReason, Option<u32>, Option<u32>)> {
+fn reference(
+    space: &ResetSpace,
+    collected: &[Vec<f64>],
+    evaluation: &[Outcome],
+    cfg: &SelectConfig,
+) -> Vec<(PickReason, Option<u32>, Option<u32>)> {
     let d = space.len();
     let periodic = space.periodic_mask();
     let mut out = Vec::new();
@@ -46,7 +51,8 @@ fn reference(space: &ResetSpace, collected: &[Vec<f64>], evaluation: &[Outcome],
     let cand = sobol_unit(d, cfg.seed, 0, cfg.candidates).unwrap();
     // Plain farthest-point selection: every candidate's distance to the nearest chosen point,
     // updated after each pick; the pick is the first maximum.
-    let mut dmin: Vec<f64> = cand.chunks_exact(d).map(|c| fixed.iter().map(|f| sq(periodic, c, f)).fold(f64::INFINITY, f64::min)).collect();
+    let mut dmin: Vec<f64> =
+        cand.chunks_exact(d).map(|c| fixed.iter().map(|f| sq(periodic, c, f)).fold(f64::INFINITY, f64::min)).collect();
     let mut taken = vec![false; cfg.candidates as usize];
     while out.len() < cfg.budget as usize {
         let mut best = (f64::NEG_INFINITY, usize::MAX);
@@ -75,7 +81,13 @@ fn arb_space() -> impl Strategy<Value = ResetSpace> {
         ResetSpace::new(
             dims.into_iter()
                 .enumerate()
-                .map(|(i, (low, span, periodic))| Dimension { name: format!("d{i}"), unit: "m".into(), low, high: low + span, periodic })
+                .map(|(i, (low, span, periodic))| Dimension {
+                    name: format!("d{i}"),
+                    unit: "m".into(),
+                    low,
+                    high: low + span,
+                    periodic,
+                })
                 .collect(),
         )
         .unwrap()
@@ -88,7 +100,15 @@ fn state_in(space: &ResetSpace, u: &[f64]) -> Vec<f64> {
         .dimensions()
         .iter()
         .zip(u)
-        .map(|(d, &x)| if x < 0.05 { d.low } else if x > 0.95 { d.high } else { d.low + x * (d.high - d.low) })
+        .map(|(d, &x)| {
+            if x < 0.05 {
+                d.low
+            } else if x > 0.95 {
+                d.high
+            } else {
+                d.low + x * (d.high - d.low)
+            }
+        })
         .collect()
 }
 
@@ -101,30 +121,41 @@ struct Case {
 }
 
 fn arb_case() -> impl Strategy<Value = Case> {
-    arb_space().prop_flat_map(|space| {
-        let d = space.len();
-        let unit = prop::collection::vec(0.0f64..1.0, d);
-        (
-            Just(space),
-            prop::collection::vec(unit.clone(), 0..40),
-            prop::collection::vec((unit, any::<bool>(), prop::option::of(0u32..3), 0usize..4), 0..30),
-            1u32..25,
-            0u32..10,
-            0u32..400,
-            any::<u32>(),
-        )
-    })
-    .prop_map(|(space, collected, evals, budget, cap, extra, seed)| {
-        let collected: Vec<Vec<f64>> = collected.iter().map(|u| state_in(&space, u)).collect();
-        let mut evaluation: Vec<Outcome> = Vec::new();
-        for (u, success, stage, dup) in evals {
-            // Sometimes repeat an earlier evaluation state, to exercise the one-promotion-per-state rule.
-            let state = if dup == 0 && !evaluation.is_empty() { evaluation[evaluation.len() / 2].state.clone() } else { state_in(&space, &u) };
-            evaluation.push(Outcome { state, success, failed_stage: if success { None } else { stage } });
-        }
-        let cfg = SelectConfig { budget, promotion_cap: cap.min(budget), candidates: budget + extra, seed, ..Default::default() };
-        Case { space, collected, evaluation, cfg }
-    })
+    arb_space()
+        .prop_flat_map(|space| {
+            let d = space.len();
+            let unit = prop::collection::vec(0.0f64..1.0, d);
+            (
+                Just(space),
+                prop::collection::vec(unit.clone(), 0..40),
+                prop::collection::vec((unit, any::<bool>(), prop::option::of(0u32..3), 0usize..4), 0..30),
+                1u32..25,
+                0u32..10,
+                0u32..400,
+                any::<u32>(),
+            )
+        })
+        .prop_map(|(space, collected, evals, budget, cap, extra, seed)| {
+            let collected: Vec<Vec<f64>> = collected.iter().map(|u| state_in(&space, u)).collect();
+            let mut evaluation: Vec<Outcome> = Vec::new();
+            for (u, success, stage, dup) in evals {
+                // Sometimes repeat an earlier evaluation state, to exercise the one-promotion-per-state rule.
+                let state = if dup == 0 && !evaluation.is_empty() {
+                    evaluation[evaluation.len() / 2].state.clone()
+                } else {
+                    state_in(&space, &u)
+                };
+                evaluation.push(Outcome { state, success, failed_stage: if success { None } else { stage } });
+            }
+            let cfg = SelectConfig {
+                budget,
+                promotion_cap: cap.min(budget),
+                candidates: budget + extra,
+                seed,
+                ..Default::default()
+            };
+            Case { space, collected, evaluation, cfg }
+        })
 }
 
 proptest! {
@@ -235,7 +266,15 @@ fn large_cases_match_the_reference() {
         (10, vec![false, true, false, false, false, false, false, false, false, true], 400, 30, 8_000, 5),
     ] {
         let space = ResetSpace::new(
-            (0..dims).map(|k| Dimension { name: format!("d{k}"), unit: "m".into(), low: -1.0, high: 2.0 + k as f64, periodic: periodic[k] }).collect(),
+            (0..dims)
+                .map(|k| Dimension {
+                    name: format!("d{k}"),
+                    unit: "m".into(),
+                    low: -1.0,
+                    high: 2.0 + k as f64,
+                    periodic: periodic[k],
+                })
+                .collect(),
         )
         .unwrap();
         let collected = mulligan_core::sobol::sobol(&space, seed + 100, 0, p as u32).unwrap();
@@ -243,7 +282,11 @@ fn large_cases_match_the_reference() {
             .unwrap()
             .into_iter()
             .enumerate()
-            .map(|(i, state)| Outcome { state, success: i % 3 != 0, failed_stage: if i % 3 != 0 { None } else { Some((i % 2) as u32) } })
+            .map(|(i, state)| Outcome {
+                state,
+                success: i % 3 != 0,
+                failed_stage: if i % 3 != 0 { None } else { Some((i % 2) as u32) },
+            })
             .collect();
         let cfg = SelectConfig { budget: m, promotion_cap: m / 4, candidates: c, seed, ..Default::default() };
         let expect = reference(&space, &collected, &evaluation, &cfg);
@@ -275,7 +318,13 @@ fn bad_inputs_are_typed_errors_naming_the_field() {
         (vec![ok.clone(), vec![0.2, 0.0, 1.0]], vec![], vec![], cfg.clone(), "collected[1][0]"),
         (vec![vec![0.0, 0.0]], vec![], vec![], cfg.clone(), "collected[0]"),
         (vec![], vec![fail(vec![0.0, 9.0, 1.0])], vec![], cfg.clone(), "evaluation[0].state[1]"),
-        (vec![], vec![Outcome { state: ok.clone(), success: true, failed_stage: Some(1) }], vec![], cfg.clone(), "evaluation[0].failed-stage"),
+        (
+            vec![],
+            vec![Outcome { state: ok.clone(), success: true, failed_stage: Some(1) }],
+            vec![],
+            cfg.clone(),
+            "evaluation[0].failed-stage",
+        ),
         (vec![], vec![], vec![fail(vec![0.0, 0.0, f64::INFINITY])], cfg.clone(), "history[0].state[2]"),
         (vec![], vec![], vec![], SelectConfig { candidates: 4, ..cfg.clone() }, "config.candidates"),
         (vec![], vec![], vec![], SelectConfig { candidates: u32::MAX, ..cfg.clone() }, "config.candidates"),
@@ -352,7 +401,14 @@ fn hardness_bias_pulls_the_fill_toward_failures() {
         .collect();
     let collected = mulligan_core::sobol::sobol(&s, 5, 0, 64).unwrap();
     let share_right = |bias: f64| {
-        let cfg = SelectConfig { budget: 60, promotion_cap: 0, candidates: 1 << 14, seed: 11, hardness_bias: bias, ..Default::default() };
+        let cfg = SelectConfig {
+            budget: 60,
+            promotion_cap: 0,
+            candidates: 1 << 14,
+            seed: 11,
+            hardness_bias: bias,
+            ..Default::default()
+        };
         let plan = select_initial_states(&s, &collected, &[], &history, &cfg).unwrap();
         plan.iter().filter(|p| p.state[0] > 0.05).count() as f64 / plan.len() as f64
     };
@@ -376,10 +432,21 @@ fn biased_fill_maximises_the_weighted_score() {
     let hist = sobol_unit(3, 4, 0, 200).unwrap();
     let history: Vec<Outcome> = hist
         .chunks_exact(3)
-        .map(|u| Outcome { state: s.from_unit(u), success: u[1] < 0.6, failed_stage: if u[1] < 0.6 { None } else { Some(1) } })
+        .map(|u| Outcome {
+            state: s.from_unit(u),
+            success: u[1] < 0.6,
+            failed_stage: if u[1] < 0.6 { None } else { Some(1) },
+        })
         .collect();
     let collected = mulligan_core::sobol::sobol(&s, 5, 0, 30).unwrap();
-    let cfg = SelectConfig { budget: 12, promotion_cap: 0, candidates: 2048, seed: 8, hardness_bias: 2.0, hardness_bandwidth: 0.25 };
+    let cfg = SelectConfig {
+        budget: 12,
+        promotion_cap: 0,
+        candidates: 2048,
+        seed: 8,
+        hardness_bias: 2.0,
+        hardness_bandwidth: 0.25,
+    };
     let plan = select_initial_states(&s, &collected, &[], &history, &cfg).unwrap();
     let w = Weights::new(&s, &history, 2.0, 0.25).unwrap();
     let per = s.periodic_mask();

@@ -197,7 +197,8 @@ fn lambda_returns_match_rlax() {
     let f = fixture();
     let mut worst = Worst::default();
     for c in &f.lambda_returns {
-        let got = lambda_returns(&c.rewards, &c.discounts, &c.values, c.lambda).unwrap_or_else(|e| panic!("{e}: {c:?}"));
+        let got =
+            lambda_returns(&c.rewards, &c.discounts, &c.values, c.lambda).unwrap_or_else(|e| panic!("{e}: {c:?}"));
         worst.add(close("returns", c, &got, &c.returns, 1e-12, 1e-14));
     }
     worst.report("lambda_returns vs rlax", f.lambda_returns.len());

@@ -16,7 +16,9 @@ fn main() -> ExitCode {
         Some("setup") => setup(),
         Some("test") => setup().and_then(|()| test()),
         Some("help") | None => {
-            println!("usage: cargo xtask <setup|test>\n  setup  install the Rust targets the tests need\n  test   setup, then the whole test suite");
+            println!(
+                "usage: cargo xtask <setup|test>\n  setup  install the Rust targets the tests need\n  test   setup, then the whole test suite"
+            );
             Ok(())
         }
         Some(other) => Err(format!("unknown command {other:?} (try `cargo xtask help`)")),
@@ -45,5 +47,8 @@ fn setup() -> Result<(), String> {
 
 fn test() -> Result<(), String> {
     run("cargo", &["test", "--workspace", "--locked"])?;
-    run("cargo", &["build", "--locked", "-p", "mulligan-core", "--no-default-features", "--target", "x86_64-unknown-none"])
+    run(
+        "cargo",
+        &["build", "--locked", "-p", "mulligan-core", "--no-default-features", "--target", "x86_64-unknown-none"],
+    )
 }

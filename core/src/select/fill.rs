@@ -34,7 +34,6 @@ const LEAF: u32 = 32;
 /// How many fixed points nearest a box's centre give it its first upper bounds.
 const SEED_POINTS: usize = 4;
 
-
 /// Relative slack when skipping a pick for a box: a pick is applied unless it is clearly too far.
 const SLACK: f64 = 1e-9;
 
@@ -302,7 +301,6 @@ pub(crate) fn farthest_points(
                 _ => x,
             };
 
-
             // Ascending positions are ascending indices: a strict `>` keeps the lowest on ties.
             if s > best.score {
                 best.score = s;
@@ -364,7 +362,8 @@ pub(crate) fn farthest_points(
                     tighten(periodic, fixed, &superset, lo, hi, &mut near);
                 }
                 for &j in &near {
-                    max_dsq = boxes.apply(b, periodic, &fixed[j as usize * d..(j as usize + 1) * d], &mut dsq, &mut acc);
+                    max_dsq =
+                        boxes.apply(b, periodic, &fixed[j as usize * d..(j as usize + 1) * d], &mut dsq, &mut acc);
                 }
                 from = 0;
             }

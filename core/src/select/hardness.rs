@@ -45,7 +45,14 @@ impl Weights {
         let failed: Vec<bool> = history.iter().map(|o| !o.success).collect();
         let failures = failed.iter().filter(|&&f| f).count();
         let prior = if history.is_empty() { 0.0 } else { failures as f64 / history.len() as f64 };
-        Ok(Self { bias, bandwidth_sq: bandwidth * bandwidth, periodic: space.periodic_mask().into(), points, failed, prior })
+        Ok(Self {
+            bias,
+            bandwidth_sq: bandwidth * bandwidth,
+            periodic: space.periodic_mask().into(),
+            points,
+            failed,
+            prior,
+        })
     }
 
     /// True when every candidate has the same weight (no bias, or no failure to bias toward).
@@ -66,10 +73,13 @@ impl Weights {
     /// `h(x)` at a point of the unit cube.
     pub fn hardness(&self, unit: &[f64]) -> f64 {
         let d = self.periodic.len();
-        self.hardness_over(unit, (0..self.failed.len() as u32).filter(|&i| {
-            let p = &self.points[i as usize * d..(i as usize + 1) * d];
-            unit_sq_distance(&self.periodic, unit, p) < self.bandwidth_sq
-        }))
+        self.hardness_over(
+            unit,
+            (0..self.failed.len() as u32).filter(|&i| {
+                let p = &self.points[i as usize * d..(i as usize + 1) * d];
+                unit_sq_distance(&self.periodic, unit, p) < self.bandwidth_sq
+            }),
+        )
     }
 
     /// `h(x)` summing over the history points `near` (ascending indices; must include every point

@@ -50,7 +50,13 @@ pub(crate) fn axis_range(periodic: bool, x: f64, lo: f64, hi: f64) -> (f64, f64)
         let far = if anti >= lo && anti <= hi { 0.5 } else { far_end };
         (near, far)
     } else {
-        let near = if x < lo { lo - x } else if x > hi { x - hi } else { 0.0 };
+        let near = if x < lo {
+            lo - x
+        } else if x > hi {
+            x - hi
+        } else {
+            0.0
+        };
         (near, far_end)
     }
 }
@@ -113,7 +119,8 @@ impl<'a> Pruner<'a> {
                 let reach2 = reach * reach;
                 let d = s.periodic.len();
                 out.extend((0..(s.points.len() / d) as u32).filter(|&j| {
-                    crate::space::unit_sq_distance(s.periodic, x, &s.points[j as usize * d..(j as usize + 1) * d]) <= reach2
+                    crate::space::unit_sq_distance(s.periodic, x, &s.points[j as usize * d..(j as usize + 1) * d])
+                        <= reach2
                 }));
             }
             #[cfg(feature = "std")]
@@ -147,7 +154,10 @@ impl Scan<'_> {
 /// its nearest point from above.
 pub(crate) fn farthest_bound(periodic: &[bool], points: &[f64], subset: &[u32], lo: &[f64], hi: &[f64]) -> f64 {
     let d = periodic.len();
-    subset.iter().map(|&j| farthest_sq(periodic, &points[j as usize * d..(j as usize + 1) * d], lo, hi)).fold(f64::INFINITY, f64::min)
+    subset
+        .iter()
+        .map(|&j| farthest_sq(periodic, &points[j as usize * d..(j as usize + 1) * d], lo, hi))
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// Squared largest distance from `x` to a point of the box `[lo, hi]`.
@@ -197,7 +207,11 @@ mod kd {
             let Some(k) = core::num::NonZero::new(k) else { return };
             let c: [f64; K] = core::array::from_fn(|i| x[i]);
             let found = if self.any_periodic {
-                self.tree.query(&c).periodic_boundary_condition(&self.period).nearest_n::<SquaredEuclidean<f64>>(k).execute()
+                self.tree
+                    .query(&c)
+                    .periodic_boundary_condition(&self.period)
+                    .nearest_n::<SquaredEuclidean<f64>>(k)
+                    .execute()
             } else {
                 self.tree.query(&c).nearest_n::<SquaredEuclidean<f64>>(k).execute()
             };
@@ -208,7 +222,11 @@ mod kd {
             let c: [f64; K] = core::array::from_fn(|i| x[i]);
             let reach2 = reach * reach;
             let found = if self.any_periodic {
-                self.tree.query(&c).periodic_boundary_condition(&self.period).within::<SquaredEuclidean<f64>>(reach2).execute()
+                self.tree
+                    .query(&c)
+                    .periodic_boundary_condition(&self.period)
+                    .within::<SquaredEuclidean<f64>>(reach2)
+                    .execute()
             } else {
                 self.tree.query(&c).within::<SquaredEuclidean<f64>>(reach2).execute()
             };
@@ -220,8 +238,7 @@ mod kd {
     fn build_k<const K: usize>(periodic: &[bool], points: &[f64]) -> Option<Box<dyn BoxQuery>> {
         // Periodic coordinates are wrapped into [0, 1) (1 and 0 are the same point on the circle).
         let wrap = |k: usize, v: f64| if periodic[k] && v >= 1.0 { v - 1.0 } else { v };
-        let arrays: Vec<[f64; K]> =
-            points.chunks_exact(K).map(|p| core::array::from_fn(|k| wrap(k, p[k]))).collect();
+        let arrays: Vec<[f64; K]> = points.chunks_exact(K).map(|p| core::array::from_fn(|k| wrap(k, p[k]))).collect();
         let tree = ImmutableKdTree::<f64, K>::new_from_slice(&arrays).ok()?;
         let period = core::array::from_fn(|k| if periodic[k] { 1.0 } else { 64.0 });
         Some(Box::new(Tree { tree, period, any_periodic: periodic.iter().any(|&p| p) }))
@@ -263,8 +280,14 @@ mod tests {
                 bn = bn.min(s);
                 bf = bf.max(s);
             }
-            assert!(near <= bn + 1e-15 && bn - near <= (hi - lo) / 1000.0 + 1e-12, "{periodic} {x} [{lo},{hi}] {near} {bn}");
-            assert!(far >= bf - 1e-15 && far - bf <= (hi - lo) / 1000.0 + 1e-12, "{periodic} {x} [{lo},{hi}] {far} {bf}");
+            assert!(
+                near <= bn + 1e-15 && bn - near <= (hi - lo) / 1000.0 + 1e-12,
+                "{periodic} {x} [{lo},{hi}] {near} {bn}"
+            );
+            assert!(
+                far >= bf - 1e-15 && far - bf <= (hi - lo) / 1000.0 + 1e-12,
+                "{periodic} {x} [{lo},{hi}] {far} {bf}"
+            );
         }
     }
 }

@@ -91,7 +91,14 @@ pub struct SelectConfig {
 impl Default for SelectConfig {
     /// The paper's simulation setting: M = 100, with m_f = 50, C = 2^16, plain fill.
     fn default() -> Self {
-        Self { budget: 100, promotion_cap: 50, candidates: 1 << 16, seed: 0, hardness_bias: 0.0, hardness_bandwidth: 0.2 }
+        Self {
+            budget: 100,
+            promotion_cap: 50,
+            candidates: 1 << 16,
+            seed: 0,
+            hardness_bias: 0.0,
+            hardness_bandwidth: 0.2,
+        }
     }
 }
 
@@ -194,7 +201,10 @@ fn check_config(c: &SelectConfig) -> Result<()> {
         ));
     }
     if c.candidates > MAX_CANDIDATES {
-        return Err(Error::input("config.candidates", format!("{} exceeds the maximum of {MAX_CANDIDATES}", c.candidates)));
+        return Err(Error::input(
+            "config.candidates",
+            format!("{} exceeds the maximum of {MAX_CANDIDATES}", c.candidates),
+        ));
     }
     if !(c.hardness_bias.is_finite() && c.hardness_bias >= 0.0) {
         return Err(Error::input("config.hardness-bias", format!("must be finite and ≥ 0, got {}", c.hardness_bias)));
