@@ -156,6 +156,7 @@ def main():
     f(rj, dj, vj).block_until_ready()  # compile outside the timing
     o, b, jo, jb = alternate(("lambda", N_LAMBDA, 5), lambda: f(rj, dj, vj).block_until_ready())
     rows.append((f"λ-returns {N_LAMBDA} steps", o, b, "rlax.lambda_returns under jax.jit (x64)", "≥ 10×", f"sums {jo['checksum']:.6f} / {float(np.sum(jb)):.6f}"))
+    rows.append((f"  same, ours writing into a caller's buffer", jo["median_into_s"], b, "(rlax allocates its output)", "", ""))
 
     def numpy_loop():
         g = np.empty_like(r)

@@ -4,7 +4,7 @@
 //! ```text
 //! cargo bench -p mulligan-core --bench core -- select P M C D REPS [DUMP_DIR]
 //! cargo bench -p mulligan-core --bench core -- sobol N D REPS
-//! cargo bench -p mulligan-core --bench core -- lambda N REPS
+//! cargo bench -p mulligan-core --bench core -- lambda N REPS   (allocating, and into a buffer)
 //! cargo bench -p mulligan-core --bench core -- memory P M C D
 //! ```
 //! `select` with P = 0 is plain farthest-point selection. With DUMP_DIR, the candidates and the
@@ -17,7 +17,7 @@ use std::time::Instant;
 use mulligan_core::select::{SelectConfig, select_initial_states};
 use mulligan_core::sobol::{sobol, sobol_unit};
 use mulligan_core::space::{Dimension, ResetSpace};
-use mulligan_core::targets::lambda_returns;
+use mulligan_core::targets::{lambda_returns, lambda_returns_into};
 
 fn arg<T: std::str::FromStr>(args: &[String], i: usize, what: &str) -> T {
     args.get(i).and_then(|s| s.parse().ok()).unwrap_or_else(|| {
@@ -111,8 +111,12 @@ fn main() {
             let discounts: Vec<f64> = (0..n).map(|_| if rng.next_f64() < 0.002 { 0.0 } else { 0.99 }).collect();
             let values: Vec<f64> = (0..n).map(|_| rng.next_f64()).collect();
             let (median, min, g) = time(reps, || lambda_returns(&rewards, &discounts, &values, 0.95).expect("lambda"));
+            let mut out = vec![0.0; n];
+            let (median_into, _, ()) = time(reps, || {
+                lambda_returns_into(&mut out, &rewards, &discounts, &values, 0.95).expect("lambda");
+            });
             println!(
-                "{{\"case\":\"lambda\",\"N\":{n},\"median_s\":{median:.6},\"min_s\":{min:.6},\"checksum\":{:.9}}}",
+                "{{\"case\":\"lambda\",\"N\":{n},\"median_s\":{median:.6},\"min_s\":{min:.6},\"median_into_s\":{median_into:.6},\"checksum\":{:.9}}}",
                 g.iter().sum::<f64>()
             );
         }

@@ -49,8 +49,10 @@ pub(crate) fn unit_points_f32(dims: usize, seed: u32, skip: u32, count: u32, out
         for set in 0..full_sets as u32 {
             out.extend_from_slice(&sobol_burley::sample_4d(i, set, block_seed));
         }
-        for k in full_sets * 4..dims {
-            out.push(sobol_burley::sample(i, k as u32, block_seed));
+        let rest = dims - full_sets * 4;
+        if rest > 0 {
+            // One 4-D call for the last 1–3 dimensions: the same values as `sample`, faster.
+            out.extend_from_slice(&sobol_burley::sample_4d(i, full_sets as u32, block_seed)[..rest]);
         }
     }
 }

@@ -69,17 +69,30 @@ impl Boxes {
         for l in 0..total_bits as usize {
             bits[l % d] += 1;
         }
-        // Level l of the id (most significant first) is bit `shift[l]` of dimension `l % d`.
-        let shift: Vec<u32> = (0..total_bits as usize).map(|l| bits[l % d] - 1 - (l / d) as u32).collect();
-        let scale: Vec<f64> = bits.iter().map(|&b| (1u32 << b) as f64).collect();
-        let mut c = vec![0u32; d];
-        let mut cell_of = |p: &[f32]| -> u32 {
-            for k in 0..d {
-                c[k] = ((p[k] as f64 * scale[k]) as u32).min(scale[k] as u32 - 1);
-            }
+        // Level l of the id (most significant first) is bit `bits[k] − 1 − l / d` of dimension
+        // k = l % d. `spread[k][c]` is what coordinate cell c of dimension k contributes.
+        let spread: Vec<Vec<u32>> = (0..d)
+            .map(|k| {
+                (0..1u32 << bits[k])
+                    .map(|c| {
+                        let mut id = 0u32;
+                        for l in (k..total_bits as usize).step_by(d) {
+                            let bit = (c >> (bits[k] - 1 - (l / d) as u32)) & 1;
+                            id |= bit << (total_bits as usize - 1 - l);
+                        }
+                        id
+                    })
+                    .collect()
+            })
+            .collect();
+        let scale: Vec<f32> = bits.iter().map(|&b| (1u32 << b) as f32).collect();
+        let cell_of = |p: &[f32]| -> u32 {
             let mut id = 0u32;
-            for (l, &sh) in shift.iter().enumerate() {
-                id = (id << 1) | ((c[l % d] >> sh) & 1);
+            for k in 0..d {
+                let table = &spread[k];
+                // p < 1, so p · 2^b < 2^b exactly in f32 (scaling by a power of two is exact).
+                let c = ((p[k] * scale[k]) as usize).min(table.len() - 1);
+                id |= table[c];
             }
             id
         };
