@@ -46,9 +46,11 @@ fn setup() -> Result<(), String> {
 }
 
 fn test() -> Result<(), String> {
-    run("cargo", &["test", "--workspace", "--locked"])?;
+    // The bare-target build proves the core is `no_std`; the test run comes last so that its
+    // summary closes the output.
     run(
         "cargo",
         &["build", "--locked", "-p", "mulligan-core", "--no-default-features", "--target", "x86_64-unknown-none"],
-    )
+    )?;
+    run("cargo", &["test", "--workspace", "--locked"])
 }
