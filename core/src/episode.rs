@@ -230,12 +230,7 @@ mod tests {
     use EpisodePurpose as P;
     use FrameSource::{Human as H, Policy as A};
 
-    fn field<T: core::fmt::Debug>(r: Result<T>) -> alloc::string::String {
-        match r {
-            Err(Error::InvalidInput { field, .. }) => field,
-            other => panic!("expected InvalidInput, got {other:?}"),
-        }
-    }
+    use crate::error::invalid_input_field as field;
 
     #[test]
     fn classify_rules() {

@@ -60,5 +60,14 @@ impl fmt::Display for Error {
 
 impl core::error::Error for Error {}
 
+/// In tests: the field an `InvalidInput` names (panics on anything else).
+#[cfg(test)]
+pub(crate) fn invalid_input_field<T: core::fmt::Debug>(r: Result<T>) -> String {
+    match r {
+        Err(Error::InvalidInput { field, .. }) => field,
+        other => panic!("expected InvalidInput, got {other:?}"),
+    }
+}
+
 /// Result alias used throughout the core.
 pub type Result<T, E = Error> = core::result::Result<T, E>;

@@ -573,12 +573,7 @@ mod tests {
     use alloc::string::ToString;
     use proptest::prelude::*;
 
-    fn field<T: core::fmt::Debug>(r: Result<T>) -> alloc::string::String {
-        match r {
-            Err(Error::InvalidInput { field, .. }) => field,
-            other => panic!("expected InvalidInput, got {other:?}"),
-        }
-    }
+    use crate::error::invalid_input_field as field;
 
     #[test]
     fn chunk_rewards_basic() {
