@@ -339,6 +339,13 @@ fn bad_inputs_are_typed_errors_naming_the_field() {
         assert!(matches!(err, Error::InvalidInput { .. }), "{err}");
         assert_eq!(err.field(), field, "{err}");
     }
+    // Too many candidate values for a wide space (C ≤ 2^24, but C × d ≤ 2^26).
+    let wide = ResetSpace::new((0..16).map(|k| Dimension::linear(&format!("d{k}"), "", 0.0, 1.0)).collect()).unwrap();
+    let big = SelectConfig { candidates: 1 << 23, ..cfg.clone() };
+    assert_eq!(
+        select_initial_states(&wide, &Vec::<Vec<f64>>::new(), &[], &[], &big).unwrap_err().field(),
+        "config.candidates"
+    );
     let plan = select_initial_states(&s, std::slice::from_ref(&ok), &[], &[], &cfg).unwrap();
     assert_eq!(replace_with_counterfactual(&plan, 99).unwrap_err().field(), "at");
     assert_eq!(replace_with_counterfactual(&plan, 4).unwrap_err().field(), "at");

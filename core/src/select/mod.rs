@@ -161,6 +161,16 @@ pub fn select_initial_states_using<S: AsRef<[f64]>>(
 ) -> Result<Vec<Pick>> {
     check_config(config)?;
     let d = space.len();
+    if config.candidates as u64 * d as u64 > crate::sobol::MAX_VALUES {
+        return Err(Error::input(
+            "config.candidates",
+            format!(
+                "{} candidates × {d} dimensions exceeds the limit of {} values",
+                config.candidates,
+                crate::sobol::MAX_VALUES
+            ),
+        ));
+    }
     let mut fixed = Vec::with_capacity((collected.len() + config.promotion_cap as usize) * d);
     for (i, s) in collected.iter().enumerate() {
         space.to_unit_into(s.as_ref(), &format!("collected[{i}]"), &mut fixed)?;
