@@ -40,6 +40,56 @@ const SLACK: f64 = 1e-9;
 /// Score of a picked candidate: below every real score.
 const PICKED: f64 = -1.0;
 
+/// A dyadic grid over the unit cube with 2^bits cells. Cell ids interleave the coordinates'
+/// bits (Morton order, dimensions round-robin), so cells close in id are close in space and
+/// dropping low bits of an id gives the enclosing coarser cell. Which cell a point falls in only
+/// decides how candidates are grouped, never a distance.
+struct Grid {
+    bits: u32,
+    /// `spread[k][c]`: the id bits contributed by cell `c` along dimension `k`.
+    spread: Vec<Vec<u32>>,
+    scale: Vec<f32>,
+}
+
+impl Grid {
+    /// About `cells` cells (rounded down to a power of two).
+    fn new(d: usize, cells: u32) -> Self {
+        let total = 31 - cells.max(1).leading_zeros();
+        let mut per_dim = vec![0u32; d];
+        for l in 0..total as usize {
+            per_dim[l % d] += 1;
+        }
+        // Level l of the id (most significant first) is bit `per_dim[k] − 1 − l / d` of
+        // dimension k = l % d.
+        let spread = (0..d)
+            .map(|k| {
+                (0..1u32 << per_dim[k])
+                    .map(|c| {
+                        let mut id = 0u32;
+                        for l in (k..total as usize).step_by(d) {
+                            let bit = (c >> (per_dim[k] - 1 - (l / d) as u32)) & 1;
+                            id |= bit << (total as usize - 1 - l);
+                        }
+                        id
+                    })
+                    .collect()
+            })
+            .collect();
+        let scale = per_dim.iter().map(|&b| (1u32 << b) as f32).collect();
+        Self { bits: total, spread, scale }
+    }
+
+    /// The cell of a point of the unit cube.
+    fn cell(&self, p: impl Iterator<Item = f32>) -> u32 {
+        let mut id = 0u32;
+        for ((v, table), &scale) in p.zip(&self.spread).zip(&self.scale) {
+            // v < 1, so v · 2^b < 2^b (scaling by a power of two is exact); min() guards v = 1.
+            id |= table[((v * scale) as usize).min(table.len() - 1)];
+        }
+        id
+    }
+}
+
 /// Candidates sorted into boxes, coordinates stored per dimension (structure of arrays).
 struct Boxes {
     d: usize,
@@ -61,46 +111,13 @@ impl Boxes {
         let mut aos = Vec::new();
         crate::sobol::unit_points_f32(d, seed, 0, count, &mut aos);
 
-        // A dyadic grid with about n / LEAF cells. Cell ids interleave the coordinates' bits
-        // (Morton order, dimensions round-robin), so neighbouring boxes are stored together.
-        let cells_wanted = (count / LEAF).max(1);
-        let total_bits = 31 - cells_wanted.leading_zeros();
-        let mut bits = vec![0u32; d];
-        for l in 0..total_bits as usize {
-            bits[l % d] += 1;
-        }
-        // Level l of the id (most significant first) is bit `bits[k] − 1 − l / d` of dimension
-        // k = l % d. `spread[k][c]` is what coordinate cell c of dimension k contributes.
-        let spread: Vec<Vec<u32>> = (0..d)
-            .map(|k| {
-                (0..1u32 << bits[k])
-                    .map(|c| {
-                        let mut id = 0u32;
-                        for l in (k..total_bits as usize).step_by(d) {
-                            let bit = (c >> (bits[k] - 1 - (l / d) as u32)) & 1;
-                            id |= bit << (total_bits as usize - 1 - l);
-                        }
-                        id
-                    })
-                    .collect()
-            })
-            .collect();
-        let scale: Vec<f32> = bits.iter().map(|&b| (1u32 << b) as f32).collect();
-        let cell_of = |p: &[f32]| -> u32 {
-            let mut id = 0u32;
-            for k in 0..d {
-                let table = &spread[k];
-                // p < 1, so p · 2^b < 2^b exactly in f32 (scaling by a power of two is exact).
-                let c = ((p[k] * scale[k]) as usize).min(table.len() - 1);
-                id |= table[c];
-            }
-            id
-        };
+        let grid = Grid::new(d, (count / LEAF).max(1));
+        let total_bits = grid.bits;
         let cells = 1usize << total_bits;
         let mut cell_ids = Vec::with_capacity(n);
         let mut counts = vec![0u32; cells + 1];
         for p in aos.chunks_exact(d) {
-            let c = cell_of(p);
+            let c = grid.cell(p.iter().copied());
             cell_ids.push(c);
             counts[c as usize + 1] += 1;
         }
@@ -183,34 +200,64 @@ impl Boxes {
     /// `dsq[i] = min(dsq[i], ‖candidate i − p‖²)` for the positions of box `b`; `acc` is scratch.
     /// Returns the box's new largest squared distance.
     fn apply(&self, b: usize, periodic: &[bool], p: &[f64], dsq: &mut [f64], acc: &mut Vec<f64>) -> f64 {
+        match self.d {
+            1 => self.apply_fixed::<1>(b, periodic, p, dsq),
+            2 => self.apply_fixed::<2>(b, periodic, p, dsq),
+            3 => self.apply_fixed::<3>(b, periodic, p, dsq),
+            4 => self.apply_fixed::<4>(b, periodic, p, dsq),
+            5 => self.apply_fixed::<5>(b, periodic, p, dsq),
+            6 => self.apply_fixed::<6>(b, periodic, p, dsq),
+            7 => self.apply_fixed::<7>(b, periodic, p, dsq),
+            8 => self.apply_fixed::<8>(b, periodic, p, dsq),
+            _ => self.apply_any(b, periodic, p, dsq, acc),
+        }
+    }
+
+    /// [`Self::apply`] for `D` dimensions known at compile time: one pass over the candidates,
+    /// the per-dimension sum unrolled. Same arithmetic, in the same order, as `apply_any`.
+    #[inline(always)]
+    fn apply_fixed<const D: usize>(&self, b: usize, periodic: &[bool], p: &[f64], dsq: &mut [f64]) -> f64 {
+        let r = self.range(b);
+        let len = r.len();
+        let cols: [&[f32]; D] = core::array::from_fn(|k| &self.coords[k * self.n + r.start..][..len]);
+        // min(g, wrap − g) is g.min(1 − g) on periodic axes and g elsewhere (∞ − g = ∞), with
+        // no branch, so the loop over candidates vectorizes.
+        let wrap: [f64; D] = core::array::from_fn(|k| if periodic[k] { 1.0 } else { f64::INFINITY });
+        let pk: [f64; D] = core::array::from_fn(|k| p[k]);
+        let out = &mut dsq[r];
+        for i in 0..len {
+            let mut s = 0.0;
+            for k in 0..D {
+                let g = (cols[k][i] as f64 - pk[k]).abs();
+                let w = wrap[k] - g;
+                let g = if w < g { w } else { g };
+                s += g * g;
+            }
+            out[i] = if s < out[i] { s } else { out[i] };
+        }
+        out.iter().fold(PICKED, |max, &m| if m > max { m } else { max })
+    }
+
+    /// [`Self::apply`] for any number of dimensions, a pass per dimension into `acc`.
+    fn apply_any(&self, b: usize, periodic: &[bool], p: &[f64], dsq: &mut [f64], acc: &mut Vec<f64>) -> f64 {
         let r = self.range(b);
         acc.clear();
         acc.resize(r.len(), 0.0);
         for k in 0..self.d {
             let col = &self.coords[k * self.n + r.start..k * self.n + r.end];
-            let pk = p[k];
-            if periodic[k] {
-                for (a, &v) in acc.iter_mut().zip(col) {
-                    let g = (v as f64 - pk).abs();
-                    let w = 1.0 - g;
-                    let g = if w < g { w } else { g }; // = g.min(1 − g) without NaN handling
-                    *a += g * g;
-                }
-            } else {
-                for (a, &v) in acc.iter_mut().zip(col) {
-                    let g = (v as f64 - pk).abs();
-                    *a += g * g;
-                }
+            let (pk, wrap) = (p[k], if periodic[k] { 1.0 } else { f64::INFINITY });
+            for (a, &v) in acc.iter_mut().zip(col) {
+                let g = (v as f64 - pk).abs();
+                let w = wrap - g;
+                let g = if w < g { w } else { g };
+                *a += g * g;
             }
         }
         let mut max = PICKED;
         for (x, &a) in dsq[r].iter_mut().zip(acc.iter()) {
-            if a < *x {
-                *x = a;
-            }
-            if *x > max {
-                max = *x;
-            }
+            let m = if a < *x { a } else { *x };
+            *x = m;
+            max = if m > max { m } else { max };
         }
         max
     }
