@@ -19,6 +19,8 @@ pub const MAX_DIMENSIONS: usize = sobol_burley::NUM_DIMENSIONS as usize;
 
 /// One dimension of a reset space.
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+
 pub struct Dimension {
     /// Unique name, e.g. `nut_x`.
     pub name: String,
@@ -48,11 +50,36 @@ impl Dimension {
     }
 }
 
-/// A validated reset space: the set S_0 of initial states a task can start from.
+/// A validated reset space: the set S_0 of initial states a task can start from. With feature
+/// `serde` it reads and writes as `{"dimensions": [...]}`, validated on the way in.
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(try_from = "RawSpace", into = "RawSpace"))]
 pub struct ResetSpace {
     dimensions: Vec<Dimension>,
     periodic: Vec<bool>,
+}
+
+/// The serialized form of a [`ResetSpace`].
+#[cfg(feature = "serde")]
+#[derive(serde::Serialize, serde::Deserialize)]
+struct RawSpace {
+    dimensions: Vec<Dimension>,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<RawSpace> for ResetSpace {
+    type Error = Error;
+    fn try_from(raw: RawSpace) -> Result<Self> {
+        ResetSpace::new(raw.dimensions)
+    }
+}
+
+#[cfg(feature = "serde")]
+impl From<ResetSpace> for RawSpace {
+    fn from(space: ResetSpace) -> Self {
+        RawSpace { dimensions: space.dimensions }
+    }
 }
 
 impl ResetSpace {

@@ -75,6 +75,7 @@ fn sequence_elements(rewards: &[f64], discounts: &[f64], values: &[f64]) -> Resu
 /// Per-chunk rewards and discounts of one episode, the transition-level inputs of the critic
 /// targets (eq. 2): chunk `k` spans the executed steps `k·h .. min((k+1)·h, T)`.
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct ChunkRewards {
     /// `Σ_{i<len} γ^i r_{t+i}` over the chunk's executed steps.
     pub sums: Vec<f64>,

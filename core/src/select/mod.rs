@@ -61,6 +61,8 @@ pub const MAX_CANDIDATES: u32 = 1 << 24;
 
 /// One evaluation (or history) episode: where it started and how it ended.
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+
 pub struct Outcome {
     /// The initial state, in physical units.
     pub state: Vec<f64>,
@@ -71,8 +73,10 @@ pub struct Outcome {
     pub failed_stage: Option<u32>,
 }
 
-/// Settings of one selection.
+/// Settings of one selection (with feature `serde`, missing fields take the defaults).
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default))]
 pub struct SelectConfig {
     /// M: how many initial states to return.
     pub budget: u32,
@@ -104,6 +108,8 @@ impl Default for SelectConfig {
 
 /// Why a state is in the plan.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "kebab-case"))]
 pub enum PickReason {
     /// Retrying an evaluation failure at its exact initial state.
     PromotedFailure,
@@ -126,6 +132,8 @@ impl PickReason {
 
 /// One initial state of a plan.
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+
 pub struct Pick {
     /// The initial state, in physical units.
     pub state: Vec<f64>,

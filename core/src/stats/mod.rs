@@ -32,6 +32,7 @@ pub const MAX_COUNT: u64 = 1 << 40;
 
 /// A two-sided confidence interval `[low, high]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Interval {
     /// Lower bound.
     pub low: f64,
@@ -41,6 +42,7 @@ pub struct Interval {
 
 /// A point estimate with a two-sided confidence interval `[low, high]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Estimate {
     /// The point estimate.
     pub value: f64,

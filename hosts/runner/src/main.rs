@@ -1,0 +1,351 @@
+//! `mulligan`: the planner from the shell. Each command reads one JSON request (a file, or
+//! standard input) and prints one JSON result. By default the planner runs as the WebAssembly
+//! component through `mulligan-host`; `--native` runs the core directly, with identical output.
+//! Bad input exits with status 2 and one line on standard error; other failures with 1.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use mulligan_core::select::{Outcome, SelectConfig};
+use mulligan_core::space::ResetSpace;
+use mulligan_host::{HostError, Limits, Planner, PlannerHost};
+use serde::Deserialize;
+use serde::de::DeserializeOwned;
+
+const EXAMPLES: &str = "\
+Examples:
+  echo '{\"space\":{\"dimensions\":[{\"name\":\"x\",\"unit\":\"m\",\"low\":0,\"high\":0.3,\"periodic\":false}]},\"seed\":7,\"count\":4}' | mulligan sobol
+  mulligan select plan-request.json > plan.json
+  echo '{\"successes\":43,\"trials\":50,\"z\":1}' | mulligan stats wilson
+  mulligan --native targets lambda-returns request.json";
+
+/// Mulligan's planner: scrambled Sobol states, initial-state selection (Alg. 2), the evaluation
+/// statistics and the critic-target math, JSON in and out.
+#[derive(Parser)]
+#[command(name = "mulligan", version, after_help = EXAMPLES)]
+struct Cli {
+    /// Run the native core instead of the planner component (the output is identical).
+    #[arg(long, global = true)]
+    native: bool,
+    /// The planner component [default: $MULLIGAN_PLANNER_WASM, else components/planner.wasm in
+    /// the target folder this binary was built in, or next to it].
+    #[arg(long, global = true, value_name = "PATH")]
+    component: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Points `skip .. skip + count` of the scrambled Sobol sequence over a reset space.
+    #[command(
+        after_help = "Request: {\"space\": {\"dimensions\": [{\"name\", \"unit\", \"low\", \"high\", \"periodic\"}]}, \"seed\": u32, \"skip\": u32 (default 0), \"count\": u32}\nResult: [[value per dimension], ...]\n\nExample:\n  echo '{\"space\":{\"dimensions\":[{\"name\":\"yaw\",\"unit\":\"rad\",\"low\":0,\"high\":6.283185307179586,\"periodic\":true}]},\"seed\":1,\"count\":3}' | mulligan sobol"
+    )]
+    Sobol {
+        /// The request file (default: standard input).
+        input: Option<PathBuf>,
+    },
+    /// Alg. 2: the next round's initial states, each with the reason it was chosen.
+    #[command(
+        after_help = "Request: {\"space\", \"collected\": [[...]], \"evaluation\": [{\"state\", \"success\", \"failed_stage\"}], \"history\": [...], \"config\": {\"budget\", \"promotion_cap\", \"candidates\", \"seed\", \"hardness_bias\" (0), \"hardness_bandwidth\" (0.2)}}\nResult: [{\"state\", \"reason\": \"promoted-failure\" | \"coverage-fill\", \"evaluation_index\", \"candidate_index\"}]\n\nExample:\n  echo '{\"space\":{\"dimensions\":[{\"name\":\"x\",\"unit\":\"m\",\"low\":0,\"high\":1,\"periodic\":false}]},\"collected\":[[0.5]],\"evaluation\":[{\"state\":[0.2],\"success\":false,\"failed_stage\":0}],\"config\":{\"budget\":3,\"promotion_cap\":1,\"candidates\":256,\"seed\":1}}' | mulligan select"
+    )]
+    Select {
+        /// The request file (default: standard input).
+        input: Option<PathBuf>,
+    },
+    /// Confidence intervals and exact tests.
+    #[command(subcommand)]
+    Stats(Stats),
+    /// Critic-target math.
+    #[command(subcommand)]
+    Targets(Targets),
+}
+
+#[derive(Subcommand)]
+enum Stats {
+    /// Wilson score interval: {"successes", "trials", "z"} → {"low", "high"}.
+    #[command(after_help = "Example:\n  echo '{\"successes\":43,\"trials\":50,\"z\":1}' | mulligan stats wilson")]
+    Wilson { input: Option<PathBuf> },
+    /// Student-t interval of a mean: {"samples", "confidence"} → {"value", "low", "high"}.
+    #[command(
+        after_help = "Example:\n  echo '{\"samples\":[0.82,0.9,0.86,0.88,0.8],\"confidence\":0.95}' | mulligan stats t"
+    )]
+    T { input: Option<PathBuf> },
+    /// Welch interval of mean(a) − mean(b): {"a", "b", "confidence"} → {"value", "low", "high"}.
+    #[command(
+        after_help = "Example:\n  echo '{\"a\":[0.9,0.92,0.88],\"b\":[0.8,0.84,0.79],\"confidence\":0.95}' | mulligan stats welch"
+    )]
+    Welch { input: Option<PathBuf> },
+    /// Exact McNemar test on the discordant pairs: {"a_only", "b_only"} → {"p"}.
+    #[command(after_help = "Example:\n  echo '{\"a_only\":12,\"b_only\":3}' | mulligan stats mcnemar")]
+    Mcnemar { input: Option<PathBuf> },
+    /// Fisher's exact test on [[a, b], [c, d]]: {"a", "b", "c", "d"} → {"p"}.
+    #[command(after_help = "Example:\n  echo '{\"a\":43,\"b\":7,\"c\":31,\"d\":19}' | mulligan stats fisher")]
+    Fisher { input: Option<PathBuf> },
+}
+
+#[derive(Subcommand)]
+enum Targets {
+    /// λ-returns: {"rewards", "discounts", "values", "lambda"} → [G_t per step].
+    #[command(
+        after_help = "Example:\n  echo '{\"rewards\":[0,0,1],\"discounts\":[0.99,0.99,0],\"values\":[0.5,0.7,0],\"lambda\":0.9}' | mulligan targets lambda-returns"
+    )]
+    LambdaReturns { input: Option<PathBuf> },
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SobolRequest {
+    space: ResetSpace,
+    seed: u32,
+    #[serde(default)]
+    skip: u32,
+    count: u32,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SelectRequest {
+    space: ResetSpace,
+    #[serde(default)]
+    collected: Vec<Vec<f64>>,
+    #[serde(default)]
+    evaluation: Vec<Outcome>,
+    #[serde(default)]
+    history: Vec<Outcome>,
+    config: SelectConfig,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WilsonRequest {
+    successes: u64,
+    trials: u64,
+    z: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MeanRequest {
+    samples: Vec<f64>,
+    confidence: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WelchRequest {
+    a: Vec<f64>,
+    b: Vec<f64>,
+    confidence: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct McnemarRequest {
+    a_only: u64,
+    b_only: u64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FisherRequest {
+    a: u64,
+    b: u64,
+    c: u64,
+    d: u64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LambdaRequest {
+    rewards: Vec<f64>,
+    discounts: Vec<f64>,
+    values: Vec<f64>,
+    lambda: f64,
+}
+
+#[derive(serde::Serialize)]
+struct PValue {
+    p: f64,
+}
+
+/// Why the command failed: bad input (exit 2) or anything else (exit 1).
+enum Failure {
+    Input(String),
+    Other(String),
+}
+
+impl From<HostError> for Failure {
+    fn from(e: HostError) -> Self {
+        match e {
+            HostError::Rejected { error, .. } => Failure::Input(error.to_string()),
+            other => Failure::Other(other.to_string()),
+        }
+    }
+}
+
+/// Where a call runs: the native core, or an instance of the planner component.
+enum Backend<'h> {
+    Native,
+    Hosted(Planner<'h>),
+}
+
+fn native<T>(r: mulligan_core::Result<T>) -> Result<T, Failure> {
+    r.map_err(|e| Failure::Input(e.to_string()))
+}
+
+fn read_request<T: DeserializeOwned>(input: &Option<PathBuf>) -> Result<T, Failure> {
+    let text = match input.as_deref() {
+        None => read_stdin()?,
+        Some(p) if p == Path::new("-") => read_stdin()?,
+        Some(p) => {
+            std::fs::read_to_string(p).map_err(|e| Failure::Input(format!("cannot read {}: {e}", p.display())))?
+        }
+    };
+    serde_json::from_str(&text).map_err(|e| Failure::Input(format!("request: {e}")))
+}
+
+fn read_stdin() -> Result<String, Failure> {
+    let mut text = String::new();
+    std::io::stdin()
+        .read_to_string(&mut text)
+        .map_err(|e| Failure::Input(format!("cannot read standard input: {e}")))?;
+    Ok(text)
+}
+
+/// The planner component to load: `--component`, `$MULLIGAN_PLANNER_WASM`, or the build's own.
+fn component_path(flag: Option<PathBuf>) -> Result<PathBuf, Failure> {
+    if let Some(p) = flag.or_else(|| std::env::var_os("MULLIGAN_PLANNER_WASM").map(PathBuf::from)) {
+        return Ok(p);
+    }
+    let exe = std::env::current_exe().map_err(|e| Failure::Other(format!("cannot locate this binary: {e}")))?;
+    let dir = exe.parent().unwrap_or(Path::new("."));
+    let candidates = [dir.join("components/planner.wasm"), dir.join("../components/planner.wasm")];
+    candidates.iter().find(|p| p.exists()).cloned().ok_or_else(|| {
+        Failure::Other(format!(
+            "the planner component is not in {} or {}: build it with `cargo xtask build-components`, pass --component PATH or set MULLIGAN_PLANNER_WASM (or use --native)",
+            candidates[0].display(),
+            candidates[1].display()
+        ))
+    })
+}
+
+/// The folder for compiled components: `$XDG_CACHE_HOME/mulligan` or `~/.cache/mulligan`.
+fn cache_dir() -> Option<PathBuf> {
+    std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+        .map(|d| d.join("mulligan"))
+}
+
+fn print<T: serde::Serialize>(value: &T) -> Result<(), Failure> {
+    let text = serde_json::to_string(value).map_err(|e| Failure::Other(format!("writing the result: {e}")))?;
+    println!("{text}");
+    Ok(())
+}
+
+fn run(cli: Cli) -> Result<(), Failure> {
+    let host;
+    let mut backend = if cli.native {
+        Backend::Native
+    } else {
+        let path = component_path(cli.component)?;
+        host = PlannerHost::from_file(&path, cache_dir().as_deref(), Limits::default())?;
+        Backend::Hosted(host.instantiate()?)
+    };
+    match cli.command {
+        Command::Sobol { input } => {
+            let r: SobolRequest = read_request(&input)?;
+            print(&match &mut backend {
+                Backend::Native => native(mulligan_core::sobol::sobol(&r.space, r.seed, r.skip, r.count))?,
+                Backend::Hosted(p) => p.sobol(&r.space, r.seed, r.skip, r.count)?,
+            })
+        }
+        Command::Select { input } => {
+            let r: SelectRequest = read_request(&input)?;
+            print(&match &mut backend {
+                Backend::Native => native(mulligan_core::select::select_initial_states(
+                    &r.space,
+                    &r.collected,
+                    &r.evaluation,
+                    &r.history,
+                    &r.config,
+                ))?,
+                Backend::Hosted(p) => {
+                    p.select_initial_states(&r.space, &r.collected, &r.evaluation, &r.history, &r.config)?
+                }
+            })
+        }
+        Command::Stats(test) => stats(test, &mut backend),
+        Command::Targets(Targets::LambdaReturns { input }) => {
+            let r: LambdaRequest = read_request(&input)?;
+            print(&match &mut backend {
+                Backend::Native => {
+                    native(mulligan_core::targets::lambda_returns(&r.rewards, &r.discounts, &r.values, r.lambda))?
+                }
+                Backend::Hosted(p) => p.lambda_returns(&r.rewards, &r.discounts, &r.values, r.lambda)?,
+            })
+        }
+    }
+}
+
+fn stats(test: Stats, backend: &mut Backend) -> Result<(), Failure> {
+    use mulligan_core::stats as s;
+    match test {
+        Stats::Wilson { input } => {
+            let r: WilsonRequest = read_request(&input)?;
+            print(&match backend {
+                Backend::Native => native(s::wilson(r.successes, r.trials, r.z))?,
+                Backend::Hosted(p) => p.wilson(r.successes, r.trials, r.z)?,
+            })
+        }
+        Stats::T { input } => {
+            let r: MeanRequest = read_request(&input)?;
+            print(&match backend {
+                Backend::Native => native(s::student_t_mean(&r.samples, r.confidence))?,
+                Backend::Hosted(p) => p.student_t_mean(&r.samples, r.confidence)?,
+            })
+        }
+        Stats::Welch { input } => {
+            let r: WelchRequest = read_request(&input)?;
+            print(&match backend {
+                Backend::Native => native(s::welch_difference(&r.a, &r.b, r.confidence))?,
+                Backend::Hosted(p) => p.welch_difference(&r.a, &r.b, r.confidence)?,
+            })
+        }
+        Stats::Mcnemar { input } => {
+            let r: McnemarRequest = read_request(&input)?;
+            let p = match backend {
+                Backend::Native => native(s::mcnemar_exact(r.a_only, r.b_only))?,
+                Backend::Hosted(h) => h.mcnemar_exact(r.a_only, r.b_only)?,
+            };
+            print(&PValue { p })
+        }
+        Stats::Fisher { input } => {
+            let r: FisherRequest = read_request(&input)?;
+            let p = match backend {
+                Backend::Native => native(s::fisher_exact(r.a, r.b, r.c, r.d))?,
+                Backend::Hosted(h) => h.fisher_exact(r.a, r.b, r.c, r.d)?,
+            };
+            print(&PValue { p })
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let command = std::env::args().skip(1).filter(|a| !a.starts_with('-')).take(2).collect::<Vec<_>>().join(" ");
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Input(message)) => {
+            eprintln!("mulligan {command}: {message}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Other(message)) => {
+            eprintln!("mulligan {command}: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}
