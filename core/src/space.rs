@@ -20,7 +20,6 @@ pub const MAX_DIMENSIONS: usize = sobol_burley::NUM_DIMENSIONS as usize;
 /// One dimension of a reset space.
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-
 pub struct Dimension {
     /// Unique name, e.g. `nut_x`.
     pub name: String,

@@ -62,7 +62,6 @@ pub const MAX_CANDIDATES: u32 = 1 << 24;
 /// One evaluation (or history) episode: where it started and how it ended.
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-
 pub struct Outcome {
     /// The initial state, in physical units.
     pub state: Vec<f64>,
@@ -133,7 +132,6 @@ impl PickReason {
 /// One initial state of a plan.
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-
 pub struct Pick {
     /// The initial state, in physical units.
     pub state: Vec<f64>,
