@@ -323,16 +323,16 @@ fn bad_inputs_are_typed_errors_naming_the_field() {
             vec![Outcome { state: ok.clone(), success: true, failed_stage: Some(1) }],
             vec![],
             cfg.clone(),
-            "evaluation[0].failed-stage",
+            "evaluation[0].failed_stage",
         ),
         (vec![], vec![], vec![fail(vec![0.0, 0.0, f64::INFINITY])], cfg.clone(), "history[0].state[2]"),
         (vec![], vec![], vec![], SelectConfig { candidates: 4, ..cfg.clone() }, "config.candidates"),
         (vec![], vec![], vec![], SelectConfig { candidates: u32::MAX, ..cfg.clone() }, "config.candidates"),
         (vec![], vec![], vec![], SelectConfig { budget: 0, ..cfg.clone() }, "config.budget"),
-        (vec![], vec![], vec![], SelectConfig { promotion_cap: 6, ..cfg.clone() }, "config.promotion-cap"),
-        (vec![], vec![], vec![], SelectConfig { hardness_bias: f64::NAN, ..cfg.clone() }, "config.hardness-bias"),
-        (vec![], vec![], vec![], SelectConfig { hardness_bias: -1.0, ..cfg.clone() }, "config.hardness-bias"),
-        (vec![], vec![], vec![], SelectConfig { hardness_bandwidth: 0.0, ..cfg.clone() }, "config.hardness-bandwidth"),
+        (vec![], vec![], vec![], SelectConfig { promotion_cap: 6, ..cfg.clone() }, "config.promotion_cap"),
+        (vec![], vec![], vec![], SelectConfig { hardness_bias: f64::NAN, ..cfg.clone() }, "config.hardness_bias"),
+        (vec![], vec![], vec![], SelectConfig { hardness_bias: -1.0, ..cfg.clone() }, "config.hardness_bias"),
+        (vec![], vec![], vec![], SelectConfig { hardness_bandwidth: 0.0, ..cfg.clone() }, "config.hardness_bandwidth"),
     ];
     for (collected, evaluation, history, cfg, field) in cases {
         let err = select_initial_states(&s, &collected, &evaluation, &history, &cfg).unwrap_err();

@@ -33,10 +33,10 @@ impl Weights {
     /// Validates the history and prepares the estimate.
     pub fn new(space: &ResetSpace, history: &[Outcome], bias: f64, bandwidth: f64) -> Result<Self> {
         if !(bias.is_finite() && bias >= 0.0) {
-            return Err(Error::input("hardness-bias", format!("must be finite and ≥ 0, got {bias}")));
+            return Err(Error::input("hardness_bias", format!("must be finite and ≥ 0, got {bias}")));
         }
         if !(bandwidth.is_finite() && bandwidth > 0.0) {
-            return Err(Error::input("hardness-bandwidth", format!("must be finite and > 0, got {bandwidth}")));
+            return Err(Error::input("hardness_bandwidth", format!("must be finite and > 0, got {bandwidth}")));
         }
         let mut points = Vec::with_capacity(history.len() * space.len());
         for (i, o) in history.iter().enumerate() {

@@ -206,7 +206,7 @@ fn check_config(c: &SelectConfig) -> Result<()> {
     }
     if c.promotion_cap > c.budget {
         return Err(Error::input(
-            "config.promotion-cap",
+            "config.promotion_cap",
             format!("{} exceeds the budget of {}", c.promotion_cap, c.budget),
         ));
     }
@@ -223,11 +223,11 @@ fn check_config(c: &SelectConfig) -> Result<()> {
         ));
     }
     if !(c.hardness_bias.is_finite() && c.hardness_bias >= 0.0) {
-        return Err(Error::input("config.hardness-bias", format!("must be finite and ≥ 0, got {}", c.hardness_bias)));
+        return Err(Error::input("config.hardness_bias", format!("must be finite and ≥ 0, got {}", c.hardness_bias)));
     }
     if !(c.hardness_bandwidth.is_finite() && c.hardness_bandwidth > 0.0) {
         return Err(Error::input(
-            "config.hardness-bandwidth",
+            "config.hardness_bandwidth",
             format!("must be finite and > 0, got {}", c.hardness_bandwidth),
         ));
     }
@@ -238,7 +238,7 @@ fn check_outcomes(space: &ResetSpace, outcomes: &[Outcome], name: &str) -> Resul
     for (i, o) in outcomes.iter().enumerate() {
         space.check_state(&o.state, &format!("{name}[{i}].state"))?;
         if o.success && o.failed_stage.is_some() {
-            return Err(Error::input(format!("{name}[{i}].failed-stage"), "a success has no failed stage"));
+            return Err(Error::input(format!("{name}[{i}].failed_stage"), "a success has no failed stage"));
         }
     }
     Ok(())

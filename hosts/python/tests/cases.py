@@ -70,19 +70,21 @@ def sobol_request(rng: random.Random) -> dict[str, Any]:
 def select_request(rng: random.Random) -> dict[str, Any]:
     sp = space(rng, max_dims=4)
     budget = rng.randint(1, 12)
+    config: dict[str, Any] = {
+        "budget": budget,
+        "promotion_cap": rng.randint(0, budget),
+        "candidates": rng.randint(budget, 512),
+        "seed": rng.randrange(2**32),
+    }
+    if rng.random() < 0.8:  # otherwise both sides use their defaults (0.0 and 0.2)
+        config["hardness_bias"] = 0.0 if rng.random() < 0.4 else _f(rng, 0.0, 3.0, 3)
+        config["hardness_bandwidth"] = _f(rng, 0.05, 0.5, 3)
     return {
         "space": sp,
         "collected": [state_in(rng, sp) for _ in range(rng.randint(0, 10))],
         "evaluation": outcomes(rng, sp, rng.randint(0, 10)),
         "history": outcomes(rng, sp, rng.randint(0, 10)),
-        "config": {
-            "budget": budget,
-            "promotion_cap": rng.randint(0, budget),
-            "candidates": rng.randint(budget, 512),
-            "seed": rng.randrange(2**32),
-            "hardness_bias": 0.0 if rng.random() < 0.5 else _f(rng, 0.0, 3.0, 3),
-            "hardness_bandwidth": _f(rng, 0.05, 0.5, 3),
-        },
+        "config": config,
     }
 
 

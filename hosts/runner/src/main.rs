@@ -189,7 +189,7 @@ impl From<HostError> for Failure {
 /// Where a call runs: the native core, or an instance of the planner component.
 enum Backend<'h> {
     Native,
-    Hosted(Planner<'h>),
+    Hosted(Box<Planner<'h>>),
 }
 
 fn native<T>(r: mulligan_core::Result<T>) -> Result<T, Failure> {
@@ -253,7 +253,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
     } else {
         let path = component_path(cli.component)?;
         host = PlannerHost::from_file(&path, cache_dir().as_deref(), Limits::default())?;
-        Backend::Hosted(host.instantiate()?)
+        Backend::Hosted(Box::new(host.instantiate()?))
     };
     match cli.command {
         Command::Sobol { input } => {

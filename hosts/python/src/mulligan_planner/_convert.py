@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Iterable, Mapping
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -88,9 +88,11 @@ def to_float(value: object, field: str) -> float:
     return float(value)
 
 
-def _check_sequence(value: object, field: str, what: str) -> None:
+def _sequence(value: object, field: str, what: str) -> Iterable[Any]:
+    """``value`` if it is a non-string, non-mapping iterable."""
     if isinstance(value, (str, bytes, bytearray, Mapping)) or not isinstance(value, Iterable):
         raise TypeError(f"{field}: expected {what}, got {_type_name(value)}")
+    return value
 
 
 def _numeric_array(value: np.ndarray, field: str) -> np.ndarray:
@@ -104,11 +106,11 @@ def to_float_list(value: object, field: str) -> list[float]:
     if isinstance(value, np.ndarray):
         if value.ndim != 1:
             raise TypeError(f"{field}: expected a 1-D array, got shape {value.shape}")
-        return _numeric_array(value, field).tolist()
-    _check_sequence(value, field, "a sequence of numbers")
-    if isinstance(value, list) and all(type(x) is float for x in value):
-        return list(value)
-    return [to_float(x, f"{field}[{i}]") for i, x in enumerate(value)]  # type: ignore[attr-defined]
+        return cast("list[float]", _numeric_array(value, field).tolist())
+    items = _sequence(value, field, "a sequence of numbers")
+    if isinstance(items, list) and all(type(x) is float for x in items):
+        return list(items)
+    return [to_float(x, f"{field}[{i}]") for i, x in enumerate(items)]
 
 
 def to_states(value: object, field: str) -> list[list[float]]:
@@ -118,9 +120,9 @@ def to_states(value: object, field: str) -> list[list[float]]:
             return []
         if value.ndim != 2:
             raise TypeError(f"{field}: expected a 2-D array (one row per state), got shape {value.shape}")
-        return _numeric_array(value, field).tolist()
-    _check_sequence(value, field, "a sequence of states")
-    return [to_float_list(row, f"{field}[{i}]") for i, row in enumerate(value)]  # type: ignore[attr-defined]
+        return cast("list[list[float]]", _numeric_array(value, field).tolist())
+    rows = _sequence(value, field, "a sequence of states")
+    return [to_float_list(row, f"{field}[{i}]") for i, row in enumerate(rows)]
 
 
 def _check_keys(
@@ -149,9 +151,8 @@ def to_space(value: object) -> tuple[Record, int]:
         dims = _check_keys(value, "space", ("dimensions",), ())["dimensions"]
     else:
         dims = value
-    _check_sequence(dims, "dimensions", "a sequence of dimension dicts")
     out = []
-    for i, dim in enumerate(dims):  # type: ignore[attr-defined]
+    for i, dim in enumerate(_sequence(dims, "dimensions", "a sequence of dimension dicts")):
         f = f"dimensions[{i}]"
         d = _check_keys(dim, f, ("name", "low", "high"), ("unit", "periodic"))
         out.append(
@@ -168,16 +169,15 @@ def to_space(value: object) -> tuple[Record, int]:
 
 def to_outcomes(value: object, field: str) -> list[Record]:
     """A WIT ``list<outcome>`` from dicts ``{"state", "success", "failed_stage"}``."""
-    _check_sequence(value, field, "a sequence of outcome dicts")
     out = []
-    for i, item in enumerate(value):  # type: ignore[attr-defined]
+    for i, item in enumerate(_sequence(value, field, "a sequence of outcome dicts")):
         f = f"{field}[{i}]"
         o = _check_keys(item, f, ("state", "success"), ("failed_stage",))
         out.append(
             record(
                 state=to_float_list(o["state"], f"{f}.state"),
                 success=to_bool(o["success"], f"{f}.success"),
-                failed_stage=to_optional_u32(o.get("failed_stage"), f"{f}.failed-stage"),
+                failed_stage=to_optional_u32(o.get("failed_stage"), f"{f}.failed_stage"),
             )
         )
     return out
@@ -194,12 +194,12 @@ def to_config(value: object) -> Record:
     )
     return record(
         budget=to_uint(c["budget"], "config.budget", 32),
-        promotion_cap=to_uint(c["promotion_cap"], "config.promotion-cap", 32),
+        promotion_cap=to_uint(c["promotion_cap"], "config.promotion_cap", 32),
         candidates=to_uint(c["candidates"], "config.candidates", 32),
         seed=to_uint(c["seed"], "config.seed", 32),
-        hardness_bias=to_float(c.get("hardness_bias", CONFIG_DEFAULTS["hardness_bias"]), "config.hardness-bias"),
+        hardness_bias=to_float(c.get("hardness_bias", CONFIG_DEFAULTS["hardness_bias"]), "config.hardness_bias"),
         hardness_bandwidth=to_float(
-            c.get("hardness_bandwidth", CONFIG_DEFAULTS["hardness_bandwidth"]), "config.hardness-bandwidth"
+            c.get("hardness_bandwidth", CONFIG_DEFAULTS["hardness_bandwidth"]), "config.hardness_bandwidth"
         ),
     )
 
@@ -218,9 +218,8 @@ def to_enum(value: object, field: str, names: tuple[str, ...]) -> str:
 
 def to_plan(value: object, field: str) -> list[Record]:
     """A WIT ``list<pick>`` from pick dicts as :func:`pick_to_dict` returns them."""
-    _check_sequence(value, field, "a sequence of pick dicts")
     out = []
-    for i, item in enumerate(value):  # type: ignore[attr-defined]
+    for i, item in enumerate(_sequence(value, field, "a sequence of pick dicts")):
         f = f"{field}[{i}]"
         p = _check_keys(item, f, ("state", "reason"), ("evaluation_index", "candidate_index"))
         out.append(
@@ -253,10 +252,9 @@ def to_probs(value: object, field: str) -> list[float]:
     """Row-major probabilities: a flat sequence, or a 2-D array / sequence of rows, flattened."""
     if isinstance(value, np.ndarray):
         if value.ndim == 2:
-            return _numeric_array(value, field).ravel().tolist()
+            return cast("list[float]", _numeric_array(value, field).ravel().tolist())
         return to_float_list(value, field)
-    _check_sequence(value, field, "a sequence of numbers or of rows")
-    items = list(value)  # type: ignore[call-overload]
+    items = list(_sequence(value, field, "a sequence of numbers or of rows"))
     if items and all(isinstance(row, (list, tuple, np.ndarray)) for row in items):
         return [x for row in to_states(items, field) for x in row]
     return to_float_list(items, field)

@@ -13,8 +13,6 @@ from typing import Literal
 
 ErrorKind = Literal["invalid-space", "invalid-input"]
 
-_KINDS: tuple[str, ...] = ("invalid-space", "invalid-input")
-
 
 class PlannerError(ValueError):
     """An argument the planner rejected.
@@ -23,7 +21,7 @@ class PlannerError(ValueError):
         kind: ``"invalid-space"`` (the reset space is malformed) or ``"invalid-input"``
             (any other argument).
         field: the path of the offending field, as the component names it, e.g.
-            ``"evaluation[3].state[1]"`` or ``"config.promotion-cap"``.
+            ``"evaluation[3].state[1]"`` or ``"config.promotion_cap"``.
         reason: why it was rejected, e.g. ``"must be finite, got NaN"``.
 
     ``str(error)`` is ``"invalid input: evaluation[3].state[1]: must be finite, got NaN"``.
@@ -35,8 +33,6 @@ class PlannerError(ValueError):
     reason: str
 
     def __init__(self, kind: ErrorKind, field: str, reason: str) -> None:
-        if kind not in _KINDS:
-            raise ValueError(f"unknown planner error kind {kind!r}")
         self.kind = kind
         self.field = field
         self.reason = reason

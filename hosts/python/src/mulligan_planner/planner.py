@@ -27,9 +27,9 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal, Mapping, Union
+from typing import Any, Literal, Union, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -37,7 +37,7 @@ import wasmtime
 from wasmtime.component import Component, Func, Instance, Linker, Variant
 
 from . import _convert as cv
-from .errors import PlannerError, PlannerTrap
+from .errors import ErrorKind, PlannerError, PlannerTrap
 from .results import Chunked, Estimate, Interval
 
 ENV_VAR = "MULLIGAN_PLANNER_WASM"
@@ -204,7 +204,8 @@ class Planner:
                 raise PlannerTrap(function, str(trap)) from trap
         if isinstance(result, Variant):
             problem = result.payload
-            raise PlannerError(result.tag, getattr(problem, "field"), getattr(problem, "reason"))
+            kind = cast(ErrorKind, result.tag)
+            raise PlannerError(kind, getattr(problem, "field"), getattr(problem, "reason"))
         return result
 
     # -- sampling -----------------------------------------------------------------------------
@@ -228,7 +229,7 @@ class Planner:
         return int(
             self._call(
                 "sampling.derive-seed",
-                cv.to_uint(campaign_seed, "campaign-seed", 64),
+                cv.to_uint(campaign_seed, "campaign_seed", 64),
                 cv.to_enum(purpose, "purpose", cv.PURPOSES),
                 cv.to_uint(round, "round", 32),
             )
@@ -325,8 +326,8 @@ class Planner:
         return float(
             self._call(
                 "statistics.mcnemar-exact",
-                cv.to_uint(a_only, "a-only", 64),
-                cv.to_uint(b_only, "b-only", 64),
+                cv.to_uint(a_only, "a_only", 64),
+                cv.to_uint(b_only, "b_only", 64),
             )
         )
 
@@ -420,7 +421,7 @@ class Planner:
         kind = cv.to_enum(shape, "schedule", cv.SHAPES)
         params = cv.record(
             start=cv.to_float(start, "schedule.start"),
-            anneal_steps=cv.to_uint(anneal_steps, "schedule.anneal-steps", 64),
+            anneal_steps=cv.to_uint(anneal_steps, "schedule.anneal_steps", 64),
         )
         return float(
             self._call("targets.lambda-schedule", cv.to_uint(step, "step", 64), Variant(kind, params))
@@ -447,8 +448,8 @@ class Planner:
         return cv.to_array(
             self._call(
                 "targets.bin-centers",
-                cv.to_float(v_min, "v-min"),
-                cv.to_float(v_max, "v-max"),
+                cv.to_float(v_min, "v_min"),
+                cv.to_float(v_max, "v_max"),
                 cv.to_uint(bins, "bins", 32),
             )
         )
@@ -463,8 +464,8 @@ class Planner:
         flat = self._call(
             "targets.categorical-projection",
             wtargets,
-            cv.to_float(v_min, "v-min"),
-            cv.to_float(v_max, "v-max"),
+            cv.to_float(v_min, "v_min"),
+            cv.to_float(v_max, "v_max"),
             wbins,
             cv.to_float(sigma, "sigma"),
         )
@@ -477,8 +478,8 @@ class Planner:
             self._call(
                 "targets.categorical-expectation",
                 cv.to_probs(probs, "probs"),
-                cv.to_float(v_min, "v-min"),
-                cv.to_float(v_max, "v-max"),
+                cv.to_float(v_min, "v_min"),
+                cv.to_float(v_max, "v_max"),
                 cv.to_uint(bins, "bins", 32),
             )
         )
