@@ -24,6 +24,11 @@
 
 mod planner;
 
+/// The Rust examples of the repository README, compiled and run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../../../README.md")]
+struct ReadmeExamples;
+
 pub use planner::{Limits, Planner, PlannerHost};
 
 use std::path::PathBuf;

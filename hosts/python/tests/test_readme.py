@@ -6,10 +6,19 @@ import re
 from pathlib import Path
 
 README = Path(__file__).resolve().parents[1] / "README.md"
+REPO_README = Path(__file__).resolve().parents[3] / "README.md"
 
 
-def python_blocks() -> list[str]:
-    return re.findall(r"^```python\n(.*?)^```$", README.read_text(encoding="utf-8"), re.S | re.M)
+def python_blocks(readme: Path = README) -> list[str]:
+    return re.findall(r"^```python\n(.*?)^```$", readme.read_text(encoding="utf-8"), re.S | re.M)
+
+
+def test_repository_readme_example_runs(capsys: object) -> None:
+    blocks = python_blocks(REPO_README)
+    assert len(blocks) == 1, "the repository README has one Python example"
+    exec(compile(blocks[0], str(REPO_README), "exec"), {"__name__": "__readme__"})
+    out = capsys.readouterr().out  # type: ignore[attr-defined]
+    assert out.count("promoted-failure") == 1 and out.count("coverage-fill") == 4, out
 
 
 def test_readme_example_runs(capsys: object) -> None:

@@ -210,3 +210,26 @@ fn a_missing_component_is_a_clear_error() {
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("/nonexistent/planner.wasm") && err.contains("cannot load"), "{err}");
 }
+
+#[test]
+fn the_readme_command_line_examples_run() {
+    let readme = std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../README.md")).unwrap();
+    let section = readme.split("**The command line**").nth(1).expect("README has a command-line example");
+    let block = section.split("```sh\n").nth(1).and_then(|b| b.split("```").next()).expect("a sh block");
+    let bin_dir = PathBuf::from(env!("CARGO_BIN_EXE_mulligan")).parent().unwrap().to_path_buf();
+    let path = format!("{}:{}", bin_dir.display(), std::env::var("PATH").unwrap_or_default());
+    let mut ran = 0;
+    for line in block.lines().filter(|l| !l.trim().is_empty()) {
+        let out = Command::new("sh")
+            .args(["-c", line])
+            .env("PATH", &path)
+            .env("MULLIGAN_PLANNER_WASM", component())
+            .env("XDG_CACHE_HOME", std::env::temp_dir().join("mulligan-cli-test-cache"))
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{line}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(!out.stdout.is_empty(), "{line}");
+        ran += 1;
+    }
+    assert!(ran >= 2);
+}
