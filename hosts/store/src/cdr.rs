@@ -1,0 +1,245 @@
+//! A minimal encoder for ROS 2 messages in CDR (the `cdr` MCAP message encoding) and the
+//! `ros2msg` schema texts of the messages the recorder writes.
+//!
+//! Encoding: a 4-byte encapsulation header `00 01 00 00` (plain CDR, little-endian), then the
+//! fields in order, each primitive aligned to its size (4 or 8 bytes) relative to the first byte
+//! *after* the header. A string is a `u32` length that counts a trailing NUL, its bytes and the
+//! NUL; a sequence is a `u32` element count followed by the elements.
+
+/// `builtin_interfaces/Time`: seconds and nanoseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Time {
+    /// Seconds (ROS 2 uses a signed 32-bit count).
+    pub sec: i32,
+    /// Nanoseconds, `0..1_000_000_000`.
+    pub nanosec: u32,
+}
+
+impl Time {
+    /// The time `ns` nanoseconds after the epoch (saturating at `i32::MAX` seconds).
+    pub fn from_nanos(ns: u64) -> Self {
+        let sec = i32::try_from(ns / 1_000_000_000).unwrap_or(i32::MAX);
+        Time { sec, nanosec: (ns % 1_000_000_000) as u32 }
+    }
+}
+
+/// `std_msgs/Header`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Header {
+    /// Acquisition time.
+    pub stamp: Time,
+    /// Coordinate frame.
+    pub frame_id: String,
+}
+
+/// `sensor_msgs/JointState`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct JointState {
+    /// Header.
+    pub header: Header,
+    /// Joint names.
+    pub name: Vec<String>,
+    /// Positions (rad or m).
+    pub position: Vec<f64>,
+    /// Velocities.
+    pub velocity: Vec<f64>,
+    /// Efforts.
+    pub effort: Vec<f64>,
+}
+
+/// `geometry_msgs/PoseStamped` (position x, y, z; orientation quaternion x, y, z, w).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PoseStamped {
+    /// Header.
+    pub header: Header,
+    /// Position.
+    pub position: [f64; 3],
+    /// Orientation quaternion (x, y, z, w).
+    pub orientation: [f64; 4],
+}
+
+/// The schema name and `ros2msg` text of `sensor_msgs/msg/JointState`.
+pub const JOINT_STATE_SCHEMA: (&str, &str) = (
+    "sensor_msgs/msg/JointState",
+    "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n\
+================================================================================\n\
+MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n",
+);
+
+/// The schema name and `ros2msg` text of `geometry_msgs/msg/PoseStamped`.
+pub const POSE_STAMPED_SCHEMA: (&str, &str) = (
+    "geometry_msgs/msg/PoseStamped",
+    "std_msgs/Header header\ngeometry_msgs/Pose pose\n\
+================================================================================\n\
+MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n\
+================================================================================\n\
+MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n\
+================================================================================\n\
+MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n\
+================================================================================\n\
+MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n",
+);
+
+/// Little-endian CDR writer (appends to a reusable buffer).
+#[derive(Debug, Default)]
+pub struct CdrWriter {
+    buf: Vec<u8>,
+}
+
+/// The encapsulation header of plain little-endian CDR.
+pub const CDR_LE_HEADER: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
+
+impl CdrWriter {
+    /// Clears `buf` and starts a message in it.
+    pub fn new(mut buf: Vec<u8>) -> Self {
+        buf.clear();
+        buf.extend_from_slice(&CDR_LE_HEADER);
+        CdrWriter { buf }
+    }
+
+    /// The encoded message.
+    pub fn into_inner(self) -> Vec<u8> {
+        self.buf
+    }
+
+    fn align(&mut self, n: usize) {
+        let pos = self.buf.len() - CDR_LE_HEADER.len();
+        let pad = (n - pos % n) % n;
+        self.buf.resize(self.buf.len() + pad, 0);
+    }
+
+    /// A `uint32`.
+    pub fn u32(&mut self, v: u32) {
+        self.align(4);
+        self.buf.extend_from_slice(&v.to_le_bytes());
+    }
+
+    /// An `int32`.
+    pub fn i32(&mut self, v: i32) {
+        self.align(4);
+        self.buf.extend_from_slice(&v.to_le_bytes());
+    }
+
+    /// A `float64`.
+    pub fn f64(&mut self, v: f64) {
+        self.align(8);
+        self.buf.extend_from_slice(&v.to_le_bytes());
+    }
+
+    /// A sequence length (saturates at `u32::MAX`; ROS 2 sequences are bounded by it).
+    fn len(&mut self, n: usize) {
+        self.u32(u32::try_from(n).unwrap_or(u32::MAX));
+    }
+
+    /// A `string` (length with the NUL, bytes, NUL).
+    pub fn string(&mut self, s: &str) {
+        self.len(s.len() + 1);
+        self.buf.extend_from_slice(s.as_bytes());
+        self.buf.push(0);
+    }
+
+    /// A `string[]`.
+    pub fn strings(&mut self, v: &[String]) {
+        self.len(v.len());
+        for s in v {
+            self.string(s);
+        }
+    }
+
+    /// A `float64[]`.
+    pub fn f64s(&mut self, v: &[f64]) {
+        self.len(v.len());
+        if !v.is_empty() {
+            self.align(8);
+        }
+        for &x in v {
+            self.buf.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+
+    /// A `std_msgs/Header`.
+    pub fn header(&mut self, h: &Header) {
+        self.i32(h.stamp.sec);
+        self.u32(h.stamp.nanosec);
+        self.string(&h.frame_id);
+    }
+}
+
+impl JointState {
+    /// The CDR encoding, written into `buf` (cleared first).
+    pub fn encode(&self, buf: Vec<u8>) -> Vec<u8> {
+        let mut w = CdrWriter::new(buf);
+        w.header(&self.header);
+        w.strings(&self.name);
+        w.f64s(&self.position);
+        w.f64s(&self.velocity);
+        w.f64s(&self.effort);
+        w.into_inner()
+    }
+}
+
+impl PoseStamped {
+    /// The CDR encoding, written into `buf` (cleared first).
+    pub fn encode(&self, buf: Vec<u8>) -> Vec<u8> {
+        let mut w = CdrWriter::new(buf);
+        w.header(&self.header);
+        for &x in self.position.iter().chain(&self.orientation) {
+            w.f64(x);
+        }
+        w.into_inner()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn joint_state_layout() {
+        let js = JointState {
+            header: Header { stamp: Time { sec: 1, nanosec: 2 }, frame_id: "ab".into() },
+            name: vec!["j".into()],
+            position: vec![1.5],
+            velocity: vec![],
+            effort: vec![-2.0],
+        };
+        let b = js.encode(Vec::new());
+        let mut want = vec![0, 1, 0, 0];
+        want.extend_from_slice(&1i32.to_le_bytes()); // sec        @0
+        want.extend_from_slice(&2u32.to_le_bytes()); // nanosec    @4
+        want.extend_from_slice(&3u32.to_le_bytes()); // "ab\0"     @8
+        want.extend_from_slice(b"ab\0");
+        want.push(0); // pad to 4                                   @15
+        want.extend_from_slice(&1u32.to_le_bytes()); // name count @16
+        want.extend_from_slice(&2u32.to_le_bytes()); // "j\0"      @20
+        want.extend_from_slice(b"j\0");
+        want.extend_from_slice(&[0, 0]); // pad to 4                @26
+        want.extend_from_slice(&1u32.to_le_bytes()); // position count @28
+        want.extend_from_slice(&1.5f64.to_le_bytes()); // @32 (already 8-aligned)
+        want.extend_from_slice(&0u32.to_le_bytes()); // velocity count @40
+        want.extend_from_slice(&1u32.to_le_bytes()); // effort count @44
+        want.extend_from_slice(&(-2.0f64).to_le_bytes()); // @48
+        assert_eq!(b, want);
+    }
+
+    #[test]
+    fn f64_alignment_is_relative_to_the_payload() {
+        let mut w = CdrWriter::new(vec![9; 100]);
+        w.u32(7);
+        w.f64(1.0);
+        let b = w.into_inner();
+        // header(4) + u32 @0 + pad 4 + f64 @8
+        assert_eq!(b.len(), 4 + 4 + 4 + 8);
+        assert_eq!(&b[8..12], &[0, 0, 0, 0]);
+    }
+
+    #[test]
+    fn time_from_nanos() {
+        assert_eq!(Time::from_nanos(3_000_000_007), Time { sec: 3, nanosec: 7 });
+        assert_eq!(Time::from_nanos(u64::MAX).sec, i32::MAX);
+    }
+}

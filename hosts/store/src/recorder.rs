@@ -1,0 +1,727 @@
+//! The episode recorder: one MCAP file per episode, zstd-compressed chunks, written by a
+//! background thread so a slow disk does not stall the control loop.
+//!
+//! # Channels
+//!
+//! | topic                     | schema (encoding)                          | message encoding |
+//! |---------------------------|--------------------------------------------|------------------|
+//! | `/mulligan/header`        | `mulligan.EpisodeHeader` (jsonschema)      | json             |
+//! | `/mulligan/observation`   | `mulligan.Observation` (jsonschema)        | json             |
+//! | `/mulligan/action`        | `mulligan.Action` (jsonschema)             | json             |
+//! | `/mulligan/action_chunk`  | `mulligan.ActionChunk` (jsonschema)        | json             |
+//! | `/mulligan/stage`         | `mulligan.StageEvent` (jsonschema)         | json             |
+//! | `/mulligan/intervention`  | `mulligan.Intervention` (jsonschema)       | json             |
+//! | `/mulligan/counterfactual`| `mulligan.Counterfactual` (jsonschema)     | json             |
+//! | `/robot/joint_states`     | `sensor_msgs/msg/JointState` (ros2msg)     | cdr              |
+//! | `/robot/ee_pose`          | `geometry_msgs/msg/PoseStamped` (ros2msg)  | cdr              |
+//!
+//! Every executed action carries its source tag (`human` | `policy`); the recorder counts frames
+//! (= actions), human frames and intervention starts itself, so the outcome stored for the
+//! episode agrees with the file. Non-finite floats in JSON records are written as `null`.
+//!
+//! # Back-pressure policy: lossless, measured
+//!
+//! The control thread hands records to the writer thread through a bounded
+//! [`std::sync::mpsc::sync_channel`] of [`RecorderOptions::capacity`] messages. When the queue is
+//! full the sender **waits** (nothing is ever dropped); every message that had to wait is counted
+//! and its wait time added to [`Backpressure`], reported by [`Recorder::backpressure`] and in the
+//! [`Recording`] summary. A writer error stops the writer; the next send fails with
+//! [`RecordError::WriterStopped`] and [`Recorder::finish`] returns the error itself.
+//!
+//! # Crash safety
+//!
+//! The writer finishes the current chunk and flushes it to the OS at least every
+//! [`RecorderOptions::flush_interval`], so a killed process leaves a file readable up to its last
+//! complete chunk. The store row stays `in_flight` until [`Recorder::finish`] has closed the file,
+//! synced it and computed its sha256; the row is then updated in one transaction.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Read};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use mcap::records::MessageHeader;
+use mulligan_core::episode::{EpisodeKind, FrameSource};
+use serde::Serialize;
+use serde_json::{Value, json};
+use sha2::{Digest, Sha256};
+
+use crate::cdr::{JOINT_STATE_SCHEMA, JointState, POSE_STAMPED_SCHEMA, PoseStamped};
+use crate::store::{EpisodeId, EpisodeOutcome, NewEpisode, Store, StoreError, hex};
+
+/// Errors of the recorder.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// A file operation failed.
+    #[error("episode file {path}: {op}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the recorder was doing.
+        op: &'static str,
+        /// The OS error (e.g. disk full, permission denied).
+        source: std::io::Error,
+    },
+    /// The MCAP writer failed.
+    #[error("episode file {path}: {op}: {source}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// What the recorder was doing.
+        op: &'static str,
+        /// The MCAP error.
+        source: mcap::McapError,
+    },
+    /// The writer thread has stopped (after an error, which [`Recorder::finish`] returns).
+    #[error("episode file {path}: the writer thread has stopped; finish() reports why")]
+    WriterStopped {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The writer thread panicked.
+    #[error("episode file {path}: the writer thread panicked")]
+    WriterPanicked {
+        /// The file.
+        path: PathBuf,
+    },
+    /// A record was rejected before it was queued.
+    #[error("invalid {field}: {reason}")]
+    Invalid {
+        /// The offending field.
+        field: &'static str,
+        /// Why.
+        reason: String,
+    },
+    /// The campaign store failed.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+}
+
+/// The recorder's result type.
+pub type Result<T, E = RecordError> = std::result::Result<T, E>;
+
+/// Recorder settings.
+#[derive(Clone, Debug)]
+pub struct RecorderOptions {
+    /// Capacity of the queue to the writer thread, in messages.
+    pub capacity: usize,
+    /// Uncompressed chunk size, bytes.
+    pub chunk_size: u64,
+    /// zstd level (0 = zstd's default).
+    pub compression_level: u32,
+    /// zstd worker threads (0 = compress on the writer thread itself).
+    pub compression_threads: u32,
+    /// Longest time written data may stay in memory before it is flushed as a complete chunk.
+    pub flush_interval: Duration,
+}
+
+impl Default for RecorderOptions {
+    fn default() -> Self {
+        RecorderOptions {
+            capacity: 8192,
+            chunk_size: 1 << 20,
+            compression_level: 0,
+            compression_threads: 0,
+            flush_interval: Duration::from_secs(1),
+        }
+    }
+}
+
+/// The episode header (first message of every file).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EpisodeHeader {
+    /// The task.
+    pub task: String,
+    /// The task plugin's version.
+    pub plugin_version: String,
+    /// The initial state.
+    pub initial_state: Value,
+    /// The arm as the operator may see it: the blinded label in an evaluation block, else the
+    /// arm's name (set by [`Recorder::start`]).
+    pub arm_label: String,
+    /// The store's episode id.
+    pub episode_id: i64,
+    /// What the episode is run for.
+    pub purpose: String,
+}
+
+/// A stage event's type.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StageEventKind {
+    /// The stage started.
+    Enter,
+    /// The stage was completed.
+    Complete,
+    /// The stage failed.
+    Fail,
+}
+
+/// One record for the episode file. `step` is the control step (frame index).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Record {
+    /// The observation vector the policy saw.
+    Observation {
+        /// Frame.
+        step: u64,
+        /// Values.
+        values: Vec<f64>,
+    },
+    /// The executed action and who produced it (one per frame: this is what counts frames).
+    Action {
+        /// Frame.
+        step: u64,
+        /// Human or policy.
+        source: FrameSource,
+        /// Values.
+        values: Vec<f64>,
+    },
+    /// The policy's proposed action chunk and the best-of-N scores of its candidates.
+    ActionChunk {
+        /// Frame.
+        step: u64,
+        /// The chosen chunk, one action per row.
+        chunk: Vec<Vec<f64>>,
+        /// Scores of the N candidates.
+        bon_scores: Vec<f64>,
+        /// Index of the chosen candidate.
+        chosen: u32,
+    },
+    /// A task stage event.
+    Stage {
+        /// Frame.
+        step: u64,
+        /// Stage name.
+        stage: String,
+        /// What happened.
+        event: StageEventKind,
+    },
+    /// The operator took over (`start = true`) or handed back.
+    Intervention {
+        /// Frame.
+        step: u64,
+        /// Start or stop.
+        start: bool,
+    },
+    /// Marks the point from which a counterfactual demonstration starts.
+    Counterfactual {
+        /// Frame.
+        step: u64,
+        /// Free text.
+        note: String,
+    },
+    /// Robot joint state.
+    JointState(JointState),
+    /// End-effector pose.
+    Pose(PoseStamped),
+}
+
+const TOPICS: usize = 9;
+const T_HEADER: usize = 0;
+const T_OBS: usize = 1;
+const T_ACTION: usize = 2;
+const T_CHUNK: usize = 3;
+const T_STAGE: usize = 4;
+const T_INTERVENTION: usize = 5;
+const T_CF: usize = 6;
+const T_JOINTS: usize = 7;
+const T_POSE: usize = 8;
+
+/// The topics, by channel slot.
+pub const TOPIC_NAMES: [&str; TOPICS] = [
+    "/mulligan/header",
+    "/mulligan/observation",
+    "/mulligan/action",
+    "/mulligan/action_chunk",
+    "/mulligan/stage",
+    "/mulligan/intervention",
+    "/mulligan/counterfactual",
+    "/robot/joint_states",
+    "/robot/ee_pose",
+];
+
+fn number_array() -> Value {
+    json!({"type": "array", "items": {"type": ["number", "null"]}})
+}
+
+fn json_schema(slot: usize) -> (&'static str, Value) {
+    let step = json!({"type": "integer", "minimum": 0});
+    let object = |title: &str, props: Value| {
+        let required: Vec<&String> = props.as_object().map(|m| m.keys().collect()).unwrap_or_default();
+        json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "type": "object",
+               "properties": props, "required": required})
+    };
+    match slot {
+        T_HEADER => (
+            "mulligan.EpisodeHeader",
+            object(
+                "mulligan.EpisodeHeader",
+                json!({"task": {"type": "string"}, "plugin_version": {"type": "string"}, "initial_state": {},
+                       "arm_label": {"type": "string"}, "episode_id": {"type": "integer"},
+                       "purpose": {"type": "string", "enum": ["demo", "counterfactual", "collection", "evaluation"]}}),
+            ),
+        ),
+        T_OBS => {
+            ("mulligan.Observation", object("mulligan.Observation", json!({"step": step, "values": number_array()})))
+        }
+        T_ACTION => (
+            "mulligan.Action",
+            object(
+                "mulligan.Action",
+                json!({"step": step, "source": {"type": "string", "enum": ["human", "policy"]}, "values": number_array()}),
+            ),
+        ),
+        T_CHUNK => (
+            "mulligan.ActionChunk",
+            object(
+                "mulligan.ActionChunk",
+                json!({"step": step, "chunk": {"type": "array", "items": number_array()},
+                       "bon_scores": number_array(), "chosen": {"type": "integer", "minimum": 0}}),
+            ),
+        ),
+        T_STAGE => (
+            "mulligan.StageEvent",
+            object(
+                "mulligan.StageEvent",
+                json!({"step": step, "stage": {"type": "string"},
+                       "event": {"type": "string", "enum": ["enter", "complete", "fail"]}}),
+            ),
+        ),
+        T_INTERVENTION => (
+            "mulligan.Intervention",
+            object(
+                "mulligan.Intervention",
+                json!({"step": step, "event": {"type": "string", "enum": ["start", "stop"]}}),
+            ),
+        ),
+        _ => (
+            "mulligan.Counterfactual",
+            object("mulligan.Counterfactual", json!({"step": step, "note": {"type": "string"}})),
+        ),
+    }
+}
+
+/// Back-pressure observed on the queue to the writer thread.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Backpressure {
+    /// Messages queued.
+    pub sent: u64,
+    /// Messages that found the queue full and had to wait.
+    pub waited: u64,
+    /// Total time spent waiting.
+    pub total_wait: Duration,
+    /// Longest single wait.
+    pub max_wait: Duration,
+}
+
+/// The summary of a finished recording.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Recording {
+    /// The episode.
+    pub episode: EpisodeId,
+    /// Its data kind.
+    pub kind: EpisodeKind,
+    /// The file.
+    pub path: PathBuf,
+    /// Its size.
+    pub bytes: u64,
+    /// Its sha256 (lower-case hex), as stored.
+    pub sha256: String,
+    /// Messages per topic, in [`TOPIC_NAMES`] order.
+    pub messages: [u64; TOPICS],
+    /// Queue back-pressure.
+    pub backpressure: Backpressure,
+    /// Frames, human frames and interventions as stored.
+    pub frames: u64,
+    /// Human-controlled frames.
+    pub human_frames: u64,
+    /// Intervention starts.
+    pub interventions: u64,
+}
+
+/// The caller's part of an episode's outcome; the recorder adds frame counts, wall time and
+/// the file's sha256.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outcome {
+    /// Whether the task was completed.
+    pub success: bool,
+    /// The failed stage, if known.
+    pub failed_stage: Option<String>,
+    /// A task score.
+    pub score: Option<f64>,
+    /// Episode length in robot time, seconds.
+    pub duration_s: f64,
+}
+
+enum Msg {
+    Data { slot: usize, log_time: u64, bytes: Vec<u8> },
+    Finish,
+}
+
+type McapWriter = mcap::Writer<BufWriter<File>>;
+
+/// Records one episode. Create with [`Recorder::start`], feed with [`Recorder::record`], close
+/// with [`Recorder::finish`] (or [`Recorder::abort`]). Dropping it without either leaves the
+/// store row `in_flight` (the next [`Store::open`] marks it aborted) and the file as far as the
+/// writer got.
+pub struct Recorder {
+    episode: EpisodeId,
+    path: PathBuf,
+    tx: Option<SyncSender<Msg>>,
+    thread: Option<JoinHandle<Result<BufWriter<File>>>>,
+    backpressure: Backpressure,
+    messages: [u64; TOPICS],
+    frames: u64,
+    human_frames: u64,
+    interventions: u64,
+    started: Instant,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder").field("episode", &self.episode).field("path", &self.path).finish_non_exhaustive()
+    }
+}
+
+impl Recorder {
+    /// Creates the episode's MCAP file (which must not exist), registers the episode in the
+    /// store as `in_flight` and writes the header. If anything fails nothing is left behind.
+    pub fn start(
+        store: &mut Store,
+        episode: &NewEpisode,
+        task: &str,
+        plugin_version: &str,
+        options: &RecorderOptions,
+    ) -> Result<Self> {
+        if options.capacity == 0 {
+            return Err(RecordError::Invalid { field: "capacity", reason: "must be at least 1".into() });
+        }
+        let path = PathBuf::from(&episode.mcap_path);
+        let io = |op| {
+            let path = path.clone();
+            move |source| RecordError::Io { path, op, source }
+        };
+        let file = File::options().write(true).create_new(true).open(&path).map_err(io("create"))?;
+        let mut writer = match open_writer(&path, file, options) {
+            Ok(w) => w,
+            Err(e) => {
+                let _ = std::fs::remove_file(&path);
+                return Err(e);
+            }
+        };
+        let id = match store.begin_episode(episode) {
+            Ok(id) => id,
+            Err(e) => {
+                drop(writer);
+                let _ = std::fs::remove_file(&path);
+                return Err(e.into());
+            }
+        };
+        let channels = match write_preamble(store, id, episode, task, plugin_version, &path, &mut writer) {
+            Ok(c) => c,
+            Err(e) => {
+                drop(writer);
+                let _ = std::fs::remove_file(&path);
+                let _ = store.abort_episode(id, &format!("recorder failed to start: {e}"));
+                return Err(e);
+            }
+        };
+        let (tx, rx) = sync_channel(options.capacity);
+        let thread_path = path.clone();
+        let interval = options.flush_interval;
+        let thread = std::thread::Builder::new()
+            .name(format!("recorder-{id}"))
+            .spawn(move || write_loop(&thread_path, writer, channels, rx, interval));
+        let thread = match thread {
+            Ok(t) => t,
+            Err(e) => {
+                let _ = store.abort_episode(id, &format!("cannot spawn the writer thread: {e}"));
+                return Err(io("spawn writer thread")(e));
+            }
+        };
+        let mut messages = [0; TOPICS];
+        messages[T_HEADER] = 1;
+        Ok(Recorder {
+            episode: id,
+            path,
+            tx: Some(tx),
+            thread: Some(thread),
+            backpressure: Backpressure::default(),
+            messages,
+            frames: 0,
+            human_frames: 0,
+            interventions: 0,
+            started: Instant::now(),
+        })
+    }
+
+    /// The episode being recorded.
+    pub fn episode(&self) -> EpisodeId {
+        self.episode
+    }
+
+    /// The file being written.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Back-pressure so far.
+    pub fn backpressure(&self) -> Backpressure {
+        self.backpressure
+    }
+
+    /// Queues `record` with log time `log_time_ns` (robot time, nanoseconds). Waits if the queue
+    /// is full (counted in [`Recorder::backpressure`]).
+    pub fn record(&mut self, log_time_ns: u64, record: &Record) -> Result<()> {
+        let (slot, bytes) = self.encode(record)?;
+        match record {
+            Record::Action { source, .. } => {
+                self.frames += 1;
+                self.human_frames += u64::from(*source == FrameSource::Human);
+            }
+            Record::Intervention { start: true, .. } => self.interventions += 1,
+            _ => {}
+        }
+        self.send(Msg::Data { slot, log_time: log_time_ns, bytes })?;
+        self.messages[slot] += 1;
+        Ok(())
+    }
+
+    fn encode(&self, record: &Record) -> Result<(usize, Vec<u8>)> {
+        let js = |v: Value| serde_json::to_vec(&v).unwrap_or_default();
+        Ok(match record {
+            Record::Observation { step, values } => (T_OBS, js(json!({"step": step, "values": values}))),
+            Record::Action { step, source, values } => {
+                (T_ACTION, js(json!({"step": step, "source": source.as_str(), "values": values})))
+            }
+            Record::ActionChunk { step, chunk, bon_scores, chosen } => {
+                if !bon_scores.is_empty() && *chosen as usize >= bon_scores.len() {
+                    return Err(RecordError::Invalid {
+                        field: "chosen",
+                        reason: format!("{chosen} is not below the {} BoN candidates", bon_scores.len()),
+                    });
+                }
+                (T_CHUNK, js(json!({"step": step, "chunk": chunk, "bon_scores": bon_scores, "chosen": chosen})))
+            }
+            Record::Stage { step, stage, event } => {
+                (T_STAGE, js(json!({"step": step, "stage": stage, "event": event})))
+            }
+            Record::Intervention { step, start } => {
+                (T_INTERVENTION, js(json!({"step": step, "event": if *start { "start" } else { "stop" }})))
+            }
+            Record::Counterfactual { step, note } => (T_CF, js(json!({"step": step, "note": note}))),
+            Record::JointState(m) => (T_JOINTS, m.encode(Vec::new())),
+            Record::Pose(m) => (T_POSE, m.encode(Vec::new())),
+        })
+    }
+
+    fn send(&mut self, msg: Msg) -> Result<()> {
+        let stopped = || RecordError::WriterStopped { path: self.path.clone() };
+        let tx = self.tx.as_ref().ok_or_else(stopped)?;
+        match tx.try_send(msg) {
+            Ok(()) => {}
+            Err(TrySendError::Full(msg)) => {
+                let t = Instant::now();
+                tx.send(msg).map_err(|_| stopped())?;
+                let waited = t.elapsed();
+                let b = &mut self.backpressure;
+                b.waited += 1;
+                b.total_wait += waited;
+                b.max_wait = b.max_wait.max(waited);
+            }
+            Err(TrySendError::Disconnected(_)) => return Err(stopped()),
+        }
+        self.backpressure.sent += 1;
+        Ok(())
+    }
+
+    fn join(&mut self) -> Result<BufWriter<File>> {
+        if let Some(tx) = self.tx.take() {
+            let _ = tx.send(Msg::Finish);
+        }
+        let thread = self.thread.take().ok_or_else(|| RecordError::WriterStopped { path: self.path.clone() })?;
+        thread.join().map_err(|_| RecordError::WriterPanicked { path: self.path.clone() })?
+    }
+
+    /// Closes the file (summary, footer), syncs it, computes its sha256 and marks the episode
+    /// finished in one transaction. On an error the row stays `in_flight` and the file is kept.
+    pub fn finish(mut self, store: &mut Store, outcome: &Outcome) -> Result<Recording> {
+        let wall = self.started.elapsed().as_secs_f64();
+        let file = self.join()?;
+        let file = file.into_inner().map_err(|e| RecordError::Io {
+            path: self.path.clone(),
+            op: "flush",
+            source: e.into_error(),
+        })?;
+        file.sync_all().map_err(|source| RecordError::Io { path: self.path.clone(), op: "sync", source })?;
+        drop(file);
+        let (sha256, bytes) = file_sha256(&self.path)?;
+        let stored = EpisodeOutcome {
+            success: outcome.success,
+            failed_stage: outcome.failed_stage.clone(),
+            score: outcome.score,
+            duration_s: outcome.duration_s,
+            wall_duration_s: wall,
+            frames: self.frames,
+            human_frames: self.human_frames,
+            interventions: self.interventions,
+            mcap_sha256: sha256.clone(),
+        };
+        let kind = store.finish_episode(self.episode, &stored)?;
+        Ok(Recording {
+            episode: self.episode,
+            kind,
+            path: self.path.clone(),
+            bytes,
+            sha256,
+            messages: self.messages,
+            backpressure: self.backpressure,
+            frames: self.frames,
+            human_frames: self.human_frames,
+            interventions: self.interventions,
+        })
+    }
+
+    /// Closes the file and marks the episode aborted with `reason`.
+    pub fn abort(mut self, store: &mut Store, reason: &str) -> Result<()> {
+        let closed = self.join();
+        store.abort_episode(self.episode, reason)?;
+        closed.map(drop)
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        // Lets the writer close the file; the store row stays in_flight (see the type's docs).
+        if self.thread.is_some() {
+            let _ = self.join();
+        }
+    }
+}
+
+/// Registers the channels and writes the header message (flushed as its own chunk).
+fn write_preamble(
+    store: &Store,
+    id: EpisodeId,
+    episode: &NewEpisode,
+    task: &str,
+    plugin_version: &str,
+    path: &Path,
+    writer: &mut McapWriter,
+) -> Result<[u16; TOPICS]> {
+    let channels = writer_header(path, writer)?;
+    let stored = store.episode(id)?;
+    let arm_label = match stored.blinded_label {
+        Some(l) => l,
+        None => store.arms()?.into_iter().find(|a| a.id == episode.arm).map(|a| a.name).unwrap_or_default(),
+    };
+    let header = EpisodeHeader {
+        task: task.to_owned(),
+        plugin_version: plugin_version.to_owned(),
+        initial_state: episode.initial_state.clone(),
+        arm_label,
+        episode_id: id.0,
+        purpose: episode.purpose.as_str().to_owned(),
+    };
+    let bytes = serde_json::to_vec(&header).map_err(|e| RecordError::Invalid {
+        field: "initial_state",
+        reason: format!("cannot serialize the header: {e}"),
+    })?;
+    let err = |op| move |source| RecordError::Mcap { path: path.to_path_buf(), op, source };
+    writer
+        .write_to_known_channel(
+            &MessageHeader { channel_id: channels[T_HEADER], sequence: 0, log_time: 0, publish_time: 0 },
+            &bytes,
+        )
+        .map_err(err("write header"))?;
+    writer.flush().map_err(err("flush header"))?;
+    Ok(channels)
+}
+
+fn open_writer(path: &Path, file: File, o: &RecorderOptions) -> Result<McapWriter> {
+    mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_level(o.compression_level)
+        .compression_threads(o.compression_threads)
+        .chunk_size(Some(o.chunk_size))
+        .library(concat!("mulligan-store ", env!("CARGO_PKG_VERSION")))
+        .create(BufWriter::with_capacity(1 << 16, file))
+        .map_err(|source| RecordError::Mcap { path: path.to_path_buf(), op: "start", source })
+}
+
+/// Registers every schema and channel; returns the channel ids by slot.
+fn writer_header(path: &Path, w: &mut McapWriter) -> Result<[u16; TOPICS]> {
+    let err = |source| RecordError::Mcap { path: path.to_path_buf(), op: "add channel", source };
+    let mut ids = [0u16; TOPICS];
+    let no_meta = BTreeMap::new();
+    for (slot, topic) in TOPIC_NAMES.iter().enumerate() {
+        let (schema, encoding) = match slot {
+            T_JOINTS => (w.add_schema(JOINT_STATE_SCHEMA.0, "ros2msg", JOINT_STATE_SCHEMA.1.as_bytes()), "cdr"),
+            T_POSE => (w.add_schema(POSE_STAMPED_SCHEMA.0, "ros2msg", POSE_STAMPED_SCHEMA.1.as_bytes()), "cdr"),
+            _ => {
+                let (name, schema) = json_schema(slot);
+                (w.add_schema(name, "jsonschema", schema.to_string().as_bytes()), "json")
+            }
+        };
+        ids[slot] = w.add_channel(schema.map_err(err)?, topic, encoding, &no_meta).map_err(err)?;
+    }
+    Ok(ids)
+}
+
+fn write_loop(
+    path: &Path,
+    mut w: McapWriter,
+    channels: [u16; TOPICS],
+    rx: Receiver<Msg>,
+    flush_interval: Duration,
+) -> Result<BufWriter<File>> {
+    let err = |op| move |source| RecordError::Mcap { path: path.to_path_buf(), op, source };
+    let mut seq = [0u32; TOPICS];
+    seq[T_HEADER] = 1;
+    let mut last_flush = Instant::now();
+    let mut dirty = false;
+    loop {
+        let timeout = flush_interval.saturating_sub(last_flush.elapsed());
+        match rx.recv_timeout(timeout) {
+            Ok(Msg::Data { slot, log_time, bytes }) => {
+                let header =
+                    MessageHeader { channel_id: channels[slot], sequence: seq[slot], log_time, publish_time: log_time };
+                seq[slot] = seq[slot].wrapping_add(1);
+                w.write_to_known_channel(&header, &bytes).map_err(err("write message"))?;
+                dirty = true;
+            }
+            Ok(Msg::Finish) | Err(RecvTimeoutError::Disconnected) => break,
+            Err(RecvTimeoutError::Timeout) => {}
+        }
+        if last_flush.elapsed() >= flush_interval {
+            if dirty {
+                w.flush().map_err(err("flush chunk"))?;
+                dirty = false;
+            }
+            last_flush = Instant::now();
+        }
+    }
+    w.finish().map_err(err("finish"))?;
+    Ok(w.into_inner())
+}
+
+/// The sha256 (lower-case hex) and size of a file.
+pub fn file_sha256(path: &Path) -> Result<(String, u64)> {
+    let io = |op| move |source| RecordError::Io { path: path.to_path_buf(), op, source };
+    let mut f = File::open(path).map_err(io("open for hashing"))?;
+    let mut h = Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    let mut n = 0u64;
+    loop {
+        let k = f.read(&mut buf).map_err(io("read for hashing"))?;
+        if k == 0 {
+            break;
+        }
+        h.update(&buf[..k]);
+        n += k as u64;
+    }
+    Ok((hex(&h.finalize()), n))
+}

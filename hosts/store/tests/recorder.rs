@@ -1,0 +1,370 @@
+//! Episode recorder: a deterministic episode is recorded, then read back by the Rust `mcap`
+//! reader and by the Python `mcap` + `mcap-ros2-support` packages (interop), and checked against
+//! the store row (frame counts, sha256). Also: back-pressure accounting, errors that leave
+//! nothing behind, and reading a file whose writer never finished.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use mulligan_core::episode::{EpisodeKind, EpisodePurpose, FrameSource};
+use mulligan_store::cdr::{Header, JointState, PoseStamped, Time};
+use mulligan_store::recorder::{RecordError, StageEventKind, TOPIC_NAMES, file_sha256};
+use mulligan_store::store::{ArmId, EpisodeStatus, NewEpisode, RoundId};
+use mulligan_store::{Outcome, Record, Recorder, RecorderOptions, Store};
+use serde_json::{Value, json};
+
+const STEPS: u64 = 40;
+const JOINTS_PER_STEP: u64 = 3;
+const STEP_NS: u64 = 50_000_000;
+
+/// Per topic, the (log time, decoded value) of every message, in order.
+type Expected = BTreeMap<&'static str, Vec<(u64, Value)>>;
+/// Per topic, the (log time, sequence, message encoding, bytes) of every message read.
+type Messages = BTreeMap<String, Vec<(u64, u32, String, Vec<u8>)>>;
+
+struct Campaign {
+    dir: tempfile::TempDir,
+    store: Store,
+    arm: ArmId,
+    round: RoundId,
+}
+
+fn campaign() -> Campaign {
+    let dir = tempfile::tempdir().unwrap();
+    let mut store = Store::open(dir.path().join("campaign.sqlite")).unwrap();
+    store.init_campaign("c", "square_narrow", &json!({})).unwrap();
+    let arm = store.add_arm("ours", "mulligan", &json!({})).unwrap();
+    let round = store.add_round(1, "").unwrap();
+    Campaign { dir, store, arm, round }
+}
+
+fn new_episode(c: &Campaign, name: &str) -> NewEpisode {
+    NewEpisode {
+        round: c.round,
+        arm: c.arm,
+        purpose: EpisodePurpose::Collection,
+        pick: None,
+        block: None,
+        initial_state: json!({"x": 0.125, "theta": -1.5}),
+        mcap_path: c.dir.path().join(format!("{name}.mcap")).to_string_lossy().into_owned(),
+    }
+}
+
+fn joint_state(k: u64) -> JointState {
+    let t = k * STEP_NS / JOINTS_PER_STEP;
+    JointState {
+        header: Header {
+            stamp: Time::from_nanos(t),
+            frame_id: if k.is_multiple_of(2) { "base".into() } else { "".into() },
+        },
+        name: vec!["joint1".into(), "j2".into(), "finger_joint_long_name".into()],
+        position: vec![k as f64 * 0.5, -0.25, 1e-3],
+        velocity: if k.is_multiple_of(3) { vec![] } else { vec![0.75, 1.0, -2.0] },
+        effort: vec![f64::from(k as u32) / 8.0],
+    }
+}
+
+/// Records the sample episode (a correction: steps 10..20 are human); returns what a reader
+/// must find, per topic, as (log_time, decoded value).
+fn record_sample(c: &mut Campaign, name: &str, options: &RecorderOptions) -> (Recorder, Expected) {
+    let mut expect = Expected::new();
+    let e = new_episode(c, name);
+    let mut rec = Recorder::start(&mut c.store, &e, "square_narrow", "0.3.1", options).unwrap();
+    expect.entry("/mulligan/header").or_default().push((
+        0,
+        json!({"task": "square_narrow", "plugin_version": "0.3.1", "initial_state": {"x": 0.125, "theta": -1.5},
+               "arm_label": "ours", "episode_id": rec.episode().0, "purpose": "collection"}),
+    ));
+    let mut put = |rec: &mut Recorder, t: u64, r: Record, topic: &'static str, v: Value| {
+        rec.record(t, &r).unwrap();
+        expect.entry(topic).or_default().push((t, v));
+    };
+    for step in 0..STEPS {
+        let t = step * STEP_NS;
+        for j in 0..JOINTS_PER_STEP {
+            let k = step * JOINTS_PER_STEP + j;
+            let js = joint_state(k);
+            let v = json!({"sec": js.header.stamp.sec, "nanosec": js.header.stamp.nanosec, "frame_id": js.header.frame_id,
+                           "name": js.name, "position": js.position, "velocity": js.velocity, "effort": js.effort});
+            put(&mut rec, t + j, Record::JointState(js), "/robot/joint_states", v);
+        }
+        let pose = PoseStamped {
+            header: Header { stamp: Time::from_nanos(t), frame_id: "world".into() },
+            position: [step as f64, 0.5, -0.5],
+            orientation: [0.0, 0.0, 0.0, 1.0],
+        };
+        put(
+            &mut rec,
+            t,
+            Record::Pose(pose),
+            "/robot/ee_pose",
+            json!({"sec": (t / 1_000_000_000), "nanosec": (t % 1_000_000_000), "frame_id": "world",
+                   "position": [step as f64, 0.5, -0.5], "orientation": [0.0, 0.0, 0.0, 1.0]}),
+        );
+        let obs = vec![step as f64 / 4.0, -(step as f64), 3.0e10];
+        put(
+            &mut rec,
+            t,
+            Record::Observation { step, values: obs.clone() },
+            "/mulligan/observation",
+            json!({"step": step, "values": obs}),
+        );
+        if step == 10 || step == 20 {
+            let event = if step == 10 { "start" } else { "stop" };
+            put(
+                &mut rec,
+                t,
+                Record::Intervention { step, start: step == 10 },
+                "/mulligan/intervention",
+                json!({"step": step, "event": event}),
+            );
+        }
+        if step == 30 {
+            put(
+                &mut rec,
+                t,
+                Record::Counterfactual { step, note: "from here".into() },
+                "/mulligan/counterfactual",
+                json!({"step": step, "note": "from here"}),
+            );
+        }
+        if step % 5 == 0 && !(10..20).contains(&step) {
+            let chunk = vec![vec![0.5, step as f64], vec![0.25, -1.0]];
+            let scores = vec![0.125, 0.875, 0.5];
+            put(
+                &mut rec,
+                t,
+                Record::ActionChunk { step, chunk: chunk.clone(), bon_scores: scores.clone(), chosen: 1 },
+                "/mulligan/action_chunk",
+                json!({"step": step, "chunk": chunk, "bon_scores": scores, "chosen": 1}),
+            );
+        }
+        if step % 13 == 0 {
+            let (stage, event) = ("reach", if step == 0 { StageEventKind::Enter } else { StageEventKind::Complete });
+            let ev = if step == 0 { "enter" } else { "complete" };
+            put(
+                &mut rec,
+                t,
+                Record::Stage { step, stage: stage.into(), event },
+                "/mulligan/stage",
+                json!({"step": step, "stage": stage, "event": ev}),
+            );
+        }
+        let source = if (10..20).contains(&step) { FrameSource::Human } else { FrameSource::Policy };
+        let action = vec![step as f64 * 0.125, 1.0];
+        put(
+            &mut rec,
+            t,
+            Record::Action { step, source, values: action.clone() },
+            "/mulligan/action",
+            json!({"step": step, "source": source.as_str(), "values": action}),
+        );
+    }
+    (rec, expect)
+}
+
+fn outcome() -> Outcome {
+    Outcome { success: true, failed_stage: None, score: Some(1.0), duration_s: STEPS as f64 * 0.05 }
+}
+
+/// Reads every message with the Rust reader: topic → [(log_time, sequence, encoding, bytes)].
+fn read_all(path: &Path) -> Messages {
+    let bytes = std::fs::read(path).unwrap();
+    let mut out = Messages::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        out.entry(m.channel.topic.clone()).or_default().push((
+            m.log_time,
+            m.sequence,
+            m.channel.message_encoding.clone(),
+            m.data.into_owned(),
+        ));
+    }
+    out
+}
+
+#[test]
+fn records_an_episode_that_the_rust_reader_decodes() {
+    let mut c = campaign();
+    let (rec, expect) = record_sample(&mut c, "e1", &RecorderOptions::default());
+    let path = rec.path().to_path_buf();
+    let r = rec.finish(&mut c.store, &outcome()).unwrap();
+    assert_eq!(r.kind, EpisodeKind::Correction);
+    assert_eq!((r.frames, r.human_frames, r.interventions), (STEPS, 10, 1));
+    assert_eq!(r.backpressure.sent, expect.values().map(|v| v.len() as u64).sum::<u64>() - 1);
+    let (sha, bytes) = file_sha256(&path).unwrap();
+    assert_eq!((sha.as_str(), bytes), (r.sha256.as_str(), r.bytes));
+
+    let ep = c.store.episode(r.episode).unwrap();
+    assert_eq!(ep.status, EpisodeStatus::Finished);
+    let fin = ep.finished.unwrap();
+    assert_eq!(fin.outcome.mcap_sha256, sha);
+    assert_eq!((fin.outcome.frames, fin.outcome.human_frames, fin.outcome.interventions), (STEPS, 10, 1));
+    assert_eq!(fin.kind, EpisodeKind::Correction);
+
+    let got = read_all(&path);
+    for (i, topic) in TOPIC_NAMES.iter().enumerate() {
+        let want = &expect[topic];
+        let have = &got[*topic];
+        assert_eq!(have.len(), want.len(), "{topic}");
+        assert_eq!(r.messages[i], want.len() as u64, "{topic}");
+        for (k, ((t, seq, enc, data), (wt, wv))) in have.iter().zip(want).enumerate() {
+            assert_eq!((*t, *seq as usize), (*wt, k), "{topic}");
+            if enc == "json" {
+                let v: Value = serde_json::from_slice(data).unwrap();
+                assert_eq!(&v, wv, "{topic}[{k}]");
+            } else {
+                assert_eq!(enc, "cdr");
+                assert_eq!(&data[..4], &[0, 1, 0, 0]);
+            }
+        }
+    }
+    // The CDR bytes of joint states are exactly the encoder's.
+    for (k, (_, _, _, data)) in got["/robot/joint_states"].iter().enumerate() {
+        assert_eq!(data, &joint_state(k as u64).encode(Vec::new()));
+    }
+}
+
+fn venv_python() -> PathBuf {
+    if let Some(p) = std::env::var_os("MULLIGAN_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
+    assert!(
+        p.exists(),
+        "the interop test needs the project's Python venv: {} does not exist. Run `cargo xtask setup` \
+         (or set MULLIGAN_PYTHON to a python with tests/python/requirements.txt installed)",
+        p.display()
+    );
+    p
+}
+
+#[test]
+fn python_mcap_reads_every_channel() {
+    let python = venv_python();
+    let mut c = campaign();
+    let (rec, expect) = record_sample(&mut c, "interop", &RecorderOptions { chunk_size: 4096, ..Default::default() });
+    let path = rec.path().to_path_buf();
+    rec.finish(&mut c.store, &outcome()).unwrap();
+    let expected: BTreeMap<&str, Value> = expect
+        .iter()
+        .map(|(topic, v)| (*topic, v.iter().map(|(t, m)| json!({"log_time": t, "value": m})).collect()))
+        .collect();
+    let expect_path = c.dir.path().join("expected.json");
+    std::fs::write(&expect_path, serde_json::to_vec(&expected).unwrap()).unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/python/read_episode.py");
+    let out = Command::new(&python)
+        .arg(&script)
+        .arg(&path)
+        .arg(&expect_path)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", python.display()));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{} failed ({})\nstdout:\n{stdout}\nstderr:\n{stderr}", script.display(), out.status);
+    assert!(stdout.contains("ok:"), "{stdout}");
+}
+
+#[test]
+fn back_pressure_is_counted_not_lost() {
+    let mut c = campaign();
+    let opts = RecorderOptions { capacity: 1, ..Default::default() };
+    let e = new_episode(&c, "bp");
+    let mut rec = Recorder::start(&mut c.store, &e, "t", "v", &opts).unwrap();
+    let n = 50_000;
+    for step in 0..n {
+        rec.record(step, &Record::Observation { step, values: vec![1.0; 8] }).unwrap();
+    }
+    let b = rec.backpressure();
+    let path = rec.path().to_path_buf();
+    let r = rec
+        .finish(
+            &mut c.store,
+            &Outcome { success: false, failed_stage: Some("grasp".into()), score: None, duration_s: 1.0 },
+        )
+        .unwrap_err();
+    // No actions were recorded: an episode needs at least one frame.
+    assert!(matches!(r, RecordError::Store(_)), "{r}");
+    assert_eq!(b.sent, n);
+    assert!(b.waited > 0 && b.waited <= n, "{b:?}");
+    assert!(b.max_wait <= b.total_wait);
+    // Nothing was dropped.
+    assert_eq!(read_all(&path)["/mulligan/observation"].len() as u64, n);
+    // The row stays in flight; the next open aborts it.
+    let id = c.store.episodes().unwrap()[0].id;
+    assert_eq!(c.store.episode(id).unwrap().status, EpisodeStatus::InFlight);
+    let store = Store::open(c.store.path()).unwrap();
+    assert_eq!(store.aborted_on_open(), [id]);
+}
+
+#[test]
+fn a_failed_start_leaves_nothing_behind() {
+    let mut c = campaign();
+    // The directory does not exist: a clear I/O error naming the file, no store row.
+    let mut e = new_episode(&c, "x");
+    e.mcap_path = c.dir.path().join("missing/x.mcap").to_string_lossy().into_owned();
+    match Recorder::start(&mut c.store, &e, "t", "v", &RecorderOptions::default()) {
+        Err(RecordError::Io { path, op, .. }) => {
+            assert_eq!((path.as_path(), op), (Path::new(&e.mcap_path), "create"));
+        }
+        other => panic!("expected Io, got {other:?}"),
+    }
+    // The store rejects the episode (evaluation without block): the file is removed again.
+    let mut e = new_episode(&c, "y");
+    e.purpose = EpisodePurpose::Evaluation;
+    assert!(matches!(
+        Recorder::start(&mut c.store, &e, "t", "v", &RecorderOptions::default()),
+        Err(RecordError::Store(_))
+    ));
+    assert!(!Path::new(&e.mcap_path).exists());
+    // An existing file is never overwritten.
+    let e = new_episode(&c, "z");
+    std::fs::write(&e.mcap_path, b"keep").unwrap();
+    assert!(Recorder::start(&mut c.store, &e, "t", "v", &RecorderOptions::default()).is_err());
+    assert_eq!(std::fs::read(&e.mcap_path).unwrap(), b"keep");
+    assert!(c.store.episodes().unwrap().is_empty());
+}
+
+#[test]
+fn abort_closes_the_file_and_marks_the_row() {
+    let mut c = campaign();
+    let e = new_episode(&c, "a");
+    let mut rec = Recorder::start(&mut c.store, &e, "t", "v", &RecorderOptions::default()).unwrap();
+    rec.record(5, &Record::Action { step: 0, source: FrameSource::Policy, values: vec![0.0] }).unwrap();
+    let (id, path) = (rec.episode(), rec.path().to_path_buf());
+    rec.abort(&mut c.store, "e-stop").unwrap();
+    let ep = c.store.episode(id).unwrap();
+    assert_eq!((ep.status, ep.abort_reason.as_deref()), (EpisodeStatus::Aborted, Some("e-stop")));
+    assert_eq!(read_all(&path)["/mulligan/action"].len(), 1);
+}
+
+#[test]
+fn a_file_whose_writer_never_finished_is_readable_up_to_its_last_chunk() {
+    let mut c = campaign();
+    let (rec, expect) = record_sample(&mut c, "cut", &RecorderOptions { chunk_size: 2048, ..Default::default() });
+    let path = rec.path().to_path_buf();
+    rec.finish(&mut c.store, &outcome()).unwrap();
+    let full = std::fs::read(&path).unwrap();
+    let total: usize = expect.values().map(Vec::len).sum();
+    // Cut the file at many points (as a killed writer would leave it): every prefix is readable
+    // up to its last complete chunk, and longer prefixes never yield fewer messages.
+    let cut_path = c.dir.path().join("cut-prefix.mcap");
+    let mut last = 0;
+    for cut in (8..full.len()).step_by(97) {
+        std::fs::write(&cut_path, &full[..cut]).unwrap();
+        let n = read_prefix(&cut_path);
+        assert!(n >= last, "cut at {cut}: {n} < {last}");
+        last = n;
+    }
+    assert!(last > total / 2, "{last} of {total}");
+}
+
+/// Messages readable from a possibly truncated file (stops at the first bad record).
+fn read_prefix(path: &Path) -> usize {
+    let bytes = std::fs::read(path).unwrap();
+    let Ok(stream) = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into()) else {
+        return 0;
+    };
+    stream.take_while(Result::is_ok).count()
+}

@@ -1,0 +1,101 @@
+"""Interop check of a Mulligan episode file with the reference Python MCAP readers.
+
+usage: read_episode.py EPISODE.mcap EXPECTED.json
+
+Reads every channel of EPISODE.mcap with the PyPI `mcap` reader, decoding `cdr` channels with
+`mcap-ros2-support` (from the file's own `ros2msg` schemas) and `json` channels with `json`, and
+compares them with EXPECTED.json: {topic: [{"log_time": ns, "value": decoded}, ...]}, in file
+order per topic. Also checks the encodings, the jsonschema schemas and the summary statistics.
+Exits non-zero with a message naming the first mismatch.
+"""
+
+import json
+import sys
+
+from mcap.decoder import DecoderFactory
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
+
+ROS2_TOPICS = {
+    "/robot/joint_states": "sensor_msgs/msg/JointState",
+    "/robot/ee_pose": "geometry_msgs/msg/PoseStamped",
+}
+
+
+class JsonDecoderFactory(DecoderFactory):
+    def decoder_for(self, message_encoding, schema):
+        if message_encoding != "json":
+            return None
+        return lambda data: json.loads(data)
+
+
+def ros2_as_json(topic, m):
+    h = {"sec": m.header.stamp.sec, "nanosec": m.header.stamp.nanosec, "frame_id": m.header.frame_id}
+    if topic == "/robot/joint_states":
+        return {**h, "name": list(m.name), "position": list(m.position), "velocity": list(m.velocity),
+                "effort": list(m.effort)}
+    p, o = m.pose.position, m.pose.orientation
+    return {**h, "position": [p.x, p.y, p.z], "orientation": [o.x, o.y, o.z, o.w]}
+
+
+def fail(msg):
+    print(f"FAIL: {msg}")
+    sys.exit(1)
+
+
+def main():
+    if len(sys.argv) != 3:
+        fail(__doc__)
+    path, expected_path = sys.argv[1], sys.argv[2]
+    with open(expected_path) as f:
+        expected = json.load(f)
+
+    got = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[Ros2DecoderFactory(), JsonDecoderFactory()])
+        summary = reader.get_summary()
+        if summary is None:
+            fail("no summary section")
+        for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
+            topic = channel.topic
+            if topic in ROS2_TOPICS:
+                if (channel.message_encoding, schema.encoding, schema.name) != ("cdr", "ros2msg", ROS2_TOPICS[topic]):
+                    fail(f"{topic}: encoding {channel.message_encoding}, schema {schema.encoding} {schema.name}")
+                value = ros2_as_json(topic, decoded)
+            else:
+                if (channel.message_encoding, schema.encoding) != ("json", "jsonschema"):
+                    fail(f"{topic}: encoding {channel.message_encoding}, schema {schema.encoding}")
+                js = json.loads(schema.data)
+                if js.get("title") != schema.name or js.get("type") != "object":
+                    fail(f"{topic}: schema {schema.name} is not a titled object schema: {js}")
+                missing = [k for k in js.get("required", []) if k not in decoded]
+                if missing:
+                    fail(f"{topic}: message lacks required fields {missing}: {decoded}")
+                value = decoded
+            got.setdefault(topic, []).append({"log_time": message.log_time, "value": value})
+
+    if sorted(got) != sorted(expected):
+        fail(f"topics {sorted(got)} != expected {sorted(expected)}")
+    counts = {}
+    for topic, want in expected.items():
+        have = got[topic]
+        if len(have) != len(want):
+            fail(f"{topic}: {len(have)} messages, expected {len(want)}")
+        for i, (h, w) in enumerate(zip(have, want)):
+            if h != w:
+                fail(f"{topic}[{i}]: got {h}, expected {w}")
+        counts[topic] = len(have)
+
+    stats = summary.statistics
+    by_topic = {summary.channels[cid].topic: n for cid, n in stats.channel_message_counts.items()}
+    if by_topic != counts:
+        fail(f"summary statistics {by_topic} != messages read {counts}")
+    if stats.message_count != sum(counts.values()):
+        fail(f"statistics.message_count {stats.message_count} != {sum(counts.values())}")
+    if not summary.chunk_indexes or any(ci.compression != "zstd" for ci in summary.chunk_indexes):
+        fail(f"chunks are not zstd: {[ci.compression for ci in summary.chunk_indexes]}")
+    print(f"ok: {sum(counts.values())} messages on {len(counts)} channels in {len(summary.chunk_indexes)} zstd chunks")
+
+
+if __name__ == "__main__":
+    main()
