@@ -1,0 +1,239 @@
+//! Training sets over a campaign: D_all (every frame of every finished episode) and D_h (the
+//! human frames of successful episodes, [`mulligan_core::episode::d_h_mask`]).
+//!
+//! Frames come from the episodes' MCAP files: one frame per `/mulligan/action` message, paired
+//! with the `/mulligan/observation` of the same step. Each file's sha256 is checked against the
+//! store before it is read, and its frame counts against the stored outcome. Episodes that are
+//! `in_flight` or `aborted` contribute nothing. Relative MCAP paths are resolved against the
+//! database's directory.
+//!
+//! Per frame: source, reward ([`mulligan_core::episode::sparse_rewards`]: 1 at the last frame of
+//! a success), `done` (last frame of the episode), `terminated` (`done` and success; a failure
+//! ends by truncation), and the current stage (the latest stage entered at or before the step).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use mulligan_core::episode::{FrameSource, d_h_mask, sparse_rewards};
+use serde_json::Value;
+
+use crate::recorder::file_sha256;
+use crate::store::{Episode, EpisodeId, EpisodeStatus, Store, StoreError};
+
+/// Errors reading a training set.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    /// The store failed.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    /// The episode file could not be read or hashed.
+    #[error("episode {episode}: {source}")]
+    File {
+        /// The episode.
+        episode: EpisodeId,
+        /// The recorder's error.
+        source: crate::recorder::RecordError,
+    },
+    /// The file's sha256 differs from the store's.
+    #[error("episode {episode}: {path} has sha256 {found}, the store has {expected}")]
+    HashMismatch {
+        /// The episode.
+        episode: EpisodeId,
+        /// The file.
+        path: PathBuf,
+        /// Stored hash.
+        expected: String,
+        /// Hash of the file.
+        found: String,
+    },
+    /// The file's content is not a valid episode.
+    #[error("episode {episode}: {path}: {what}")]
+    Bad {
+        /// The episode.
+        episode: EpisodeId,
+        /// The file.
+        path: PathBuf,
+        /// What is wrong (names the topic and step).
+        what: String,
+    },
+}
+
+/// The result type of training-set reads.
+pub type Result<T, E = DatasetError> = std::result::Result<T, E>;
+
+/// One training frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    /// The episode.
+    pub episode: EpisodeId,
+    /// The control step.
+    pub step: u64,
+    /// Who controlled it.
+    pub source: FrameSource,
+    /// The observation vector.
+    pub observation: Vec<f64>,
+    /// The executed action.
+    pub action: Vec<f64>,
+    /// Sparse reward.
+    pub reward: f64,
+    /// The episode's last frame.
+    pub done: bool,
+    /// The last frame of a success (a true terminal).
+    pub terminated: bool,
+    /// The current stage, if one has been entered.
+    pub stage: Option<String>,
+    /// Whether the frame belongs to D_h.
+    pub in_d_h: bool,
+}
+
+fn floats(v: &Value) -> Option<Vec<f64>> {
+    v.as_array()?.iter().map(|x| x.as_f64().or(x.is_null().then_some(f64::NAN))).collect()
+}
+
+/// The frames of one finished episode (empty for in-flight or aborted ones).
+pub fn episode_frames(store: &Store, ep: &Episode) -> Result<Vec<Frame>> {
+    let Some(fin) = ep.finished.as_ref().filter(|_| ep.status == EpisodeStatus::Finished) else {
+        return Ok(Vec::new());
+    };
+    let mut path = PathBuf::from(&ep.mcap_path);
+    if path.is_relative()
+        && let Some(dir) = store.path().parent()
+    {
+        path = dir.join(path);
+    }
+    let episode = ep.id;
+    let (sha, _) = file_sha256(&path).map_err(|source| DatasetError::File { episode, source })?;
+    if sha != fin.outcome.mcap_sha256 {
+        return Err(DatasetError::HashMismatch {
+            episode,
+            path,
+            expected: fin.outcome.mcap_sha256.clone(),
+            found: sha,
+        });
+    }
+    let bad = |what: String| DatasetError::Bad { episode, path: path.clone(), what };
+    let bytes = std::fs::read(&path).map_err(|e| bad(format!("read: {e}")))?;
+    let mut observations: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+    let mut actions: Vec<(u64, FrameSource, Vec<f64>)> = Vec::new();
+    let mut stages: Vec<(u64, String)> = Vec::new();
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| bad(format!("not an MCAP file: {e}")))?;
+    for (i, m) in stream.enumerate() {
+        let m = m.map_err(|e| bad(format!("message {i}: {e}")))?;
+        let topic = m.channel.topic.as_str();
+        if !matches!(topic, "/mulligan/observation" | "/mulligan/action" | "/mulligan/stage") {
+            continue;
+        }
+        let v: Value =
+            serde_json::from_slice(&m.data).map_err(|e| bad(format!("{topic} message {}: {e}", m.sequence)))?;
+        let step = v["step"].as_u64().ok_or_else(|| bad(format!("{topic} message {}: no step", m.sequence)))?;
+        let field = |name: &str| bad(format!("{topic} step {step}: bad `{name}`"));
+        match topic {
+            "/mulligan/observation" => {
+                observations.insert(step, floats(&v["values"]).ok_or_else(|| field("values"))?);
+            }
+            "/mulligan/action" => {
+                let source =
+                    v["source"].as_str().and_then(|s| FrameSource::parse(s).ok()).ok_or_else(|| field("source"))?;
+                actions.push((step, source, floats(&v["values"]).ok_or_else(|| field("values"))?));
+            }
+            _ => {
+                if v["event"] == "enter" {
+                    stages.push((step, v["stage"].as_str().ok_or_else(|| field("stage"))?.to_owned()));
+                }
+            }
+        }
+    }
+    let o = &fin.outcome;
+    let human = actions.iter().filter(|a| a.1 == FrameSource::Human).count() as u64;
+    if actions.len() as u64 != o.frames || human != o.human_frames {
+        return Err(bad(format!(
+            "{} frames ({human} human) in the file, the store has {} ({})",
+            actions.len(),
+            o.frames,
+            o.human_frames
+        )));
+    }
+    let sources: Vec<FrameSource> = actions.iter().map(|a| a.1).collect();
+    let mask = d_h_mask(&sources, o.success);
+    let rewards = sparse_rewards(actions.len(), o.success);
+    let n = actions.len();
+    let mut frames = Vec::with_capacity(n);
+    let mut stage_i = 0;
+    let mut stage: Option<String> = None;
+    for (i, (step, source, action)) in actions.into_iter().enumerate() {
+        while stage_i < stages.len() && stages[stage_i].0 <= step {
+            stage = Some(stages[stage_i].1.clone());
+            stage_i += 1;
+        }
+        let observation =
+            observations.remove(&step).ok_or_else(|| bad(format!("/mulligan/observation: none for step {step}")))?;
+        let done = i + 1 == n;
+        frames.push(Frame {
+            episode,
+            step,
+            source,
+            observation,
+            action,
+            reward: rewards[i],
+            done,
+            terminated: done && o.success,
+            stage: stage.clone(),
+            in_d_h: mask[i],
+        });
+    }
+    Ok(frames)
+}
+
+/// An iterator over the frames of a campaign's finished episodes, one episode file at a time.
+#[derive(Debug)]
+pub struct Frames<'s> {
+    store: &'s Store,
+    episodes: std::vec::IntoIter<Episode>,
+    current: std::vec::IntoIter<Frame>,
+    only_d_h: bool,
+    failed: bool,
+}
+
+impl Iterator for Frames<'_> {
+    type Item = Result<Frame>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
+        loop {
+            if let Some(f) = self.current.by_ref().find(|f| !self.only_d_h || f.in_d_h) {
+                return Some(Ok(f));
+            }
+            let ep = self.episodes.next()?;
+            match episode_frames(self.store, &ep) {
+                Ok(frames) => self.current = frames.into_iter(),
+                Err(e) => {
+                    self.failed = true;
+                    return Some(Err(e));
+                }
+            }
+        }
+    }
+}
+
+fn frames(store: &Store, only_d_h: bool) -> Result<Frames<'_>> {
+    Ok(Frames {
+        store,
+        episodes: store.episodes()?.into_iter(),
+        current: Vec::new().into_iter(),
+        only_d_h,
+        failed: false,
+    })
+}
+
+/// D_all: every frame of every finished episode, by episode id then step. Stops after the first
+/// error.
+pub fn d_all(store: &Store) -> Result<Frames<'_>> {
+    frames(store, false)
+}
+
+/// D_h: the human frames of successful finished episodes. Stops after the first error.
+pub fn d_h(store: &Store) -> Result<Frames<'_>> {
+    frames(store, true)
+}

@@ -1,0 +1,122 @@
+//! D_h / D_all iterators over a campaign: membership, rewards, done/terminated, stages, and the
+//! sha256 check of the episode files.
+
+use mulligan_core::episode::{EpisodePurpose, FrameSource};
+use mulligan_store::dataset::{DatasetError, d_all, d_h};
+use mulligan_store::recorder::StageEventKind;
+use mulligan_store::store::{ArmId, EpisodeId, NewEpisode, RoundId};
+use mulligan_store::{Outcome, Record, Recorder, RecorderOptions, Store};
+use serde_json::json;
+
+struct Campaign {
+    dir: tempfile::TempDir,
+    store: Store,
+    arm: ArmId,
+    round: RoundId,
+}
+
+fn campaign() -> Campaign {
+    let dir = tempfile::tempdir().unwrap();
+    let mut store = Store::open(dir.path().join("campaign.sqlite")).unwrap();
+    let arm = store.add_arm("ours", "mulligan", &json!({})).unwrap();
+    let round = store.add_round(0, "").unwrap();
+    Campaign { dir, store, arm, round }
+}
+
+/// Records an episode whose frame `i` has source `sources[i]`; stage `reach` entered at step 0,
+/// `place` at step 2. Returns its id (finished unless `success` is None: then aborted).
+fn episode(
+    c: &mut Campaign,
+    name: &str,
+    purpose: EpisodePurpose,
+    sources: &[FrameSource],
+    success: Option<bool>,
+) -> EpisodeId {
+    let e = NewEpisode {
+        round: c.round,
+        arm: c.arm,
+        purpose,
+        pick: None,
+        block: None,
+        initial_state: json!([0]),
+        mcap_path: c.dir.path().join(format!("{name}.mcap")).to_string_lossy().into_owned(),
+    };
+    let mut rec = Recorder::start(&mut c.store, &e, "t", "1", &RecorderOptions::default()).unwrap();
+    for (i, &source) in sources.iter().enumerate() {
+        let step = i as u64;
+        for (at, stage) in [(0, "reach"), (2, "place")] {
+            if step == at {
+                rec.record(step, &Record::Stage { step, stage: stage.into(), event: StageEventKind::Enter }).unwrap();
+            }
+        }
+        rec.record(step, &Record::Observation { step, values: vec![step as f64, f64::NAN] }).unwrap();
+        rec.record(step, &Record::Action { step, source, values: vec![-(step as f64)] }).unwrap();
+    }
+    let id = rec.episode();
+    match success {
+        Some(success) => {
+            rec.finish(&mut c.store, &Outcome { success, failed_stage: None, score: None, duration_s: 1.0 }).unwrap();
+        }
+        None => rec.abort(&mut c.store, "test").unwrap(),
+    }
+    id
+}
+
+#[test]
+fn d_all_and_d_h_follow_the_membership_rules() {
+    use FrameSource::{Human as H, Policy as A};
+    let mut c = campaign();
+    let corr = episode(&mut c, "corr", EpisodePurpose::Collection, &[A, A, H, H], Some(true));
+    let _failed_demo = episode(&mut c, "fdemo", EpisodePurpose::Demo, &[H, H, H], Some(false));
+    let _aborted = episode(&mut c, "ab", EpisodePurpose::Demo, &[H, H], None);
+    let demo = episode(&mut c, "demo", EpisodePurpose::Demo, &[H, H, H], Some(true));
+    let _auto = episode(&mut c, "auto", EpisodePurpose::Collection, &[A, A], Some(true));
+
+    let all: Vec<_> = d_all(&c.store).unwrap().collect::<Result<_, _>>().unwrap();
+    assert_eq!(all.len(), 4 + 3 + 3 + 2, "aborted episodes contribute nothing");
+    let h: Vec<_> = d_h(&c.store).unwrap().collect::<Result<_, _>>().unwrap();
+    assert_eq!(
+        h.iter().map(|f| (f.episode, f.step)).collect::<Vec<_>>(),
+        [(corr, 2), (corr, 3), (demo, 0), (demo, 1), (demo, 2)]
+    );
+    assert!(h.iter().all(|f| f.source == H && f.in_d_h));
+
+    let corr_frames: Vec<_> = all.iter().filter(|f| f.episode == corr).collect();
+    assert_eq!(corr_frames.iter().map(|f| f.reward).collect::<Vec<_>>(), [0.0, 0.0, 0.0, 1.0]);
+    assert_eq!(
+        corr_frames.iter().map(|f| (f.done, f.terminated)).collect::<Vec<_>>(),
+        [(false, false), (false, false), (false, false), (true, true)]
+    );
+    assert_eq!(
+        corr_frames.iter().map(|f| f.stage.as_deref()).collect::<Vec<_>>(),
+        [Some("reach"), Some("reach"), Some("place"), Some("place")]
+    );
+    assert_eq!(corr_frames[3].observation[0], 3.0);
+    assert!(corr_frames[3].observation[1].is_nan(), "NaN is stored as null and read back as NaN");
+    assert_eq!(corr_frames[3].action, [-3.0]);
+    // A failed episode ends by truncation: done, not terminated, no reward.
+    let failed: Vec<_> = all.iter().filter(|f| f.episode.0 == 2).collect();
+    assert_eq!(
+        failed.iter().map(|f| (f.reward, f.done, f.terminated)).collect::<Vec<_>>(),
+        [(0.0, false, false), (0.0, false, false), (0.0, true, false)]
+    );
+}
+
+#[test]
+fn a_tampered_episode_file_is_an_error() {
+    let mut c = campaign();
+    let id = episode(&mut c, "e", EpisodePurpose::Demo, &[FrameSource::Human], Some(true));
+    let path = c.store.episode(id).unwrap().mcap_path;
+    let mut bytes = std::fs::read(&path).unwrap();
+    let last = bytes.len() - 20;
+    bytes[last] ^= 1;
+    std::fs::write(&path, bytes).unwrap();
+    let mut it = d_all(&c.store).unwrap();
+    match it.next() {
+        Some(Err(DatasetError::HashMismatch { episode, .. })) => assert_eq!(episode, id),
+        other => panic!("expected HashMismatch, got {other:?}"),
+    }
+    assert!(it.next().is_none(), "the iterator stops after an error");
+    std::fs::remove_file(&path).unwrap();
+    assert!(matches!(d_h(&c.store).unwrap().next(), Some(Err(DatasetError::File { .. }))));
+}
