@@ -25,8 +25,9 @@
 //! [`std::sync::mpsc::sync_channel`] of [`RecorderOptions::capacity`] messages. When the queue is
 //! full the sender **waits** (nothing is ever dropped); every message that had to wait is counted
 //! and its wait time added to [`Backpressure`], reported by [`Recorder::backpressure`] and in the
-//! [`Recording`] summary. A writer error stops the writer; the next send fails with
-//! [`RecordError::WriterStopped`] and [`Recorder::finish`] returns the error itself.
+//! [`Recording`] summary. A writer error (e.g. disk full) stops the writer; the next send fails
+//! with [`RecordError::WriterStopped`], and [`Recorder::finish`] returns the error itself and
+//! marks the episode aborted. What was written before the error stays readable.
 //!
 //! # Crash safety
 //!
@@ -65,8 +66,8 @@ pub enum RecordError {
         /// The OS error (e.g. disk full, permission denied).
         source: std::io::Error,
     },
-    /// The MCAP writer failed.
-    #[error("episode file {path}: {op}: {source}")]
+    /// The MCAP writer failed (the message includes the underlying I/O error, e.g. disk full).
+    #[error("episode file {path}: {op}: {}", error_chain(source))]
     Mcap {
         /// The file.
         path: PathBuf,
@@ -98,6 +99,21 @@ pub enum RecordError {
     /// The campaign store failed.
     #[error(transparent)]
     Store(#[from] StoreError),
+}
+
+/// `e` and its sources, joined by `: ` (the MCAP error alone does not say which I/O error).
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(inner) = cur {
+        let t = inner.to_string();
+        if !s.ends_with(&t) {
+            s.push_str(": ");
+            s.push_str(&t);
+        }
+        cur = inner.source();
+    }
+    s
 }
 
 /// The recorder's result type.
@@ -475,6 +491,10 @@ impl Recorder {
 
     /// Queues `record` with log time `log_time_ns` (robot time, nanoseconds). Waits if the queue
     /// is full (counted in [`Recorder::backpressure`]).
+    ///
+    /// Fails with [`RecordError::WriterStopped`] once the writer thread has stopped on an error;
+    /// call [`Recorder::finish`] (or [`Recorder::abort`]) then to get the error itself and close
+    /// the store row.
     pub fn record(&mut self, log_time_ns: u64, record: &Record) -> Result<()> {
         let (slot, bytes) = self.encode(record)?;
         match record {
@@ -547,8 +567,22 @@ impl Recorder {
     }
 
     /// Closes the file (summary, footer), syncs it, computes its sha256 and marks the episode
-    /// finished in one transaction. On an error the row stays `in_flight` and the file is kept.
+    /// finished in one transaction.
+    ///
+    /// On an error (a write error of the writer thread such as a full disk, a failed sync, or an
+    /// outcome the store rejects, e.g. an episode without frames) the file is kept as far as it
+    /// was written and the row is marked `aborted` with the error as its reason; if even that
+    /// fails (the database itself is failing) the row stays `in_flight` and the next
+    /// [`Store::open`] aborts it. The error is returned either way.
     pub fn finish(mut self, store: &mut Store, outcome: &Outcome) -> Result<Recording> {
+        let result = self.close_and_commit(store, outcome);
+        if let Err(e) = &result {
+            let _ = store.abort_episode(self.episode, &format!("recording could not be finished: {e}"));
+        }
+        result
+    }
+
+    fn close_and_commit(&mut self, store: &mut Store, outcome: &Outcome) -> Result<Recording> {
         let wall = self.started.elapsed().as_secs_f64();
         let file = self.join()?;
         let file = file.into_inner().map_err(|e| RecordError::Io {

@@ -291,11 +291,10 @@ fn back_pressure_is_counted_not_lost() {
     assert!(b.max_wait <= b.total_wait);
     // Nothing was dropped.
     assert_eq!(read_all(&path)["/mulligan/observation"].len() as u64, n);
-    // The row stays in flight; the next open aborts it.
-    let id = c.store.episodes().unwrap()[0].id;
-    assert_eq!(c.store.episode(id).unwrap().status, EpisodeStatus::InFlight);
-    let store = Store::open(c.store.path()).unwrap();
-    assert_eq!(store.aborted_on_open(), [id]);
+    // The row is aborted with the reason; the file is kept.
+    let ep = &c.store.episodes().unwrap()[0];
+    assert_eq!(ep.status, EpisodeStatus::Aborted);
+    assert!(ep.abort_reason.as_deref().unwrap().contains("at least one frame"), "{:?}", ep.abort_reason);
 }
 
 #[test]
