@@ -7,7 +7,9 @@
 //! - Every row read back is validated (types, enum names, JSON, hashes, invariants); a bad row is
 //!   a [`StoreError::Corrupt`] naming its table, column and id, never a panic.
 //! - [`Store::open`] is for the campaign's single writer: it marks episodes left `in_flight` by a
-//!   crashed run as `aborted` ([`Store::mark_in_flight_aborted`]).
+//!   crashed run as `aborted` ([`Store::mark_in_flight_aborted`]). Readers that may run while
+//!   the writer records use [`Store::open_read_only`]. Nothing stops two writers from opening
+//!   one campaign at once yet; do not.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
@@ -532,6 +534,35 @@ impl Store {
         store.configure()?;
         store.migrate()?;
         store.aborted_on_open = store.mark_in_flight_aborted("in flight when the store was reopened")?;
+        Ok(store)
+    }
+
+    /// Opens an existing store read-only, for readers that run beside the writer (listing
+    /// episodes, exporting data sets): no migration, no marking of in-flight episodes, every
+    /// write fails. The schema version must be this build's.
+    pub fn open_read_only(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref().to_path_buf();
+        let flags = rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX;
+        let conn = Connection::open_with_flags(&path, flags).map_err(|source| StoreError::Sqlite {
+            path: path.clone(),
+            op: "open read-only",
+            source,
+        })?;
+        let store = Store { conn, path, aborted_on_open: Vec::new() };
+        store.conn.busy_timeout(Duration::from_secs(5)).map_err(store.sql("set busy_timeout"))?;
+        let found = store.schema_version()?;
+        if found != i64::from(SCHEMA_VERSION) {
+            if found > i64::from(SCHEMA_VERSION) {
+                return Err(StoreError::TooNew { path: store.path.clone(), found, supported: SCHEMA_VERSION });
+            }
+            return Err(invalid(
+                "schema version",
+                format!(
+                    "{} has schema version {found}, this build reads {SCHEMA_VERSION}; open it read-write once to migrate",
+                    store.path.display()
+                ),
+            ));
+        }
         Ok(store)
     }
 

@@ -367,3 +367,24 @@ fn corrupt_rows_are_typed_errors() {
     corrupt("UPDATE arms SET config_json = 'nope' WHERE id = 1", "arms", "config_json", |s| s.arms().map(drop));
     corrupt("UPDATE rounds SET idx = -4 WHERE id = 1", "rounds", "idx", |s| s.rounds().map(drop));
 }
+
+#[test]
+fn read_only_open_beside_the_writer_changes_nothing() {
+    let mut f = fixture();
+    let id = f.store.begin_episode(&episode(&f, EpisodePurpose::Collection, "live")).unwrap();
+    let before = dump(&f.store);
+    let mut reader = Store::open_read_only(&f.path).unwrap();
+    assert!(reader.aborted_on_open().is_empty());
+    assert_eq!(reader.episode(id).unwrap().status, EpisodeStatus::InFlight);
+    assert!(matches!(reader.add_arm("x", "y", &json!({})), Err(StoreError::Sqlite { .. })));
+    assert!(matches!(reader.mark_in_flight_aborted("no"), Err(StoreError::Sqlite { .. })));
+    // The writer goes on; the reader sees its commits.
+    f.store.finish_episode(id, &outcome(true, 5, 0)).unwrap();
+    assert_eq!(reader.episode(id).unwrap().status, EpisodeStatus::Finished);
+    assert_ne!(dump(&f.store), before);
+    drop(reader);
+    // A missing file is an error, not a new database.
+    let missing = f.path.with_file_name("missing.sqlite");
+    assert!(Store::open_read_only(&missing).is_err());
+    assert!(!missing.exists());
+}
