@@ -3,10 +3,13 @@
 
 use mulligan_core::episode::{EpisodePurpose, FrameSource};
 use mulligan_store::dataset::{DatasetError, d_all, d_h};
+use mulligan_store::export::{ExportError, export};
 use mulligan_store::recorder::StageEventKind;
 use mulligan_store::store::{ArmId, EpisodeId, NewEpisode, RoundId};
 use mulligan_store::{Outcome, Record, Recorder, RecorderOptions, Store};
 use serde_json::json;
+
+mod common;
 
 struct Campaign {
     dir: tempfile::TempDir,
@@ -119,4 +122,64 @@ fn a_tampered_episode_file_is_an_error() {
     assert!(it.next().is_none(), "the iterator stops after an error");
     std::fs::remove_file(&path).unwrap();
     assert!(matches!(d_h(&c.store).unwrap().next(), Some(Err(DatasetError::File { .. }))));
+}
+
+#[test]
+fn export_is_read_by_numpy() {
+    use FrameSource::{Human as H, Policy as A};
+    let mut c = campaign();
+    episode(&mut c, "corr", EpisodePurpose::Collection, &[A, A, H, H], Some(true));
+    episode(&mut c, "fdemo", EpisodePurpose::Demo, &[H, H, H], Some(false));
+    episode(&mut c, "ab", EpisodePurpose::Demo, &[H, H], None);
+    episode(&mut c, "demo", EpisodePurpose::Demo, &[H, H, H], Some(true));
+    let frames: Vec<_> = d_all(&c.store).unwrap().collect::<Result<_, _>>().unwrap();
+    let expected: Vec<_> = frames
+        .iter()
+        .map(|f| {
+            json!({"episode": f.episode.0, "step": f.step, "source": f.source.as_str(), "observation": f.observation,
+                   "action": f.action, "reward": f.reward, "done": f.done, "terminated": f.terminated,
+                   "stage": f.stage, "in_d_h": f.in_d_h})
+        })
+        .collect();
+    let out = c.dir.path().join("export");
+    let summary = export(&c.store, &out).unwrap();
+    assert_eq!((summary.frames, summary.d_h_frames, summary.episodes), (10, 5, 3));
+    assert!(matches!(export(&c.store, &out), Err(ExportError::Exists(_))));
+    let expect_path = c.dir.path().join("expected.json");
+    std::fs::write(&expect_path, serde_json::to_vec(&expected).unwrap()).unwrap();
+    common::run_python("read_dataset.py", &[&out, &expect_path]);
+    // Nothing but the export itself is left in the parent directory.
+    let partial = std::fs::read_dir(c.dir.path())
+        .unwrap()
+        .filter_map(Result::ok)
+        .any(|e| e.file_name().to_string_lossy().contains("partial"));
+    assert!(!partial);
+}
+
+#[test]
+fn export_rejects_ragged_vectors() {
+    let mut c = campaign();
+    episode(&mut c, "a", EpisodePurpose::Demo, &[FrameSource::Human], Some(true));
+    let e = NewEpisode {
+        round: c.round,
+        arm: c.arm,
+        purpose: EpisodePurpose::Demo,
+        pick: None,
+        block: None,
+        initial_state: json!(0),
+        mcap_path: c.dir.path().join("b.mcap").to_string_lossy().into_owned(),
+    };
+    let mut rec = Recorder::start(&mut c.store, &e, "t", "1", &RecorderOptions::default()).unwrap();
+    rec.record(0, &Record::Observation { step: 0, values: vec![1.0] }).unwrap();
+    rec.record(0, &Record::Action { step: 0, source: FrameSource::Human, values: vec![1.0, 2.0] }).unwrap();
+    let id = rec.episode();
+    rec.finish(&mut c.store, &Outcome { success: true, failed_stage: None, score: None, duration_s: 1.0 }).unwrap();
+    let out = c.dir.path().join("export");
+    match export(&c.store, &out) {
+        Err(ExportError::Ragged { episode, step: 0, column: "observation", expected: 2, found: 1 }) => {
+            assert_eq!(episode, id)
+        }
+        other => panic!("expected Ragged, got {other:?}"),
+    }
+    assert!(!out.exists());
 }

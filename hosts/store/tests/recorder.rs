@@ -4,8 +4,7 @@
 //! nothing behind, and reading a file whose writer never finished.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
 use mulligan_core::episode::{EpisodeKind, EpisodePurpose, FrameSource};
 use mulligan_store::cdr::{Header, JointState, PoseStamped, Time};
@@ -13,6 +12,8 @@ use mulligan_store::recorder::{RecordError, StageEventKind, TOPIC_NAMES, file_sh
 use mulligan_store::store::{ArmId, EpisodeStatus, NewEpisode, RoundId};
 use mulligan_store::{Outcome, Record, Recorder, RecorderOptions, Store};
 use serde_json::{Value, json};
+
+mod common;
 
 const STEPS: u64 = 40;
 const JOINTS_PER_STEP: u64 = 3;
@@ -226,23 +227,8 @@ fn records_an_episode_that_the_rust_reader_decodes() {
     }
 }
 
-fn venv_python() -> PathBuf {
-    if let Some(p) = std::env::var_os("MULLIGAN_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
-    assert!(
-        p.exists(),
-        "the interop test needs the project's Python venv: {} does not exist. Run `cargo xtask setup` \
-         (or set MULLIGAN_PYTHON to a python with tests/python/requirements.txt installed)",
-        p.display()
-    );
-    p
-}
-
 #[test]
 fn python_mcap_reads_every_channel() {
-    let python = venv_python();
     let mut c = campaign();
     let (rec, expect) = record_sample(&mut c, "interop", &RecorderOptions { chunk_size: 4096, ..Default::default() });
     let path = rec.path().to_path_buf();
@@ -253,17 +239,7 @@ fn python_mcap_reads_every_channel() {
         .collect();
     let expect_path = c.dir.path().join("expected.json");
     std::fs::write(&expect_path, serde_json::to_vec(&expected).unwrap()).unwrap();
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/python/read_episode.py");
-    let out = Command::new(&python)
-        .arg(&script)
-        .arg(&path)
-        .arg(&expect_path)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}", python.display()));
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{} failed ({})\nstdout:\n{stdout}\nstderr:\n{stderr}", script.display(), out.status);
-    assert!(stdout.contains("ok:"), "{stdout}");
+    common::run_python("read_episode.py", &[&path, &expect_path]);
 }
 
 #[test]
