@@ -22,6 +22,13 @@ ROS2_TOPICS = {
 }
 
 
+def ros2_schema(topic):
+    """The ROS 2 schema a topic must have, or None for a Mulligan JSON topic."""
+    if topic.startswith("/camera/"):
+        return "sensor_msgs/msg/CompressedImage" if topic.endswith("/compressed") else "sensor_msgs/msg/Image"
+    return ROS2_TOPICS.get(topic)
+
+
 class JsonDecoderFactory(DecoderFactory):
     def decoder_for(self, message_encoding, schema):
         if message_encoding != "json":
@@ -29,9 +36,14 @@ class JsonDecoderFactory(DecoderFactory):
         return lambda data: json.loads(data)
 
 
-def ros2_as_json(topic, m):
+def ros2_as_json(schema_name, m):
     h = {"sec": m.header.stamp.sec, "nanosec": m.header.stamp.nanosec, "frame_id": m.header.frame_id}
-    if topic == "/robot/joint_states":
+    if schema_name == "sensor_msgs/msg/Image":
+        return {**h, "height": m.height, "width": m.width, "encoding": m.encoding, "is_bigendian": m.is_bigendian,
+                "step": m.step, "data": list(m.data)}
+    if schema_name == "sensor_msgs/msg/CompressedImage":
+        return {**h, "format": m.format, "data": list(m.data)}
+    if schema_name == "sensor_msgs/msg/JointState":
         return {**h, "name": list(m.name), "position": list(m.position), "velocity": list(m.velocity),
                 "effort": list(m.effort)}
     p, o = m.pose.position, m.pose.orientation
@@ -58,10 +70,11 @@ def main():
             fail("no summary section")
         for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
             topic = channel.topic
-            if topic in ROS2_TOPICS:
-                if (channel.message_encoding, schema.encoding, schema.name) != ("cdr", "ros2msg", ROS2_TOPICS[topic]):
+            want_schema = ros2_schema(topic)
+            if want_schema is not None:
+                if (channel.message_encoding, schema.encoding, schema.name) != ("cdr", "ros2msg", want_schema):
                     fail(f"{topic}: encoding {channel.message_encoding}, schema {schema.encoding} {schema.name}")
-                value = ros2_as_json(topic, decoded)
+                value = ros2_as_json(schema.name, decoded)
             else:
                 if (channel.message_encoding, schema.encoding) != ("json", "jsonschema"):
                     fail(f"{topic}: encoding {channel.message_encoding}, schema {schema.encoding}")

@@ -58,6 +58,61 @@ pub struct PoseStamped {
     pub orientation: [f64; 4],
 }
 
+/// `sensor_msgs/Image`: an uncompressed camera frame.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Image {
+    /// Header.
+    pub header: Header,
+    /// Rows.
+    pub height: u32,
+    /// Columns.
+    pub width: u32,
+    /// Pixel encoding (`rgb8`, `mono8`, …).
+    pub encoding: String,
+    /// Whether multi-byte pixels are big-endian.
+    pub is_bigendian: bool,
+    /// Bytes per row.
+    pub step: u32,
+    /// Pixels, `step * height` bytes.
+    pub data: Vec<u8>,
+}
+
+/// `sensor_msgs/CompressedImage`: a compressed camera frame.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CompressedImage {
+    /// Header.
+    pub header: Header,
+    /// `jpeg` or `png` (ROS 2 convention).
+    pub format: String,
+    /// The compressed bytes.
+    pub data: Vec<u8>,
+}
+
+/// The schema name and `ros2msg` text of `sensor_msgs/msg/Image`.
+pub const IMAGE_SCHEMA: (&str, &str) = (
+    "sensor_msgs/msg/Image",
+    concat!(
+        "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\n\
+         uint8[] data\n",
+        "================================================================================\n\
+MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+    ),
+);
+
+/// The schema name and `ros2msg` text of `sensor_msgs/msg/CompressedImage`.
+pub const COMPRESSED_IMAGE_SCHEMA: (&str, &str) = (
+    "sensor_msgs/msg/CompressedImage",
+    concat!(
+        "std_msgs/Header header\nstring format\nuint8[] data\n",
+        "================================================================================\n\
+MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+    ),
+);
+
 /// The schema name and `ros2msg` text of `sensor_msgs/msg/JointState`.
 pub const JOINT_STATE_SCHEMA: (&str, &str) = (
     "sensor_msgs/msg/JointState",
@@ -130,6 +185,17 @@ impl CdrWriter {
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
 
+    /// A `uint8` (also `bool`).
+    pub fn u8(&mut self, v: u8) {
+        self.buf.push(v);
+    }
+
+    /// A `uint8[]`.
+    pub fn bytes(&mut self, v: &[u8]) {
+        self.len(v.len());
+        self.buf.extend_from_slice(v);
+    }
+
     /// A sequence length (saturates at `u32::MAX`; ROS 2 sequences are bounded by it).
     fn len(&mut self, n: usize) {
         self.u32(u32::try_from(n).unwrap_or(u32::MAX));
@@ -178,6 +244,32 @@ impl JointState {
         w.f64s(&self.position);
         w.f64s(&self.velocity);
         w.f64s(&self.effort);
+        w.into_inner()
+    }
+}
+
+impl Image {
+    /// The CDR encoding, written into `buf` (cleared first).
+    pub fn encode(&self, buf: Vec<u8>) -> Vec<u8> {
+        let mut w = CdrWriter::new(buf);
+        w.header(&self.header);
+        w.u32(self.height);
+        w.u32(self.width);
+        w.string(&self.encoding);
+        w.u8(u8::from(self.is_bigendian));
+        w.u32(self.step);
+        w.bytes(&self.data);
+        w.into_inner()
+    }
+}
+
+impl CompressedImage {
+    /// The CDR encoding, written into `buf` (cleared first).
+    pub fn encode(&self, buf: Vec<u8>) -> Vec<u8> {
+        let mut w = CdrWriter::new(buf);
+        w.header(&self.header);
+        w.string(&self.format);
+        w.bytes(&self.data);
         w.into_inner()
     }
 }
@@ -235,6 +327,35 @@ mod tests {
         // header(4) + u32 @0 + pad 4 + f64 @8
         assert_eq!(b.len(), 4 + 4 + 4 + 8);
         assert_eq!(&b[8..12], &[0, 0, 0, 0]);
+    }
+
+    #[test]
+    fn image_layout() {
+        let im = Image {
+            header: Header { stamp: Time { sec: 0, nanosec: 0 }, frame_id: String::new() },
+            height: 1,
+            width: 2,
+            encoding: "mono8".into(),
+            is_bigendian: false,
+            step: 2,
+            data: vec![5, 6],
+        };
+        let b = im.encode(Vec::new());
+        let mut want = vec![0, 1, 0, 0];
+        want.extend_from_slice(&[0; 8]); // stamp
+        want.extend_from_slice(&1u32.to_le_bytes()); // "" = length 1 (the NUL)
+        want.push(0); // NUL @12
+        want.extend_from_slice(&[0; 3]); // pad
+        want.extend_from_slice(&1u32.to_le_bytes()); // height @16
+        want.extend_from_slice(&2u32.to_le_bytes()); // width @20
+        want.extend_from_slice(&6u32.to_le_bytes()); // "mono8\0" @24
+        want.extend_from_slice(b"mono8\0");
+        want.push(0); // is_bigendian @34
+        want.push(0); // pad
+        want.extend_from_slice(&2u32.to_le_bytes()); // step @36
+        want.extend_from_slice(&2u32.to_le_bytes()); // data count @40
+        want.extend_from_slice(&[5, 6]);
+        assert_eq!(b, want);
     }
 
     #[test]

@@ -14,7 +14,14 @@
 //! | `/mulligan/counterfactual`| `mulligan.Counterfactual` (jsonschema)     | json             |
 //! | `/robot/joint_states`     | `sensor_msgs/msg/JointState` (ros2msg)     | cdr              |
 //! | `/robot/ee_pose`          | `geometry_msgs/msg/PoseStamped` (ros2msg)  | cdr              |
+//! | `/camera/NAME/image_raw`  | `sensor_msgs/msg/Image` (ros2msg)          | cdr              |
+//! | `/camera/NAME/image_raw/compressed` | `sensor_msgs/msg/CompressedImage` (ros2msg) | cdr    |
 //!
+//! Cameras are declared in [`RecorderOptions::cameras`]; each gets one channel, raw or
+//! compressed.
+//!
+//! Records are encoded on the writer thread: the control thread only validates, counts and
+//! queues them.
 //! Every executed action carries its source tag (`human` | `policy`); the recorder counts frames
 //! (= actions), human frames and intervention starts itself, so the outcome stored for the
 //! episode agrees with the file. Non-finite floats in JSON records are written as `null`.
@@ -22,7 +29,8 @@
 //! # Back-pressure policy: lossless, measured
 //!
 //! The control thread hands records to the writer thread through a bounded
-//! [`std::sync::mpsc::sync_channel`] of [`RecorderOptions::capacity`] messages. When the queue is
+//! [`std::sync::mpsc::sync_channel`] of [`RecorderOptions::capacity`] messages (a count, not a
+//! byte budget: size it for camera frames if there are any). When the queue is
 //! full the sender **waits** (nothing is ever dropped); every message that had to wait is counted
 //! and its wait time added to [`Backpressure`], reported by [`Recorder::backpressure`] and in the
 //! [`Recording`] summary. A writer error (e.g. disk full) stops the writer; the next send fails
@@ -50,7 +58,10 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use sha2::{Digest, Sha256};
 
-use crate::cdr::{JOINT_STATE_SCHEMA, JointState, POSE_STAMPED_SCHEMA, PoseStamped};
+use crate::cdr::{
+    COMPRESSED_IMAGE_SCHEMA, CompressedImage, IMAGE_SCHEMA, Image, JOINT_STATE_SCHEMA, JointState, POSE_STAMPED_SCHEMA,
+    PoseStamped,
+};
 use crate::store::{EpisodeId, EpisodeOutcome, NewEpisode, Store, StoreError, hex};
 
 /// Errors of the recorder.
@@ -132,6 +143,28 @@ pub struct RecorderOptions {
     pub compression_threads: u32,
     /// Longest time written data may stay in memory before it is flushed as a complete chunk.
     pub flush_interval: Duration,
+    /// The cameras, one channel each (see the module docs for the topics).
+    pub cameras: Vec<Camera>,
+}
+
+/// A camera stream.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Camera {
+    /// Its name (`[A-Za-z0-9_]+`), part of the topic.
+    pub name: String,
+    /// Whether it records `CompressedImage` (else `Image`).
+    pub compressed: bool,
+}
+
+impl Camera {
+    /// The camera's topic.
+    pub fn topic(&self) -> String {
+        if self.compressed {
+            format!("/camera/{}/image_raw/compressed", self.name)
+        } else {
+            format!("/camera/{}/image_raw", self.name)
+        }
+    }
 }
 
 impl Default for RecorderOptions {
@@ -142,6 +175,7 @@ impl Default for RecorderOptions {
             compression_level: 0,
             compression_threads: 0,
             flush_interval: Duration::from_secs(1),
+            cameras: Vec::new(),
         }
     }
 }
@@ -233,6 +267,20 @@ pub enum Record {
     JointState(JointState),
     /// End-effector pose.
     Pose(PoseStamped),
+    /// A raw frame of camera `camera` (index into [`RecorderOptions::cameras`]).
+    Image {
+        /// Camera index.
+        camera: usize,
+        /// The frame.
+        image: Image,
+    },
+    /// A compressed frame of camera `camera`.
+    CompressedImage {
+        /// Camera index.
+        camera: usize,
+        /// The frame.
+        image: CompressedImage,
+    },
 }
 
 const TOPICS: usize = 9;
@@ -246,7 +294,7 @@ const T_CF: usize = 6;
 const T_JOINTS: usize = 7;
 const T_POSE: usize = 8;
 
-/// The topics, by channel slot.
+/// The fixed topics, by channel slot (camera topics follow).
 pub const TOPIC_NAMES: [&str; TOPICS] = [
     "/mulligan/header",
     "/mulligan/observation",
@@ -346,8 +394,10 @@ pub struct Recording {
     pub bytes: u64,
     /// Its sha256 (lower-case hex), as stored.
     pub sha256: String,
-    /// Messages per topic, in [`TOPIC_NAMES`] order.
-    pub messages: [u64; TOPICS],
+    /// The topics: [`TOPIC_NAMES`], then one per camera.
+    pub topics: Vec<String>,
+    /// Messages per topic, in `topics` order.
+    pub messages: Vec<u64>,
     /// Queue back-pressure.
     pub backpressure: Backpressure,
     /// Frames, human frames and interventions as stored.
@@ -373,7 +423,7 @@ pub struct Outcome {
 }
 
 enum Msg {
-    Data { slot: usize, log_time: u64, bytes: Vec<u8> },
+    Data { slot: usize, log_time: u64, record: Record },
     Finish,
 }
 
@@ -389,7 +439,8 @@ pub struct Recorder {
     tx: Option<SyncSender<Msg>>,
     thread: Option<JoinHandle<Result<BufWriter<File>>>>,
     backpressure: Backpressure,
-    messages: [u64; TOPICS],
+    cameras: Vec<Camera>,
+    messages: Vec<u64>,
     frames: u64,
     human_frames: u64,
     interventions: u64,
@@ -415,6 +466,17 @@ impl Recorder {
         if options.capacity == 0 {
             return Err(RecordError::Invalid { field: "capacity", reason: "must be at least 1".into() });
         }
+        for (i, cam) in options.cameras.iter().enumerate() {
+            if cam.name.is_empty() || !cam.name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
+                return Err(RecordError::Invalid {
+                    field: "cameras",
+                    reason: format!("camera {i}: bad name {:?}", cam.name),
+                });
+            }
+            if options.cameras[..i].iter().any(|c| c.name == cam.name) {
+                return Err(RecordError::Invalid { field: "cameras", reason: format!("camera {:?} twice", cam.name) });
+            }
+        }
         let path = PathBuf::from(&episode.mcap_path);
         let io = |op| {
             let path = path.clone();
@@ -436,15 +498,16 @@ impl Recorder {
                 return Err(e.into());
             }
         };
-        let channels = match write_preamble(store, id, episode, task, plugin_version, &path, &mut writer) {
-            Ok(c) => c,
-            Err(e) => {
-                drop(writer);
-                let _ = std::fs::remove_file(&path);
-                let _ = store.abort_episode(id, &format!("recorder failed to start: {e}"));
-                return Err(e);
-            }
-        };
+        let channels =
+            match write_preamble(store, id, episode, task, plugin_version, &options.cameras, &path, &mut writer) {
+                Ok(c) => c,
+                Err(e) => {
+                    drop(writer);
+                    let _ = std::fs::remove_file(&path);
+                    let _ = store.abort_episode(id, &format!("recorder failed to start: {e}"));
+                    return Err(e);
+                }
+            };
         let (tx, rx) = sync_channel(options.capacity);
         let thread_path = path.clone();
         let interval = options.flush_interval;
@@ -458,7 +521,7 @@ impl Recorder {
                 return Err(io("spawn writer thread")(e));
             }
         };
-        let mut messages = [0; TOPICS];
+        let mut messages = vec![0; TOPICS + options.cameras.len()];
         messages[T_HEADER] = 1;
         Ok(Recorder {
             episode: id,
@@ -466,6 +529,7 @@ impl Recorder {
             tx: Some(tx),
             thread: Some(thread),
             backpressure: Backpressure::default(),
+            cameras: options.cameras.clone(),
             messages,
             frames: 0,
             human_frames: 0,
@@ -495,47 +559,57 @@ impl Recorder {
     /// Fails with [`RecordError::WriterStopped`] once the writer thread has stopped on an error;
     /// call [`Recorder::finish`] (or [`Recorder::abort`]) then to get the error itself and close
     /// the store row.
-    pub fn record(&mut self, log_time_ns: u64, record: &Record) -> Result<()> {
-        let (slot, bytes) = self.encode(record)?;
-        match record {
+    pub fn record(&mut self, log_time_ns: u64, record: Record) -> Result<()> {
+        let slot = match &record {
+            Record::Observation { .. } => T_OBS,
             Record::Action { source, .. } => {
                 self.frames += 1;
                 self.human_frames += u64::from(*source == FrameSource::Human);
+                T_ACTION
             }
-            Record::Intervention { start: true, .. } => self.interventions += 1,
-            _ => {}
-        }
-        self.send(Msg::Data { slot, log_time: log_time_ns, bytes })?;
-        self.messages[slot] += 1;
-        Ok(())
-    }
-
-    fn encode(&self, record: &Record) -> Result<(usize, Vec<u8>)> {
-        let js = |v: Value| serde_json::to_vec(&v).unwrap_or_default();
-        Ok(match record {
-            Record::Observation { step, values } => (T_OBS, js(json!({"step": step, "values": values}))),
-            Record::Action { step, source, values } => {
-                (T_ACTION, js(json!({"step": step, "source": source.as_str(), "values": values})))
-            }
-            Record::ActionChunk { step, chunk, bon_scores, chosen } => {
+            Record::ActionChunk { bon_scores, chosen, .. } => {
                 if !bon_scores.is_empty() && *chosen as usize >= bon_scores.len() {
                     return Err(RecordError::Invalid {
                         field: "chosen",
                         reason: format!("{chosen} is not below the {} BoN candidates", bon_scores.len()),
                     });
                 }
-                (T_CHUNK, js(json!({"step": step, "chunk": chunk, "bon_scores": bon_scores, "chosen": chosen})))
+                T_CHUNK
             }
-            Record::Stage { step, stage, event } => {
-                (T_STAGE, js(json!({"step": step, "stage": stage, "event": event})))
+            Record::Stage { .. } => T_STAGE,
+            Record::Intervention { start, .. } => {
+                self.interventions += u64::from(*start);
+                T_INTERVENTION
             }
-            Record::Intervention { step, start } => {
-                (T_INTERVENTION, js(json!({"step": step, "event": if *start { "start" } else { "stop" }})))
+            Record::Counterfactual { .. } => T_CF,
+            Record::JointState(_) => T_JOINTS,
+            Record::Pose(_) => T_POSE,
+            Record::Image { camera, .. } | Record::CompressedImage { camera, .. } => {
+                let compressed = matches!(record, Record::CompressedImage { .. });
+                match self.cameras.get(*camera) {
+                    Some(c) if c.compressed == compressed => TOPICS + camera,
+                    Some(c) => {
+                        return Err(RecordError::Invalid {
+                            field: "camera",
+                            reason: format!(
+                                "camera {:?} records {} frames",
+                                c.name,
+                                if c.compressed { "compressed" } else { "raw" }
+                            ),
+                        });
+                    }
+                    None => {
+                        return Err(RecordError::Invalid {
+                            field: "camera",
+                            reason: format!("no camera {camera}; {} are configured", self.cameras.len()),
+                        });
+                    }
+                }
             }
-            Record::Counterfactual { step, note } => (T_CF, js(json!({"step": step, "note": note}))),
-            Record::JointState(m) => (T_JOINTS, m.encode(Vec::new())),
-            Record::Pose(m) => (T_POSE, m.encode(Vec::new())),
-        })
+        };
+        self.send(Msg::Data { slot, log_time: log_time_ns, record })?;
+        self.messages[slot] += 1;
+        Ok(())
     }
 
     fn send(&mut self, msg: Msg) -> Result<()> {
@@ -611,7 +685,8 @@ impl Recorder {
             path: self.path.clone(),
             bytes,
             sha256,
-            messages: self.messages,
+            topics: TOPIC_NAMES.iter().map(|t| (*t).to_owned()).chain(self.cameras.iter().map(Camera::topic)).collect(),
+            messages: self.messages.clone(),
             backpressure: self.backpressure,
             frames: self.frames,
             human_frames: self.human_frames,
@@ -643,10 +718,11 @@ fn write_preamble(
     episode: &NewEpisode,
     task: &str,
     plugin_version: &str,
+    cameras: &[Camera],
     path: &Path,
     writer: &mut McapWriter,
-) -> Result<[u16; TOPICS]> {
-    let channels = writer_header(path, writer)?;
+) -> Result<Vec<u16>> {
+    let channels = writer_header(path, writer, cameras)?;
     let stored = store.episode(id)?;
     let arm_label = match stored.blinded_label {
         Some(l) => l,
@@ -687,9 +763,9 @@ fn open_writer(path: &Path, file: File, o: &RecorderOptions) -> Result<McapWrite
 }
 
 /// Registers every schema and channel; returns the channel ids by slot.
-fn writer_header(path: &Path, w: &mut McapWriter) -> Result<[u16; TOPICS]> {
+fn writer_header(path: &Path, w: &mut McapWriter, cameras: &[Camera]) -> Result<Vec<u16>> {
     let err = |source| RecordError::Mcap { path: path.to_path_buf(), op: "add channel", source };
-    let mut ids = [0u16; TOPICS];
+    let mut ids = vec![0u16; TOPICS + cameras.len()];
     let no_meta = BTreeMap::new();
     for (slot, topic) in TOPIC_NAMES.iter().enumerate() {
         let (schema, encoding) = match slot {
@@ -702,29 +778,36 @@ fn writer_header(path: &Path, w: &mut McapWriter) -> Result<[u16; TOPICS]> {
         };
         ids[slot] = w.add_channel(schema.map_err(err)?, topic, encoding, &no_meta).map_err(err)?;
     }
+    for (i, cam) in cameras.iter().enumerate() {
+        let (name, text) = if cam.compressed { COMPRESSED_IMAGE_SCHEMA } else { IMAGE_SCHEMA };
+        let schema = w.add_schema(name, "ros2msg", text.as_bytes()).map_err(err)?;
+        ids[TOPICS + i] = w.add_channel(schema, &cam.topic(), "cdr", &no_meta).map_err(err)?;
+    }
     Ok(ids)
 }
 
 fn write_loop(
     path: &Path,
     mut w: McapWriter,
-    channels: [u16; TOPICS],
+    channels: Vec<u16>,
     rx: Receiver<Msg>,
     flush_interval: Duration,
 ) -> Result<BufWriter<File>> {
     let err = |op| move |source| RecordError::Mcap { path: path.to_path_buf(), op, source };
-    let mut seq = [0u32; TOPICS];
+    let mut seq = vec![0u32; channels.len()];
+    let mut buf = Vec::new();
     seq[T_HEADER] = 1;
     let mut last_flush = Instant::now();
     let mut dirty = false;
     loop {
         let timeout = flush_interval.saturating_sub(last_flush.elapsed());
         match rx.recv_timeout(timeout) {
-            Ok(Msg::Data { slot, log_time, bytes }) => {
+            Ok(Msg::Data { slot, log_time, record }) => {
+                buf = encode(&record, buf);
                 let header =
                     MessageHeader { channel_id: channels[slot], sequence: seq[slot], log_time, publish_time: log_time };
                 seq[slot] = seq[slot].wrapping_add(1);
-                w.write_to_known_channel(&header, &bytes).map_err(err("write message"))?;
+                w.write_to_known_channel(&header, &buf).map_err(err("write message"))?;
                 dirty = true;
             }
             Ok(Msg::Finish) | Err(RecvTimeoutError::Disconnected) => break,
@@ -740,6 +823,74 @@ fn write_loop(
     }
     w.finish().map_err(err("finish"))?;
     Ok(w.into_inner())
+}
+
+/// JSON bodies of Mulligan's records (borrowed: no copies on the writer thread).
+#[derive(Serialize)]
+struct StepValues<'a> {
+    step: u64,
+    values: &'a [f64],
+}
+
+#[derive(Serialize)]
+struct ActionJson<'a> {
+    step: u64,
+    source: &'a str,
+    values: &'a [f64],
+}
+
+#[derive(Serialize)]
+struct ChunkJson<'a> {
+    step: u64,
+    chunk: &'a [Vec<f64>],
+    bon_scores: &'a [f64],
+    chosen: u32,
+}
+
+#[derive(Serialize)]
+struct StageJson<'a> {
+    step: u64,
+    stage: &'a str,
+    event: StageEventKind,
+}
+
+#[derive(Serialize)]
+struct EventJson<'a> {
+    step: u64,
+    event: &'a str,
+}
+
+#[derive(Serialize)]
+struct NoteJson<'a> {
+    step: u64,
+    note: &'a str,
+}
+
+/// Encodes `record` into `buf` (cleared first; returned for reuse).
+fn encode(record: &Record, mut buf: Vec<u8>) -> Vec<u8> {
+    buf.clear();
+    // Serializing these structs into a Vec cannot fail (no maps, no I/O).
+    let _ = match record {
+        Record::Observation { step, values } => serde_json::to_writer(&mut buf, &StepValues { step: *step, values }),
+        Record::Action { step, source, values } => {
+            serde_json::to_writer(&mut buf, &ActionJson { step: *step, source: source.as_str(), values })
+        }
+        Record::ActionChunk { step, chunk, bon_scores, chosen } => {
+            serde_json::to_writer(&mut buf, &ChunkJson { step: *step, chunk, bon_scores, chosen: *chosen })
+        }
+        Record::Stage { step, stage, event } => {
+            serde_json::to_writer(&mut buf, &StageJson { step: *step, stage, event: *event })
+        }
+        Record::Intervention { step, start } => {
+            serde_json::to_writer(&mut buf, &EventJson { step: *step, event: if *start { "start" } else { "stop" } })
+        }
+        Record::Counterfactual { step, note } => serde_json::to_writer(&mut buf, &NoteJson { step: *step, note }),
+        Record::JointState(m) => return m.encode(buf),
+        Record::Pose(m) => return m.encode(buf),
+        Record::Image { image, .. } => return image.encode(buf),
+        Record::CompressedImage { image, .. } => return image.encode(buf),
+    };
+    buf
 }
 
 /// The sha256 (lower-case hex) and size of a file.

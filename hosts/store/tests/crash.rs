@@ -91,11 +91,11 @@ fn child(dir: &Path) {
                     velocity: vec![0.0; 2],
                     effort: vec![],
                 };
-                rec.record(t + j, &Record::JointState(js)).expect("child: record");
+                rec.record(t + j, Record::JointState(js)).expect("child: record");
             }
-            rec.record(t, &Record::Observation { step, values: vec![step as f64; 6] }).expect("child: record");
+            rec.record(t, Record::Observation { step, values: vec![step as f64; 6] }).expect("child: record");
             let source = if step % 7 < 2 { FrameSource::Human } else { FrameSource::Policy };
-            rec.record(t, &Record::Action { step, source, values: vec![0.5; 3] }).expect("child: record");
+            rec.record(t, Record::Action { step, source, values: vec![0.5; 3] }).expect("child: record");
             if step % 16 == 0 {
                 std::thread::sleep(Duration::from_micros(300));
             }

@@ -49,11 +49,11 @@ fn episode(
         let step = i as u64;
         for (at, stage) in [(0, "reach"), (2, "place")] {
             if step == at {
-                rec.record(step, &Record::Stage { step, stage: stage.into(), event: StageEventKind::Enter }).unwrap();
+                rec.record(step, Record::Stage { step, stage: stage.into(), event: StageEventKind::Enter }).unwrap();
             }
         }
-        rec.record(step, &Record::Observation { step, values: vec![step as f64, f64::NAN] }).unwrap();
-        rec.record(step, &Record::Action { step, source, values: vec![-(step as f64)] }).unwrap();
+        rec.record(step, Record::Observation { step, values: vec![step as f64, f64::NAN] }).unwrap();
+        rec.record(step, Record::Action { step, source, values: vec![-(step as f64)] }).unwrap();
     }
     let id = rec.episode();
     match success {
@@ -170,8 +170,8 @@ fn export_rejects_ragged_vectors() {
         mcap_path: c.dir.path().join("b.mcap").to_string_lossy().into_owned(),
     };
     let mut rec = Recorder::start(&mut c.store, &e, "t", "1", &RecorderOptions::default()).unwrap();
-    rec.record(0, &Record::Observation { step: 0, values: vec![1.0] }).unwrap();
-    rec.record(0, &Record::Action { step: 0, source: FrameSource::Human, values: vec![1.0, 2.0] }).unwrap();
+    rec.record(0, Record::Observation { step: 0, values: vec![1.0] }).unwrap();
+    rec.record(0, Record::Action { step: 0, source: FrameSource::Human, values: vec![1.0, 2.0] }).unwrap();
     let id = rec.episode();
     rec.finish(&mut c.store, &Outcome { success: true, failed_stage: None, score: None, duration_s: 1.0 }).unwrap();
     let out = c.dir.path().join("export");

@@ -58,8 +58,8 @@ fn record(store: &mut Store, e: &NewEpisode, steps: u64) -> Result<(), String> {
             })
             .collect();
         let sent = rec
-            .record(step, &Record::Observation { step, values })
-            .and_then(|()| rec.record(step, &Record::Action { step, source: FrameSource::Policy, values: vec![0.0] }));
+            .record(step, Record::Observation { step, values })
+            .and_then(|()| rec.record(step, Record::Action { step, source: FrameSource::Policy, values: vec![0.0] }));
         if let Err(e) = sent {
             send_error = Some(e.to_string());
             break;

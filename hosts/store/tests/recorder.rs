@@ -7,8 +7,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use mulligan_core::episode::{EpisodeKind, EpisodePurpose, FrameSource};
-use mulligan_store::cdr::{Header, JointState, PoseStamped, Time};
-use mulligan_store::recorder::{RecordError, StageEventKind, TOPIC_NAMES, file_sha256};
+use mulligan_store::cdr::{CompressedImage, Header, Image, JointState, PoseStamped, Time};
+use mulligan_store::recorder::{Camera, RecordError, StageEventKind, TOPIC_NAMES, file_sha256};
 use mulligan_store::store::{ArmId, EpisodeStatus, NewEpisode, RoundId};
 use mulligan_store::{Outcome, Record, Recorder, RecorderOptions, Store};
 use serde_json::{Value, json};
@@ -78,7 +78,7 @@ fn record_sample(c: &mut Campaign, name: &str, options: &RecorderOptions) -> (Re
                "arm_label": "ours", "episode_id": rec.episode().0, "purpose": "collection"}),
     ));
     let mut put = |rec: &mut Recorder, t: u64, r: Record, topic: &'static str, v: Value| {
-        rec.record(t, &r).unwrap();
+        rec.record(t, r).unwrap();
         expect.entry(topic).or_default().push((t, v));
     };
     for step in 0..STEPS {
@@ -152,6 +152,37 @@ fn record_sample(c: &mut Campaign, name: &str, options: &RecorderOptions) -> (Re
                 json!({"step": step, "stage": stage, "event": ev}),
             );
         }
+        if step % 10 == 3 {
+            for (camera, cam) in options.cameras.iter().enumerate() {
+                let header = Header { stamp: Time::from_nanos(t), frame_id: cam.name.clone() };
+                let data: Vec<u8> = (0..36u64).map(|i| ((i * 7 + step + camera as u64) % 256) as u8).collect();
+                let (record, value) = if cam.compressed {
+                    let v = json!({"sec": 0, "nanosec": t, "frame_id": cam.name, "format": "jpeg", "data": data});
+                    (
+                        Record::CompressedImage {
+                            camera,
+                            image: CompressedImage { header, format: "jpeg".into(), data },
+                        },
+                        v,
+                    )
+                } else {
+                    let v = json!({"sec": 0, "nanosec": t, "frame_id": cam.name, "height": 3, "width": 4,
+                                   "encoding": "rgb8", "is_bigendian": 0, "step": 12, "data": data});
+                    let image = Image {
+                        header,
+                        height: 3,
+                        width: 4,
+                        encoding: "rgb8".into(),
+                        is_bigendian: false,
+                        step: 12,
+                        data,
+                    };
+                    (Record::Image { camera, image }, v)
+                };
+                let topic: &'static str = Box::leak(cam.topic().into_boxed_str());
+                put(&mut rec, t, record, topic, v_fix(value, t));
+            }
+        }
         let source = if (10..20).contains(&step) { FrameSource::Human } else { FrameSource::Policy };
         let action = vec![step as f64 * 0.125, 1.0];
         put(
@@ -163,6 +194,17 @@ fn record_sample(c: &mut Campaign, name: &str, options: &RecorderOptions) -> (Re
         );
     }
     (rec, expect)
+}
+
+/// Splits `nanosec` of an expected image value into sec + nanosec.
+fn v_fix(mut v: Value, t: u64) -> Value {
+    v["sec"] = json!(t / 1_000_000_000);
+    v["nanosec"] = json!(t % 1_000_000_000);
+    v
+}
+
+fn cameras() -> Vec<Camera> {
+    vec![Camera { name: "wrist".into(), compressed: false }, Camera { name: "front".into(), compressed: true }]
 }
 
 fn outcome() -> Outcome {
@@ -188,7 +230,7 @@ fn read_all(path: &Path) -> Messages {
 #[test]
 fn records_an_episode_that_the_rust_reader_decodes() {
     let mut c = campaign();
-    let (rec, expect) = record_sample(&mut c, "e1", &RecorderOptions::default());
+    let (rec, expect) = record_sample(&mut c, "e1", &RecorderOptions { cameras: cameras(), ..Default::default() });
     let path = rec.path().to_path_buf();
     let r = rec.finish(&mut c.store, &outcome()).unwrap();
     assert_eq!(r.kind, EpisodeKind::Correction);
@@ -205,9 +247,12 @@ fn records_an_episode_that_the_rust_reader_decodes() {
     assert_eq!(fin.kind, EpisodeKind::Correction);
 
     let got = read_all(&path);
-    for (i, topic) in TOPIC_NAMES.iter().enumerate() {
-        let want = &expect[topic];
-        let have = &got[*topic];
+    assert_eq!(r.topics.len(), TOPIC_NAMES.len() + 2);
+    assert_eq!(r.topics[TOPIC_NAMES.len()..], ["/camera/wrist/image_raw", "/camera/front/image_raw/compressed"]);
+    assert_eq!(got.len(), r.topics.len());
+    for (i, topic) in r.topics.iter().enumerate() {
+        let want = &expect[topic.as_str()];
+        let have = &got[topic];
         assert_eq!(have.len(), want.len(), "{topic}");
         assert_eq!(r.messages[i], want.len() as u64, "{topic}");
         for (k, ((t, seq, enc, data), (wt, wv))) in have.iter().zip(want).enumerate() {
@@ -230,7 +275,8 @@ fn records_an_episode_that_the_rust_reader_decodes() {
 #[test]
 fn python_mcap_reads_every_channel() {
     let mut c = campaign();
-    let (rec, expect) = record_sample(&mut c, "interop", &RecorderOptions { chunk_size: 4096, ..Default::default() });
+    let opts = RecorderOptions { chunk_size: 4096, cameras: cameras(), ..Default::default() };
+    let (rec, expect) = record_sample(&mut c, "interop", &opts);
     let path = rec.path().to_path_buf();
     rec.finish(&mut c.store, &outcome()).unwrap();
     let expected: BTreeMap<&str, Value> = expect
@@ -250,7 +296,7 @@ fn back_pressure_is_counted_not_lost() {
     let mut rec = Recorder::start(&mut c.store, &e, "t", "v", &opts).unwrap();
     let n = 50_000;
     for step in 0..n {
-        rec.record(step, &Record::Observation { step, values: vec![1.0; 8] }).unwrap();
+        rec.record(step, Record::Observation { step, values: vec![1.0; 8] }).unwrap();
     }
     let b = rec.backpressure();
     let path = rec.path().to_path_buf();
@@ -306,7 +352,7 @@ fn abort_closes_the_file_and_marks_the_row() {
     let mut c = campaign();
     let e = new_episode(&c, "a");
     let mut rec = Recorder::start(&mut c.store, &e, "t", "v", &RecorderOptions::default()).unwrap();
-    rec.record(5, &Record::Action { step: 0, source: FrameSource::Policy, values: vec![0.0] }).unwrap();
+    rec.record(5, Record::Action { step: 0, source: FrameSource::Policy, values: vec![0.0] }).unwrap();
     let (id, path) = (rec.episode(), rec.path().to_path_buf());
     rec.abort(&mut c.store, "e-stop").unwrap();
     let ep = c.store.episode(id).unwrap();
@@ -342,4 +388,29 @@ fn read_prefix(path: &Path) -> usize {
         return 0;
     };
     stream.take_while(Result::is_ok).count()
+}
+
+#[test]
+fn camera_records_must_match_the_configured_cameras() {
+    let mut c = campaign();
+    let e = new_episode(&c, "cams");
+    let opts = RecorderOptions { cameras: cameras(), ..Default::default() };
+    let mut rec = Recorder::start(&mut c.store, &e, "t", "v", &opts).unwrap();
+    let raw = Record::Image { camera: 1, image: Image::default() };
+    assert!(matches!(rec.record(0, raw), Err(RecordError::Invalid { field: "camera", .. })));
+    let none = Record::CompressedImage { camera: 2, image: CompressedImage::default() };
+    assert!(matches!(rec.record(0, none), Err(RecordError::Invalid { field: "camera", .. })));
+    rec.record(0, Record::Image { camera: 0, image: Image::default() }).unwrap();
+    rec.abort(&mut c.store, "test").unwrap();
+    for bad in
+        [vec![Camera { name: "a/b".into(), compressed: false }], vec![cameras()[0].clone(), cameras()[0].clone()]]
+    {
+        let e = new_episode(&c, "bad");
+        let opts = RecorderOptions { cameras: bad, ..Default::default() };
+        assert!(matches!(
+            Recorder::start(&mut c.store, &e, "t", "v", &opts),
+            Err(RecordError::Invalid { field: "cameras", .. })
+        ));
+        assert!(!Path::new(&e.mcap_path).exists());
+    }
 }
