@@ -499,7 +499,7 @@ impl Recorder {
             }
         };
         let channels =
-            match write_preamble(store, id, episode, task, plugin_version, &options.cameras, &path, &mut writer) {
+            match write_preamble(store, id, episode, (task, plugin_version), &options.cameras, &path, &mut writer) {
                 Ok(c) => c,
                 Err(e) => {
                     drop(writer);
@@ -716,8 +716,7 @@ fn write_preamble(
     store: &Store,
     id: EpisodeId,
     episode: &NewEpisode,
-    task: &str,
-    plugin_version: &str,
+    (task, plugin_version): (&str, &str),
     cameras: &[Camera],
     path: &Path,
     writer: &mut McapWriter,
