@@ -1,0 +1,197 @@
+//! Recorder benchmark (a bench binary: prints, asserts nothing). Issue #5's checks:
+//!
+//! 1. Throughput of small messages (an `Observation` of 8 floats) through [`Recorder`], from
+//!    the first `record` to the closed, hashed, committed file — printed next to two baselines
+//!    run in the same process: the `mcap` crate writing the same pre-encoded JSON on one thread,
+//!    and the Python `mcap` writer (`tests/python/bench_writer.py`, if the venv exists).
+//! 2. A real-time run: a 1 kHz `JointState` stream plus three 30 Hz 640×480 rgb8 cameras for
+//!    `--seconds` (default 60): the control thread's `record` latency (p50 / p99 / max), the
+//!    messages that waited on a full queue, and the dropped messages (always 0: the queue is
+//!    lossless).
+//!
+//! `cargo bench -p mulligan-store --bench recorder -- [--messages N] [--seconds S]`
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use mulligan_core::episode::EpisodePurpose;
+use mulligan_store::cdr::{Header, Image, JointState, Time};
+use mulligan_store::recorder::Camera;
+use mulligan_store::store::NewEpisode;
+use mulligan_store::{Outcome, Record, Recorder, RecorderOptions, Store};
+use serde_json::json;
+
+fn arg(name: &str, default: u64) -> u64 {
+    let args: Vec<String> = std::env::args().collect();
+    args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
+fn store(dir: &Path) -> Store {
+    let mut s = Store::open(dir.join("bench.sqlite")).expect("open store");
+    s.add_arm("bench", "bench", &json!({})).expect("arm");
+    s.add_round(0, "").expect("round");
+    s
+}
+
+fn episode(s: &Store, dir: &Path, name: &str) -> NewEpisode {
+    NewEpisode {
+        round: s.rounds().expect("rounds")[0].id,
+        arm: s.arms().expect("arms")[0].id,
+        purpose: EpisodePurpose::Collection,
+        pick: None,
+        block: None,
+        initial_state: json!({}),
+        mcap_path: dir.join(format!("{name}.mcap")).to_string_lossy().into_owned(),
+    }
+}
+
+fn values(i: u64) -> Vec<f64> {
+    vec![0.5, -1.25, 3.0, (i % 97) as f64, 0.0, 1.0, 2.0, 4.0]
+}
+
+fn throughput(dir: &Path, n: u64) {
+    let mut s = store(dir);
+    let e = episode(&s, dir, "throughput");
+    let opts = RecorderOptions { capacity: 1 << 16, ..Default::default() };
+    let mut rec = Recorder::start(&mut s, &e, "bench", "0", &opts).expect("start");
+    let t0 = Instant::now();
+    for i in 0..n {
+        rec.record(i, Record::Observation { step: i, values: values(i) }).expect("record");
+    }
+    rec.record(n, Record::Action { step: 0, source: mulligan_core::episode::FrameSource::Policy, values: vec![] })
+        .expect("record");
+    let queued = t0.elapsed();
+    let r = rec
+        .finish(&mut s, &Outcome { success: true, failed_stage: None, score: None, duration_s: 1.0 })
+        .expect("finish");
+    let total = t0.elapsed();
+    let ours = n as f64 / total.as_secs_f64();
+    println!(
+        "recorder: {n} small messages in {:.3} s = {:.2} M msg/s (queued in {:.3} s; {} waited on a full queue; {:.1} MB file)",
+        total.as_secs_f64(),
+        ours / 1e6,
+        queued.as_secs_f64(),
+        r.backpressure.waited,
+        r.bytes as f64 / 1e6
+    );
+
+    // Baseline 1: the mcap crate on one thread, the same JSON pre-encoded.
+    let payloads: Vec<Vec<u8>> =
+        (0..4096).map(|i| serde_json::to_vec(&json!({"step": i, "values": values(i)})).expect("json")).collect();
+    let file = std::fs::File::create(dir.join("baseline.mcap")).expect("create");
+    let t0 = Instant::now();
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_threads(0)
+        .chunk_size(Some(1 << 20))
+        .create(std::io::BufWriter::new(file))
+        .expect("writer");
+    let schema = w.add_schema("mulligan.Observation", "jsonschema", b"{\"type\":\"object\"}").expect("schema");
+    let ch = w.add_channel(schema, "/mulligan/observation", "json", &Default::default()).expect("channel");
+    for i in 0..n {
+        let h = mcap::records::MessageHeader { channel_id: ch, sequence: i as u32, log_time: i, publish_time: i };
+        w.write_to_known_channel(&h, &payloads[(i % 4096) as usize]).expect("write");
+    }
+    w.finish().expect("finish");
+    let base = n as f64 / t0.elapsed().as_secs_f64();
+    println!(
+        "baseline mcap crate, one thread, pre-encoded: {:.2} M msg/s; recorder/baseline = {:.2}",
+        base / 1e6,
+        ours / base
+    );
+
+    // Baseline 2: the Python mcap writer.
+    let python = std::env::var_os("MULLIGAN_PYTHON")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python"));
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/python/bench_writer.py");
+    match std::process::Command::new(&python).arg(&script).arg(n.to_string()).arg(dir.join("python.mcap")).output() {
+        Ok(out) if out.status.success() => {
+            let text = String::from_utf8_lossy(&out.stdout);
+            if let Some(secs) = text.split_whitespace().nth(1).and_then(|s| s.parse::<f64>().ok()) {
+                let py = n as f64 / secs;
+                println!("baseline Python mcap writer: {:.2} M msg/s; recorder/python = {:.1}", py / 1e6, ours / py);
+            }
+        }
+        Ok(out) => println!("Python baseline failed: {}", String::from_utf8_lossy(&out.stderr)),
+        Err(e) => println!("Python baseline not run ({}: {e}); run `cargo xtask setup`", python.display()),
+    }
+}
+
+fn realtime(dir: &Path, seconds: u64) {
+    let mut s = store(dir);
+    let e = episode(&s, dir, "realtime");
+    let cameras = (0..3).map(|i| Camera { name: format!("cam{i}"), compressed: false }).collect();
+    let opts = RecorderOptions { capacity: 512, cameras, ..Default::default() };
+    let mut rec = Recorder::start(&mut s, &e, "bench", "0", &opts).expect("start");
+    let frame: Vec<u8> = (0..640 * 480 * 3).map(|i: u32| ((i / 3) % 640 / 3 + (i % 3) * 40) as u8).collect();
+    let mut lat: Vec<u32> = Vec::with_capacity((seconds * 1100) as usize);
+    let start = Instant::now();
+    let mut next_cam = [0u64; 3];
+    for tick in 0..seconds * 1000 {
+        let due = Duration::from_micros(tick * 1000);
+        while start.elapsed() < due {
+            std::hint::spin_loop();
+        }
+        let t_ns = tick * 1_000_000;
+        let js = JointState {
+            header: Header { stamp: Time::from_nanos(t_ns), frame_id: "base".into() },
+            name: (0..7).map(|j| format!("joint{j}")).collect(),
+            position: vec![tick as f64 * 1e-3; 7],
+            velocity: vec![0.1; 7],
+            effort: vec![0.0; 7],
+        };
+        let t = Instant::now();
+        rec.record(t_ns, Record::JointState(js)).expect("record");
+        lat.push(t.elapsed().as_nanos() as u32);
+        for (cam, next) in next_cam.iter_mut().enumerate() {
+            if tick * 30 >= *next * 1000 {
+                *next += 1;
+                let image = Image {
+                    header: Header { stamp: Time::from_nanos(t_ns), frame_id: format!("cam{cam}") },
+                    height: 480,
+                    width: 640,
+                    encoding: "rgb8".into(),
+                    is_bigendian: false,
+                    step: 640 * 3,
+                    data: frame.clone(),
+                };
+                let t = Instant::now();
+                rec.record(t_ns, Record::Image { camera: cam, image }).expect("record");
+                lat.push(t.elapsed().as_nanos() as u32);
+            }
+        }
+    }
+    rec.record(0, Record::Action { step: 0, source: mulligan_core::episode::FrameSource::Policy, values: vec![] })
+        .expect("record");
+    let r = rec
+        .finish(&mut s, &Outcome { success: true, failed_stage: None, score: None, duration_s: seconds as f64 })
+        .expect("finish");
+    lat.sort_unstable();
+    let q = |p: f64| lat[((lat.len() - 1) as f64 * p) as usize] as f64 / 1e3;
+    let topic_counts: Vec<String> =
+        r.topics.iter().zip(&r.messages).filter(|(_, n)| **n > 0).map(|(t, n)| format!("{t}={n}")).collect();
+    println!(
+        "real time {seconds} s (1 kHz joint states + 3 × 30 Hz 640×480 rgb8): record() p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; \
+         {} of {} messages waited on a full queue (max wait {:.1} µs), 0 dropped; {:.1} MB file; {}",
+        q(0.5),
+        q(0.99),
+        q(1.0),
+        r.backpressure.waited,
+        r.backpressure.sent,
+        r.backpressure.max_wait.as_secs_f64() * 1e6,
+        r.bytes as f64 / 1e6,
+        topic_counts.join(" ")
+    );
+}
+
+fn main() {
+    let dir = std::env::temp_dir().join(format!("mulligan-store-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    for sub in ["throughput", "realtime"] {
+        std::fs::create_dir_all(dir.join(sub)).expect("temp dir");
+    }
+    throughput(&dir.join("throughput"), arg("--messages", 2_000_000));
+    realtime(&dir.join("realtime"), arg("--seconds", 60));
+    let _ = std::fs::remove_dir_all(&dir);
+}
