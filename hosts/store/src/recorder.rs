@@ -20,8 +20,12 @@
 //! Cameras are declared in [`RecorderOptions::cameras`]; each gets one channel, raw or
 //! compressed.
 //!
-//! Records are encoded on the writer thread: the control thread only validates, counts and
-//! queues them.
+//! Records are encoded on the writer thread: the control thread only validates and counts them
+//! and appends them to a batch, which it hands over when it holds [`RecorderOptions::batch`]
+//! records or its oldest record is [`RecorderOptions::batch_age`] old (checked on each
+//! [`Recorder::record`]; [`Recorder::finish`], [`Recorder::abort`] and drop hand over the rest).
+//! Batching keeps the control thread off the channel and the writer's wake-ups on most calls.
+//!
 //! Every executed action carries its source tag (`human` | `policy`); the recorder counts frames
 //! (= actions), human frames and intervention starts itself, so the outcome stored for the
 //! episode agrees with the file. Non-finite floats in JSON records are written as `null`.
@@ -29,9 +33,10 @@
 //! # Back-pressure policy: lossless, measured
 //!
 //! The control thread hands records to the writer thread through a bounded
-//! [`std::sync::mpsc::sync_channel`] of [`RecorderOptions::capacity`] messages (a count, not a
-//! byte budget: size it for camera frames if there are any). When the queue is
-//! full the sender **waits** (nothing is ever dropped); every message that had to wait is counted
+//! [`std::sync::mpsc::sync_channel`] holding up to [`RecorderOptions::capacity`] messages (in
+//! batches; a count, not a byte budget: size it for camera frames if there are any). When the
+//! queue is full the sender **waits** (nothing is ever dropped); every message that had to wait
+//! (all of a batch that waited) is counted
 //! and its wait time added to [`Backpressure`], reported by [`Recorder::backpressure`] and in the
 //! [`Recording`] summary. A writer error (e.g. disk full) stops the writer; the next send fails
 //! with [`RecordError::WriterStopped`], and [`Recorder::finish`] returns the error itself and
@@ -41,7 +46,7 @@
 //!
 //! The writer finishes the current chunk and flushes it to the OS at least every
 //! [`RecorderOptions::flush_interval`], so a killed process leaves a file readable up to its last
-//! complete chunk. The store row stays `in_flight` until [`Recorder::finish`] has closed the file,
+//! complete chunk; what a kill loses is that chunk plus the batch not yet handed over. The store row stays `in_flight` until [`Recorder::finish`] has closed the file,
 //! synced it and computed its sha256; the row is then updated in one transaction.
 
 use std::collections::BTreeMap;
@@ -133,8 +138,13 @@ pub type Result<T, E = RecordError> = std::result::Result<T, E>;
 /// Recorder settings.
 #[derive(Clone, Debug)]
 pub struct RecorderOptions {
-    /// Capacity of the queue to the writer thread, in messages.
+    /// Capacity of the queue to the writer thread, in messages (rounded down to whole batches,
+    /// at least one).
     pub capacity: usize,
+    /// Records per batch handed to the writer thread (1 = every record on its own).
+    pub batch: usize,
+    /// The longest a record waits in an unfinished batch, as checked on the next `record`.
+    pub batch_age: Duration,
     /// Uncompressed chunk size, bytes.
     pub chunk_size: u64,
     /// zstd level (0 = zstd's default).
@@ -171,6 +181,8 @@ impl Default for RecorderOptions {
     fn default() -> Self {
         RecorderOptions {
             capacity: 8192,
+            batch: 128,
+            batch_age: Duration::from_millis(5),
             chunk_size: 1 << 20,
             compression_level: 0,
             compression_threads: 0,
@@ -371,7 +383,7 @@ fn json_schema(slot: usize) -> (&'static str, Value) {
 /// Back-pressure observed on the queue to the writer thread.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Backpressure {
-    /// Messages queued.
+    /// Messages handed to the writer thread.
     pub sent: u64,
     /// Messages that found the queue full and had to wait.
     pub waited: u64,
@@ -422,8 +434,14 @@ pub struct Outcome {
     pub duration_s: f64,
 }
 
+struct Data {
+    slot: usize,
+    log_time: u64,
+    record: Record,
+}
+
 enum Msg {
-    Data { slot: usize, log_time: u64, record: Record },
+    Batch(Vec<Data>),
     Finish,
 }
 
@@ -437,6 +455,10 @@ pub struct Recorder {
     episode: EpisodeId,
     path: PathBuf,
     tx: Option<SyncSender<Msg>>,
+    pending: Vec<Data>,
+    pending_since: Instant,
+    batch: usize,
+    batch_age: Duration,
     thread: Option<JoinHandle<Result<BufWriter<File>>>>,
     backpressure: Backpressure,
     cameras: Vec<Camera>,
@@ -465,6 +487,9 @@ impl Recorder {
     ) -> Result<Self> {
         if options.capacity == 0 {
             return Err(RecordError::Invalid { field: "capacity", reason: "must be at least 1".into() });
+        }
+        if options.batch == 0 {
+            return Err(RecordError::Invalid { field: "batch", reason: "must be at least 1".into() });
         }
         for (i, cam) in options.cameras.iter().enumerate() {
             if cam.name.is_empty() || !cam.name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
@@ -508,7 +533,7 @@ impl Recorder {
                     return Err(e);
                 }
             };
-        let (tx, rx) = sync_channel(options.capacity);
+        let (tx, rx) = sync_channel((options.capacity / options.batch).max(1));
         let thread_path = path.clone();
         let interval = options.flush_interval;
         let thread = std::thread::Builder::new()
@@ -527,6 +552,10 @@ impl Recorder {
             episode: id,
             path,
             tx: Some(tx),
+            pending: Vec::with_capacity(options.batch),
+            pending_since: Instant::now(),
+            batch: options.batch,
+            batch_age: options.batch_age,
             thread: Some(thread),
             backpressure: Backpressure::default(),
             cameras: options.cameras.clone(),
@@ -553,12 +582,13 @@ impl Recorder {
         self.backpressure
     }
 
-    /// Queues `record` with log time `log_time_ns` (robot time, nanoseconds). Waits if the queue
-    /// is full (counted in [`Recorder::backpressure`]).
+    /// Queues `record` with log time `log_time_ns` (robot time, nanoseconds): appends it to the
+    /// current batch and hands the batch over when it is full or old, waiting if the queue is
+    /// full (counted in [`Recorder::backpressure`]).
     ///
-    /// Fails with [`RecordError::WriterStopped`] once the writer thread has stopped on an error;
-    /// call [`Recorder::finish`] (or [`Recorder::abort`]) then to get the error itself and close
-    /// the store row.
+    /// Fails with [`RecordError::WriterStopped`] at the first hand-over after the writer thread
+    /// stopped on an error; call [`Recorder::finish`] (or [`Recorder::abort`]) then to get the
+    /// error itself and close the store row.
     pub fn record(&mut self, log_time_ns: u64, record: Record) -> Result<()> {
         let slot = match &record {
             Record::Observation { .. } => T_OBS,
@@ -607,32 +637,49 @@ impl Recorder {
                 }
             }
         };
-        self.send(Msg::Data { slot, log_time: log_time_ns, record })?;
+        if self.tx.is_none() {
+            return Err(RecordError::WriterStopped { path: self.path.clone() });
+        }
+        if self.pending.is_empty() {
+            self.pending_since = Instant::now();
+        }
+        self.pending.push(Data { slot, log_time: log_time_ns, record });
         self.messages[slot] += 1;
+        if self.pending.len() >= self.batch || self.pending_since.elapsed() >= self.batch_age {
+            self.hand_over()?;
+        }
         Ok(())
     }
 
-    fn send(&mut self, msg: Msg) -> Result<()> {
+    /// Sends the pending batch to the writer thread, waiting (and counting) if the queue is full.
+    fn hand_over(&mut self) -> Result<()> {
+        if self.pending.is_empty() {
+            return Ok(());
+        }
         let stopped = || RecordError::WriterStopped { path: self.path.clone() };
         let tx = self.tx.as_ref().ok_or_else(stopped)?;
-        match tx.try_send(msg) {
+        let n = self.pending.len() as u64;
+        let batch = std::mem::replace(&mut self.pending, Vec::with_capacity(self.batch));
+        match tx.try_send(Msg::Batch(batch)) {
             Ok(()) => {}
             Err(TrySendError::Full(msg)) => {
                 let t = Instant::now();
                 tx.send(msg).map_err(|_| stopped())?;
                 let waited = t.elapsed();
                 let b = &mut self.backpressure;
-                b.waited += 1;
+                b.waited += n;
                 b.total_wait += waited;
                 b.max_wait = b.max_wait.max(waited);
             }
             Err(TrySendError::Disconnected(_)) => return Err(stopped()),
         }
-        self.backpressure.sent += 1;
+        self.backpressure.sent += n;
         Ok(())
     }
 
     fn join(&mut self) -> Result<BufWriter<File>> {
+        // A failed hand-over means the writer stopped; joining it returns its error.
+        let _ = self.hand_over();
         if let Some(tx) = self.tx.take() {
             let _ = tx.send(Msg::Finish);
         }
@@ -801,12 +848,18 @@ fn write_loop(
     loop {
         let timeout = flush_interval.saturating_sub(last_flush.elapsed());
         match rx.recv_timeout(timeout) {
-            Ok(Msg::Data { slot, log_time, record }) => {
-                buf = encode(&record, buf);
-                let header =
-                    MessageHeader { channel_id: channels[slot], sequence: seq[slot], log_time, publish_time: log_time };
-                seq[slot] = seq[slot].wrapping_add(1);
-                w.write_to_known_channel(&header, &buf).map_err(err("write message"))?;
+            Ok(Msg::Batch(batch)) => {
+                for Data { slot, log_time, record } in batch {
+                    buf = encode(&record, buf);
+                    let header = MessageHeader {
+                        channel_id: channels[slot],
+                        sequence: seq[slot],
+                        log_time,
+                        publish_time: log_time,
+                    };
+                    seq[slot] = seq[slot].wrapping_add(1);
+                    w.write_to_known_channel(&header, &buf).map_err(err("write message"))?;
+                }
                 dirty = true;
             }
             Ok(Msg::Finish) | Err(RecvTimeoutError::Disconnected) => break,

@@ -291,32 +291,41 @@ fn python_mcap_reads_every_channel() {
 #[test]
 fn back_pressure_is_counted_not_lost() {
     let mut c = campaign();
-    let opts = RecorderOptions { capacity: 1, ..Default::default() };
-    let e = new_episode(&c, "bp");
-    let mut rec = Recorder::start(&mut c.store, &e, "t", "v", &opts).unwrap();
-    let n = 50_000;
-    for step in 0..n {
-        rec.record(step, Record::Observation { step, values: vec![1.0; 8] }).unwrap();
+    for batch in [1, 128] {
+        // One batch fits the queue: the writer (encoding, compressing) is slower than the sender.
+        let opts = RecorderOptions { capacity: 1, batch, ..Default::default() };
+        let e = new_episode(&c, &format!("bp{batch}"));
+        let mut rec = Recorder::start(&mut c.store, &e, "t", "v", &opts).unwrap();
+        let n = 50_000;
+        for step in 0..n {
+            rec.record(step, Record::Observation { step, values: vec![1.0; 8] }).unwrap();
+        }
+        rec.record(n, Record::Action { step: 0, source: FrameSource::Policy, values: vec![] }).unwrap();
+        let path = rec.path().to_path_buf();
+        let r = rec.finish(&mut c.store, &outcome()).unwrap();
+        let b = r.backpressure;
+        assert_eq!(b.sent, n + 1, "batch {batch}");
+        assert!(b.waited > 0 && b.waited <= n + 1, "batch {batch}: {b:?}");
+        assert!(b.max_wait <= b.total_wait);
+        // Nothing was dropped.
+        assert_eq!(read_all(&path)["/mulligan/observation"].len() as u64, n);
     }
-    let b = rec.backpressure();
+}
+
+#[test]
+fn an_outcome_the_store_rejects_aborts_the_episode_and_keeps_the_file() {
+    let mut c = campaign();
+    let e = new_episode(&c, "noframes");
+    let mut rec = Recorder::start(&mut c.store, &e, "t", "v", &RecorderOptions::default()).unwrap();
+    rec.record(0, Record::Observation { step: 0, values: vec![] }).unwrap();
     let path = rec.path().to_path_buf();
-    let r = rec
-        .finish(
-            &mut c.store,
-            &Outcome { success: false, failed_stage: Some("grasp".into()), score: None, duration_s: 1.0 },
-        )
-        .unwrap_err();
     // No actions were recorded: an episode needs at least one frame.
-    assert!(matches!(r, RecordError::Store(_)), "{r}");
-    assert_eq!(b.sent, n);
-    assert!(b.waited > 0 && b.waited <= n, "{b:?}");
-    assert!(b.max_wait <= b.total_wait);
-    // Nothing was dropped.
-    assert_eq!(read_all(&path)["/mulligan/observation"].len() as u64, n);
-    // The row is aborted with the reason; the file is kept.
+    let err = rec.finish(&mut c.store, &outcome()).unwrap_err();
+    assert!(matches!(err, RecordError::Store(_)), "{err}");
     let ep = &c.store.episodes().unwrap()[0];
     assert_eq!(ep.status, EpisodeStatus::Aborted);
     assert!(ep.abort_reason.as_deref().unwrap().contains("at least one frame"), "{:?}", ep.abort_reason);
+    assert_eq!(read_all(&path)["/mulligan/observation"].len(), 1);
 }
 
 #[test]
