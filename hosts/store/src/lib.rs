@@ -5,6 +5,7 @@
 //! - [`recorder`]: one MCAP file per episode, written by a background thread.
 //! - [`dataset`]: D_h / D_all frame iterators over a campaign's finished episodes.
 //! - [`export`]: D_all / D_h to `.npy` columns + `manifest.json`, readable with numpy alone.
+//! - [`report`]: the text of `mulligan episodes` and `mulligan show EPISODE`.
 //! - [`cdr`]: the ROS 2 CDR encoder and `ros2msg` schemas of the robot-state and camera channels.
 //!
 //! # Example
@@ -47,6 +48,7 @@ pub mod cdr;
 pub mod dataset;
 pub mod export;
 pub mod recorder;
+pub mod report;
 pub mod schema;
 pub mod store;
 

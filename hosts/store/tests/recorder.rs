@@ -423,3 +423,56 @@ fn camera_records_must_match_the_configured_cameras() {
         assert!(!Path::new(&e.mcap_path).exists());
     }
 }
+
+#[test]
+fn reports_list_and_show_episodes() {
+    use mulligan_store::report::{episode_summary, episodes_table};
+    let mut c = campaign();
+    let (rec, _) = record_sample(&mut c, "shown", &RecorderOptions::default());
+    let id = rec.episode();
+    rec.finish(&mut c.store, &outcome()).unwrap();
+    let e = new_episode(&c, "aborted");
+    let rec = Recorder::start(&mut c.store, &e, "t", "v", &RecorderOptions::default()).unwrap();
+    let aborted = rec.episode();
+    rec.abort(&mut c.store, "e-stop pressed").unwrap();
+
+    let table = episodes_table(&c.store, false).unwrap();
+    let lines: Vec<&str> = table.lines().collect();
+    assert_eq!(lines.len(), 3, "{table}");
+    assert!(lines[0].starts_with("id  round  arm"), "{table}");
+    let row: Vec<&str> = lines[1].split_whitespace().collect();
+    assert_eq!(
+        row,
+        ["1", "1", "ours", "collection", "correction", "finished", "success", "40", "10", "1", "2.0"],
+        "{table}"
+    );
+    let row: Vec<&str> = lines[2].split_whitespace().collect();
+    assert_eq!(&row[..6], ["2", "1", "ours", "collection", "-", "aborted"], "{table}");
+
+    let shown = episode_summary(&c.store, id, false).unwrap();
+    assert!(shown.contains("kind           correction"), "{shown}");
+    assert!(shown.contains("frames         40 (10 human, 1 interventions)"), "{shown}");
+    assert!(shown.contains("(matches)"), "{shown}");
+    assert!(shown.contains(&format!("  {:>8}  /robot/joint_states", STEPS * JOINTS_PER_STEP)), "{shown}");
+    let shown = episode_summary(&c.store, aborted, false).unwrap();
+    assert!(shown.contains("aborted        e-stop pressed"), "{shown}");
+    // Blind listings show the blinded label of an evaluation episode, not its arm.
+    let block = c.store.add_evaluation_block(c.round, None, 0, &[(c.arm, "B")]).unwrap();
+    let mut e = new_episode(&c, "eval");
+    e.purpose = EpisodePurpose::Evaluation;
+    e.block = Some(block);
+    let eval = c.store.begin_episode(&e).unwrap();
+    let blind = episodes_table(&c.store, true).unwrap();
+    let row: Vec<&str> = blind.lines().nth(3).unwrap().split_whitespace().collect();
+    assert_eq!(&row[..6], ["3", "1", "[B]", "evaluation", "-", "in_flight"], "{blind}");
+    assert!(episodes_table(&c.store, false).unwrap().lines().nth(3).unwrap().contains("ours"));
+    let shown = episode_summary(&c.store, eval, true).unwrap();
+    assert!(shown.contains("[B]") && !shown.contains("ours"), "{shown}");
+    assert!(shown.contains("unreadable"), "{shown}");
+    // Tampering shows.
+    let path = c.store.episode(id).unwrap().mcap_path;
+    let mut bytes = std::fs::read(&path).unwrap();
+    bytes[20] ^= 0xff;
+    std::fs::write(&path, bytes).unwrap();
+    assert!(episode_summary(&c.store, id, false).unwrap().contains("MISMATCH"));
+}
