@@ -96,6 +96,18 @@ fn creates_schema_from_nothing_and_from_an_empty_file() {
 }
 
 #[test]
+fn a_file_that_is_not_a_database_is_a_typed_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("notes.txt");
+    std::fs::write(&path, vec![b'x'; 4096]).unwrap();
+    match Store::open(&path) {
+        Err(e @ StoreError::Sqlite { .. }) => assert!(e.to_string().contains("notes.txt"), "{e}"),
+        other => panic!("expected Sqlite, got {other:?}"),
+    }
+    assert_eq!(std::fs::read(&path).unwrap(), vec![b'x'; 4096], "the file is left alone");
+}
+
+#[test]
 fn refuses_a_newer_schema() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("c.sqlite");
