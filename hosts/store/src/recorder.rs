@@ -34,9 +34,10 @@
 //!
 //! The control thread hands records to the writer thread through a bounded
 //! [`std::sync::mpsc::sync_channel`] holding up to [`RecorderOptions::capacity`] messages (in
-//! batches; a count, not a byte budget: size it for camera frames if there are any). When the
-//! queue is full the sender **waits** (nothing is ever dropped); every message that had to wait
-//! (all of a batch that waited) is counted
+//! batches) and about [`RecorderOptions::max_queued_bytes`] of payload (so camera frames cannot
+//! pile up in memory; a batch is always admitted to an empty queue). When the queue is full the
+//! sender **waits** (nothing is ever dropped); every message that had to wait (all of a batch
+//! that waited) is counted
 //! and its wait time added to [`Backpressure`], reported by [`Recorder::backpressure`] and in the
 //! [`Recording`] summary. A writer error (e.g. disk full) stops the writer; the next send fails
 //! with [`RecordError::WriterStopped`], and [`Recorder::finish`] returns the error itself and
@@ -54,6 +55,7 @@ use std::fs::File;
 use std::io::{BufWriter, Read};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::sync::{Arc, Condvar, Mutex, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -145,6 +147,9 @@ pub struct RecorderOptions {
     pub batch: usize,
     /// The longest a record waits in an unfinished batch, as checked on the next `record`.
     pub batch_age: Duration,
+    /// Payload bytes that may wait for the writer thread (approximate: vector and image sizes).
+    /// A batch is also handed over once it holds half of this (at most 1 MiB).
+    pub max_queued_bytes: u64,
     /// Uncompressed chunk size, bytes.
     pub chunk_size: u64,
     /// zstd level (0 = zstd's default).
@@ -183,6 +188,7 @@ impl Default for RecorderOptions {
             capacity: 8192,
             batch: 128,
             batch_age: Duration::from_millis(5),
+            max_queued_bytes: 256 << 20,
             chunk_size: 1 << 20,
             compression_level: 0,
             compression_threads: 0,
@@ -391,6 +397,8 @@ pub struct Backpressure {
     pub total_wait: Duration,
     /// Longest single wait.
     pub max_wait: Duration,
+    /// The most payload bytes that were queued at once.
+    pub max_queued_bytes: u64,
 }
 
 /// The summary of a finished recording.
@@ -441,8 +449,48 @@ struct Data {
 }
 
 enum Msg {
-    Batch(Vec<Data>),
+    /// Records and their payload bytes.
+    Batch(Vec<Data>, u64),
     Finish,
+}
+
+/// Payload bytes queued to the writer thread, and whether it has stopped.
+#[derive(Debug, Default)]
+struct Queued {
+    bytes: u64,
+    closed: bool,
+}
+
+type Budget = Arc<(Mutex<Queued>, Condvar)>;
+
+/// Marks the budget closed when the writer thread ends, however it ends, so no sender waits on
+/// a writer that is gone.
+struct CloseOnDrop(Budget);
+
+impl Drop for CloseOnDrop {
+    fn drop(&mut self) {
+        let (m, cv) = &*self.0;
+        m.lock().unwrap_or_else(PoisonError::into_inner).closed = true;
+        cv.notify_all();
+    }
+}
+
+/// The approximate payload of a record, for the queue's byte budget.
+fn payload_bytes(r: &Record) -> u64 {
+    let n = match r {
+        Record::Observation { values, .. } | Record::Action { values, .. } => 8 * values.len(),
+        Record::ActionChunk { chunk, bon_scores, .. } => {
+            8 * (chunk.iter().map(Vec::len).sum::<usize>() + bon_scores.len())
+        }
+        Record::Stage { stage, .. } => stage.len(),
+        Record::Counterfactual { note, .. } => note.len(),
+        Record::Intervention { .. } => 0,
+        Record::JointState(m) => 8 * (m.position.len() + m.velocity.len() + m.effort.len()) + 16 * m.name.len(),
+        Record::Pose(_) => 56,
+        Record::Image { image, .. } => image.data.len(),
+        Record::CompressedImage { image, .. } => image.data.len(),
+    };
+    n as u64 + 64
 }
 
 type McapWriter = mcap::Writer<BufWriter<File>>;
@@ -456,7 +504,10 @@ pub struct Recorder {
     path: PathBuf,
     tx: Option<SyncSender<Msg>>,
     pending: Vec<Data>,
+    pending_bytes: u64,
     pending_since: Instant,
+    budget: Budget,
+    max_queued_bytes: u64,
     batch: usize,
     batch_age: Duration,
     thread: Option<JoinHandle<Result<BufWriter<File>>>>,
@@ -536,9 +587,11 @@ impl Recorder {
         let (tx, rx) = sync_channel((options.capacity / options.batch).max(1));
         let thread_path = path.clone();
         let interval = options.flush_interval;
+        let budget: Budget = Arc::default();
+        let writer_budget = CloseOnDrop(Arc::clone(&budget));
         let thread = std::thread::Builder::new()
             .name(format!("recorder-{id}"))
-            .spawn(move || write_loop(&thread_path, writer, channels, rx, interval));
+            .spawn(move || write_loop(&thread_path, writer, channels, rx, interval, writer_budget));
         let thread = match thread {
             Ok(t) => t,
             Err(e) => {
@@ -553,7 +606,10 @@ impl Recorder {
             path,
             tx: Some(tx),
             pending: Vec::with_capacity(options.batch),
+            pending_bytes: 0,
             pending_since: Instant::now(),
+            budget,
+            max_queued_bytes: options.max_queued_bytes,
             batch: options.batch,
             batch_age: options.batch_age,
             thread: Some(thread),
@@ -643,9 +699,13 @@ impl Recorder {
         if self.pending.is_empty() {
             self.pending_since = Instant::now();
         }
+        self.pending_bytes += payload_bytes(&record);
         self.pending.push(Data { slot, log_time: log_time_ns, record });
         self.messages[slot] += 1;
-        if self.pending.len() >= self.batch || self.pending_since.elapsed() >= self.batch_age {
+        if self.pending.len() >= self.batch
+            || self.pending_bytes >= (self.max_queued_bytes / 2).min(1 << 20)
+            || self.pending_since.elapsed() >= self.batch_age
+        {
             self.hand_over()?;
         }
         Ok(())
@@ -659,19 +719,37 @@ impl Recorder {
         let stopped = || RecordError::WriterStopped { path: self.path.clone() };
         let tx = self.tx.as_ref().ok_or_else(stopped)?;
         let n = self.pending.len() as u64;
+        let bytes = std::mem::take(&mut self.pending_bytes);
         let batch = std::mem::replace(&mut self.pending, Vec::with_capacity(self.batch));
-        match tx.try_send(Msg::Batch(batch)) {
+        let t = Instant::now();
+        let mut waited = false;
+        {
+            let (m, cv) = &*self.budget;
+            let mut q = m.lock().unwrap_or_else(PoisonError::into_inner);
+            while !q.closed && q.bytes > 0 && q.bytes + bytes > self.max_queued_bytes {
+                waited = true;
+                q = cv.wait(q).unwrap_or_else(PoisonError::into_inner);
+            }
+            if q.closed {
+                return Err(stopped());
+            }
+            q.bytes += bytes;
+            self.backpressure.max_queued_bytes = self.backpressure.max_queued_bytes.max(q.bytes);
+        }
+        match tx.try_send(Msg::Batch(batch, bytes)) {
             Ok(()) => {}
             Err(TrySendError::Full(msg)) => {
-                let t = Instant::now();
+                waited = true;
                 tx.send(msg).map_err(|_| stopped())?;
-                let waited = t.elapsed();
-                let b = &mut self.backpressure;
-                b.waited += n;
-                b.total_wait += waited;
-                b.max_wait = b.max_wait.max(waited);
             }
             Err(TrySendError::Disconnected(_)) => return Err(stopped()),
+        }
+        if waited {
+            let wait = t.elapsed();
+            let b = &mut self.backpressure;
+            b.waited += n;
+            b.total_wait += wait;
+            b.max_wait = b.max_wait.max(wait);
         }
         self.backpressure.sent += n;
         Ok(())
@@ -838,6 +916,7 @@ fn write_loop(
     channels: Vec<u16>,
     rx: Receiver<Msg>,
     flush_interval: Duration,
+    budget: CloseOnDrop,
 ) -> Result<BufWriter<File>> {
     let err = |op| move |source| RecordError::Mcap { path: path.to_path_buf(), op, source };
     let mut seq = vec![0u32; channels.len()];
@@ -848,7 +927,7 @@ fn write_loop(
     loop {
         let timeout = flush_interval.saturating_sub(last_flush.elapsed());
         match rx.recv_timeout(timeout) {
-            Ok(Msg::Batch(batch)) => {
+            Ok(Msg::Batch(batch, bytes)) => {
                 for Data { slot, log_time, record } in batch {
                     buf = encode(&record, buf);
                     let header = MessageHeader {
@@ -861,6 +940,10 @@ fn write_loop(
                     w.write_to_known_channel(&header, &buf).map_err(err("write message"))?;
                 }
                 dirty = true;
+                let (m, cv) = &*budget.0;
+                let mut q = m.lock().unwrap_or_else(PoisonError::into_inner);
+                q.bytes = q.bytes.saturating_sub(bytes);
+                cv.notify_all();
             }
             Ok(Msg::Finish) | Err(RecvTimeoutError::Disconnected) => break,
             Err(RecvTimeoutError::Timeout) => {}

@@ -44,7 +44,9 @@ fn episode(dir: &Path, store: &mut Store, name: &str) -> NewEpisode {
 /// Records `steps` frames of incompressible data. On a failed send it still calls `finish`,
 /// which returns the writer's error (and marks the episode aborted).
 fn record(store: &mut Store, e: &NewEpisode, steps: u64) -> Result<(), String> {
-    let opts = RecorderOptions { chunk_size: 16 << 10, ..Default::default() };
+    // A small byte budget: the sender waits on the writer often, so a writer that dies must
+    // release it (else this would hang).
+    let opts = RecorderOptions { chunk_size: 16 << 10, max_queued_bytes: 32 << 10, ..Default::default() };
     let mut rec = Recorder::start(store, e, "t", "1", &opts).map_err(|e| e.to_string())?;
     let mut x = 0x9e37_79b9_7f4a_7c15_u64;
     let mut send_error = None;

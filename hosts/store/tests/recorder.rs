@@ -476,3 +476,39 @@ fn reports_list_and_show_episodes() {
     std::fs::write(&path, bytes).unwrap();
     assert!(episode_summary(&c.store, id, false).unwrap().contains("MISMATCH"));
 }
+
+#[test]
+fn camera_frames_are_bounded_by_the_byte_budget() {
+    let mut c = campaign();
+    let budget = 400_000;
+    let opts = RecorderOptions {
+        max_queued_bytes: budget,
+        cameras: vec![Camera { name: "wrist".into(), compressed: false }],
+        ..Default::default()
+    };
+    let e = new_episode(&c, "budget");
+    let mut rec = Recorder::start(&mut c.store, &e, "t", "v", &opts).unwrap();
+    let n = 200;
+    let frame_bytes = 100_000;
+    // Made once: the sender must be much faster than the writer for the budget to matter.
+    let frame: Vec<u8> = (0..frame_bytes).map(|i| ((i as u64 * 31) % 251) as u8).collect();
+    for step in 0..n {
+        let data = frame.clone();
+        let image = Image {
+            height: 1,
+            width: frame_bytes as u32,
+            encoding: "mono8".into(),
+            step: frame_bytes as u32,
+            data,
+            ..Default::default()
+        };
+        rec.record(step, Record::Image { camera: 0, image }).unwrap();
+    }
+    rec.record(n, Record::Action { step: 0, source: FrameSource::Policy, values: vec![] }).unwrap();
+    let path = rec.path().to_path_buf();
+    let r = rec.finish(&mut c.store, &outcome()).unwrap();
+    let b = r.backpressure;
+    assert!(b.max_queued_bytes <= budget + frame_bytes as u64 + 64, "{b:?}");
+    assert!(b.max_queued_bytes > 0 && b.waited > 0, "{b:?}");
+    assert_eq!(read_all(&path)["/camera/wrist/image_raw"].len() as u64, n);
+}
