@@ -130,6 +130,10 @@ fn realtime(dir: &Path, seconds: u64) {
     let mut next_cam = [0u64; 3];
     for tick in 0..seconds * 1000 {
         let due = Duration::from_micros(tick * 1000);
+        // Sleep until shortly before the tick, then spin (keeps a core free, ticks on time).
+        if let Some(rest) = due.checked_sub(start.elapsed()).and_then(|d| d.checked_sub(Duration::from_micros(200))) {
+            std::thread::sleep(rest);
+        }
         while start.elapsed() < due {
             std::hint::spin_loop();
         }
