@@ -48,9 +48,14 @@ fn run_with(mut cmd: Command, program: &str, args: &[&str]) -> Result<(), String
     if status.success() { Ok(()) } else { Err(format!("`{program} {}` failed ({status})", args.join(" "))) }
 }
 
-/// The repository root (the parent of this crate).
+/// The repository root (the parent of this crate). `cargo run` sets `CARGO_MANIFEST_DIR` at run
+/// time too; it wins over the compile-time value, which is stale if the binary was built from
+/// another checkout sharing the target directory.
 fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
+    let manifest_dir = std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    manifest_dir.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
 }
 
 /// The Python test venv and the requirements installed into it.
