@@ -1,0 +1,1047 @@
+//! The episode recorder: one MCAP file per episode, zstd-compressed chunks, written by a
+//! background thread so a slow disk does not stall the control loop.
+//!
+//! # Channels
+//!
+//! | topic                     | schema (encoding)                          | message encoding |
+//! |---------------------------|--------------------------------------------|------------------|
+//! | `/mulligan/header`        | `mulligan.EpisodeHeader` (jsonschema)      | json             |
+//! | `/mulligan/observation`   | `mulligan.Observation` (jsonschema)        | json             |
+//! | `/mulligan/action`        | `mulligan.Action` (jsonschema)             | json             |
+//! | `/mulligan/action_chunk`  | `mulligan.ActionChunk` (jsonschema)        | json             |
+//! | `/mulligan/stage`         | `mulligan.StageEvent` (jsonschema)         | json             |
+//! | `/mulligan/intervention`  | `mulligan.Intervention` (jsonschema)       | json             |
+//! | `/mulligan/counterfactual`| `mulligan.Counterfactual` (jsonschema)     | json             |
+//! | `/robot/joint_states`     | `sensor_msgs/msg/JointState` (ros2msg)     | cdr              |
+//! | `/robot/ee_pose`          | `geometry_msgs/msg/PoseStamped` (ros2msg)  | cdr              |
+//! | `/camera/NAME/image_raw`  | `sensor_msgs/msg/Image` (ros2msg)          | cdr              |
+//! | `/camera/NAME/image_raw/compressed` | `sensor_msgs/msg/CompressedImage` (ros2msg) | cdr    |
+//!
+//! Cameras are declared in [`RecorderOptions::cameras`]; each gets one channel, raw or
+//! compressed.
+//!
+//! Records are encoded on the writer thread: the control thread only validates and counts them
+//! and appends them to a batch, which it hands over when it holds [`RecorderOptions::batch`]
+//! records or its oldest record is [`RecorderOptions::batch_age`] old (checked on each
+//! [`Recorder::record`]; [`Recorder::finish`], [`Recorder::abort`] and drop hand over the rest).
+//! Batching keeps the control thread off the channel and the writer's wake-ups on most calls.
+//!
+//! Every executed action carries its source tag (`human` | `policy`); the recorder counts frames
+//! (= actions), human frames and intervention starts itself, so the outcome stored for the
+//! episode agrees with the file. Non-finite floats in JSON records are written as `null`.
+//!
+//! # Back-pressure policy: lossless, measured
+//!
+//! The control thread hands records to the writer thread through a bounded
+//! [`std::sync::mpsc::sync_channel`] holding up to [`RecorderOptions::capacity`] messages (in
+//! batches) and about [`RecorderOptions::max_queued_bytes`] of payload (so camera frames cannot
+//! pile up in memory; a batch is always admitted to an empty queue). When the queue is full the
+//! sender **waits** (nothing is ever dropped); every message that had to wait (all of a batch
+//! that waited) is counted
+//! and its wait time added to [`Backpressure`], reported by [`Recorder::backpressure`] and in the
+//! [`Recording`] summary. A writer error (e.g. disk full) stops the writer; the next send fails
+//! with [`RecordError::WriterStopped`], and [`Recorder::finish`] returns the error itself and
+//! marks the episode aborted. What was written before the error stays readable.
+//!
+//! # Crash safety
+//!
+//! The writer finishes the current chunk and flushes it to the OS at least every
+//! [`RecorderOptions::flush_interval`], so a killed process leaves a file readable up to its last
+//! complete chunk; what a kill loses is that chunk plus the batch not yet handed over. The store row stays `in_flight` until [`Recorder::finish`] has closed the file,
+//! synced it and computed its sha256; the row is then updated in one transaction.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Read};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::sync::{Arc, Condvar, Mutex, PoisonError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use mcap::records::MessageHeader;
+use mulligan_core::episode::{EpisodeKind, FrameSource};
+use serde::Serialize;
+use serde_json::{Value, json};
+use sha2::{Digest, Sha256};
+
+use crate::cdr::{
+    COMPRESSED_IMAGE_SCHEMA, CompressedImage, IMAGE_SCHEMA, Image, JOINT_STATE_SCHEMA, JointState, POSE_STAMPED_SCHEMA,
+    PoseStamped,
+};
+use crate::store::{EpisodeId, EpisodeOutcome, NewEpisode, Store, StoreError, hex};
+
+/// Errors of the recorder.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// A file operation failed.
+    #[error("episode file {path}: {op}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the recorder was doing.
+        op: &'static str,
+        /// The OS error (e.g. disk full, permission denied).
+        source: std::io::Error,
+    },
+    /// The MCAP writer failed (the message includes the underlying I/O error, e.g. disk full).
+    #[error("episode file {path}: {op}: {}", error_chain(source))]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// What the recorder was doing.
+        op: &'static str,
+        /// The MCAP error.
+        source: mcap::McapError,
+    },
+    /// The writer thread has stopped (after an error, which [`Recorder::finish`] returns).
+    #[error("episode file {path}: the writer thread has stopped; finish() reports why")]
+    WriterStopped {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The writer thread panicked.
+    #[error("episode file {path}: the writer thread panicked")]
+    WriterPanicked {
+        /// The file.
+        path: PathBuf,
+    },
+    /// A record was rejected before it was queued.
+    #[error("invalid {field}: {reason}")]
+    Invalid {
+        /// The offending field.
+        field: &'static str,
+        /// Why.
+        reason: String,
+    },
+    /// The campaign store failed.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+}
+
+/// `e` and its sources, joined by `: ` (the MCAP error alone does not say which I/O error).
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(inner) = cur {
+        let t = inner.to_string();
+        if !s.ends_with(&t) {
+            s.push_str(": ");
+            s.push_str(&t);
+        }
+        cur = inner.source();
+    }
+    s
+}
+
+/// The recorder's result type.
+pub type Result<T, E = RecordError> = std::result::Result<T, E>;
+
+/// Recorder settings.
+#[derive(Clone, Debug)]
+pub struct RecorderOptions {
+    /// Capacity of the queue to the writer thread, in messages (rounded down to whole batches,
+    /// at least one).
+    pub capacity: usize,
+    /// Records per batch handed to the writer thread (1 = every record on its own).
+    pub batch: usize,
+    /// The longest a record waits in an unfinished batch, as checked on the next `record`.
+    pub batch_age: Duration,
+    /// Payload bytes that may wait for the writer thread (approximate: vector and image sizes).
+    /// A batch is also handed over once it holds half of this (at most 1 MiB).
+    pub max_queued_bytes: u64,
+    /// Uncompressed chunk size, bytes.
+    pub chunk_size: u64,
+    /// zstd level (0 = zstd's default).
+    pub compression_level: u32,
+    /// zstd worker threads (0 = compress on the writer thread itself).
+    pub compression_threads: u32,
+    /// Longest time written data may stay in memory before it is flushed as a complete chunk.
+    pub flush_interval: Duration,
+    /// The cameras, one channel each (see the module docs for the topics).
+    pub cameras: Vec<Camera>,
+}
+
+/// A camera stream.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Camera {
+    /// Its name (`[A-Za-z0-9_]+`), part of the topic.
+    pub name: String,
+    /// Whether it records `CompressedImage` (else `Image`).
+    pub compressed: bool,
+}
+
+impl Camera {
+    /// The camera's topic.
+    pub fn topic(&self) -> String {
+        if self.compressed {
+            format!("/camera/{}/image_raw/compressed", self.name)
+        } else {
+            format!("/camera/{}/image_raw", self.name)
+        }
+    }
+}
+
+impl Default for RecorderOptions {
+    fn default() -> Self {
+        RecorderOptions {
+            capacity: 8192,
+            batch: 128,
+            batch_age: Duration::from_millis(5),
+            max_queued_bytes: 256 << 20,
+            chunk_size: 1 << 20,
+            compression_level: 0,
+            compression_threads: 0,
+            flush_interval: Duration::from_secs(1),
+            cameras: Vec::new(),
+        }
+    }
+}
+
+/// The episode header (first message of every file).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EpisodeHeader {
+    /// The task.
+    pub task: String,
+    /// The task plugin's version.
+    pub plugin_version: String,
+    /// The initial state.
+    pub initial_state: Value,
+    /// The arm as the operator may see it: the blinded label in an evaluation block, else the
+    /// arm's name (set by [`Recorder::start`]).
+    pub arm_label: String,
+    /// The store's episode id.
+    pub episode_id: i64,
+    /// What the episode is run for.
+    pub purpose: String,
+}
+
+/// A stage event's type.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StageEventKind {
+    /// The stage started.
+    Enter,
+    /// The stage was completed.
+    Complete,
+    /// The stage failed.
+    Fail,
+}
+
+/// One record for the episode file. `step` is the control step (frame index).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Record {
+    /// The observation vector the policy saw.
+    Observation {
+        /// Frame.
+        step: u64,
+        /// Values.
+        values: Vec<f64>,
+    },
+    /// The executed action and who produced it (one per frame: this is what counts frames).
+    Action {
+        /// Frame.
+        step: u64,
+        /// Human or policy.
+        source: FrameSource,
+        /// Values.
+        values: Vec<f64>,
+    },
+    /// The policy's proposed action chunk and the best-of-N scores of its candidates.
+    ActionChunk {
+        /// Frame.
+        step: u64,
+        /// The chosen chunk, one action per row.
+        chunk: Vec<Vec<f64>>,
+        /// Scores of the N candidates.
+        bon_scores: Vec<f64>,
+        /// Index of the chosen candidate.
+        chosen: u32,
+    },
+    /// A task stage event.
+    Stage {
+        /// Frame.
+        step: u64,
+        /// Stage name.
+        stage: String,
+        /// What happened.
+        event: StageEventKind,
+    },
+    /// The operator took over (`start = true`) or handed back.
+    Intervention {
+        /// Frame.
+        step: u64,
+        /// Start or stop.
+        start: bool,
+    },
+    /// Marks the point from which a counterfactual demonstration starts.
+    Counterfactual {
+        /// Frame.
+        step: u64,
+        /// Free text.
+        note: String,
+    },
+    /// Robot joint state.
+    JointState(JointState),
+    /// End-effector pose.
+    Pose(PoseStamped),
+    /// A raw frame of camera `camera` (index into [`RecorderOptions::cameras`]).
+    Image {
+        /// Camera index.
+        camera: usize,
+        /// The frame.
+        image: Image,
+    },
+    /// A compressed frame of camera `camera`.
+    CompressedImage {
+        /// Camera index.
+        camera: usize,
+        /// The frame.
+        image: CompressedImage,
+    },
+}
+
+const TOPICS: usize = 9;
+const T_HEADER: usize = 0;
+const T_OBS: usize = 1;
+const T_ACTION: usize = 2;
+const T_CHUNK: usize = 3;
+const T_STAGE: usize = 4;
+const T_INTERVENTION: usize = 5;
+const T_CF: usize = 6;
+const T_JOINTS: usize = 7;
+const T_POSE: usize = 8;
+
+/// The fixed topics, by channel slot (camera topics follow).
+pub const TOPIC_NAMES: [&str; TOPICS] = [
+    "/mulligan/header",
+    "/mulligan/observation",
+    "/mulligan/action",
+    "/mulligan/action_chunk",
+    "/mulligan/stage",
+    "/mulligan/intervention",
+    "/mulligan/counterfactual",
+    "/robot/joint_states",
+    "/robot/ee_pose",
+];
+
+fn number_array() -> Value {
+    json!({"type": "array", "items": {"type": ["number", "null"]}})
+}
+
+fn json_schema(slot: usize) -> (&'static str, Value) {
+    let step = json!({"type": "integer", "minimum": 0});
+    let object = |title: &str, props: Value| {
+        let required: Vec<&String> = props.as_object().map(|m| m.keys().collect()).unwrap_or_default();
+        json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "type": "object",
+               "properties": props, "required": required})
+    };
+    match slot {
+        T_HEADER => (
+            "mulligan.EpisodeHeader",
+            object(
+                "mulligan.EpisodeHeader",
+                json!({"task": {"type": "string"}, "plugin_version": {"type": "string"}, "initial_state": {},
+                       "arm_label": {"type": "string"}, "episode_id": {"type": "integer"},
+                       "purpose": {"type": "string", "enum": ["demo", "counterfactual", "collection", "evaluation"]}}),
+            ),
+        ),
+        T_OBS => {
+            ("mulligan.Observation", object("mulligan.Observation", json!({"step": step, "values": number_array()})))
+        }
+        T_ACTION => (
+            "mulligan.Action",
+            object(
+                "mulligan.Action",
+                json!({"step": step, "source": {"type": "string", "enum": ["human", "policy"]}, "values": number_array()}),
+            ),
+        ),
+        T_CHUNK => (
+            "mulligan.ActionChunk",
+            object(
+                "mulligan.ActionChunk",
+                json!({"step": step, "chunk": {"type": "array", "items": number_array()},
+                       "bon_scores": number_array(), "chosen": {"type": "integer", "minimum": 0}}),
+            ),
+        ),
+        T_STAGE => (
+            "mulligan.StageEvent",
+            object(
+                "mulligan.StageEvent",
+                json!({"step": step, "stage": {"type": "string"},
+                       "event": {"type": "string", "enum": ["enter", "complete", "fail"]}}),
+            ),
+        ),
+        T_INTERVENTION => (
+            "mulligan.Intervention",
+            object(
+                "mulligan.Intervention",
+                json!({"step": step, "event": {"type": "string", "enum": ["start", "stop"]}}),
+            ),
+        ),
+        _ => (
+            "mulligan.Counterfactual",
+            object("mulligan.Counterfactual", json!({"step": step, "note": {"type": "string"}})),
+        ),
+    }
+}
+
+/// Back-pressure observed on the queue to the writer thread.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Backpressure {
+    /// Messages handed to the writer thread.
+    pub sent: u64,
+    /// Messages that found the queue full and had to wait.
+    pub waited: u64,
+    /// Total time spent waiting.
+    pub total_wait: Duration,
+    /// Longest single wait.
+    pub max_wait: Duration,
+    /// The most payload bytes that were queued at once.
+    pub max_queued_bytes: u64,
+}
+
+/// The summary of a finished recording.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Recording {
+    /// The episode.
+    pub episode: EpisodeId,
+    /// Its data kind.
+    pub kind: EpisodeKind,
+    /// The file.
+    pub path: PathBuf,
+    /// Its size.
+    pub bytes: u64,
+    /// Its sha256 (lower-case hex), as stored.
+    pub sha256: String,
+    /// The topics: [`TOPIC_NAMES`], then one per camera.
+    pub topics: Vec<String>,
+    /// Messages per topic, in `topics` order.
+    pub messages: Vec<u64>,
+    /// Queue back-pressure.
+    pub backpressure: Backpressure,
+    /// Frames, human frames and interventions as stored.
+    pub frames: u64,
+    /// Human-controlled frames.
+    pub human_frames: u64,
+    /// Intervention starts.
+    pub interventions: u64,
+}
+
+/// The caller's part of an episode's outcome; the recorder adds frame counts, wall time and
+/// the file's sha256.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outcome {
+    /// Whether the task was completed.
+    pub success: bool,
+    /// The failed stage, if known.
+    pub failed_stage: Option<String>,
+    /// A task score.
+    pub score: Option<f64>,
+    /// Episode length in robot time, seconds.
+    pub duration_s: f64,
+}
+
+struct Data {
+    slot: usize,
+    log_time: u64,
+    record: Record,
+}
+
+enum Msg {
+    /// Records and their payload bytes.
+    Batch(Vec<Data>, u64),
+    Finish,
+}
+
+/// Payload bytes queued to the writer thread, and whether it has stopped.
+#[derive(Debug, Default)]
+struct Queued {
+    bytes: u64,
+    closed: bool,
+}
+
+type Budget = Arc<(Mutex<Queued>, Condvar)>;
+
+/// Marks the budget closed when the writer thread ends, however it ends, so no sender waits on
+/// a writer that is gone.
+struct CloseOnDrop(Budget);
+
+impl Drop for CloseOnDrop {
+    fn drop(&mut self) {
+        let (m, cv) = &*self.0;
+        m.lock().unwrap_or_else(PoisonError::into_inner).closed = true;
+        cv.notify_all();
+    }
+}
+
+/// The approximate payload of a record, for the queue's byte budget.
+fn payload_bytes(r: &Record) -> u64 {
+    let n = match r {
+        Record::Observation { values, .. } | Record::Action { values, .. } => 8 * values.len(),
+        Record::ActionChunk { chunk, bon_scores, .. } => {
+            8 * (chunk.iter().map(Vec::len).sum::<usize>() + bon_scores.len())
+        }
+        Record::Stage { stage, .. } => stage.len(),
+        Record::Counterfactual { note, .. } => note.len(),
+        Record::Intervention { .. } => 0,
+        Record::JointState(m) => 8 * (m.position.len() + m.velocity.len() + m.effort.len()) + 16 * m.name.len(),
+        Record::Pose(_) => 56,
+        Record::Image { image, .. } => image.data.len(),
+        Record::CompressedImage { image, .. } => image.data.len(),
+    };
+    n as u64 + 64
+}
+
+type McapWriter = mcap::Writer<BufWriter<File>>;
+
+/// Records one episode. Create with [`Recorder::start`], feed with [`Recorder::record`], close
+/// with [`Recorder::finish`] (or [`Recorder::abort`]). Dropping it without either leaves the
+/// store row `in_flight` (the next [`Store::open`] marks it aborted) and the file as far as the
+/// writer got.
+pub struct Recorder {
+    episode: EpisodeId,
+    path: PathBuf,
+    tx: Option<SyncSender<Msg>>,
+    pending: Vec<Data>,
+    pending_bytes: u64,
+    pending_since: Instant,
+    budget: Budget,
+    max_queued_bytes: u64,
+    batch: usize,
+    batch_age: Duration,
+    thread: Option<JoinHandle<Result<BufWriter<File>>>>,
+    backpressure: Backpressure,
+    cameras: Vec<Camera>,
+    messages: Vec<u64>,
+    frames: u64,
+    human_frames: u64,
+    interventions: u64,
+    started: Instant,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder").field("episode", &self.episode).field("path", &self.path).finish_non_exhaustive()
+    }
+}
+
+impl Recorder {
+    /// Creates the episode's MCAP file (which must not exist), registers the episode in the
+    /// store as `in_flight` and writes the header. If anything fails nothing is left behind.
+    pub fn start(
+        store: &mut Store,
+        episode: &NewEpisode,
+        task: &str,
+        plugin_version: &str,
+        options: &RecorderOptions,
+    ) -> Result<Self> {
+        if options.capacity == 0 {
+            return Err(RecordError::Invalid { field: "capacity", reason: "must be at least 1".into() });
+        }
+        if options.batch == 0 {
+            return Err(RecordError::Invalid { field: "batch", reason: "must be at least 1".into() });
+        }
+        for (i, cam) in options.cameras.iter().enumerate() {
+            if cam.name.is_empty() || !cam.name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
+                return Err(RecordError::Invalid {
+                    field: "cameras",
+                    reason: format!("camera {i}: bad name {:?}", cam.name),
+                });
+            }
+            if options.cameras[..i].iter().any(|c| c.name == cam.name) {
+                return Err(RecordError::Invalid { field: "cameras", reason: format!("camera {:?} twice", cam.name) });
+            }
+        }
+        let path = PathBuf::from(&episode.mcap_path);
+        let io = |op| {
+            let path = path.clone();
+            move |source| RecordError::Io { path, op, source }
+        };
+        let file = File::options().write(true).create_new(true).open(&path).map_err(io("create"))?;
+        let mut writer = match open_writer(&path, file, options) {
+            Ok(w) => w,
+            Err(e) => {
+                let _ = std::fs::remove_file(&path);
+                return Err(e);
+            }
+        };
+        let id = match store.begin_episode(episode) {
+            Ok(id) => id,
+            Err(e) => {
+                drop(writer);
+                let _ = std::fs::remove_file(&path);
+                return Err(e.into());
+            }
+        };
+        let channels =
+            match write_preamble(store, id, episode, (task, plugin_version), &options.cameras, &path, &mut writer) {
+                Ok(c) => c,
+                Err(e) => {
+                    drop(writer);
+                    let _ = std::fs::remove_file(&path);
+                    let _ = store.abort_episode(id, &format!("recorder failed to start: {e}"));
+                    return Err(e);
+                }
+            };
+        let (tx, rx) = sync_channel((options.capacity / options.batch).max(1));
+        let thread_path = path.clone();
+        let interval = options.flush_interval;
+        let budget: Budget = Arc::default();
+        let writer_budget = CloseOnDrop(Arc::clone(&budget));
+        let thread = std::thread::Builder::new()
+            .name(format!("recorder-{id}"))
+            .spawn(move || write_loop(&thread_path, writer, channels, rx, interval, writer_budget));
+        let thread = match thread {
+            Ok(t) => t,
+            Err(e) => {
+                let _ = store.abort_episode(id, &format!("cannot spawn the writer thread: {e}"));
+                return Err(io("spawn writer thread")(e));
+            }
+        };
+        let mut messages = vec![0; TOPICS + options.cameras.len()];
+        messages[T_HEADER] = 1;
+        Ok(Recorder {
+            episode: id,
+            path,
+            tx: Some(tx),
+            pending: Vec::with_capacity(options.batch),
+            pending_bytes: 0,
+            pending_since: Instant::now(),
+            budget,
+            max_queued_bytes: options.max_queued_bytes,
+            batch: options.batch,
+            batch_age: options.batch_age,
+            thread: Some(thread),
+            backpressure: Backpressure::default(),
+            cameras: options.cameras.clone(),
+            messages,
+            frames: 0,
+            human_frames: 0,
+            interventions: 0,
+            started: Instant::now(),
+        })
+    }
+
+    /// The episode being recorded.
+    pub fn episode(&self) -> EpisodeId {
+        self.episode
+    }
+
+    /// The file being written.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Back-pressure so far.
+    pub fn backpressure(&self) -> Backpressure {
+        self.backpressure
+    }
+
+    /// Queues `record` with log time `log_time_ns` (robot time, nanoseconds): appends it to the
+    /// current batch and hands the batch over when it is full or old, waiting if the queue is
+    /// full (counted in [`Recorder::backpressure`]).
+    ///
+    /// Fails with [`RecordError::WriterStopped`] at the first hand-over after the writer thread
+    /// stopped on an error; call [`Recorder::finish`] (or [`Recorder::abort`]) then to get the
+    /// error itself and close the store row.
+    pub fn record(&mut self, log_time_ns: u64, record: Record) -> Result<()> {
+        let slot = match &record {
+            Record::Observation { .. } => T_OBS,
+            Record::Action { source, .. } => {
+                self.frames += 1;
+                self.human_frames += u64::from(*source == FrameSource::Human);
+                T_ACTION
+            }
+            Record::ActionChunk { bon_scores, chosen, .. } => {
+                if !bon_scores.is_empty() && *chosen as usize >= bon_scores.len() {
+                    return Err(RecordError::Invalid {
+                        field: "chosen",
+                        reason: format!("{chosen} is not below the {} BoN candidates", bon_scores.len()),
+                    });
+                }
+                T_CHUNK
+            }
+            Record::Stage { .. } => T_STAGE,
+            Record::Intervention { start, .. } => {
+                self.interventions += u64::from(*start);
+                T_INTERVENTION
+            }
+            Record::Counterfactual { .. } => T_CF,
+            Record::JointState(_) => T_JOINTS,
+            Record::Pose(_) => T_POSE,
+            Record::Image { camera, .. } | Record::CompressedImage { camera, .. } => {
+                let compressed = matches!(record, Record::CompressedImage { .. });
+                match self.cameras.get(*camera) {
+                    Some(c) if c.compressed == compressed => TOPICS + camera,
+                    Some(c) => {
+                        return Err(RecordError::Invalid {
+                            field: "camera",
+                            reason: format!(
+                                "camera {:?} records {} frames",
+                                c.name,
+                                if c.compressed { "compressed" } else { "raw" }
+                            ),
+                        });
+                    }
+                    None => {
+                        return Err(RecordError::Invalid {
+                            field: "camera",
+                            reason: format!("no camera {camera}; {} are configured", self.cameras.len()),
+                        });
+                    }
+                }
+            }
+        };
+        if self.tx.is_none() {
+            return Err(RecordError::WriterStopped { path: self.path.clone() });
+        }
+        if self.pending.is_empty() {
+            self.pending_since = Instant::now();
+        }
+        self.pending_bytes += payload_bytes(&record);
+        self.pending.push(Data { slot, log_time: log_time_ns, record });
+        self.messages[slot] += 1;
+        if self.pending.len() >= self.batch
+            || self.pending_bytes >= (self.max_queued_bytes / 2).min(1 << 20)
+            || self.pending_since.elapsed() >= self.batch_age
+        {
+            self.hand_over()?;
+        }
+        Ok(())
+    }
+
+    /// Sends the pending batch to the writer thread, waiting (and counting) if the queue is full.
+    fn hand_over(&mut self) -> Result<()> {
+        if self.pending.is_empty() {
+            return Ok(());
+        }
+        let stopped = || RecordError::WriterStopped { path: self.path.clone() };
+        let tx = self.tx.as_ref().ok_or_else(stopped)?;
+        let n = self.pending.len() as u64;
+        let bytes = std::mem::take(&mut self.pending_bytes);
+        let batch = std::mem::replace(&mut self.pending, Vec::with_capacity(self.batch));
+        let t = Instant::now();
+        let mut waited = false;
+        {
+            let (m, cv) = &*self.budget;
+            let mut q = m.lock().unwrap_or_else(PoisonError::into_inner);
+            while !q.closed && q.bytes > 0 && q.bytes + bytes > self.max_queued_bytes {
+                waited = true;
+                q = cv.wait(q).unwrap_or_else(PoisonError::into_inner);
+            }
+            if q.closed {
+                return Err(stopped());
+            }
+            q.bytes += bytes;
+            self.backpressure.max_queued_bytes = self.backpressure.max_queued_bytes.max(q.bytes);
+        }
+        match tx.try_send(Msg::Batch(batch, bytes)) {
+            Ok(()) => {}
+            Err(TrySendError::Full(msg)) => {
+                waited = true;
+                tx.send(msg).map_err(|_| stopped())?;
+            }
+            Err(TrySendError::Disconnected(_)) => return Err(stopped()),
+        }
+        if waited {
+            let wait = t.elapsed();
+            let b = &mut self.backpressure;
+            b.waited += n;
+            b.total_wait += wait;
+            b.max_wait = b.max_wait.max(wait);
+        }
+        self.backpressure.sent += n;
+        Ok(())
+    }
+
+    fn join(&mut self) -> Result<BufWriter<File>> {
+        // A failed hand-over means the writer stopped; joining it returns its error.
+        let _ = self.hand_over();
+        if let Some(tx) = self.tx.take() {
+            let _ = tx.send(Msg::Finish);
+        }
+        let thread = self.thread.take().ok_or_else(|| RecordError::WriterStopped { path: self.path.clone() })?;
+        thread.join().map_err(|_| RecordError::WriterPanicked { path: self.path.clone() })?
+    }
+
+    /// Closes the file (summary, footer), syncs it, computes its sha256 and marks the episode
+    /// finished in one transaction.
+    ///
+    /// On an error (a write error of the writer thread such as a full disk, a failed sync, or an
+    /// outcome the store rejects, e.g. an episode without frames) the file is kept as far as it
+    /// was written and the row is marked `aborted` with the error as its reason; if even that
+    /// fails (the database itself is failing) the row stays `in_flight` and the next
+    /// [`Store::open`] aborts it. The error is returned either way.
+    pub fn finish(mut self, store: &mut Store, outcome: &Outcome) -> Result<Recording> {
+        let result = self.close_and_commit(store, outcome);
+        if let Err(e) = &result {
+            let _ = store.abort_episode(self.episode, &format!("recording could not be finished: {e}"));
+        }
+        result
+    }
+
+    fn close_and_commit(&mut self, store: &mut Store, outcome: &Outcome) -> Result<Recording> {
+        let wall = self.started.elapsed().as_secs_f64();
+        let file = self.join()?;
+        let file = file.into_inner().map_err(|e| RecordError::Io {
+            path: self.path.clone(),
+            op: "flush",
+            source: e.into_error(),
+        })?;
+        file.sync_all().map_err(|source| RecordError::Io { path: self.path.clone(), op: "sync", source })?;
+        drop(file);
+        let (sha256, bytes) = file_sha256(&self.path)?;
+        let stored = EpisodeOutcome {
+            success: outcome.success,
+            failed_stage: outcome.failed_stage.clone(),
+            score: outcome.score,
+            duration_s: outcome.duration_s,
+            wall_duration_s: wall,
+            frames: self.frames,
+            human_frames: self.human_frames,
+            interventions: self.interventions,
+            mcap_sha256: sha256.clone(),
+        };
+        let kind = store.finish_episode(self.episode, &stored)?;
+        Ok(Recording {
+            episode: self.episode,
+            kind,
+            path: self.path.clone(),
+            bytes,
+            sha256,
+            topics: TOPIC_NAMES.iter().map(|t| (*t).to_owned()).chain(self.cameras.iter().map(Camera::topic)).collect(),
+            messages: self.messages.clone(),
+            backpressure: self.backpressure,
+            frames: self.frames,
+            human_frames: self.human_frames,
+            interventions: self.interventions,
+        })
+    }
+
+    /// Closes the file and marks the episode aborted with `reason`.
+    pub fn abort(mut self, store: &mut Store, reason: &str) -> Result<()> {
+        let closed = self.join();
+        store.abort_episode(self.episode, reason)?;
+        closed.map(drop)
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        // Lets the writer close the file; the store row stays in_flight (see the type's docs).
+        if self.thread.is_some() {
+            let _ = self.join();
+        }
+    }
+}
+
+/// Registers the channels and writes the header message (flushed as its own chunk).
+fn write_preamble(
+    store: &Store,
+    id: EpisodeId,
+    episode: &NewEpisode,
+    (task, plugin_version): (&str, &str),
+    cameras: &[Camera],
+    path: &Path,
+    writer: &mut McapWriter,
+) -> Result<Vec<u16>> {
+    let channels = writer_header(path, writer, cameras)?;
+    let stored = store.episode(id)?;
+    let arm_label = match stored.blinded_label {
+        Some(l) => l,
+        None => store.arms()?.into_iter().find(|a| a.id == episode.arm).map(|a| a.name).unwrap_or_default(),
+    };
+    let header = EpisodeHeader {
+        task: task.to_owned(),
+        plugin_version: plugin_version.to_owned(),
+        initial_state: episode.initial_state.clone(),
+        arm_label,
+        episode_id: id.0,
+        purpose: episode.purpose.as_str().to_owned(),
+    };
+    let bytes = serde_json::to_vec(&header).map_err(|e| RecordError::Invalid {
+        field: "initial_state",
+        reason: format!("cannot serialize the header: {e}"),
+    })?;
+    let err = |op| move |source| RecordError::Mcap { path: path.to_path_buf(), op, source };
+    writer
+        .write_to_known_channel(
+            &MessageHeader { channel_id: channels[T_HEADER], sequence: 0, log_time: 0, publish_time: 0 },
+            &bytes,
+        )
+        .map_err(err("write header"))?;
+    writer.flush().map_err(err("flush header"))?;
+    Ok(channels)
+}
+
+fn open_writer(path: &Path, file: File, o: &RecorderOptions) -> Result<McapWriter> {
+    mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_level(o.compression_level)
+        .compression_threads(o.compression_threads)
+        .chunk_size(Some(o.chunk_size))
+        .library(concat!("mulligan-store ", env!("CARGO_PKG_VERSION")))
+        .create(BufWriter::with_capacity(1 << 16, file))
+        .map_err(|source| RecordError::Mcap { path: path.to_path_buf(), op: "start", source })
+}
+
+/// Registers every schema and channel; returns the channel ids by slot.
+fn writer_header(path: &Path, w: &mut McapWriter, cameras: &[Camera]) -> Result<Vec<u16>> {
+    let err = |source| RecordError::Mcap { path: path.to_path_buf(), op: "add channel", source };
+    let mut ids = vec![0u16; TOPICS + cameras.len()];
+    let no_meta = BTreeMap::new();
+    for (slot, topic) in TOPIC_NAMES.iter().enumerate() {
+        let (schema, encoding) = match slot {
+            T_JOINTS => (w.add_schema(JOINT_STATE_SCHEMA.0, "ros2msg", JOINT_STATE_SCHEMA.1.as_bytes()), "cdr"),
+            T_POSE => (w.add_schema(POSE_STAMPED_SCHEMA.0, "ros2msg", POSE_STAMPED_SCHEMA.1.as_bytes()), "cdr"),
+            _ => {
+                let (name, schema) = json_schema(slot);
+                (w.add_schema(name, "jsonschema", schema.to_string().as_bytes()), "json")
+            }
+        };
+        ids[slot] = w.add_channel(schema.map_err(err)?, topic, encoding, &no_meta).map_err(err)?;
+    }
+    for (i, cam) in cameras.iter().enumerate() {
+        let (name, text) = if cam.compressed { COMPRESSED_IMAGE_SCHEMA } else { IMAGE_SCHEMA };
+        let schema = w.add_schema(name, "ros2msg", text.as_bytes()).map_err(err)?;
+        ids[TOPICS + i] = w.add_channel(schema, &cam.topic(), "cdr", &no_meta).map_err(err)?;
+    }
+    Ok(ids)
+}
+
+fn write_loop(
+    path: &Path,
+    mut w: McapWriter,
+    channels: Vec<u16>,
+    rx: Receiver<Msg>,
+    flush_interval: Duration,
+    budget: CloseOnDrop,
+) -> Result<BufWriter<File>> {
+    let err = |op| move |source| RecordError::Mcap { path: path.to_path_buf(), op, source };
+    let mut seq = vec![0u32; channels.len()];
+    let mut buf = Vec::new();
+    seq[T_HEADER] = 1;
+    let mut last_flush = Instant::now();
+    let mut dirty = false;
+    loop {
+        let timeout = flush_interval.saturating_sub(last_flush.elapsed());
+        match rx.recv_timeout(timeout) {
+            Ok(Msg::Batch(batch, bytes)) => {
+                for Data { slot, log_time, record } in batch {
+                    buf = encode(&record, buf);
+                    let header = MessageHeader {
+                        channel_id: channels[slot],
+                        sequence: seq[slot],
+                        log_time,
+                        publish_time: log_time,
+                    };
+                    seq[slot] = seq[slot].wrapping_add(1);
+                    w.write_to_known_channel(&header, &buf).map_err(err("write message"))?;
+                }
+                dirty = true;
+                let (m, cv) = &*budget.0;
+                let mut q = m.lock().unwrap_or_else(PoisonError::into_inner);
+                q.bytes = q.bytes.saturating_sub(bytes);
+                cv.notify_all();
+            }
+            Ok(Msg::Finish) | Err(RecvTimeoutError::Disconnected) => break,
+            Err(RecvTimeoutError::Timeout) => {}
+        }
+        if last_flush.elapsed() >= flush_interval {
+            if dirty {
+                w.flush().map_err(err("flush chunk"))?;
+                dirty = false;
+            }
+            last_flush = Instant::now();
+        }
+    }
+    w.finish().map_err(err("finish"))?;
+    Ok(w.into_inner())
+}
+
+/// JSON bodies of Mulligan's records (borrowed: no copies on the writer thread).
+#[derive(Serialize)]
+struct StepValues<'a> {
+    step: u64,
+    values: &'a [f64],
+}
+
+#[derive(Serialize)]
+struct ActionJson<'a> {
+    step: u64,
+    source: &'a str,
+    values: &'a [f64],
+}
+
+#[derive(Serialize)]
+struct ChunkJson<'a> {
+    step: u64,
+    chunk: &'a [Vec<f64>],
+    bon_scores: &'a [f64],
+    chosen: u32,
+}
+
+#[derive(Serialize)]
+struct StageJson<'a> {
+    step: u64,
+    stage: &'a str,
+    event: StageEventKind,
+}
+
+#[derive(Serialize)]
+struct EventJson<'a> {
+    step: u64,
+    event: &'a str,
+}
+
+#[derive(Serialize)]
+struct NoteJson<'a> {
+    step: u64,
+    note: &'a str,
+}
+
+/// Encodes `record` into `buf` (cleared first; returned for reuse).
+fn encode(record: &Record, mut buf: Vec<u8>) -> Vec<u8> {
+    buf.clear();
+    // Serializing these structs into a Vec cannot fail (no maps, no I/O).
+    let _ = match record {
+        Record::Observation { step, values } => serde_json::to_writer(&mut buf, &StepValues { step: *step, values }),
+        Record::Action { step, source, values } => {
+            serde_json::to_writer(&mut buf, &ActionJson { step: *step, source: source.as_str(), values })
+        }
+        Record::ActionChunk { step, chunk, bon_scores, chosen } => {
+            serde_json::to_writer(&mut buf, &ChunkJson { step: *step, chunk, bon_scores, chosen: *chosen })
+        }
+        Record::Stage { step, stage, event } => {
+            serde_json::to_writer(&mut buf, &StageJson { step: *step, stage, event: *event })
+        }
+        Record::Intervention { step, start } => {
+            serde_json::to_writer(&mut buf, &EventJson { step: *step, event: if *start { "start" } else { "stop" } })
+        }
+        Record::Counterfactual { step, note } => serde_json::to_writer(&mut buf, &NoteJson { step: *step, note }),
+        Record::JointState(m) => return m.encode(buf),
+        Record::Pose(m) => return m.encode(buf),
+        Record::Image { image, .. } => return image.encode(buf),
+        Record::CompressedImage { image, .. } => return image.encode(buf),
+    };
+    buf
+}
+
+/// The sha256 (lower-case hex) and size of a file.
+pub fn file_sha256(path: &Path) -> Result<(String, u64)> {
+    let io = |op| move |source| RecordError::Io { path: path.to_path_buf(), op, source };
+    let mut f = File::open(path).map_err(io("open for hashing"))?;
+    let mut h = Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    let mut n = 0u64;
+    loop {
+        let k = f.read(&mut buf).map_err(io("read for hashing"))?;
+        if k == 0 {
+            break;
+        }
+        h.update(&buf[..k]);
+        n += k as u64;
+    }
+    Ok((hex(&h.finalize()), n))
+}
