@@ -3,7 +3,9 @@
 //! every exported function. Every call must return a value or a typed rejection: zero traps,
 //! zero fuel exhaustion, memory within the limit. Stops with a failure past its time cap.
 
-use std::path::PathBuf;
+mod common;
+
+use common::component_path;
 use std::time::{Duration, Instant};
 
 use mulligan_core::rng::SplitMix64;
@@ -15,15 +17,6 @@ use mulligan_host::{HostError, Limits, PlannerHost};
 
 const CASES: usize = 100_000;
 const TIME_CAP: Duration = Duration::from_secs(600);
-
-fn component_path() -> PathBuf {
-    let dir = std::env::var_os("MULLIGAN_COMPONENTS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/components"));
-    let path = dir.join("planner.wasm");
-    assert!(path.exists(), "{} is missing: run `cargo xtask build-components`", path.display());
-    path
-}
 
 /// Generates awkward values.
 struct Gen(SplitMix64);

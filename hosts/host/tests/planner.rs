@@ -3,7 +3,9 @@
 //! Needs `target/components/planner.wasm` (`cargo xtask build-components`; `cargo xtask test`
 //! builds it and names the folder in `MULLIGAN_COMPONENTS`).
 
-use std::path::PathBuf;
+mod common;
+
+use common::component_path;
 use std::sync::OnceLock;
 
 use mulligan_core::select::{Outcome, SelectConfig};
@@ -11,15 +13,6 @@ use mulligan_core::space::{Dimension, ResetSpace};
 use mulligan_core::{select, sobol, stats, targets};
 use mulligan_host::{HostError, Limits, PlannerHost};
 use proptest::prelude::*;
-
-fn component_path() -> PathBuf {
-    let dir = std::env::var_os("MULLIGAN_COMPONENTS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/components"));
-    let path = dir.join("planner.wasm");
-    assert!(path.exists(), "{} is missing: run `cargo xtask build-components` (or `cargo xtask test`)", path.display());
-    path
-}
 
 fn host() -> &'static PlannerHost {
     static HOST: OnceLock<PlannerHost> = OnceLock::new();
