@@ -142,7 +142,7 @@ fn hundred_thousand_malformed_calls_never_trap() {
                     [g.below(4) as usize];
                 planner.derive_seed(g.0.next_u64(), purpose, g.count()).map(drop)
             }
-            2 | 3 | 4 => {
+            2..=4 => {
                 let collected: Vec<Vec<f64>> = (0..g.below(30)).map(|_| state(&mut g, &sp)).collect();
                 let (evaluation, history) = (outcomes(&mut g, &sp), outcomes(&mut g, &sp));
                 let budget = if g.chance(0.05) { g.count() } else { g.below(12) as u32 };
