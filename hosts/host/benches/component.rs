@@ -82,7 +82,7 @@ fn main() {
     }
     let row = |name: &str, n: Vec<f64>, c: Vec<f64>, goal: &str| {
         let (n, c) = (median(n), median(c));
-        println!("{name:44} native {:>10.3} ms  component {:>10.3} ms  {:>6.2}×  {goal}", n * 1e3, c * 1e3, c / n);
+        println!("{name:44} native {:>12.1} µs  component {:>12.1} µs  {:>6.2}×  {goal}", n * 1e6, c * 1e6, c / n);
     };
     println!("# {} · planner.wasm {} bytes", path.display(), bytes.len());
     row("select P=1000 M=100 C=1e6 d=5", sel_n, sel_c, "goal ≤ 1.5×");
