@@ -181,6 +181,8 @@ fn test() -> Result<(), String> {
     ]))?;
     run(cargo()
         .args(["test", "--workspace", "--locked"])
+        // Property tests draw from a fixed seed, so a run is reproducible (override to explore).
+        .env("PROPTEST_RNG_SEED", std::env::var("PROPTEST_RNG_SEED").unwrap_or_else(|_| "20261214".into()))
         .env("MULLIGAN_COMPONENTS", &components)
         .env("MULLIGAN_PLANNER_WASM", &planner)
         .env("MULLIGAN_PYTHON", venv_python()))?;

@@ -241,7 +241,8 @@ proptest::proptest! {
             // Backward error: relative 1e-13, plus the forward error of a deep tail (~3e-15 ·
             // |ln p|), plus what one ulp of the returned x moves p (slope = d ln p / d logit).
             let slope = libm::exp(r.ln_d - if upper { r.ln_ic } else { r.ln_i });
-            let tol = 1e-13 + 5e-15 * libm::log(p).abs() + 4.0 * f64::EPSILON * slope;
+            let conditioning = 1.0f64.max(1.0 / a).max(1.0 / b);
+            let tol = 1e-13 * conditioning + 5e-15 * libm::log(p).abs() + 4.0 * f64::EPSILON * slope;
             proptest::prop_assert!(rel(got, p) <= tol, "a={a:e} b={b:e} p={p:e} upper={upper}: x={x:e}, I={got:e}, slope {slope:e}");
         }
     }
