@@ -1,28 +1,34 @@
-//! Project automation, run as `cargo xtask <command>`: the set-up steps and the whole test
-//! suite, so a fresh machine needs nothing but rustup, cargo and Python 3.
+//! Project automation, run as `cargo xtask <command>`: the set-up steps, the component builds
+//! and the whole test suite, so a fresh machine needs nothing but rustup, cargo and Python 3.
 //!
-//! - `cargo xtask setup` — installs the Rust targets the tests need, and the Python test venv:
-//!   `.venv` at the repository root (`python3 -m venv`, or `$PYTHON -m venv`) with
-//!   `tests/python/requirements.txt` installed. A stamp file in the venv records the hash of the
-//!   requirements it was installed from, so the install reruns only when they change.
-//! - `cargo xtask test`  — `setup`, then every test of the workspace (with `MULLIGAN_PYTHON` set
-//!   to the venv's python, which the interop tests run) and the bare-target (`no_std`) build of
-//!   the core.
+//! - `cargo xtask setup` — installs the Rust targets the build and the tests need, and the
+//!   Python test venv: `.venv` at the repository root (`python3 -m venv`, or `$PYTHON -m venv`)
+//!   with `tests/python/requirements.txt` installed. A stamp file in the venv records the hash of
+//!   the requirements it was installed from, so the install reruns only when they change.
+//! - `cargo xtask build-components` — builds every WebAssembly component of the workspace in
+//!   release mode into `target/components/NAME.wasm` (the planner as `planner.wasm`).
+//! - `cargo xtask test` — `setup`, `build-components`, the bare-target (`no_std`) build of the
+//!   core, then every test of the workspace (with `MULLIGAN_COMPONENTS` naming the folder and
+//!   `MULLIGAN_PYTHON` the venv's python, which the interop tests run).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 
-/// Rust targets the suite builds for: the bare target proves the core is `no_std`.
-const TARGETS: &[&str] = &["x86_64-unknown-none"];
+/// Rust targets: components are built for wasm32, and the bare target proves the core `no_std`.
+const TARGETS: &[&str] = &["wasm32-unknown-unknown", "x86_64-unknown-none"];
+
+/// Every component of the workspace: (package, output name).
+const COMPONENTS: &[(&str, &str)] = &[("mulligan-planner-component", "planner")];
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
         Some("setup") => setup(),
+        Some("build-components") => setup().and_then(|()| build_components()).map(|_| ()),
         Some("test") => setup().and_then(|()| test()),
         Some("help") | None => {
             println!(
-                "usage: cargo xtask <setup|test>\n  setup  install the Rust targets and the Python test venv (.venv) the tests need\n  test   setup, then the whole test suite"
+                "usage: cargo xtask <command>\n  setup             install the Rust targets and the Python test venv (.venv) the build and tests need\n  build-components  build the WebAssembly components into target/components/\n  test              setup, build-components, then the whole test suite"
             );
             Ok(())
         }
@@ -38,24 +44,29 @@ fn main() -> ExitCode {
 }
 
 /// Runs a command, echoing it, and fails with its exit status.
-fn run(program: &str, args: &[&str]) -> Result<(), String> {
-    run_with(Command::new(program), program, args)
+fn run(command: &mut Command) -> Result<(), String> {
+    let shown = format!(
+        "{} {}",
+        command.get_program().to_string_lossy(),
+        command.get_args().map(|a| a.to_string_lossy()).collect::<Vec<_>>().join(" ")
+    );
+    eprintln!("+ {shown}");
+    let status = command.status().map_err(|e| format!("cannot start `{shown}`: {e}"))?;
+    if status.success() { Ok(()) } else { Err(format!("`{shown}` failed ({status})")) }
 }
 
-fn run_with(mut cmd: Command, program: &str, args: &[&str]) -> Result<(), String> {
-    eprintln!("+ {program} {}", args.join(" "));
-    let status = cmd.args(args).status().map_err(|e| format!("cannot start {program}: {e}"))?;
-    if status.success() { Ok(()) } else { Err(format!("`{program} {}` failed ({status})", args.join(" "))) }
+fn cargo() -> Command {
+    Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()))
 }
 
-/// The repository root (the parent of this crate). `cargo run` sets `CARGO_MANIFEST_DIR` at run
-/// time too; it wins over the compile-time value, which is stale if the binary was built from
-/// another checkout sharing the target directory.
+/// The workspace root (xtask lives one level below it). `cargo run` sets `CARGO_MANIFEST_DIR`
+/// at run time too; it wins over the compile-time value, which is stale if the binary was built
+/// from another checkout sharing the target directory.
 fn root() -> PathBuf {
     let manifest_dir = std::env::var_os("CARGO_MANIFEST_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")));
-    manifest_dir.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
+    manifest_dir.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf)
 }
 
 /// The Python test venv and the requirements installed into it.
@@ -79,13 +90,6 @@ fn fnv1a(bytes: &[u8]) -> String {
     format!("{h:016x}")
 }
 
-fn setup() -> Result<(), String> {
-    let mut args = vec!["target", "add"];
-    args.extend_from_slice(TARGETS);
-    run("rustup", &args)?;
-    setup_venv()
-}
-
 /// Creates `.venv` if it has no interpreter, and installs the requirements if the stamp does not
 /// match their hash.
 fn setup_venv() -> Result<(), String> {
@@ -95,9 +99,8 @@ fn setup_venv() -> Result<(), String> {
     let python = venv_python();
     let venv = root.join(VENV);
     if !python.exists() {
-        let base = std::env::var("PYTHON").unwrap_or_else(|_| "python3".to_owned());
-        let venv_s = venv.to_string_lossy().into_owned();
-        run(&base, &["-m", "venv", "--clear", &venv_s]).map_err(|e| {
+        let base = std::env::var_os("PYTHON").unwrap_or_else(|| "python3".into());
+        run(Command::new(base).args(["-m", "venv", "--clear"]).arg(&venv)).map_err(|e| {
             format!("{e}\n(the Python tests need Python 3 with the venv module; set PYTHON to use another interpreter)")
         })?;
     }
@@ -107,18 +110,63 @@ fn setup_venv() -> Result<(), String> {
         eprintln!("python venv {} is up to date ({REQUIREMENTS} {want})", venv.display());
         return Ok(());
     }
-    let py = python.to_string_lossy().into_owned();
-    let req_s = req_path.to_string_lossy().into_owned();
-    run(&py, &["-m", "pip", "install", "--disable-pip-version-check", "--quiet", "-r", &req_s])?;
+    run(Command::new(&python)
+        .args(["-m", "pip", "install", "--disable-pip-version-check", "--quiet", "-r"])
+        .arg(&req_path))?;
     std::fs::write(&stamp, format!("{want}\n")).map_err(|e| format!("cannot write {}: {e}", stamp.display()))
 }
 
+/// The cargo target directory, honouring `CARGO_TARGET_DIR`.
+fn target_dir() -> PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root().join("target"), PathBuf::from)
+}
+
+fn setup() -> Result<(), String> {
+    run(Command::new("rustup").arg("target").arg("add").args(TARGETS))?;
+    setup_venv()
+}
+
+/// Builds every component and copies it to `target/components/NAME.wasm`; returns the folder.
+fn build_components() -> Result<PathBuf, String> {
+    let out = target_dir().join("components");
+    std::fs::create_dir_all(&out).map_err(|e| format!("creating {}: {e}", out.display()))?;
+    for (package, name) in COMPONENTS {
+        run(cargo().current_dir(root()).args([
+            "build",
+            "--locked",
+            "--profile",
+            "component",
+            "--target",
+            "wasm32-unknown-unknown",
+            "-p",
+            package,
+        ]))?;
+        let built =
+            target_dir().join("wasm32-unknown-unknown/component").join(format!("{}.wasm", package.replace('-', "_")));
+        let dest = out.join(format!("{name}.wasm"));
+        std::fs::copy(&built, &dest).map_err(|e| format!("copying {} to {}: {e}", built.display(), dest.display()))?;
+        let size = std::fs::metadata(&dest).map(|m| m.len()).unwrap_or(0);
+        eprintln!("  {name}.wasm: {size} bytes");
+    }
+    Ok(out)
+}
+
 fn test() -> Result<(), String> {
-    let mut cargo_test = Command::new("cargo");
-    cargo_test.env("MULLIGAN_PYTHON", venv_python());
-    run_with(cargo_test, "cargo", &["test", "--workspace", "--locked"])?;
-    run(
-        "cargo",
-        &["build", "--locked", "-p", "mulligan-core", "--no-default-features", "--target", "x86_64-unknown-none"],
-    )
+    let components = build_components()?;
+    // The bare-target build proves the core is `no_std`; the test run comes last so that its
+    // summary closes the output.
+    run(cargo().current_dir(root()).args([
+        "build",
+        "--locked",
+        "-p",
+        "mulligan-core",
+        "--no-default-features",
+        "--target",
+        "x86_64-unknown-none",
+    ]))?;
+    run(cargo()
+        .current_dir(root())
+        .args(["test", "--workspace", "--locked"])
+        .env("MULLIGAN_COMPONENTS", &components)
+        .env("MULLIGAN_PYTHON", venv_python()))
 }

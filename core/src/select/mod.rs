@@ -61,6 +61,7 @@ pub const MAX_CANDIDATES: u32 = 1 << 24;
 
 /// One evaluation (or history) episode: where it started and how it ended.
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Outcome {
     /// The initial state, in physical units.
     pub state: Vec<f64>,
@@ -71,8 +72,10 @@ pub struct Outcome {
     pub failed_stage: Option<u32>,
 }
 
-/// Settings of one selection.
+/// Settings of one selection (with feature `serde`, missing fields take the defaults).
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default))]
 pub struct SelectConfig {
     /// M: how many initial states to return.
     pub budget: u32,
@@ -104,6 +107,8 @@ impl Default for SelectConfig {
 
 /// Why a state is in the plan.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "kebab-case"))]
 pub enum PickReason {
     /// Retrying an evaluation failure at its exact initial state.
     PromotedFailure,
@@ -126,6 +131,7 @@ impl PickReason {
 
 /// One initial state of a plan.
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Pick {
     /// The initial state, in physical units.
     pub state: Vec<f64>,
@@ -161,6 +167,16 @@ pub fn select_initial_states_using<S: AsRef<[f64]>>(
 ) -> Result<Vec<Pick>> {
     check_config(config)?;
     let d = space.len();
+    if config.candidates as u64 * d as u64 > crate::sobol::MAX_VALUES {
+        return Err(Error::input(
+            "config.candidates",
+            format!(
+                "{} candidates × {d} dimensions exceeds the limit of {} values",
+                config.candidates,
+                crate::sobol::MAX_VALUES
+            ),
+        ));
+    }
     let mut fixed = Vec::with_capacity((collected.len() + config.promotion_cap as usize) * d);
     for (i, s) in collected.iter().enumerate() {
         space.to_unit_into(s.as_ref(), &format!("collected[{i}]"), &mut fixed)?;
