@@ -3,13 +3,15 @@
 //!
 //! - `cargo xtask setup` — installs the Rust targets the build and the tests need, and the
 //!   Python test venv: `.venv` at the repository root (`python3 -m venv`, or `$PYTHON -m venv`)
-//!   with `tests/python/requirements.txt` installed. A stamp file in the venv records the hash of
-//!   the requirements it was installed from, so the install reruns only when they change.
+//!   with `tests/python/requirements.txt` and `hosts/python/requirements.txt` installed and the
+//!   Python host (`hosts/python`) installed editable. A stamp file in the venv records the hash
+//!   of the requirements, so the install reruns only when they change.
 //! - `cargo xtask build-components` — builds every WebAssembly component of the workspace in
 //!   release mode into `target/components/NAME.wasm` (the planner as `planner.wasm`).
 //! - `cargo xtask test` — `setup`, `build-components`, the bare-target (`no_std`) build of the
-//!   core, then every test of the workspace (with `MULLIGAN_COMPONENTS` naming the folder and
-//!   `MULLIGAN_PYTHON` the venv's python, which the interop tests run).
+//!   core, every test of the workspace (with `MULLIGAN_COMPONENTS` naming the components'
+//!   folder, `MULLIGAN_PLANNER_WASM` the planner and `MULLIGAN_PYTHON` the venv's python), then
+//!   the Python host's tests (pytest, against the `mulligan` binary the Rust tests built).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -20,15 +22,21 @@ const TARGETS: &[&str] = &["wasm32-unknown-unknown", "x86_64-unknown-none"];
 /// Every component of the workspace: (package, output name).
 const COMPONENTS: &[(&str, &str)] = &[("mulligan-planner-component", "planner")];
 
+/// The Python test venv, the requirements installed into it, and the stamp of what was installed.
+const VENV: &str = ".venv";
+const REQUIREMENTS: &[&str] = &["tests/python/requirements.txt", "hosts/python/requirements.txt"];
+const PYTHON_HOST: &str = "hosts/python";
+const STAMP: &str = "mulligan-requirements.stamp";
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
         Some("setup") => setup(),
-        Some("build-components") => setup().and_then(|()| build_components()).map(|_| ()),
+        Some("build-components") => setup_rust().and_then(|()| build_components()).map(|_| ()),
         Some("test") => setup().and_then(|()| test()),
         Some("help") | None => {
             println!(
-                "usage: cargo xtask <command>\n  setup             install the Rust targets and the Python test venv (.venv) the build and tests need\n  build-components  build the WebAssembly components into target/components/\n  test              setup, build-components, then the whole test suite"
+                "usage: cargo xtask <command>\n  setup             install the Rust targets and the Python test venv (.venv)\n  build-components  build the WebAssembly components into target/components/\n  test              setup, build-components, then the whole test suite"
             );
             Ok(())
         }
@@ -56,12 +64,14 @@ fn run(command: &mut Command) -> Result<(), String> {
 }
 
 fn cargo() -> Command {
-    Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()))
+    let mut c = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
+    c.current_dir(root());
+    c
 }
 
-/// The workspace root (xtask lives one level below it). `cargo run` sets `CARGO_MANIFEST_DIR`
-/// at run time too; it wins over the compile-time value, which is stale if the binary was built
-/// from another checkout sharing the target directory.
+/// The repository root (the parent of this crate). `cargo run` sets `CARGO_MANIFEST_DIR` at run
+/// time too; it wins over the compile-time value, which is stale if the binary was built from
+/// another checkout sharing the target directory.
 fn root() -> PathBuf {
     let manifest_dir = std::env::var_os("CARGO_MANIFEST_DIR")
         .map(PathBuf::from)
@@ -69,10 +79,10 @@ fn root() -> PathBuf {
     manifest_dir.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf)
 }
 
-/// The Python test venv and the requirements installed into it.
-const VENV: &str = ".venv";
-const REQUIREMENTS: &str = "tests/python/requirements.txt";
-const STAMP: &str = "mulligan-requirements.stamp";
+/// The cargo target directory, honouring `CARGO_TARGET_DIR`.
+fn target_dir() -> PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root().join("target"), PathBuf::from)
+}
 
 /// The venv's interpreter.
 fn venv_python() -> PathBuf {
@@ -90,12 +100,24 @@ fn fnv1a(bytes: &[u8]) -> String {
     format!("{h:016x}")
 }
 
-/// Creates `.venv` if it has no interpreter, and installs the requirements if the stamp does not
-/// match their hash.
+fn setup() -> Result<(), String> {
+    setup_rust()?;
+    setup_venv()
+}
+
+fn setup_rust() -> Result<(), String> {
+    run(Command::new("rustup").arg("target").arg("add").args(TARGETS))
+}
+
+/// Creates `.venv` if it has no interpreter, and installs the requirements and the Python host
+/// if the stamp does not match the requirements' (and the host's pyproject's) hash.
 fn setup_venv() -> Result<(), String> {
     let root = root();
-    let req_path = root.join(REQUIREMENTS);
-    let req = std::fs::read(&req_path).map_err(|e| format!("cannot read {}: {e}", req_path.display()))?;
+    let mut hashed = Vec::new();
+    for file in REQUIREMENTS.iter().copied().chain([&*format!("{PYTHON_HOST}/pyproject.toml")]) {
+        let path = root.join(file);
+        hashed.extend(std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?);
+    }
     let python = venv_python();
     let venv = root.join(VENV);
     if !python.exists() {
@@ -105,25 +127,19 @@ fn setup_venv() -> Result<(), String> {
         })?;
     }
     let stamp = venv.join(STAMP);
-    let want = fnv1a(&req);
+    let want = fnv1a(&hashed);
     if std::fs::read_to_string(&stamp).is_ok_and(|s| s.trim() == want) {
-        eprintln!("python venv {} is up to date ({REQUIREMENTS} {want})", venv.display());
+        eprintln!("python venv {} is up to date ({want})", venv.display());
         return Ok(());
     }
-    run(Command::new(&python)
-        .args(["-m", "pip", "install", "--disable-pip-version-check", "--quiet", "-r"])
-        .arg(&req_path))?;
+    let mut pip = Command::new(&python);
+    pip.current_dir(&root).args(["-m", "pip", "install", "--disable-pip-version-check", "--quiet"]);
+    for file in REQUIREMENTS {
+        pip.arg("-r").arg(root.join(file));
+    }
+    pip.arg("-e").arg(root.join(PYTHON_HOST));
+    run(&mut pip)?;
     std::fs::write(&stamp, format!("{want}\n")).map_err(|e| format!("cannot write {}: {e}", stamp.display()))
-}
-
-/// The cargo target directory, honouring `CARGO_TARGET_DIR`.
-fn target_dir() -> PathBuf {
-    std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root().join("target"), PathBuf::from)
-}
-
-fn setup() -> Result<(), String> {
-    run(Command::new("rustup").arg("target").arg("add").args(TARGETS))?;
-    setup_venv()
 }
 
 /// Builds every component and copies it to `target/components/NAME.wasm`; returns the folder.
@@ -131,7 +147,7 @@ fn build_components() -> Result<PathBuf, String> {
     let out = target_dir().join("components");
     std::fs::create_dir_all(&out).map_err(|e| format!("creating {}: {e}", out.display()))?;
     for (package, name) in COMPONENTS {
-        run(cargo().current_dir(root()).args([
+        run(cargo().args([
             "build",
             "--locked",
             "--profile",
@@ -153,9 +169,8 @@ fn build_components() -> Result<PathBuf, String> {
 
 fn test() -> Result<(), String> {
     let components = build_components()?;
-    // The bare-target build proves the core is `no_std`; the test run comes last so that its
-    // summary closes the output.
-    run(cargo().current_dir(root()).args([
+    let planner = components.join("planner.wasm");
+    run(cargo().args([
         "build",
         "--locked",
         "-p",
@@ -165,8 +180,14 @@ fn test() -> Result<(), String> {
         "x86_64-unknown-none",
     ]))?;
     run(cargo()
-        .current_dir(root())
         .args(["test", "--workspace", "--locked"])
         .env("MULLIGAN_COMPONENTS", &components)
-        .env("MULLIGAN_PYTHON", venv_python()))
+        .env("MULLIGAN_PLANNER_WASM", &planner)
+        .env("MULLIGAN_PYTHON", venv_python()))?;
+    // `cargo test` built the `mulligan` binary the Python host's parity tests compare against.
+    run(Command::new(venv_python())
+        .current_dir(root())
+        .args(["-m", "pytest", "-q", "-p", "no:cacheprovider", PYTHON_HOST])
+        .env("MULLIGAN_PLANNER_WASM", &planner)
+        .env("MULLIGAN_CLI", target_dir().join("debug").join("mulligan")))
 }
