@@ -2,6 +2,9 @@
 //! standard input) and prints one JSON result. By default the planner runs as the WebAssembly
 //! component through `mulligan-host`; `--native` runs the core directly, with identical output.
 //! Bad input exits with status 2 and one line on standard error; other failures with 1.
+//!
+//! `mulligan episodes` and `mulligan show EPISODE` read a campaign store (read-only, safe beside
+//! a running recorder) and print text for people, not JSON.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -61,6 +64,27 @@ enum Command {
     /// Critic-target math.
     #[command(subcommand)]
     Targets(Targets),
+    /// Lists a campaign's episodes (one line each).
+    Episodes {
+        /// The campaign database.
+        #[arg(long, value_name = "PATH", default_value = "campaign.sqlite")]
+        campaign: PathBuf,
+        /// Show evaluation episodes by their blinded label instead of their arm.
+        #[arg(long)]
+        blind: bool,
+    },
+    /// Prints one episode's summary: outcome, frames, its MCAP file (sha256 checked), messages
+    /// per topic.
+    Show {
+        /// The episode id (first column of `mulligan episodes`).
+        episode: i64,
+        /// The campaign database.
+        #[arg(long, value_name = "PATH", default_value = "campaign.sqlite")]
+        campaign: PathBuf,
+        /// Show the blinded label instead of the arm.
+        #[arg(long)]
+        blind: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -246,7 +270,38 @@ fn print<T: serde::Serialize>(value: &T) -> Result<(), Failure> {
     Ok(())
 }
 
+/// `mulligan episodes` / `mulligan show`: the store's reports.
+fn store_report(command: &Command) -> Option<Result<(), Failure>> {
+    use mulligan_store::report::{episode_summary, episodes_table};
+    use mulligan_store::store::{EpisodeId, Store, StoreError};
+    let (campaign, episode, blind) = match command {
+        Command::Episodes { campaign, blind } => (campaign, None, *blind),
+        Command::Show { episode, campaign, blind } => (campaign, Some(*episode), *blind),
+        _ => return None,
+    };
+    let failure = |e: StoreError| match e {
+        e @ (StoreError::NotFound { .. } | StoreError::Invalid { .. }) => Failure::Input(e.to_string()),
+        e => Failure::Other(e.to_string()),
+    };
+    Some((|| {
+        if !campaign.exists() {
+            return Err(Failure::Input(format!("no campaign store at {} (pass --campaign PATH)", campaign.display())));
+        }
+        let store = Store::open_read_only(campaign).map_err(failure)?;
+        let text = match episode {
+            None => episodes_table(&store, blind),
+            Some(id) => episode_summary(&store, EpisodeId(id), blind),
+        }
+        .map_err(failure)?;
+        print!("{text}");
+        Ok(())
+    })())
+}
+
 fn run(cli: Cli) -> Result<(), Failure> {
+    if let Some(result) = store_report(&cli.command) {
+        return result;
+    }
     let host;
     let mut backend = if cli.native {
         Backend::Native
@@ -279,6 +334,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
             })
         }
         Command::Stats(test) => stats(test, &mut backend),
+        // Handled by store_report above.
+        Command::Episodes { .. } | Command::Show { .. } => Ok(()),
         Command::Targets(Targets::LambdaReturns { input }) => {
             let r: LambdaRequest = read_request(&input)?;
             print(&match &mut backend {
