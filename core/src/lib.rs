@@ -50,6 +50,8 @@
 //! - [`stats`]: confidence intervals and exact tests used by the evaluation protocol.
 //! - [`targets`]: critic-target math (chunked rewards, λ-returns, categorical projections, BoN).
 //! - [`episode`]: the episode data model and the D_h / D_all membership rules.
+//! - [`task`]: the task data model (stages, metric, object placement, stage events → outcome)
+//!   and the checks every host applies to a task plugin's outputs.
 #![no_std]
 #![warn(missing_docs)]
 
@@ -65,5 +67,6 @@ pub mod sobol;
 pub mod space;
 pub mod stats;
 pub mod targets;
+pub mod task;
 
 pub use error::{Error, Result};
