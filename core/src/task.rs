@@ -200,14 +200,20 @@ fn finite(x: f64, field: impl FnOnce() -> String) -> Result<()> {
 /// Errors name the field, e.g. `stages[2].name`.
 pub fn validate_info(info: &TaskInfo) -> Result<()> {
     if info.id.is_empty() || !info.id.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-') {
-        return Err(Error::input("id", format!("must be non-empty lower-case letters, digits and '-', got {:?}", info.id)));
+        return Err(Error::input(
+            "id",
+            format!("must be non-empty lower-case letters, digits and '-', got {:?}", info.id),
+        ));
     }
     if info.name.trim().is_empty() {
         return Err(Error::input("name", "must not be empty"));
     }
     let parts: Vec<&str> = info.version.split(['-', '+']).next().unwrap_or("").split('.').collect();
     if parts.len() != 3 || parts.iter().any(|p| p.is_empty() || !p.bytes().all(|b| b.is_ascii_digit())) {
-        return Err(Error::input("version", format!("must be a semantic version such as 0.1.0, got {:?}", info.version)));
+        return Err(Error::input(
+            "version",
+            format!("must be a semantic version such as 0.1.0, got {:?}", info.version),
+        ));
     }
     // Re-validate the space: a plugin's description arrives as plain data.
     ResetSpace::new(info.space.dimensions().to_vec())?;
@@ -344,7 +350,10 @@ pub fn validate_outcome(info: &TaskInfo, outcome: &TaskOutcome) -> Result<()> {
             return Err(Error::input("outcome.failed_stage", "a success has no failed stage"));
         }
         if outcome.score != max {
-            return Err(Error::input("outcome.score", format!("a success scores the full {max}, got {}", outcome.score)));
+            return Err(Error::input(
+                "outcome.score",
+                format!("a success scores the full {max}, got {}", outcome.score),
+            ));
         }
     } else if outcome.score == max {
         return Err(Error::input("outcome.score", format!("a failure cannot score the full {max}")));

@@ -7,20 +7,38 @@
 //!   Python host (`hosts/python`) installed editable. A stamp file in the venv records the hash
 //!   of the requirements, so the install reruns only when they change.
 //! - `cargo xtask build-components` — builds every WebAssembly component of the workspace in
-//!   release mode into `target/components/NAME.wasm` (the planner as `planner.wasm`).
+//!   release mode: the planner into `target/components/planner.wasm`, each task plugin into
+//!   `target/plugins/ID/ID.wasm` with its manifest `plugin.toml` (id, version, WIT package,
+//!   sha256).
 //! - `cargo xtask test` — `setup`, `build-components`, the bare-target (`no_std`) build of the
 //!   core, every test of the workspace (with `MULLIGAN_COMPONENTS` naming the components'
-//!   folder, `MULLIGAN_PLANNER_WASM` the planner and `MULLIGAN_PYTHON` the venv's python), then
+//!   folder, `MULLIGAN_PLANNER_WASM` the planner, `MULLIGAN_PLUGINS` the task plugins' folder and
+//!   `MULLIGAN_PYTHON` the venv's python), then
 //!   the Python host's tests (pytest, against the `mulligan` binary the Rust tests built).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
+
+use sha2::{Digest, Sha256};
 
 /// Rust targets: components are built for wasm32, and the bare target proves the core `no_std`.
 const TARGETS: &[&str] = &["wasm32-unknown-unknown", "x86_64-unknown-none"];
 
 /// Every component of the workspace: (package, output name).
 const COMPONENTS: &[(&str, &str)] = &[("mulligan-planner-component", "planner")];
+
+/// The task plugins of the workspace: (package, plugin id). Each is installed as
+/// `target/plugins/ID/ID.wasm` with its manifest `plugin.toml`.
+const TASK_PLUGINS: &[(&str, &str)] = &[
+    ("mulligan-task-square-narrow", "square-narrow"),
+    ("mulligan-task-square-broad", "square-broad"),
+    ("mulligan-task-thread-nut", "thread-nut"),
+    ("mulligan-task-insert-marker", "insert-marker"),
+    ("mulligan-task-route-cable", "route-cable"),
+];
+
+/// The WIT package task plugins implement (what their manifests declare).
+const TASK_WIT: &str = "mulligan:task@0.1.0";
 
 /// The Python test venv, the requirements installed into it, and the stamp of what was installed.
 const VENV: &str = ".venv";
@@ -142,29 +160,57 @@ fn setup_venv() -> Result<(), String> {
     std::fs::write(&stamp, format!("{want}\n")).map_err(|e| format!("cannot write {}: {e}", stamp.display()))
 }
 
-/// Builds every component and copies it to `target/components/NAME.wasm`; returns the folder.
+/// Builds every component (one cargo invocation) and copies the planner to
+/// `target/components/NAME.wasm` and each task plugin to `target/plugins/ID/` with its
+/// manifest; returns the components' folder.
 fn build_components() -> Result<PathBuf, String> {
     let out = target_dir().join("components");
     std::fs::create_dir_all(&out).map_err(|e| format!("creating {}: {e}", out.display()))?;
+    let mut build = cargo();
+    build.args(["build", "--locked", "--profile", "component", "--target", "wasm32-unknown-unknown"]);
+    for (package, _) in COMPONENTS.iter().chain(TASK_PLUGINS) {
+        build.args(["-p", package]);
+    }
+    run(&mut build)?;
+    let built = |package: &str| {
+        target_dir().join("wasm32-unknown-unknown/component").join(format!("{}.wasm", package.replace('-', "_")))
+    };
+    let copy = |from: &Path, to: &Path| -> Result<Vec<u8>, String> {
+        let bytes = std::fs::read(from).map_err(|e| format!("reading {}: {e}", from.display()))?;
+        std::fs::write(to, &bytes).map_err(|e| format!("writing {}: {e}", to.display()))?;
+        eprintln!("  {}: {} bytes", to.display(), bytes.len());
+        Ok(bytes)
+    };
     for (package, name) in COMPONENTS {
-        run(cargo().args([
-            "build",
-            "--locked",
-            "--profile",
-            "component",
-            "--target",
-            "wasm32-unknown-unknown",
-            "-p",
-            package,
-        ]))?;
-        let built =
-            target_dir().join("wasm32-unknown-unknown/component").join(format!("{}.wasm", package.replace('-', "_")));
-        let dest = out.join(format!("{name}.wasm"));
-        std::fs::copy(&built, &dest).map_err(|e| format!("copying {} to {}: {e}", built.display(), dest.display()))?;
-        let size = std::fs::metadata(&dest).map(|m| m.len()).unwrap_or(0);
-        eprintln!("  {name}.wasm: {size} bytes");
+        copy(&built(package), &out.join(format!("{name}.wasm")))?;
+    }
+    let plugins = target_dir().join("plugins");
+    for (package, id) in TASK_PLUGINS {
+        let dir = plugins.join(id);
+        std::fs::create_dir_all(&dir).map_err(|e| format!("creating {}: {e}", dir.display()))?;
+        let bytes = copy(&built(package), &dir.join(format!("{id}.wasm")))?;
+        let version = package_version(package)?;
+        let sha: String = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
+        let manifest = format!(
+            "# Installed by `cargo xtask build-components`; the host checks the sha256 before loading.\nid = \"{id}\"\nversion = \"{version}\"\nwit = \"{TASK_WIT}\"\ncomponent = \"{id}.wasm\"\nsha256 = \"{sha}\"\n"
+        );
+        let path = dir.join("plugin.toml");
+        std::fs::write(&path, manifest).map_err(|e| format!("writing {}: {e}", path.display()))?;
     }
     Ok(out)
+}
+
+/// The version of a workspace package (they all share the workspace's version).
+fn package_version(package: &str) -> Result<String, String> {
+    let manifest = root().join("Cargo.toml");
+    let text = std::fs::read_to_string(&manifest).map_err(|e| format!("reading {}: {e}", manifest.display()))?;
+    let in_package = text.split("[workspace.package]").nth(1).unwrap_or("");
+    in_package
+        .lines()
+        .take_while(|l| !l.starts_with('['))
+        .find_map(|l| l.strip_prefix("version = \"").and_then(|v| v.strip_suffix('"')))
+        .map(str::to_owned)
+        .ok_or_else(|| format!("no version in [workspace.package] of {} (needed for {package})", manifest.display()))
 }
 
 fn test() -> Result<(), String> {
@@ -185,6 +231,7 @@ fn test() -> Result<(), String> {
         .env("PROPTEST_RNG_SEED", std::env::var("PROPTEST_RNG_SEED").unwrap_or_else(|_| "20261214".into()))
         .env("MULLIGAN_COMPONENTS", &components)
         .env("MULLIGAN_PLANNER_WASM", &planner)
+        .env("MULLIGAN_PLUGINS", target_dir().join("plugins"))
         .env("MULLIGAN_PYTHON", venv_python()))?;
     // `cargo test` built the `mulligan` binary the Python host's parity tests compare against.
     run(Command::new(venv_python())

@@ -1,0 +1,92 @@
+//! # mulligan-task-sdk
+//!
+//! Write a Mulligan task plugin: implement [`Task`] for a type, call [`export_task!`] with it,
+//! and build the crate as a `cdylib` for `wasm32-unknown-unknown` (linker `wasm-component-ld`,
+//! as the workspace's `.cargo/config.toml` sets). The result is an import-free component of the
+//! world `mulligan:task/task-plugin` (`wit/task/task.wit`) that `mulligan-host` loads, limits and
+//! whose every output it validates.
+//!
+#![doc = include_str!("../README.md")]
+
+// The generated bindings name the SDK by its crate name, also from inside it.
+extern crate self as mulligan_task_sdk;
+
+pub mod bindings;
+#[doc(hidden)]
+pub mod glue;
+pub mod layout;
+pub mod testing;
+
+/// The core, for what the curated re-exports below leave out (Sobol points, statistics).
+pub use mulligan_core;
+pub use mulligan_core::Error;
+pub use mulligan_core::space::{Dimension, ResetSpace};
+pub use mulligan_core::task::{
+    EventKind, Metric, PlacedObject, Placement, Point, Pose, Stage, StageEvent, Table, TaskInfo, TaskOutcome,
+    outcome_from_events, shapes, validate_info, validate_placement,
+};
+
+#[doc(hidden)]
+pub use glue as __glue;
+#[doc(hidden)]
+pub use wit_bindgen as __wit_bindgen;
+
+/// One task, as a plugin describes it. Every function must be deterministic: the same inputs
+/// give the same outputs on every call and every host.
+pub trait Task {
+    /// The task: id, version, reset space, ordered stages, metric and table. Called often; keep
+    /// it cheap (build it from constants).
+    fn describe() -> TaskInfo;
+
+    /// Where every object goes for `state`. The SDK has already checked that `state` has one
+    /// value per dimension, each finite and inside its bounds; return an error naming the field
+    /// for anything else that makes the state impossible.
+    fn place(state: &[f64]) -> Result<Placement, Error>;
+
+    /// The outcome of an episode with these stage events (in time order, already checked
+    /// against the stage count). The default is [`outcome_from_events`]: stages in order, the
+    /// failed stage is the first one not held at the end, partial credit counts the stages held.
+    fn outcome(events: &[StageEvent]) -> Result<TaskOutcome, Error> {
+        outcome_from_events(&Self::describe(), events)
+    }
+}
+
+/// Exports `$task` (a type implementing [`Task`]) as the component's `mulligan:task/task`
+/// interface. Call it once, at the top level of the plugin crate. It expands to nothing on
+/// targets other than WebAssembly, so the same crate can also be used natively as a library
+/// (tests, simulators) and several plugins can be linked into one native binary.
+#[macro_export]
+macro_rules! export_task {
+    ($task:ty) => {
+        #[cfg(target_family = "wasm")]
+        const _: () = {
+            struct MulliganTaskPlugin;
+
+            impl $crate::bindings::exports::mulligan::task::task::Guest for MulliganTaskPlugin {
+                fn describe() -> $crate::bindings::exports::mulligan::task::types::TaskInfo {
+                    $crate::__glue::describe::<$task>()
+                }
+
+                fn place(
+                    state: ::std::vec::Vec<f64>,
+                ) -> ::core::result::Result<
+                    $crate::bindings::exports::mulligan::task::types::Placement,
+                    $crate::bindings::exports::mulligan::planner::types::Error,
+                > {
+                    $crate::__glue::place::<$task>(&state)
+                }
+
+                fn outcome(
+                    events: ::std::vec::Vec<$crate::bindings::exports::mulligan::task::types::StageEvent>,
+                ) -> ::core::result::Result<
+                    $crate::bindings::exports::mulligan::task::types::TaskOutcome,
+                    $crate::bindings::exports::mulligan::planner::types::Error,
+                > {
+                    $crate::__glue::outcome::<$task>(events)
+                }
+            }
+
+    $crate::bindings::__export_task_plugin!(MulliganTaskPlugin with_types_in $crate::bindings);
+        };
+    };
+}

@@ -1,0 +1,47 @@
+//! A conformance check for plugin authors' tests: the description is valid, every placement of
+//! a sample of the reset space is valid and deterministic, and the default scorings are
+//! consistent — the same checks the host applies, run natively and quickly.
+
+use crate::Task;
+use mulligan_core::sobol::sobol;
+use mulligan_core::task::{EventKind, StageEvent, validate_info, validate_outcome, validate_placement};
+
+/// Runs the checks on `samples` scrambled-Sobol states of `T`'s reset space (seed `seed`), plus
+/// the corners of the space. Returns the first failure, describing the state it happened at.
+pub fn conformance<T: Task>(samples: u32, seed: u32) -> Result<(), String> {
+    let info = T::describe();
+    validate_info(&info).map_err(|e| format!("describe(): {e}"))?;
+    if T::describe() != info {
+        return Err("describe() is not the same on every call".into());
+    }
+    let mut states = sobol(&info.space, seed, 0, samples).map_err(|e| format!("sobol: {e}"))?;
+    let d = info.space.len();
+    for corner in 0..(1u32 << d.min(10)) {
+        let dims = info.space.dimensions();
+        states.push((0..d).map(|i| if corner >> (i % 10) & 1 == 1 { dims[i].high } else { dims[i].low }).collect());
+    }
+    for state in &states {
+        let placement = T::place(state).map_err(|e| format!("place({state:?}): {e}"))?;
+        validate_placement(&info.table, &placement).map_err(|e| format!("place({state:?}): {e}"))?;
+        if T::place(state).ok().as_ref() != Some(&placement) {
+            return Err(format!("place({state:?}) is not deterministic"));
+        }
+    }
+    // Scoring: no progress, each prefix of stages reached, and everything reached then the first lost.
+    let n = info.stages.len() as u32;
+    let reached = |k: u32| (0..k).map(|s| StageEvent { stage: s, kind: EventKind::Reached, time: f64::from(s) });
+    let mut cases: Vec<Vec<StageEvent>> = (0..=n).map(|k| reached(k).collect()).collect();
+    cases.push(reached(n).chain([StageEvent { stage: 0, kind: EventKind::Lost, time: f64::from(n) }]).collect());
+    for events in &cases {
+        let out = T::outcome(events).map_err(|e| format!("outcome({events:?}): {e}"))?;
+        validate_outcome(&info, &out).map_err(|e| format!("outcome({events:?}): {e}"))?;
+    }
+    let all = T::outcome(&cases[n as usize]).map_err(|e| format!("outcome(all stages): {e}"))?;
+    if !all.success {
+        return Err("reaching every stage in order is not a success".into());
+    }
+    if T::outcome(&[]).map_err(|e| format!("outcome([]): {e}"))?.success {
+        return Err("an episode with no stage reached is a success".into());
+    }
+    Ok(())
+}

@@ -1,0 +1,4 @@
+//! SQUARE-NARROW as a component: the whole plugin is the export of
+//! [`mulligan_task_square::SquareNarrow`] (geometry, ranges and sources are documented there).
+
+mulligan_task_sdk::export_task!(mulligan_task_square::SquareNarrow);
