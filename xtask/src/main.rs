@@ -25,7 +25,12 @@ use sha2::{Digest, Sha256};
 const TARGETS: &[&str] = &["wasm32-unknown-unknown", "x86_64-unknown-none"];
 
 /// Every component of the workspace: (package, output name).
-const COMPONENTS: &[(&str, &str)] = &[("mulligan-planner-component", "planner")];
+const COMPONENTS: &[(&str, &str)] = &[
+    ("mulligan-planner-component", "planner"),
+    // Deliberately broken task plugins for the host's tests (never installed as plugins).
+    ("mulligan-test-misbehaving-task", "test-misbehaving-task"),
+    ("mulligan-test-bad-describe-task", "test-bad-describe-task"),
+];
 
 /// The task plugins of the workspace: (package, plugin id). Each is installed as
 /// `target/plugins/ID/ID.wasm` with its manifest `plugin.toml`.

@@ -23,13 +23,17 @@
 //! ```
 
 mod planner;
+mod runtime;
+pub mod task;
 
 /// The Rust examples of the repository README, compiled and run as doctests.
 #[cfg(doctest)]
 #[doc = include_str!("../../../README.md")]
 struct ReadmeExamples;
 
-pub use planner::{Limits, Planner, PlannerHost};
+pub use planner::{Planner, PlannerHost};
+pub use runtime::Limits;
+pub use task::{TaskHost, TaskPlugin};
 
 use std::path::PathBuf;
 
@@ -80,6 +84,16 @@ pub enum HostError {
         /// Which exported function.
         function: &'static str,
         /// The trap.
+        message: String,
+    },
+    /// A task plugin's manifest is missing, malformed, or does not match its component.
+    #[error("plugin {plugin}: {}: {message}", path.display())]
+    Manifest {
+        /// The plugin (its id, or its folder's name before the manifest is read).
+        plugin: String,
+        /// The manifest file (or the plugins folder).
+        path: PathBuf,
+        /// What is wrong, starting with the manifest field.
         message: String,
     },
     /// The component returned something the contract does not allow.

@@ -1,41 +1,24 @@
 //! The planner component behind a typed Rust API: WIT types in and out of core types, fuel and
 //! memory limits per call, a fresh instance after a trap, and the precompiled-artifact cache.
 
-use std::hash::{Hash, Hasher};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use mulligan_core::select::{Outcome, Pick, PickReason, SelectConfig};
 use mulligan_core::sobol::Purpose;
 use mulligan_core::space::ResetSpace;
 use mulligan_core::stats::{Estimate, Interval};
 use mulligan_core::targets::{ChunkRewards, LambdaSchedule};
-use sha2::{Digest, Sha256};
-use wasmtime::component::{Component, Linker};
-use wasmtime::{Config, Engine, Store, StoreLimits, StoreLimitsBuilder, Trap};
+use wasmtime::component::Linker;
+use wasmtime::{Engine, Store, StoreLimits};
 
 use crate::HostError;
+use crate::runtime::{self, Limits, Sandbox};
 
 mod bindings {
     wasmtime::component::bindgen!({ path: "../../wit/planner", world: "planner" });
 }
 
 use bindings::exports::mulligan::planner::{sampling, selection, targets, types as wit};
-
-/// Per-call limits of a component.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Limits {
-    /// Fuel (≈ wasm instructions) one call may use.
-    pub fuel_per_call: u64,
-    /// The most linear memory the instance may grow to, in bytes.
-    pub memory_bytes: usize,
-}
-
-impl Default for Limits {
-    /// 2·10^11 fuel (minutes of work: far above any legitimate call) and 2 GiB of memory.
-    fn default() -> Self {
-        Self { fuel_per_call: 200_000_000_000, memory_bytes: 2 << 30 }
-    }
-}
 
 /// A compiled planner component, ready to instantiate.
 pub struct PlannerHost {
@@ -63,14 +46,8 @@ impl PlannerHost {
     }
 
     fn load(bytes: &[u8], name: String, cache: Option<&Path>, limits: Limits) -> Result<Self, HostError> {
+        let (engine, component) = runtime::compile(bytes, &name, cache)?;
         let load_error = |message: String| HostError::Load { component: name.clone(), message };
-        let mut config = Config::new();
-        config.consume_fuel(true);
-        let engine = Engine::new(&config).map_err(|e| load_error(format!("engine: {e}")))?;
-        let component = match cache {
-            Some(dir) => cached_component(&engine, bytes, dir, &name)?,
-            None => Component::new(&engine, bytes).map_err(|e| load_error(format!("compiling: {e:#}")))?,
-        };
         let linker = Linker::new(&engine);
         let instance_pre = linker.instantiate_pre(&component).map_err(|e| load_error(format!("linking: {e:#}")))?;
         let pre = bindings::PlannerPre::new(instance_pre).map_err(|e| load_error(format!("exports: {e:#}")))?;
@@ -79,62 +56,23 @@ impl PlannerHost {
 
     /// A new instance with its own memory.
     pub fn instantiate(&self) -> Result<Planner<'_>, HostError> {
-        let (store, bindings) = self.fresh()?;
-        Ok(Planner { host: self, store, bindings, poisoned: false })
+        Ok(Planner { host: self, sandbox: self.fresh()? })
     }
 
-    fn fresh(&self) -> Result<(Store<StoreLimits>, bindings::Planner), HostError> {
-        let limits = StoreLimitsBuilder::new().memory_size(self.limits.memory_bytes).trap_on_grow_failure(true).build();
-        let mut store = Store::new(&self.engine, limits);
-        store.limiter(|l| l);
-        store
-            .set_fuel(self.limits.fuel_per_call)
-            .map_err(|e| HostError::Load { component: self.name.clone(), message: format!("fuel: {e}") })?;
+    fn fresh(&self) -> Result<Sandbox<bindings::Planner>, HostError> {
+        let mut store = runtime::new_store(&self.engine, &self.limits, &self.name)?;
         let bindings = self
             .pre
             .instantiate(&mut store)
             .map_err(|e| HostError::Load { component: self.name.clone(), message: format!("instantiating: {e:#}") })?;
-        Ok((store, bindings))
+        Ok(Sandbox::new(store, bindings))
     }
-}
-
-/// Compiles `bytes`, or loads the artifact compiled earlier by an engine with the same
-/// configuration. The key is the component's sha256 and the engine's compatibility hash.
-fn cached_component(engine: &Engine, bytes: &[u8], dir: &Path, name: &str) -> Result<Component, HostError> {
-    let mut hasher = std::collections::hash_map::DefaultHasher::new();
-    engine.precompile_compatibility_hash().hash(&mut hasher);
-    let sha = Sha256::digest(bytes);
-    let key: String = sha.iter().map(|b| format!("{b:02x}")).collect();
-    let path: PathBuf = dir.join(format!("{key}-{:016x}.cwasm", hasher.finish()));
-    // Read into memory rather than mapping the file: a mapped file rewritten by another process
-    // would fault this one.
-    if let Ok(artifact) = std::fs::read(&path) {
-        // SAFETY: the file is one this function wrote (below, by an atomic rename) for exactly
-        // these bytes and this engine configuration; the cache folder is the caller's own, not
-        // untrusted input. An artifact that fails to load is recompiled and replaced.
-        if let Ok(c) = unsafe { Component::deserialize(engine, &artifact) } {
-            return Ok(c);
-        }
-    }
-    let component = Component::new(engine, bytes)
-        .map_err(|e| HostError::Load { component: name.into(), message: format!("compiling: {e:#}") })?;
-    let artifact = component
-        .serialize()
-        .map_err(|e| HostError::Load { component: name.into(), message: format!("serializing: {e:#}") })?;
-    let cache_error = |source| HostError::Cache { path: path.clone(), source };
-    std::fs::create_dir_all(dir).map_err(cache_error)?;
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    std::fs::write(&tmp, artifact).map_err(cache_error)?;
-    std::fs::rename(&tmp, &path).map_err(cache_error)?;
-    Ok(component)
 }
 
 /// An instance of the planner component. Methods mirror `mulligan-core`.
 pub struct Planner<'h> {
     host: &'h PlannerHost,
-    store: Store<StoreLimits>,
-    bindings: bindings::Planner,
-    poisoned: bool,
+    sandbox: Sandbox<bindings::Planner>,
 }
 
 fn core_error(e: wit::Error) -> mulligan_core::Error {
@@ -197,33 +135,9 @@ impl Planner<'_> {
         function: &'static str,
         f: impl FnOnce(&bindings::Planner, &mut Store<StoreLimits>) -> wasmtime::Result<Result<T, wit::Error>>,
     ) -> Result<T, HostError> {
-        if self.poisoned {
-            let (store, bindings) = self.host.fresh()?;
-            (self.store, self.bindings, self.poisoned) = (store, bindings, false);
-        }
-        let component = || self.host.name.clone();
-        self.store.set_fuel(self.host.limits.fuel_per_call).map_err(|e| HostError::Trap {
-            component: component(),
-            function,
-            message: format!("setting fuel: {e}"),
-        })?;
-        match f(&self.bindings, &mut self.store) {
-            Ok(Ok(v)) => Ok(v),
-            Ok(Err(e)) => Err(HostError::Rejected { component: component(), function, error: core_error(e) }),
-            Err(e) => {
-                // A trapped instance cannot be entered again: replace it before the next call.
-                self.poisoned = true;
-                if matches!(e.downcast_ref::<Trap>(), Some(Trap::OutOfFuel)) {
-                    Err(HostError::OutOfFuel {
-                        component: component(),
-                        function,
-                        limit: self.host.limits.fuel_per_call,
-                    })
-                } else {
-                    Err(HostError::Trap { component: component(), function, message: format!("{e:#}") })
-                }
-            }
-        }
+        let host = self.host;
+        let out = self.sandbox.call(&host.name, function, &host.limits, || host.fresh(), f)?;
+        out.map_err(|e| HostError::Rejected { component: host.name.clone(), function, error: core_error(e) })
     }
 
     /// Checks that every state returned has one finite value per dimension, within bounds.

@@ -22,24 +22,7 @@ fn host() -> &'static PlannerHost {
 #[test]
 fn the_component_imports_nothing() {
     let bytes = std::fs::read(component_path()).unwrap();
-    let (mut imports, mut saw_component, mut depth) = (Vec::new(), false, 0);
-    // Nested modules and components start with a Version payload and close with End; only the
-    // outermost component's imports are what a host must provide.
-    for payload in wasmparser::Parser::new(0).parse_all(&bytes) {
-        match payload.expect("valid component") {
-            wasmparser::Payload::Version { encoding, .. } => {
-                depth += 1;
-                saw_component |= depth == 1 && encoding == wasmparser::Encoding::Component;
-            }
-            wasmparser::Payload::End(_) => depth -= 1,
-            wasmparser::Payload::ComponentImportSection(section) if depth == 1 => {
-                for import in section {
-                    imports.push(import.expect("valid import").name.name.to_string());
-                }
-            }
-            _ => {}
-        }
-    }
+    let (saw_component, imports) = common::component_imports(&bytes);
     assert!(saw_component, "planner.wasm is not a component");
     assert!(imports.is_empty(), "the planner component imports {imports:?}");
 }

@@ -1,6 +1,7 @@
 //! Layout helpers for plugin authors: footprints that recur across tasks and a deterministic
 //! rule that keeps two objects apart, so every point of a reset space has a feasible placement
-//! (the planner samples the whole space; rejection sampling is not an option).
+//! (the planner samples the whole space; rejection sampling is not an option). All maths goes
+//! through `libm`, so the results are the same natively and in WebAssembly.
 
 use mulligan_core::task::{Point, shapes};
 
@@ -12,11 +13,11 @@ pub fn nut_with_handle(body: f64, round: bool, handle_width: f64, reach: f64) ->
     let mut out = vec![Point { x: reach, y: -hw }, Point { x: reach, y: hw }];
     if round {
         // The rim from where the handle's top edge meets it, counter-clockwise round to its bottom edge.
-        let start = (hw / r).asin();
+        let start = libm::asin(hw / r);
         let steps = 48;
         for i in 0..=steps {
             let a = start + (std::f64::consts::TAU - 2.0 * start) * i as f64 / steps as f64;
-            out.push(Point { x: r * a.cos(), y: r * a.sin() });
+            out.push(Point { x: r * libm::cos(a), y: r * libm::sin(a) });
         }
     } else {
         out.extend([Point { x: r, y: hw }, Point { x: r, y: r }, Point { x: -r, y: r }]);
@@ -37,14 +38,14 @@ pub fn hole(side: f64, round: bool) -> Vec<Point> {
 /// sides, counter-clockwise first) that is. Deterministic; `None` if no direction fits.
 pub fn keep_apart(mover: Point, fixed: Point, min: f64, half: Point) -> Option<Point> {
     let (dx, dy) = (mover.x - fixed.x, mover.y - fixed.y);
-    if dx.hypot(dy) >= min {
+    if libm::hypot(dx, dy) >= min {
         return Some(mover);
     }
     // A state exactly on top of the fixed object is pushed along +x.
-    let base = if dx == 0.0 && dy == 0.0 { 0.0 } else { dy.atan2(dx) };
+    let base = if dx == 0.0 && dy == 0.0 { 0.0 } else { libm::atan2(dy, dx) };
     let inside = |p: Point| p.x.abs() <= half.x && p.y.abs() <= half.y;
-    (0..=180).flat_map(|k| [k, -k]).map(|k| base + f64::from(k).to_radians()).find_map(|a| {
-        let p = Point { x: fixed.x + min * a.cos(), y: fixed.y + min * a.sin() };
+    (0..=180).flat_map(|k| [k, -k]).map(|k| base + f64::from(k) * (std::f64::consts::PI / 180.0)).find_map(|a| {
+        let p = Point { x: fixed.x + min * libm::cos(a), y: fixed.y + min * libm::sin(a) };
         inside(p).then_some(p)
     })
 }

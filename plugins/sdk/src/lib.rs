@@ -17,6 +17,10 @@ pub mod glue;
 pub mod layout;
 pub mod testing;
 
+/// Portable maths (`libm::sin`, `atan2`, ...): use it instead of `f64::sin` and friends, whose
+/// results differ in the last bits between the native and the WebAssembly standard library, so
+/// that a plugin gives the same placement natively and as a component (tested by the host).
+pub use libm;
 /// The core, for what the curated re-exports below leave out (Sobol points, statistics).
 pub use mulligan_core;
 pub use mulligan_core::Error;

@@ -58,7 +58,7 @@ impl Task for RouteCable {
         let clip = |name: &str, x: f64, y: f64| PlacedObject {
             name: name.into(),
             kind: "cable-clip".into(),
-            pose: Pose { x, y, z: 0.0, yaw: (y - ay).atan2(x - ax) },
+            pose: Pose { x, y, z: 0.0, yaw: mulligan_task_sdk::libm::atan2(y - ay, x - ax) },
             height: CLIP.2,
             outlines: vec![shapes::rect(CLIP.0, CLIP.1), shapes::rect(CLIP.0, CABLE_DIAMETER)],
         };

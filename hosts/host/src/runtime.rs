@@ -1,0 +1,136 @@
+//! What every hosted component shares: the engine configuration (fuel), the per-call
+//! [`Limits`], the cache of precompiled artifacts, and [`Sandbox`], which runs one export under
+//! the limits and replaces the instance after a trap.
+
+use std::hash::{Hash, Hasher};
+use std::path::{Path, PathBuf};
+
+use sha2::{Digest, Sha256};
+use wasmtime::component::Component;
+use wasmtime::{Config, Engine, Store, StoreLimits, StoreLimitsBuilder, Trap};
+
+use crate::HostError;
+
+/// Per-call limits of a component.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Limits {
+    /// Fuel (≈ wasm instructions) one call may use.
+    pub fuel_per_call: u64,
+    /// The most linear memory the instance may grow to, in bytes.
+    pub memory_bytes: usize,
+}
+
+impl Default for Limits {
+    /// 2·10^11 fuel (minutes of work: far above any legitimate call) and 2 GiB of memory.
+    fn default() -> Self {
+        Self { fuel_per_call: 200_000_000_000, memory_bytes: 2 << 30 }
+    }
+}
+
+impl Limits {
+    /// The defaults for task plugins, whose calls are small: 10^9 fuel (about a second) and
+    /// 256 MiB of memory.
+    pub const TASK: Limits = Limits { fuel_per_call: 1_000_000_000, memory_bytes: 256 << 20 };
+}
+
+/// An engine that meters fuel, and `bytes` compiled by it (through the cache if there is one).
+pub(crate) fn compile(bytes: &[u8], name: &str, cache: Option<&Path>) -> Result<(Engine, Component), HostError> {
+    let load_error = |message: String| HostError::Load { component: name.into(), message };
+    let mut config = Config::new();
+    config.consume_fuel(true);
+    let engine = Engine::new(&config).map_err(|e| load_error(format!("engine: {e}")))?;
+    let component = match cache {
+        Some(dir) => cached_component(&engine, bytes, dir, name)?,
+        None => Component::new(&engine, bytes).map_err(|e| load_error(format!("compiling: {e:#}")))?,
+    };
+    Ok((engine, component))
+}
+
+/// A store with the memory limit and the fuel of one call.
+pub(crate) fn new_store(engine: &Engine, limits: &Limits, name: &str) -> Result<Store<StoreLimits>, HostError> {
+    let store_limits = StoreLimitsBuilder::new().memory_size(limits.memory_bytes).trap_on_grow_failure(true).build();
+    let mut store = Store::new(engine, store_limits);
+    store.limiter(|l| l);
+    store
+        .set_fuel(limits.fuel_per_call)
+        .map_err(|e| HostError::Load { component: name.into(), message: format!("fuel: {e}") })?;
+    Ok(store)
+}
+
+/// Compiles `bytes`, or loads the artifact compiled earlier by an engine with the same
+/// configuration. The key is the component's sha256 and the engine's compatibility hash.
+fn cached_component(engine: &Engine, bytes: &[u8], dir: &Path, name: &str) -> Result<Component, HostError> {
+    let mut hasher = std::collections::hash_map::DefaultHasher::new();
+    engine.precompile_compatibility_hash().hash(&mut hasher);
+    let key = sha256_hex(bytes);
+    let path: PathBuf = dir.join(format!("{key}-{:016x}.cwasm", hasher.finish()));
+    // Read into memory rather than mapping the file: a mapped file rewritten by another process
+    // would fault this one.
+    if let Ok(artifact) = std::fs::read(&path) {
+        // SAFETY: the file is one this function wrote (below, by an atomic rename) for exactly
+        // these bytes and this engine configuration; the cache folder is the caller's own, not
+        // untrusted input. An artifact that fails to load is recompiled and replaced.
+        if let Ok(c) = unsafe { Component::deserialize(engine, &artifact) } {
+            return Ok(c);
+        }
+    }
+    let component = Component::new(engine, bytes)
+        .map_err(|e| HostError::Load { component: name.into(), message: format!("compiling: {e:#}") })?;
+    let artifact = component
+        .serialize()
+        .map_err(|e| HostError::Load { component: name.into(), message: format!("serializing: {e:#}") })?;
+    let cache_error = |source| HostError::Cache { path: path.clone(), source };
+    std::fs::create_dir_all(dir).map_err(cache_error)?;
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    std::fs::write(&tmp, artifact).map_err(cache_error)?;
+    std::fs::rename(&tmp, &path).map_err(cache_error)?;
+    Ok(component)
+}
+
+/// The sha256 of `bytes`, as lower-case hex.
+pub(crate) fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// One live instance: its store, its bindings, and whether a trap has left it unusable.
+pub(crate) struct Sandbox<B> {
+    pub(crate) store: Store<StoreLimits>,
+    pub(crate) bindings: B,
+    poisoned: bool,
+}
+
+impl<B> Sandbox<B> {
+    pub(crate) fn new(store: Store<StoreLimits>, bindings: B) -> Self {
+        Self { store, bindings, poisoned: false }
+    }
+
+    /// Runs `f` with a full tank of fuel, on a fresh instance (from `fresh`) if the last call
+    /// trapped. A trap or running out of fuel becomes a [`HostError`] naming `component` and
+    /// `function`, and marks this instance for replacement.
+    pub(crate) fn call<T>(
+        &mut self,
+        component: &str,
+        function: &'static str,
+        limits: &Limits,
+        fresh: impl FnOnce() -> Result<Sandbox<B>, HostError>,
+        f: impl FnOnce(&B, &mut Store<StoreLimits>) -> wasmtime::Result<T>,
+    ) -> Result<T, HostError> {
+        if self.poisoned {
+            *self = fresh()?;
+        }
+        self.store.set_fuel(limits.fuel_per_call).map_err(|e| HostError::Trap {
+            component: component.into(),
+            function,
+            message: format!("setting fuel: {e}"),
+        })?;
+        f(&self.bindings, &mut self.store).map_err(|e| {
+            // A trapped instance cannot be entered again: replace it before the next call.
+            self.poisoned = true;
+            if matches!(e.downcast_ref::<Trap>(), Some(Trap::OutOfFuel)) {
+                HostError::OutOfFuel { component: component.into(), function, limit: limits.fuel_per_call }
+            } else {
+                HostError::Trap { component: component.into(), function, message: format!("{e:#}") }
+            }
+        })
+    }
+}

@@ -1,0 +1,286 @@
+//! Task plugins (`mulligan:task/task-plugin`) behind a typed API: each plugin is a folder with a
+//! manifest (`plugin.toml`: id, version, WIT package, component file, sha256) that is checked
+//! before the component is loaded; every call runs under the fuel and memory [`Limits`]; every
+//! output is validated with `mulligan_core::task`'s checks, so a pose off the table, a stage
+//! that does not exist or a NaN is an error naming the plugin and the field, never data.
+
+use std::path::{Path, PathBuf};
+
+use mulligan_core::space::{Dimension, ResetSpace};
+use mulligan_core::task::{
+    self as t, EventKind, Metric, PlacedObject, Placement, Point, Pose, Stage, StageEvent, Table, TaskInfo, TaskOutcome,
+};
+use wasmtime::component::Linker;
+use wasmtime::{Engine, Store, StoreLimits};
+
+use crate::HostError;
+use crate::runtime::{self, Limits, Sandbox};
+
+mod bindings {
+    wasmtime::component::bindgen!({ path: ["../../wit/planner", "../../wit/task"], world: "mulligan:task/task-plugin" });
+}
+
+use bindings::exports::mulligan::planner::types as wp;
+use bindings::exports::mulligan::task::types as wt;
+
+/// The WIT package a task plugin must implement.
+pub const TASK_WIT: &str = "mulligan:task@0.1.0";
+/// The manifest's file name inside a plugin's folder.
+pub const MANIFEST: &str = "plugin.toml";
+
+/// A plugin's manifest, `plugin.toml` in its folder.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// The task id; must equal the id the component describes.
+    pub id: String,
+    /// The plugin version; must equal the version the component describes.
+    pub version: String,
+    /// The WIT package it implements: [`TASK_WIT`].
+    pub wit: String,
+    /// The component file, relative to the manifest's folder.
+    pub component: String,
+    /// The sha256 of the component file (hex); checked before loading.
+    pub sha256: String,
+}
+
+impl Manifest {
+    /// Reads and checks `dir/plugin.toml` (fields present, WIT package supported, component
+    /// file name inside the folder).
+    pub fn read(dir: &Path) -> Result<Self, HostError> {
+        let path = dir.join(MANIFEST);
+        let name = dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned());
+        let err = |message: String| HostError::Manifest { plugin: name.clone(), path: path.clone(), message };
+        let text = std::fs::read_to_string(&path).map_err(|e| err(format!("cannot read: {e}")))?;
+        let m: Manifest = toml::from_str(&text).map_err(|e| err(e.message().to_owned()))?;
+        if m.wit != TASK_WIT {
+            return Err(err(format!("wit: the plugin implements {:?}, this host supports {TASK_WIT:?}", m.wit)));
+        }
+        let file = Path::new(&m.component);
+        if file.components().count() != 1 || file.file_name().is_none() {
+            return Err(err(format!("component: {:?} must be a file name in the plugin's folder", m.component)));
+        }
+        if m.sha256.len() != 64 || !m.sha256.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(err(format!("sha256: {:?} is not 64 hex digits", m.sha256)));
+        }
+        Ok(m)
+    }
+}
+
+/// The plugin folders under `plugins` (every sub-folder with a `plugin.toml`), sorted by name.
+pub fn discover(plugins: &Path) -> Result<Vec<PathBuf>, HostError> {
+    let io = |e: std::io::Error| HostError::Manifest {
+        plugin: "*".into(),
+        path: plugins.to_path_buf(),
+        message: format!("cannot list the plugins folder: {e}"),
+    };
+    let mut dirs = Vec::new();
+    for entry in std::fs::read_dir(plugins).map_err(io)? {
+        let path = entry.map_err(io)?.path();
+        if path.join(MANIFEST).is_file() {
+            dirs.push(path);
+        }
+    }
+    dirs.sort();
+    Ok(dirs)
+}
+
+/// A loaded task plugin: compiled, its manifest checked, its description validated.
+pub struct TaskHost {
+    engine: Engine,
+    pre: bindings::TaskPluginPre<StoreLimits>,
+    name: String,
+    limits: Limits,
+    info: TaskInfo,
+}
+
+impl TaskHost {
+    /// Loads the plugin in folder `dir`: reads the manifest, checks the component's sha256
+    /// against it, compiles (through `cache` if given), and checks that the description is
+    /// valid and names the manifest's id and version.
+    pub fn from_dir(dir: &Path, cache: Option<&Path>, limits: Limits) -> Result<Self, HostError> {
+        let manifest = Manifest::read(dir)?;
+        let path = dir.join(&manifest.component);
+        let err =
+            |message: String| HostError::Manifest { plugin: manifest.id.clone(), path: dir.join(MANIFEST), message };
+        let bytes = std::fs::read(&path).map_err(|e| err(format!("component: cannot read {}: {e}", path.display())))?;
+        let sha = runtime::sha256_hex(&bytes);
+        if !sha.eq_ignore_ascii_case(&manifest.sha256) {
+            return Err(err(format!(
+                "sha256: {} has sha256 {sha}, the manifest says {} (rebuild with `cargo xtask build-components`)",
+                path.display(),
+                manifest.sha256
+            )));
+        }
+        let host = Self::from_bytes(&bytes, &manifest.id, cache, limits)?;
+        if host.info.id != manifest.id || host.info.version != manifest.version {
+            return Err(err(format!(
+                "id/version: the manifest says {} {}, the component describes {} {}",
+                manifest.id, manifest.version, host.info.id, host.info.version
+            )));
+        }
+        Ok(host)
+    }
+
+    /// Loads a plugin from its bytes (no manifest); `name` names it in errors.
+    pub fn from_bytes(bytes: &[u8], name: &str, cache: Option<&Path>, limits: Limits) -> Result<Self, HostError> {
+        let (engine, component) = runtime::compile(bytes, name, cache)?;
+        let load_error = |message: String| HostError::Load { component: name.into(), message };
+        let linker = Linker::new(&engine);
+        let instance_pre = linker.instantiate_pre(&component).map_err(|e| load_error(format!("linking: {e:#}")))?;
+        let pre = bindings::TaskPluginPre::new(instance_pre).map_err(|e| load_error(format!("exports: {e:#}")))?;
+        let placeholder = TaskInfo {
+            id: String::new(),
+            name: String::new(),
+            version: String::new(),
+            description: String::new(),
+            space: ResetSpace::new(vec![Dimension::linear("_", "", 0.0, 1.0)])
+                .map_err(|e| load_error(e.to_string()))?,
+            stages: Vec::new(),
+            metric: Metric::Binary,
+            table: Table { width: 1.0, depth: 1.0 },
+        };
+        let mut host = Self { engine, pre, name: name.into(), limits, info: placeholder };
+        host.info = host.instantiate()?.describe()?;
+        Ok(host)
+    }
+
+    /// The task's description (validated when the plugin was loaded).
+    pub fn info(&self) -> &TaskInfo {
+        &self.info
+    }
+
+    /// A new instance with its own memory.
+    pub fn instantiate(&self) -> Result<TaskPlugin<'_>, HostError> {
+        Ok(TaskPlugin { host: self, sandbox: self.fresh()? })
+    }
+
+    fn fresh(&self) -> Result<Sandbox<bindings::TaskPlugin>, HostError> {
+        let mut store = runtime::new_store(&self.engine, &self.limits, &self.name)?;
+        let bindings = self
+            .pre
+            .instantiate(&mut store)
+            .map_err(|e| HostError::Load { component: self.name.clone(), message: format!("instantiating: {e:#}") })?;
+        Ok(Sandbox::new(store, bindings))
+    }
+}
+
+/// An instance of a task plugin.
+pub struct TaskPlugin<'h> {
+    host: &'h TaskHost,
+    sandbox: Sandbox<bindings::TaskPlugin>,
+}
+
+fn core_error(e: wp::Error) -> mulligan_core::Error {
+    match e {
+        wp::Error::InvalidSpace(p) => mulligan_core::Error::InvalidSpace { field: p.field, reason: p.reason },
+        wp::Error::InvalidInput(p) => mulligan_core::Error::InvalidInput { field: p.field, reason: p.reason },
+    }
+}
+
+impl TaskPlugin<'_> {
+    fn call<T>(
+        &mut self,
+        function: &'static str,
+        f: impl FnOnce(&bindings::TaskPlugin, &mut Store<StoreLimits>) -> wasmtime::Result<T>,
+    ) -> Result<T, HostError> {
+        let host = self.host;
+        self.sandbox.call(&host.name, function, &host.limits, || host.fresh(), f)
+    }
+
+    fn invalid(&self, function: &'static str, e: mulligan_core::Error) -> HostError {
+        HostError::InvalidOutput { component: self.host.name.clone(), function, message: e.to_string() }
+    }
+
+    /// The plugin's description, validated.
+    pub fn describe(&mut self) -> Result<TaskInfo, HostError> {
+        let w = self.call("describe", |b, s| b.mulligan_task_task().call_describe(s))?;
+        let space = ResetSpace::new(
+            w.space
+                .dimensions
+                .into_iter()
+                .map(|d| Dimension { name: d.name, unit: d.unit, low: d.low, high: d.high, periodic: d.periodic })
+                .collect(),
+        )
+        .map_err(|e| self.invalid("describe", e))?;
+        let info = TaskInfo {
+            id: w.id,
+            name: w.name,
+            version: w.version,
+            description: w.description,
+            space,
+            stages: w.stages.into_iter().map(|s| Stage { name: s.name, description: s.description }).collect(),
+            metric: match w.metric {
+                wt::Metric::Binary => Metric::Binary,
+                wt::Metric::Partial(p) => Metric::PartialCredit { unit: p.unit, max: p.max },
+            },
+            table: Table { width: w.table.width, depth: w.table.depth },
+        };
+        t::validate_info(&info).map_err(|e| self.invalid("describe", e))?;
+        Ok(info)
+    }
+
+    /// Where every object goes for `state`; checked against the task's space first, and the
+    /// placement validated against its table.
+    pub fn place(&mut self, state: &[f64]) -> Result<Placement, HostError> {
+        let info = &self.host.info;
+        info.space.check_state(state, "state").map_err(|error| HostError::Rejected {
+            component: self.host.name.clone(),
+            function: "place",
+            error,
+        })?;
+        let state = state.to_vec();
+        let out = self.call("place", |b, s| b.mulligan_task_task().call_place(s, &state))?;
+        let w = out.map_err(|e| HostError::Rejected {
+            component: self.host.name.clone(),
+            function: "place",
+            error: core_error(e),
+        })?;
+        let point = |p: wt::Point| Point { x: p.x, y: p.y };
+        let placement = Placement {
+            objects: w
+                .objects
+                .into_iter()
+                .map(|o| PlacedObject {
+                    name: o.name,
+                    kind: o.kind,
+                    pose: Pose { x: o.pose.x, y: o.pose.y, z: o.pose.z, yaw: o.pose.yaw },
+                    height: o.height,
+                    outlines: o.outlines.into_iter().map(|l| l.into_iter().map(point).collect()).collect(),
+                })
+                .collect(),
+        };
+        t::validate_placement(&self.host.info.table, &placement).map_err(|e| self.invalid("place", e))?;
+        Ok(placement)
+    }
+
+    /// The outcome of an episode with `events`; the events are checked first and the outcome
+    /// validated against the task's stages and metric.
+    pub fn outcome(&mut self, events: &[StageEvent]) -> Result<TaskOutcome, HostError> {
+        t::validate_events(self.host.info.stages.len(), events).map_err(|error| HostError::Rejected {
+            component: self.host.name.clone(),
+            function: "outcome",
+            error,
+        })?;
+        let w: Vec<wt::StageEvent> = events
+            .iter()
+            .map(|e| wt::StageEvent {
+                stage: e.stage,
+                kind: match e.kind {
+                    EventKind::Reached => wt::EventKind::Reached,
+                    EventKind::Lost => wt::EventKind::Lost,
+                },
+                time: e.time,
+            })
+            .collect();
+        let out = self.call("outcome", |b, s| b.mulligan_task_task().call_outcome(s, &w))?;
+        let o = out.map_err(|e| HostError::Rejected {
+            component: self.host.name.clone(),
+            function: "outcome",
+            error: core_error(e),
+        })?;
+        let outcome = TaskOutcome { success: o.success, failed_stage: o.failed_stage, score: o.score };
+        t::validate_outcome(&self.host.info, &outcome).map_err(|e| self.invalid("outcome", e))?;
+        Ok(outcome)
+    }
+}
