@@ -5,6 +5,12 @@
 //!
 //! `mulligan episodes` and `mulligan show EPISODE` read a campaign store (read-only, safe beside
 //! a running recorder) and print text for people, not JSON.
+//!
+//! `mulligan tasks` lists the installed task plugins; `mulligan card` draws operator reset cards
+//! (SVG, PNG, and a PDF for a whole plan).
+
+mod card;
+mod tasks;
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -22,7 +28,9 @@ Examples:
   echo '{\"space\":{\"dimensions\":[{\"name\":\"x\",\"unit\":\"m\",\"low\":0,\"high\":0.3,\"periodic\":false}]},\"seed\":7,\"count\":4}' | mulligan sobol
   mulligan select plan-request.json > plan.json
   echo '{\"successes\":43,\"trials\":50,\"z\":1}' | mulligan stats wilson
-  mulligan --native targets lambda-returns request.json";
+  mulligan --native targets lambda-returns request.json
+  mulligan tasks
+  mulligan card --task square-broad --state 0.05,-0.1,1.2,0.2,0.1 --out card.png";
 
 /// Mulligan's planner: scrambled Sobol states, initial-state selection (Alg. 2), the evaluation
 /// statistics and the critic-target math, JSON in and out.
@@ -36,6 +44,10 @@ struct Cli {
     /// the target folder this binary was built in, or next to it].
     #[arg(long, global = true, value_name = "PATH")]
     component: Option<PathBuf>,
+    /// The task plugins folder [default: $MULLIGAN_PLUGINS, else plugins/ in the target folder
+    /// this binary was built in, or next to it].
+    #[arg(long, global = true, value_name = "DIR")]
+    plugins: Option<PathBuf>,
     #[command(subcommand)]
     command: Command,
 }
@@ -84,6 +96,38 @@ enum Command {
         /// Show the blinded label instead of the arm.
         #[arg(long)]
         blind: bool,
+    },
+    /// Lists the installed task plugins with their reset spaces, stages and metrics.
+    #[command(after_help = "Example:\n  mulligan tasks\n  mulligan tasks --json")]
+    Tasks {
+        /// Print the descriptions as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Draws operator reset cards: a to-scale top view of the table with every object at its
+    /// pose, for one initial state or for every episode of a plan.
+    #[command(
+        after_help = "One state (values in the space's units: m, rad; see `mulligan tasks`) to .svg, .png or .pdf:\n  mulligan card --task square-broad --state 0.05,-0.1,1.2,0.2,0.1 --out card.png\nA plan (the output of `mulligan select`, or a JSON list of states) to a folder of SVG + PNG\ncards and one PDF to print:\n  mulligan card --task square-broad --plan plan.json --round 2 --out cards/"
+    )]
+    Card {
+        /// The task plugin's id (see `mulligan tasks`).
+        #[arg(long)]
+        task: String,
+        /// One initial state: comma-separated values, one per dimension.
+        #[arg(long, allow_hyphen_values = true, conflicts_with = "plan", required_unless_present = "plan")]
+        state: Option<String>,
+        /// A plan: a JSON list of picks (`mulligan select`'s output) or of states.
+        #[arg(long, value_name = "PATH")]
+        plan: Option<PathBuf>,
+        /// The round the plan is for (cards are labelled rROUND-eINDEX).
+        #[arg(long, default_value_t = 0)]
+        round: u32,
+        /// The card file (.svg, .png or .pdf) for one state; the output folder for a plan.
+        #[arg(long, short, value_name = "PATH")]
+        out: PathBuf,
+        /// PNG resolution (dots per inch).
+        #[arg(long, default_value_t = 150.0)]
+        dpi: f64,
     },
 }
 
@@ -196,7 +240,7 @@ struct PValue {
 }
 
 /// Why the command failed: bad input (exit 2) or anything else (exit 1).
-enum Failure {
+pub(crate) enum Failure {
     Input(String),
     Other(String),
 }
@@ -264,10 +308,20 @@ fn cache_dir() -> Option<PathBuf> {
         .map(|d| d.join("mulligan"))
 }
 
-fn print<T: serde::Serialize>(value: &T) -> Result<(), Failure> {
+pub(crate) fn print<T: serde::Serialize>(value: &T) -> Result<(), Failure> {
     let text = serde_json::to_string(value).map_err(|e| Failure::Other(format!("writing the result: {e}")))?;
-    println!("{text}");
-    Ok(())
+    print_text(&format!("{text}\n"))
+}
+
+/// Writes `text` to standard output; a closed pipe (`mulligan tasks | head`) is not an error.
+pub(crate) fn print_text(text: &str) -> Result<(), Failure> {
+    use std::io::Write;
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+            Err(Failure::Other(format!("writing to standard output: {e}")))
+        }
+        _ => Ok(()),
+    }
 }
 
 /// `mulligan episodes` / `mulligan show`: the store's reports.
@@ -293,14 +347,21 @@ fn store_report(command: &Command) -> Option<Result<(), Failure>> {
             Some(id) => episode_summary(&store, EpisodeId(id), blind),
         }
         .map_err(failure)?;
-        print!("{text}");
-        Ok(())
+        print_text(&text)
     })())
 }
 
 fn run(cli: Cli) -> Result<(), Failure> {
     if let Some(result) = store_report(&cli.command) {
         return result;
+    }
+    match cli.command {
+        Command::Tasks { json } => return tasks::list(&tasks::plugins_dir(cli.plugins)?, json, cache_dir().as_deref()),
+        Command::Card { task, state, plan, round, out, dpi } => {
+            let request = tasks::CardRequest { task, state, plan, round, out, dpi };
+            return tasks::cards(&tasks::plugins_dir(cli.plugins)?, request, cache_dir().as_deref());
+        }
+        _ => {}
     }
     let host;
     let mut backend = if cli.native {
@@ -334,8 +395,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
             })
         }
         Command::Stats(test) => stats(test, &mut backend),
-        // Handled by store_report above.
-        Command::Episodes { .. } | Command::Show { .. } => Ok(()),
+        // Handled above.
+        Command::Episodes { .. } | Command::Show { .. } | Command::Tasks { .. } | Command::Card { .. } => Ok(()),
         Command::Targets(Targets::LambdaReturns { input }) => {
             let r: LambdaRequest = read_request(&input)?;
             print(&match &mut backend {
@@ -393,7 +454,14 @@ fn stats(test: Stats, backend: &mut Backend) -> Result<(), Failure> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let command = std::env::args().skip(1).filter(|a| !a.starts_with('-')).take(2).collect::<Vec<_>>().join(" ");
+    // The command's words, e.g. `stats wilson` (global flags skipped, nothing after a flag).
+    let command = std::env::args()
+        .skip(1)
+        .skip_while(|a| a.starts_with("--native") || a.starts_with('-'))
+        .take_while(|a| !a.starts_with('-'))
+        .take(2)
+        .collect::<Vec<_>>()
+        .join(" ");
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure::Input(message)) => {

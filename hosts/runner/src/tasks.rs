@@ -1,0 +1,245 @@
+//! The task-plugin commands: where the plugins are, `mulligan tasks` (what is installed, with
+//! spaces and stages) and `mulligan card` (reset cards for one state or a whole plan).
+
+use std::path::{Path, PathBuf};
+
+use mulligan_core::task::{Metric, Placement, TaskInfo};
+use mulligan_host::{Limits, TaskHost, task::discover};
+use serde_json::Value;
+
+use crate::Failure;
+use crate::card::{self, Card};
+
+/// The plugins folder: `--plugins`, `$MULLIGAN_PLUGINS`, or `plugins/` in the target folder
+/// this binary was built in (where `cargo xtask build-components` installs them) or next to it.
+pub fn plugins_dir(flag: Option<PathBuf>) -> Result<PathBuf, Failure> {
+    if let Some(p) = flag.or_else(|| std::env::var_os("MULLIGAN_PLUGINS").map(PathBuf::from)) {
+        return Ok(p);
+    }
+    let exe = std::env::current_exe().map_err(|e| Failure::Other(format!("cannot locate this binary: {e}")))?;
+    let dir = exe.parent().unwrap_or(Path::new("."));
+    let candidates = [dir.join("plugins"), dir.join("../plugins")];
+    candidates.iter().find(|p| p.is_dir()).cloned().ok_or_else(|| {
+        Failure::Other(format!(
+            "no task plugins in {} or {}: build them with `cargo xtask build-components`, or pass --plugins DIR (or set MULLIGAN_PLUGINS)",
+            candidates[0].display(),
+            candidates[1].display()
+        ))
+    })
+}
+
+/// Loads the plugin `id` from `plugins`; an unknown id lists the installed ones.
+pub fn load(plugins: &Path, id: &str, cache: Option<&Path>) -> Result<TaskHost, Failure> {
+    let dir = plugins.join(id);
+    if !dir.join(mulligan_host::task::MANIFEST).is_file() {
+        let installed: Vec<String> = discover(plugins)
+            .map_err(|e| Failure::Other(e.to_string()))?
+            .iter()
+            .filter_map(|d| d.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .collect();
+        return Err(Failure::Input(format!(
+            "task: no plugin {id:?} in {} (installed: {})",
+            plugins.display(),
+            if installed.is_empty() { "none".into() } else { installed.join(", ") }
+        )));
+    }
+    TaskHost::from_dir(&dir, cache, Limits::TASK).map_err(|e| Failure::Other(e.to_string()))
+}
+
+/// `mulligan tasks`: every installed plugin, with its space and stages (text, or JSON).
+pub fn list(plugins: &Path, json: bool, cache: Option<&Path>) -> Result<(), Failure> {
+    let mut infos = Vec::new();
+    for dir in discover(plugins).map_err(|e| Failure::Other(e.to_string()))? {
+        let host = TaskHost::from_dir(&dir, cache, Limits::TASK).map_err(|e| Failure::Other(e.to_string()))?;
+        infos.push(host.info().clone());
+    }
+    if json {
+        return crate::print(&infos);
+    }
+    let mut text = String::new();
+    if infos.is_empty() {
+        text = format!("no task plugins in {}\n", plugins.display());
+    }
+    for info in &infos {
+        text += &describe(info);
+    }
+    crate::print_text(&text)
+}
+
+/// The text `mulligan tasks` prints for one task.
+pub fn describe(info: &TaskInfo) -> String {
+    let mut s = format!("{} {} — {}\n", info.id, info.version, info.name);
+    s += &format!("  table  {:.2} × {:.2} m\n", info.table.width, info.table.depth);
+    s += "  space\n";
+    for d in info.space.dimensions() {
+        let periodic = if d.periodic { "  (periodic)" } else { "" };
+        s += &format!("    {:<12} {:>9.4} … {:<9.4} {}{periodic}\n", d.name, d.low, d.high, d.unit);
+    }
+    s += "  stages\n";
+    for (i, st) in info.stages.iter().enumerate() {
+        s += &format!("    {i}  {:<8} {}\n", st.name, st.description);
+    }
+    s += &match &info.metric {
+        Metric::Binary => "  metric binary (success or failure)\n".to_string(),
+        Metric::PartialCredit { unit, max } => format!("  metric partial credit, 0–{max} {unit}\n"),
+    };
+    s
+}
+
+/// One state of a plan: its values and, for picks from `mulligan select`, the reason.
+struct PlanEntry {
+    state: Vec<f64>,
+    reason: Option<String>,
+}
+
+/// Reads a plan: a JSON list of picks (objects with `state` and `reason`, as `mulligan select`
+/// prints) or of bare states.
+fn read_plan(path: &Path) -> Result<Vec<PlanEntry>, Failure> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| Failure::Input(format!("cannot read {}: {e}", path.display())))?;
+    let value: Value = serde_json::from_str(&text).map_err(|e| Failure::Input(format!("plan: {e}")))?;
+    let items =
+        value.as_array().ok_or_else(|| Failure::Input("plan: must be a JSON list of picks or states".into()))?;
+    if items.is_empty() {
+        return Err(Failure::Input("plan: is empty".into()));
+    }
+    let numbers = |v: &Value, field: String| -> Result<Vec<f64>, Failure> {
+        let list = v.as_array().ok_or_else(|| Failure::Input(format!("{field}: must be a list of numbers")))?;
+        list.iter()
+            .enumerate()
+            .map(|(i, x)| x.as_f64().ok_or_else(|| Failure::Input(format!("{field}[{i}]: must be a number, got {x}"))))
+            .collect()
+    };
+    items
+        .iter()
+        .enumerate()
+        .map(|(i, item)| match item {
+            Value::Array(_) => Ok(PlanEntry { state: numbers(item, format!("plan[{i}]"))?, reason: None }),
+            Value::Object(o) => {
+                let state = o.get("state").ok_or_else(|| Failure::Input(format!("plan[{i}].state: missing")))?;
+                let reason = match o.get("reason") {
+                    None | Some(Value::Null) => None,
+                    Some(Value::String(r)) => Some(r.replace('-', " ")),
+                    Some(other) => {
+                        return Err(Failure::Input(format!("plan[{i}].reason: must be a string, got {other}")));
+                    }
+                };
+                Ok(PlanEntry { state: numbers(state, format!("plan[{i}].state"))?, reason })
+            }
+            other => Err(Failure::Input(format!("plan[{i}]: must be a pick or a list of numbers, got {other}"))),
+        })
+        .collect()
+}
+
+/// Parses `--state`: comma-separated numbers.
+fn parse_state(text: &str) -> Result<Vec<f64>, Failure> {
+    text.split(',')
+        .enumerate()
+        .map(|(i, v)| {
+            v.trim()
+                .parse::<f64>()
+                .map_err(|e| Failure::Input(format!("state[{i}]: {:?} is not a number ({e})", v.trim())))
+        })
+        .collect()
+}
+
+/// What `mulligan card` was asked for.
+pub struct CardRequest {
+    /// The task plugin's id.
+    pub task: String,
+    /// One state (`--state`), or
+    pub state: Option<String>,
+    /// a plan file (`--plan`).
+    pub plan: Option<PathBuf>,
+    /// The round the plan is for (ids `rROUND-eINDEX`).
+    pub round: u32,
+    /// A file (one state: `.svg`, `.png` or `.pdf`) or a folder (a plan).
+    pub out: PathBuf,
+    /// PNG resolution.
+    pub dpi: f64,
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
+    std::fs::write(path, bytes).map_err(|e| Failure::Other(format!("cannot write {}: {e}", path.display())))
+}
+
+/// `mulligan card`.
+pub fn cards(plugins: &Path, request: CardRequest, cache: Option<&Path>) -> Result<(), Failure> {
+    if !(request.dpi >= 30.0 && request.dpi <= 1200.0) {
+        return Err(Failure::Input(format!("dpi: must be in [30, 1200], got {}", request.dpi)));
+    }
+    let host = load(plugins, &request.task, cache)?;
+    let mut plugin = host.instantiate().map_err(|e| Failure::Other(e.to_string()))?;
+    let info = host.info().clone();
+    let entries = match (&request.state, &request.plan) {
+        (Some(s), None) => vec![PlanEntry { state: parse_state(s)?, reason: None }],
+        (None, Some(p)) => read_plan(p)?,
+        _ => return Err(Failure::Input("give either --state V,V,... or --plan PLAN.json".into())),
+    };
+    let mut placements: Vec<Placement> = Vec::with_capacity(entries.len());
+    for (i, e) in entries.iter().enumerate() {
+        let placement = plugin.place(&e.state).map_err(|err| match err {
+            mulligan_host::HostError::Rejected { error, .. } if request.plan.is_some() => {
+                Failure::Input(format!("plan[{i}]: {error}"))
+            }
+            mulligan_host::HostError::Rejected { error, .. } => Failure::Input(error.to_string()),
+            other => Failure::Other(other.to_string()),
+        })?;
+        placements.push(placement);
+    }
+    let fonts = card::fonts();
+    let total = entries.len();
+    let make = |i: usize| Card {
+        info: &info,
+        state: &entries[i].state,
+        placement: &placements[i],
+        id: format!("r{}-e{:02}", request.round, i + 1),
+        index: (i + 1, total),
+        reason: entries[i].reason.clone(),
+        previous: (i > 0).then(|| (&placements[i - 1], format!("r{}-e{:02}", request.round, i))),
+    };
+    if request.plan.is_none() {
+        let svg = card::svg(&make(0));
+        let ext = request.out.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+        match ext.as_str() {
+            "svg" => write(&request.out, svg.as_bytes())?,
+            "png" => {
+                let png = card::render(&svg, request.dpi, &fonts)
+                    .map_err(Failure::Other)?
+                    .encode_png()
+                    .map_err(|e| Failure::Other(format!("encoding the PNG: {e}")))?;
+                write(&request.out, &png)?
+            }
+            "pdf" => {
+                write(&request.out, &card::pdf(&[card::render(&svg, card::PDF_DPI, &fonts).map_err(Failure::Other)?]))?
+            }
+            _ => return Err(Failure::Input(format!("out: {} must end in .svg, .png or .pdf", request.out.display()))),
+        }
+        eprintln!("wrote {}", request.out.display());
+        return Ok(());
+    }
+    std::fs::create_dir_all(&request.out)
+        .map_err(|e| Failure::Other(format!("cannot create {}: {e}", request.out.display())))?;
+    let mut pages = Vec::with_capacity(total);
+    for i in 0..total {
+        let c = make(i);
+        let svg = card::svg(&c);
+        let stem = request.out.join(format!("card-{}", c.id));
+        write(&stem.with_extension("svg"), svg.as_bytes())?;
+        let png = card::render(&svg, request.dpi, &fonts).map_err(Failure::Other)?;
+        write(
+            &stem.with_extension("png"),
+            &png.encode_png().map_err(|e| Failure::Other(format!("encoding the PNG: {e}")))?,
+        )?;
+        pages.push(card::render(&svg, card::PDF_DPI, &fonts).map_err(Failure::Other)?);
+        eprint!("\rcard {}/{total}", i + 1);
+    }
+    let pdf = request.out.join(format!("cards-r{}.pdf", request.round));
+    write(&pdf, &card::pdf(&pages))?;
+    eprintln!(
+        "\rwrote {total} cards (SVG and PNG) and {} to {}",
+        pdf.file_name().map(|n| n.to_string_lossy()).unwrap_or_default(),
+        request.out.display()
+    );
+    Ok(())
+}
