@@ -4,7 +4,8 @@
 //! - `cargo xtask setup` — installs the Rust targets the build and the tests need, and the
 //!   Python test venv: `.venv` at the repository root (`python3 -m venv`, or `$PYTHON -m venv`)
 //!   with `tests/python/requirements.txt` and `hosts/python/requirements.txt` installed and the
-//!   Python host (`hosts/python`) installed editable. A stamp file in the venv records the hash
+//!   Python host (`hosts/python`) installed editable, and the `libmujoco.so` link the MuJoCo
+//!   sim plugin builds against (`.venv/mujoco-lib`). A stamp file in the venv records the hash
 //!   of the requirements, so the install reruns only when they change.
 //! - `cargo xtask build-components` — builds every WebAssembly component of the workspace in
 //!   release mode into `target/components/NAME.wasm` (the planner as `planner.wasm`).
@@ -24,7 +25,8 @@ const COMPONENTS: &[(&str, &str)] = &[("mulligan-planner-component", "planner")]
 
 /// The Python test venv, the requirements installed into it, and the stamp of what was installed.
 const VENV: &str = ".venv";
-const REQUIREMENTS: &[&str] = &["tests/python/requirements.txt", "hosts/python/requirements.txt"];
+const REQUIREMENTS: &[&str] =
+    &["tests/python/requirements.txt", "hosts/python/requirements.txt", "plugins/robots/mujoco-sim/requirements.txt"];
 const PYTHON_HOST: &str = "hosts/python";
 const STAMP: &str = "mulligan-requirements.stamp";
 
@@ -102,7 +104,37 @@ fn fnv1a(bytes: &[u8]) -> String {
 
 fn setup() -> Result<(), String> {
     setup_rust()?;
-    setup_venv()
+    setup_venv()?;
+    setup_mujoco()
+}
+
+/// The folder `MUJOCO_DYNAMIC_LINK_DIR` names (`.cargo/config.toml`), relative to the root.
+const MUJOCO_LINK_DIR: &str = ".venv/mujoco-lib";
+
+/// Links `.venv/mujoco-lib/libmujoco.so` to the wheel's `libmujoco.so.3.17.0` (installed by
+/// `plugins/robots/mujoco-sim/requirements.txt`): mujoco-rs links against `libmujoco.so` in
+/// `MUJOCO_DYNAMIC_LINK_DIR`; the sim crate's build.rs sets the rpath to the wheel's folder.
+fn setup_mujoco() -> Result<(), String> {
+    let venv = root().join(VENV);
+    let lib = std::fs::read_dir(venv.join("lib"))
+        .map_err(|e| format!("cannot read {}: {e}", venv.join("lib").display()))?
+        .filter_map(|entry| entry.ok())
+        .map(|entry| entry.path().join("site-packages/mujoco/libmujoco.so.3.17.0"))
+        .find(|p| p.is_file())
+        .ok_or_else(|| format!("no site-packages/mujoco/libmujoco.so.3.17.0 under {}/lib", venv.display()))?;
+    let dir = root().join(MUJOCO_LINK_DIR);
+    std::fs::create_dir_all(&dir).map_err(|e| format!("creating {}: {e}", dir.display()))?;
+    let link = dir.join("libmujoco.so");
+    if std::fs::read_link(&link).is_ok_and(|t| t == lib) {
+        return Ok(());
+    }
+    let _ = std::fs::remove_file(&link);
+    #[cfg(unix)]
+    std::os::unix::fs::symlink(&lib, &link).map_err(|e| format!("linking {}: {e}", link.display()))?;
+    #[cfg(not(unix))]
+    return Err("the MuJoCo sim plugin is set up on Unix only".into());
+    eprintln!("{} -> {}", link.display(), lib.display());
+    Ok(())
 }
 
 fn setup_rust() -> Result<(), String> {
