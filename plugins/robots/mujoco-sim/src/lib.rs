@@ -1,1 +1,319 @@
-//! x
+//! Mulligan's MuJoCo robot plugin: the SQUARE-NARROW, SQUARE-BROAD and THREAD NUT scenes built
+//! from a task plugin's placement ([`scene`]), a floating parallel-jaw gripper driven by
+//! end-effector delta poses at 20 Hz over 500 Hz physics ([`sim`]), and a simulated operator: a
+//! seeded scripted expert ([`expert`]) with HG-DAgger gating and the counterfactual rule
+//! ([`operator`]). [`SimRobot`] puts them behind the runner's [`mulligan_robot::Robot`] trait.
+//!
+//! **Stages** (both tasks): 0 `grasp` — the nut lifted between both fingers; 1 `insert` — the nut
+//! around the peg, below table + 5 cm, released. Events come from the physics
+//! ([`sim::WorldState`]), never from what the expert meant to do. `grasp` is lost when the nut is
+//! neither held nor around the peg (a drop); `insert` is lost when the nut leaves the peg's base.
+//! An episode ends when `insert` is reached, or after [`SimConfig::horizon`] steps.
+//!
+//! **Observation layout** ([`SimRobot::observation_layout`]): `ee.{x,y,z}` (grip site, m),
+//! `ee.{qw,qx,qy,qz}` (hand orientation), `gripper.width` (m between the pads),
+//! `gripper.command` (last command, −1 open … 1 closed), then for each object of the placement,
+//! in its order, `NAME.{x,y,z,qw,qx,qy,qz}` (the nut's centre; the peg's axis at the table).
+//!
+//! **Determinism.** MuJoCo is deterministic on one machine and build; every choice here is
+//! seeded ([`SimConfig::seed`] and the episode's index), so the same seed, initial state and
+//! policy actions give the same trajectory bit for bit.
+
+pub mod expert;
+pub mod operator;
+pub mod scene;
+pub mod sim;
+
+use mulligan_core::rng::mix64;
+use mulligan_core::task::{EventKind, Placement, StageEvent, TaskOutcome};
+use mulligan_robot::{Action, EpisodePurpose, FrameSource, Observation, OperatorEvent, Robot, RobotError, Step};
+
+use crate::expert::{Expert, Style};
+use crate::operator::{Decision, Gate, GateConfig};
+use crate::scene::{ObjectRole, SUBSTEPS, SceneSpec, TIMESTEP};
+use crate::sim::{Sim, WorldState};
+
+/// Stage index of `grasp`.
+pub const STAGE_GRASP: u32 = 0;
+/// Stage index of `insert`.
+pub const STAGE_INSERT: u32 = 1;
+
+/// The simulator's settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SimConfig {
+    /// Seed of the operator's variation; episode `k` uses a seed derived from it and `k`.
+    pub seed: u64,
+    /// Control steps before an episode is cut off (400 = 20 s).
+    pub horizon: u64,
+    /// The operator's thresholds.
+    pub gate: GateConfig,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig { seed: 0, horizon: 400, gate: GateConfig::default() }
+    }
+}
+
+/// Tracks the two stages from the physics and turns changes into events.
+#[derive(Clone, Debug, Default)]
+struct Stages {
+    grasp: bool,
+    insert: bool,
+}
+
+impl Stages {
+    /// Leading stages held.
+    fn progress(&self) -> u32 {
+        if self.grasp && self.insert {
+            2
+        } else {
+            u32::from(self.grasp)
+        }
+    }
+
+    /// Updates from the state; returns the events and whether the grasp was lost.
+    fn update(&mut self, w: &WorldState, time: f64, out: &mut Vec<StageEvent>) -> bool {
+        let mut dropped = false;
+        if !self.grasp && w.grasped() {
+            self.grasp = true;
+            out.push(StageEvent { stage: STAGE_GRASP, kind: EventKind::Reached, time });
+        } else if self.grasp && !w.pinched && !w.on_peg() {
+            self.grasp = false;
+            dropped = true;
+            out.push(StageEvent { stage: STAGE_GRASP, kind: EventKind::Lost, time });
+        }
+        if !self.insert && self.grasp && w.inserted() {
+            self.insert = true;
+            out.push(StageEvent { stage: STAGE_INSERT, kind: EventKind::Reached, time });
+        } else if self.insert && !(w.on_peg() && w.nut_pos[2] < sim::INSERTED_Z) {
+            self.insert = false;
+            out.push(StageEvent { stage: STAGE_INSERT, kind: EventKind::Lost, time });
+        }
+        dropped
+    }
+}
+
+/// The MuJoCo robot with its simulated operator.
+pub struct SimRobot {
+    config: SimConfig,
+    sim: Option<Sim>,
+    spec: Option<SceneSpec>,
+    roles: Vec<ObjectRole>,
+    layout: Vec<String>,
+    purpose: EpisodePurpose,
+    episodes: u64,
+    step: u64,
+    stages: Stages,
+    events: Vec<StageEvent>,
+    expert: Expert,
+    gate: Gate,
+    operator_events: Vec<OperatorEvent>,
+    done: bool,
+}
+
+/// The observation layout for a scene's object names.
+pub fn observation_layout(objects: &[(String, ObjectRole)]) -> Vec<String> {
+    let mut names: Vec<String> = ["ee.x", "ee.y", "ee.z", "ee.qw", "ee.qx", "ee.qy", "ee.qz", "gripper.width", "gripper.command"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    for (name, _) in objects {
+        for f in ["x", "y", "z", "qw", "qx", "qy", "qz"] {
+            names.push(format!("{name}.{f}"));
+        }
+    }
+    names
+}
+
+impl SimRobot {
+    /// A robot with no episode yet.
+    pub fn new(config: SimConfig) -> Self {
+        SimRobot {
+            config,
+            sim: None,
+            spec: None,
+            roles: Vec::new(),
+            layout: Vec::new(),
+            purpose: EpisodePurpose::Evaluation,
+            episodes: 0,
+            step: 0,
+            stages: Stages::default(),
+            events: Vec::new(),
+            expert: Expert::new(Style::NOMINAL),
+            gate: Gate::new(config.gate, [0.0, 0.0]),
+            operator_events: Vec::new(),
+            done: true,
+        }
+    }
+
+    fn sim(&self) -> Result<&Sim, RobotError> {
+        self.sim.as_ref().ok_or(RobotError::NotRunning("no scene has been reset"))
+    }
+
+    /// The privileged state (for the simulated operator, tests and fixtures).
+    pub fn world(&self) -> Result<WorldState, RobotError> {
+        Ok(self.sim()?.world())
+    }
+
+    /// The full MuJoCo `qpos` (for determinism checks).
+    pub fn qpos(&self) -> Result<Vec<f64>, RobotError> {
+        Ok(self.sim()?.qpos().to_vec())
+    }
+
+    /// The expert's style this episode.
+    pub fn style(&self) -> Style {
+        self.expert.style
+    }
+
+    /// Stage events of the episode so far.
+    pub fn events(&self) -> &[StageEvent] {
+        &self.events
+    }
+
+    /// The episode's outcome from its stage events (binary metric, two stages).
+    pub fn outcome(&self) -> TaskOutcome {
+        let held = self.stages.progress();
+        let success = held == 2;
+        TaskOutcome { success, failed_stage: (!success).then_some(held), score: f64::from(u8::from(success)) }
+    }
+
+    fn time(&self) -> f64 {
+        self.step as f64 * SUBSTEPS as f64 * TIMESTEP
+    }
+
+    fn observation(&mut self) -> Result<Observation, RobotError> {
+        let time = self.time();
+        let roles = std::mem::take(&mut self.roles);
+        let sim = self.sim.as_mut().ok_or(RobotError::NotRunning("no scene has been reset"))?;
+        let mut values = Vec::with_capacity(9 + 7 * roles.len());
+        sim.observe_into(&mut values, &roles);
+        self.roles = roles;
+        Ok(Observation { time, values })
+    }
+}
+
+impl Robot for SimRobot {
+    fn observation_layout(&self) -> &[String] {
+        &self.layout
+    }
+
+    fn control_period(&self) -> f64 {
+        SUBSTEPS as f64 * TIMESTEP
+    }
+
+    fn reset(&mut self, placement: &Placement, purpose: EpisodePurpose) -> Result<Observation, RobotError> {
+        let spec = SceneSpec::from_placement(placement)?;
+        match (&mut self.sim, &self.spec) {
+            (Some(sim), Some(old)) if *old == spec => sim.reset(),
+            _ => {
+                self.sim = Some(Sim::new(&spec)?);
+            }
+        }
+        self.roles = spec.names.iter().map(|(_, r)| *r).collect();
+        self.layout = observation_layout(&spec.names);
+        self.gate = Gate::new(self.config.gate, [spec.nut.x, spec.nut.y]);
+        self.spec = Some(spec);
+        self.purpose = purpose;
+        self.expert = Expert::new(Style::sample(mix64(self.config.seed ^ mix64(self.episodes))));
+        self.episodes += 1;
+        self.step = 0;
+        self.stages = Stages::default();
+        self.events.clear();
+        self.operator_events.clear();
+        self.done = false;
+        self.observation()
+    }
+
+    fn observe(&self) -> Result<Observation, RobotError> {
+        let sim = self.sim()?;
+        let mut values = Vec::with_capacity(9 + 7 * self.roles.len());
+        // `observe_into` only needs `&mut` for its scratch space; rebuild from a clone-free path.
+        let w = sim.world();
+        values.extend(w.ee_pos);
+        values.extend(sim.ee_quat());
+        values.push(w.width);
+        values.push(w.gripper);
+        for role in &self.roles {
+            match role {
+                ObjectRole::Nut => {
+                    let (p, q) = sim.nut_pose();
+                    values.extend(p);
+                    values.extend(q);
+                }
+                ObjectRole::Peg => values.extend([w.peg_xy[0], w.peg_xy[1], 0.0, 1.0, 0.0, 0.0, 0.0]),
+            }
+        }
+        Ok(Observation { time: self.time(), values })
+    }
+
+    fn controller(&self) -> FrameSource {
+        match self.purpose {
+            EpisodePurpose::Demo | EpisodePurpose::Counterfactual => FrameSource::Human,
+            EpisodePurpose::Evaluation => FrameSource::Policy,
+            EpisodePurpose::Collection => self.gate.controller(),
+        }
+    }
+
+    fn step(&mut self, policy: Option<&Action>) -> Result<Step, RobotError> {
+        if self.done {
+            return Err(RobotError::NotRunning("the episode is over; reset first"));
+        }
+        let w = self.sim()?.world();
+        let time = self.time();
+        if self.purpose == EpisodePurpose::Collection {
+            // `dropped` was acted on when it happened (see below); here only state checks.
+            match self.gate.decide(&w, self.stages.progress(), false) {
+                Decision::TakeOver(_) => self.operator_events.push(OperatorEvent::InterventionStart { time, step: self.step }),
+                Decision::HandBack => self.operator_events.push(OperatorEvent::InterventionEnd { time, step: self.step }),
+                Decision::Keep => {}
+            }
+        }
+        let source = self.controller();
+        let action = match source {
+            FrameSource::Human => self.expert.act(&w),
+            FrameSource::Policy => match policy {
+                Some(a) => {
+                    a.validate()?;
+                    *a
+                }
+                None => return Err(RobotError::NoPolicyAction { step: self.step }),
+            },
+        };
+        let sim = self.sim.as_mut().ok_or(RobotError::NotRunning("no scene has been reset"))?;
+        sim.apply(&action)?;
+        let after = sim.world();
+        self.step += 1;
+        let now = self.time();
+        let mut new_events = Vec::new();
+        let dropped = self.stages.update(&after, now, &mut new_events);
+        self.events.extend_from_slice(&new_events);
+        if dropped && self.purpose == EpisodePurpose::Collection && self.gate.controller() == FrameSource::Policy {
+            if let Decision::TakeOver(_) = self.gate.decide(&after, self.stages.progress(), true) {
+                self.operator_events.push(OperatorEvent::InterventionStart { time: now, step: self.step });
+            }
+        }
+        let success = self.stages.progress() == 2;
+        self.done = success || self.step >= self.config.horizon;
+        if self.done {
+            if self.purpose == EpisodePurpose::Collection && self.gate.counterfactual_due() {
+                self.operator_events.push(OperatorEvent::CounterfactualRequested { time: now });
+            }
+            self.operator_events.push(OperatorEvent::Outcome(self.outcome()));
+        }
+        let observation = self.observation()?;
+        Ok(Step { index: self.step - 1, source, action, observation, events: new_events, done: self.done })
+    }
+
+    fn take_operator_events(&mut self) -> Vec<OperatorEvent> {
+        std::mem::take(&mut self.operator_events)
+    }
+
+    fn stop(&mut self) -> Result<(), RobotError> {
+        if !self.done {
+            self.done = true;
+            self.operator_events.push(OperatorEvent::Outcome(self.outcome()));
+        }
+        Ok(())
+    }
+}

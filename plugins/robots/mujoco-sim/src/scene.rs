@@ -1,0 +1,291 @@
+//! The MuJoCo scenes, generated as MJCF from a task plugin's placement: a table, the task's
+//! objects (chosen by their `kind`, posed from the placement) and a floating parallel-jaw
+//! gripper.
+//!
+//! **Frame.** The MuJoCo world frame is the task model's table frame: origin at the centre of the
+//! table top, `x` away from the robot base, `y` left, `z` up (robosuite's world frame shifted
+//! down by the table top's 0.82 m).
+//!
+//! **Gripper.** A floating hand (free joint, gravity compensated) welded to a mocap body: the
+//! action moves the mocap target and the weld's soft constraint drags the hand along, so contacts
+//! push back on it as they would on a compliant arm; two fingers on slide joints driven by
+//! position actuators close along the hand's local `y`. Choosing a floating gripper over a
+//! simulated Panda keeps the scene independent of arm kinematics and IK, which the tasks' stage
+//! logic does not need (issue #6 allows it).
+//!
+//! **Geometry** (metres), with its sources:
+//! - square nut: robosuite `models/assets/objects/square-nut.xml` as summarised in
+//!   `shared/reference/square-task.md`: outer 87.5 × 87.5 mm, 20 mm thick, walls 21 mm wide
+//!   (hole 45.5 mm square), a handle 31.75 mm wide along the nut's local `+x` from the wall to
+//!   79.25 mm from the centre.
+//! - square peg: 32 × 32 mm, 130 mm above the table (robosuite pegs arena). Clearance 6.75 mm a
+//!   side with the axes aligned, so a nut centred more than that off the peg catches on its top.
+//! - round nut and rod (THREAD NUT, the task plugin's constants): ring outer Ø 70 mm, hole
+//!   Ø 36 mm, 20 mm thick, handle 31.75 mm wide reaching 70 mm from the centre; rod Ø 28 mm,
+//!   130 mm above the table (4 mm clearance a side). The ring is 16 boxes.
+
+use core::f64::consts::PI;
+use core::fmt::Write;
+
+use mulligan_core::task::{Placement, Pose};
+use mulligan_robot::RobotError;
+
+/// Physics time step (s): 500 Hz.
+pub const TIMESTEP: f64 = 0.002;
+/// Physics steps per control step: 25 × 2 ms = 50 ms, a 20 Hz control rate (robosuite's default).
+pub const SUBSTEPS: usize = 25;
+/// Half the table's side (m): robosuite's 0.8 × 0.8 m table.
+pub const TABLE_HALF: f64 = 0.4;
+/// Nut thickness (m), both nuts.
+pub const NUT_THICKNESS: f64 = 0.020;
+/// Peg and rod height above the table (m).
+pub const PEG_HEIGHT: f64 = 0.130;
+/// Handle width (m), both nuts.
+pub const HANDLE_WIDTH: f64 = 0.03175;
+/// Largest opening of one finger from the hand's centre line (m): 80 mm between the pads.
+pub const FINGER_TRAVEL: f64 = 0.04;
+/// Where the hand starts, in the table frame (m), above the base side of the table.
+pub const HAND_START: [f64; 3] = [-0.10, 0.0, 0.20];
+/// The pads' lowest point below the grip site (m).
+pub const PAD_BELOW_SITE: f64 = 0.008;
+
+/// Which task family a scene belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SceneKind {
+    /// SQUARE-NARROW and SQUARE-BROAD: `square-nut` onto `square-peg`.
+    Square,
+    /// THREAD NUT: `round-nut` onto `round-peg`.
+    ThreadNut,
+}
+
+/// The nut's shape, as the expert and the stage checks need it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NutShape {
+    /// Where the handle starts (the wall's outer face) along local `+x` (m).
+    pub handle_start: f64,
+    /// Where the handle ends along local `+x` (m).
+    pub handle_end: f64,
+    /// Half of the hole's size (m): half side (square) or radius (round).
+    pub hole_half: f64,
+    /// The symmetry of the hole about `z` (rad): π/2 for the square nut, 0 for a round one.
+    pub yaw_period: f64,
+}
+
+impl SceneKind {
+    /// The nut's shape.
+    pub fn nut(self) -> NutShape {
+        match self {
+            SceneKind::Square => {
+                NutShape { handle_start: 0.04375, handle_end: 0.07925, hole_half: 0.02275, yaw_period: PI / 2.0 }
+            }
+            SceneKind::ThreadNut => {
+                NutShape { handle_start: 0.035, handle_end: 0.070, hole_half: 0.018, yaw_period: 0.0 }
+            }
+        }
+    }
+}
+
+/// A scene: the task family and the poses of its two objects.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneSpec {
+    /// The task family.
+    pub kind: SceneKind,
+    /// The nut's pose (centre, resting on the table at `z = 0`).
+    pub nut: Pose,
+    /// The peg's (or rod's) pose (its axis; `z` is ignored: it stands on the table).
+    pub peg: Pose,
+    /// Names of the nut and the peg in the placement, in the placement's order, for the
+    /// observation layout.
+    pub names: Vec<(String, ObjectRole)>,
+}
+
+/// What an object of the placement is in the scene.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ObjectRole {
+    /// The nut (free body).
+    Nut,
+    /// The peg or rod (fixed).
+    Peg,
+}
+
+impl SceneSpec {
+    /// The scene for a placement: one nut (`square-nut` or `round-nut`) and its matching peg
+    /// (`square-peg` or `round-peg`), by kind.
+    pub fn from_placement(placement: &Placement) -> Result<Self, RobotError> {
+        let bad = |m: String| RobotError::InvalidPlacement(m);
+        let mut nut = None;
+        let mut peg = None;
+        let mut names = Vec::new();
+        for o in &placement.objects {
+            let p = o.pose;
+            if ![p.x, p.y, p.z, p.yaw].iter().all(|v| v.is_finite()) {
+                return Err(bad(format!("object {:?} has a non-finite pose", o.name)));
+            }
+            if p.x.abs() > TABLE_HALF || p.y.abs() > TABLE_HALF {
+                return Err(bad(format!("object {:?} at ({}, {}) is off the table", o.name, p.x, p.y)));
+            }
+            let (slot, kind, role) = match o.kind.as_str() {
+                "square-nut" => (&mut nut, SceneKind::Square, ObjectRole::Nut),
+                "round-nut" => (&mut nut, SceneKind::ThreadNut, ObjectRole::Nut),
+                "square-peg" => (&mut peg, SceneKind::Square, ObjectRole::Peg),
+                "round-peg" => (&mut peg, SceneKind::ThreadNut, ObjectRole::Peg),
+                other => return Err(bad(format!("object {:?} has kind {other:?}, which this simulator does not build", o.name))),
+            };
+            if slot.is_some() {
+                return Err(bad(format!("a second {} ({:?})", o.kind, o.name)));
+            }
+            *slot = Some((kind, p));
+            names.push((o.name.clone(), role));
+        }
+        let (Some((nk, nut)), Some((pk, peg))) = (nut, peg) else {
+            return Err(bad("a scene needs a nut and a peg (square-nut + square-peg, or round-nut + round-peg)".into()));
+        };
+        if nk != pk {
+            return Err(bad("the nut and the peg are of different tasks".into()));
+        }
+        Ok(SceneSpec { kind: nk, nut, peg, names })
+    }
+
+    /// The scene as MJCF.
+    pub fn mjcf(&self) -> String {
+        let mut s = String::with_capacity(8192);
+        let n = self.nut;
+        let (px, py) = (self.peg.x, self.peg.y);
+        let [hx, hy, hz] = HAND_START;
+        let (cy, sy) = ((n.yaw / 2.0).cos(), (n.yaw / 2.0).sin());
+        let _ = write!(
+            s,
+            r#"<mujoco model="mulligan-{model}">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{TIMESTEP}" integrator="implicitfast" cone="elliptic" impratio="10"/>
+  <size memory="8M"/>
+  <default>
+    <geom friction="1 0.005 0.0001" solref="0.005 1" solimp="0.95 0.99 0.001"/>
+  </default>
+  <worldbody>
+    <geom name="table" type="box" pos="0 0 -0.025" size="{TABLE_HALF} {TABLE_HALF} 0.025"/>
+"#,
+            model = match self.kind {
+                SceneKind::Square => "square",
+                SceneKind::ThreadNut => "thread-nut",
+            }
+        );
+        let hp = PEG_HEIGHT / 2.0;
+        match self.kind {
+            SceneKind::Square => {
+                let _ = writeln!(s, r#"    <geom name="peg" type="box" pos="{px} {py} {hp}" size="0.016 0.016 {hp}"/>"#);
+            }
+            SceneKind::ThreadNut => {
+                let _ = writeln!(s, r#"    <geom name="peg" type="cylinder" pos="{px} {py} {hp}" size="0.014 {hp}"/>"#);
+            }
+        }
+        let t = NUT_THICKNESS / 2.0;
+        let _ = writeln!(s, r#"    <body name="nut" pos="{} {} {t}" quat="{cy} 0 0 {sy}">"#, n.x, n.y);
+        let _ = writeln!(s, r#"      <freejoint name="nut"/>"#);
+        let shape = self.kind.nut();
+        match self.kind {
+            SceneKind::Square => {
+                // Walls 21 mm wide around a 45.5 mm hole: centres at ±(22.75 + 10.5) mm.
+                let c = 0.03325;
+                let _ = writeln!(s, r#"      <geom type="box" pos="0 {c} 0" size="0.04375 0.0105 {t}" density="1000"/>"#);
+                let _ = writeln!(s, r#"      <geom type="box" pos="0 -{c} 0" size="0.04375 0.0105 {t}" density="1000"/>"#);
+                let _ = writeln!(s, r#"      <geom type="box" pos="{c} 0 0" size="0.0105 0.02275 {t}" density="1000"/>"#);
+                let _ = writeln!(s, r#"      <geom type="box" pos="-{c} 0 0" size="0.0105 0.02275 {t}" density="1000"/>"#);
+            }
+            SceneKind::ThreadNut => {
+                // 16 boxes around the ring (inner radius 18 mm, outer 35 mm); each box's
+                // tangential half-length covers its sector at the outer radius.
+                let (r_in, r_out, k) = (0.018, 0.035, 16);
+                let (rc, hr) = ((r_in + r_out) / 2.0, (r_out - r_in) / 2.0);
+                let half_tan = r_out * (PI / k as f64).tan();
+                for i in 0..k {
+                    let a = 2.0 * PI * i as f64 / k as f64;
+                    let (qc, qs) = ((a / 2.0).cos(), (a / 2.0).sin());
+                    let _ = writeln!(
+                        s,
+                        r#"      <geom type="box" pos="{} {} 0" quat="{qc} 0 0 {qs}" size="{hr} {half_tan} {t}" density="1000"/>"#,
+                        rc * a.cos(),
+                        rc * a.sin()
+                    );
+                }
+            }
+        }
+        let (h0, h1) = (shape.handle_start, shape.handle_end);
+        let _ = writeln!(
+            s,
+            r#"      <geom name="handle" type="box" pos="{} 0 0" size="{} {} {t}" density="1000"/>"#,
+            (h0 + h1) / 2.0,
+            (h1 - h0) / 2.0,
+            HANDLE_WIDTH / 2.0
+        );
+        let _ = writeln!(s, "    </body>");
+        // The gripper: mocap target, hand welded to it, two fingers.
+        let pad_c = 0.03 - PAD_BELOW_SITE;
+        let _ = write!(
+            s,
+            r#"    <body name="target" mocap="true" pos="{hx} {hy} {hz}"/>
+    <body name="hand" pos="{hx} {hy} {hz}" gravcomp="1">
+      <freejoint name="hand"/>
+      <site name="grip" pos="0 0 0" size="0.004"/>
+      <geom name="palm" type="box" pos="0 0 {palm}" size="0.02 0.055 0.01" mass="0.5"/>
+      <body name="finger_l" gravcomp="1">
+        <joint name="finger_l" type="slide" axis="0 1 0" range="0 {FINGER_TRAVEL}" damping="8" armature="0.01"/>
+        <geom name="pad_l" type="box" pos="0 0.005 {pad_c}" size="0.008 0.005 0.03" mass="0.05" friction="1.5 0.02 0.001" condim="4"/>
+      </body>
+      <body name="finger_r" gravcomp="1">
+        <joint name="finger_r" type="slide" axis="0 -1 0" range="0 {FINGER_TRAVEL}" damping="8" armature="0.01"/>
+        <geom name="pad_r" type="box" pos="0 -0.005 {pad_c}" size="0.008 0.005 0.03" mass="0.05" friction="1.5 0.02 0.001" condim="4"/>
+      </body>
+    </body>
+  </worldbody>
+  <equality>
+    <weld body1="target" body2="hand" solref="0.01 1" solimp="0.95 0.99 0.001"/>
+  </equality>
+  <contact>
+    <exclude body1="finger_l" body2="finger_r"/>
+  </contact>
+  <actuator>
+    <position name="finger_l" joint="finger_l" kp="1000" ctrlrange="0 {FINGER_TRAVEL}" forcerange="-30 30"/>
+    <position name="finger_r" joint="finger_r" kp="1000" ctrlrange="0 {FINGER_TRAVEL}" forcerange="-30 30"/>
+  </actuator>
+</mujoco>
+"#,
+            palm = pad_c + 0.03 + 0.01,
+        );
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mulligan_core::task::PlacedObject;
+
+    fn obj(name: &str, kind: &str, x: f64, y: f64) -> PlacedObject {
+        PlacedObject {
+            name: name.into(),
+            kind: kind.into(),
+            pose: Pose { x, y, z: 0.0, yaw: 0.3 },
+            height: 0.02,
+            outlines: vec![mulligan_core::task::shapes::rect(0.05, 0.05)],
+        }
+    }
+
+    #[test]
+    fn placements_map_to_scenes_by_kind_and_bad_ones_are_refused() {
+        let p = Placement { objects: vec![obj("peg", "square-peg", 0.23, 0.1), obj("nut", "square-nut", -0.11, 0.15)] };
+        let s = SceneSpec::from_placement(&p).expect("scene");
+        assert_eq!(s.kind, SceneKind::Square);
+        assert_eq!((s.peg.x, s.nut.y), (0.23, 0.15));
+        assert_eq!(s.names[0], ("peg".to_string(), ObjectRole::Peg));
+        assert!(s.mjcf().contains(r#"<geom name="peg" type="box" pos="0.23 0.1 0.065""#));
+        let mixed = Placement { objects: vec![obj("peg", "round-peg", 0.2, 0.1), obj("nut", "square-nut", -0.1, 0.1)] };
+        assert!(SceneSpec::from_placement(&mixed).is_err());
+        let unknown = Placement { objects: vec![obj("peg", "square-peg", 0.2, 0.1), obj("x", "marker", 0.0, 0.0)] };
+        assert!(matches!(SceneSpec::from_placement(&unknown), Err(RobotError::InvalidPlacement(_))));
+        let off = Placement { objects: vec![obj("peg", "square-peg", 0.2, 0.1), obj("nut", "square-nut", 0.9, 0.0)] };
+        assert!(SceneSpec::from_placement(&off).is_err());
+        let lonely = Placement { objects: vec![obj("nut", "round-nut", 0.0, 0.0)] };
+        assert!(SceneSpec::from_placement(&lonely).is_err());
+    }
+}

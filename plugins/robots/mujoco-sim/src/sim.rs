@@ -1,0 +1,315 @@
+//! One MuJoCo model and its data for a scene: applying an action (mocap target moved, fingers
+//! commanded, [`SUBSTEPS`] physics steps), reading the state, and the physics-based stage checks
+//! (grasped = lifted between both fingers; inserted = nut around the peg, low, released).
+
+use mujoco_rs::wrappers::mj_model::MjtObjBase as mjtObj;
+use mujoco_rs::wrappers::mj_data::MjData;
+use mujoco_rs::wrappers::mj_model::MjModel;
+
+use mulligan_robot::{Action, RobotError};
+
+use crate::scene::{FINGER_TRAVEL, HAND_START, NUT_THICKNESS, PEG_HEIGHT, SUBSTEPS, SceneKind, SceneSpec, TABLE_HALF};
+
+/// How far the mocap target may lead the hand (m): a blocked hand does not wind the target up.
+pub const MAX_LEAD: f64 = 0.03;
+/// Largest translation of one control step (m): 0.5 m/s at 20 Hz.
+pub const STEP_POS: f64 = 0.025;
+/// Largest rotation of one control step (rad).
+pub const STEP_ROT: f64 = 0.25;
+/// The mocap target stays in this box: |x|, |y| ≤ [`TABLE_HALF`], `z` in [`TARGET_Z`].
+pub const TARGET_Z: (f64, f64) = (0.004, 0.40);
+/// Lift above the resting height that counts as lifted (m).
+pub const LIFT: f64 = 0.01;
+/// The nut is on the peg when its centre is this close to the peg's axis (m); robosuite's 3 cm.
+pub const ON_PEG_XY: f64 = 0.03;
+/// Inserted: the nut's centre below this height (m); robosuite's table + 5 cm.
+pub const INSERTED_Z: f64 = 0.05;
+
+/// A snapshot of what the expert, the operator and the stage checks read.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WorldState {
+    /// Task family.
+    pub kind: SceneKind,
+    /// Grip site position (m).
+    pub ee_pos: [f64; 3],
+    /// Grip site yaw (rad).
+    pub ee_yaw: f64,
+    /// Distance between the pads (m).
+    pub width: f64,
+    /// Nut centre (m).
+    pub nut_pos: [f64; 3],
+    /// Nut yaw: direction of its handle (local `+x`) seen from above (rad).
+    pub nut_yaw: f64,
+    /// Peg axis (m).
+    pub peg_xy: [f64; 2],
+    /// Both pads touch the nut.
+    pub pinched: bool,
+    /// The last gripper command.
+    pub gripper: f64,
+}
+
+impl WorldState {
+    /// Lifted between the fingers: the grasp stage's physics condition.
+    pub fn grasped(&self) -> bool {
+        self.pinched && self.nut_pos[2] > NUT_THICKNESS / 2.0 + LIFT
+    }
+
+    /// The nut's centre is within [`ON_PEG_XY`] of the peg axis and below the peg's top, so it
+    /// is around the peg (it cannot be that close and that low anywhere else).
+    pub fn on_peg(&self) -> bool {
+        let d = (self.nut_pos[0] - self.peg_xy[0]).hypot(self.nut_pos[1] - self.peg_xy[1]);
+        d < ON_PEG_XY && self.nut_pos[2] < PEG_HEIGHT
+    }
+
+    /// Inserted: around the peg, below [`INSERTED_Z`], and released.
+    pub fn inserted(&self) -> bool {
+        self.on_peg() && self.nut_pos[2] < INSERTED_Z && !self.pinched
+    }
+}
+
+/// A scene's model and data.
+pub struct Sim {
+    data: MjData<Box<MjModel>>,
+    kind: SceneKind,
+    nut_body: usize,
+    pad_l: usize,
+    pad_r: usize,
+    hand_body: usize,
+    grip_site: usize,
+    nut_qpos: usize,
+    hand_qpos: usize,
+    finger_qpos: [usize; 2],
+    peg_xy: [f64; 2],
+    target_pos: [f64; 3],
+    target_quat: [f64; 4],
+    gripper: f64,
+    scratch: Vec<f64>,
+}
+
+fn id(model: &MjModel, kind: mjtObj, name: &str) -> Result<usize, RobotError> {
+    model.name_to_id(kind, name).ok_or_else(|| RobotError::Backend(format!("the scene has no {kind:?} named {name:?}")))
+}
+
+impl Sim {
+    /// Compiles the scene and puts it in its initial state.
+    pub fn new(spec: &SceneSpec) -> Result<Self, RobotError> {
+        let model = MjModel::from_xml_string(&spec.mjcf()).map_err(|e| RobotError::Backend(format!("MJCF: {e}")))?;
+        let nut_body = id(&model, mjtObj::mjOBJ_BODY, "nut")?;
+        let hand_body = id(&model, mjtObj::mjOBJ_BODY, "hand")?;
+        let pad_l = id(&model, mjtObj::mjOBJ_GEOM, "pad_l")?;
+        let pad_r = id(&model, mjtObj::mjOBJ_GEOM, "pad_r")?;
+        let grip_site = id(&model, mjtObj::mjOBJ_SITE, "grip")?;
+        let qadr = |name: &str| -> Result<usize, RobotError> {
+            let j = id(&model, mjtObj::mjOBJ_JOINT, name)?;
+            Ok(model.jnt_qposadr()[j] as usize)
+        };
+        let nut_qpos = qadr("nut")?;
+        let hand_qpos = qadr("hand")?;
+        let finger_qpos = [qadr("finger_l")?, qadr("finger_r")?];
+        let data = MjData::new(Box::new(model));
+        let mut sim = Sim {
+            data,
+            kind: spec.kind,
+            nut_body,
+            pad_l,
+            pad_r,
+            hand_body,
+            grip_site,
+            nut_qpos,
+            hand_qpos,
+            finger_qpos,
+            peg_xy: [spec.peg.x, spec.peg.y],
+            target_pos: HAND_START,
+            target_quat: [1.0, 0.0, 0.0, 0.0],
+            gripper: -1.0,
+            scratch: Vec::new(),
+        };
+        sim.reset();
+        Ok(sim)
+    }
+
+    /// Back to the initial state: the model's reference pose (objects as placed, hand at
+    /// [`HAND_START`], fingers open), zero velocities, fresh solver warm-start.
+    pub fn reset(&mut self) {
+        self.data.reset();
+        self.target_pos = HAND_START;
+        self.target_quat = [1.0, 0.0, 0.0, 0.0];
+        self.gripper = -1.0;
+        for q in self.finger_qpos {
+            self.data.qpos_mut()[q] = FINGER_TRAVEL;
+        }
+        self.write_controls(self.target_pos, self.target_quat);
+        self.data.forward();
+    }
+
+    /// The underlying data (for benchmarks and checks).
+    pub fn data(&self) -> &MjData<Box<MjModel>> {
+        &self.data
+    }
+
+    /// One raw physics step, nothing else (the benchmark's baseline).
+    pub fn raw_step(&mut self) {
+        self.data.step();
+    }
+
+    fn write_controls(&mut self, pos: [f64; 3], quat: [f64; 4]) {
+        self.data.mocap_pos_mut()[0] = pos;
+        self.data.mocap_quat_mut()[0] = quat;
+        let f = FINGER_TRAVEL * (1.0 - self.gripper) / 2.0;
+        let ctrl = self.data.ctrl_mut();
+        ctrl[0] = f;
+        ctrl[1] = f;
+    }
+
+    /// Applies one (checked) action: moves the mocap target by the clamped delta (linearly over
+    /// the substeps), sets the finger targets, and steps the physics [`SUBSTEPS`] times.
+    pub fn apply(&mut self, action: &Action) -> Result<(), RobotError> {
+        action.validate()?;
+        let ee = self.ee_pos();
+        let mut pos = self.target_pos;
+        for (i, p) in pos.iter_mut().enumerate() {
+            let d = action.delta_pos[i].clamp(-STEP_POS, STEP_POS);
+            *p = (*p + d).clamp(ee[i] - MAX_LEAD, ee[i] + MAX_LEAD);
+        }
+        pos[0] = pos[0].clamp(-TABLE_HALF, TABLE_HALF);
+        pos[1] = pos[1].clamp(-TABLE_HALF, TABLE_HALF);
+        pos[2] = pos[2].clamp(TARGET_Z.0, TARGET_Z.1);
+        let r = action.delta_rot.map(|v| v.clamp(-STEP_ROT, STEP_ROT));
+        let quat = normalize(quat_mul(axis_angle(r), self.target_quat));
+        self.gripper = action.gripper;
+        let (p0, q0) = (self.target_pos, self.target_quat);
+        for k in 1..=SUBSTEPS {
+            let a = k as f64 / SUBSTEPS as f64;
+            let p = [0, 1, 2].map(|i| p0[i] + a * (pos[i] - p0[i]));
+            let q = normalize([0, 1, 2, 3].map(|i| q0[i] + a * (hemi(quat, q0)[i] - q0[i])));
+            self.write_controls(p, q);
+            self.data.step();
+        }
+        self.target_pos = pos;
+        self.target_quat = quat;
+        // mj_step leaves positions-dependent quantities at the start of the last step; bring
+        // them to the current state so observations and contacts match `qpos`.
+        self.data.forward();
+        if !self.data.qpos().iter().all(|v| v.is_finite()) {
+            return Err(RobotError::Backend("the simulation diverged (non-finite state)".into()));
+        }
+        Ok(())
+    }
+
+    /// Grip site position (m).
+    pub fn ee_pos(&self) -> [f64; 3] {
+        self.data.site_xpos()[self.grip_site]
+    }
+
+    /// The hand's orientation (w, x, y, z).
+    pub fn ee_quat(&self) -> [f64; 4] {
+        self.data.xquat()[self.hand_body]
+    }
+
+    /// Distance between the pads (m).
+    pub fn width(&self) -> f64 {
+        let q = self.data.qpos();
+        q[self.finger_qpos[0]] + q[self.finger_qpos[1]]
+    }
+
+    /// Nut centre and orientation (w, x, y, z).
+    pub fn nut_pose(&self) -> ([f64; 3], [f64; 4]) {
+        let q = &self.data.qpos()[self.nut_qpos..self.nut_qpos + 7];
+        ([q[0], q[1], q[2]], [q[3], q[4], q[5], q[6]])
+    }
+
+    /// The hand's free-joint position (for determinism checks).
+    pub fn qpos(&self) -> &[f64] {
+        self.data.qpos()
+    }
+
+    /// Both pads touch the nut.
+    pub fn pinched(&self) -> bool {
+        let m = self.data.model();
+        let body = m.geom_bodyid();
+        let (mut l, mut r) = (false, false);
+        for c in self.data.contact() {
+            let (g1, g2) = (c.geom[0] as usize, c.geom[1] as usize);
+            for (a, b) in [(g1, g2), (g2, g1)] {
+                if body.get(b).is_some_and(|&bb| bb as usize == self.nut_body) {
+                    l |= a == self.pad_l;
+                    r |= a == self.pad_r;
+                }
+            }
+        }
+        l && r
+    }
+
+    /// The state snapshot.
+    pub fn world(&self) -> WorldState {
+        let (nut_pos, nq) = self.nut_pose();
+        WorldState {
+            kind: self.kind,
+            ee_pos: self.ee_pos(),
+            ee_yaw: yaw_of(self.ee_quat()),
+            width: self.width(),
+            nut_pos,
+            nut_yaw: yaw_of(nq),
+            peg_xy: self.peg_xy,
+            pinched: self.pinched(),
+            gripper: self.gripper,
+        }
+    }
+
+    /// Appends the low-dimensional observation (layout: [`crate::observation_layout`]) to `out`.
+    pub fn observe_into(&mut self, out: &mut Vec<f64>, objects: &[crate::scene::ObjectRole]) {
+        self.scratch.clear();
+        out.extend(self.ee_pos());
+        out.extend(self.ee_quat());
+        out.push(self.width());
+        out.push(self.gripper);
+        for role in objects {
+            match role {
+                crate::scene::ObjectRole::Nut => {
+                    let (p, q) = self.nut_pose();
+                    out.extend(p);
+                    out.extend(q);
+                }
+                crate::scene::ObjectRole::Peg => {
+                    out.extend([self.peg_xy[0], self.peg_xy[1], 0.0, 1.0, 0.0, 0.0, 0.0]);
+                }
+            }
+        }
+        let _ = self.hand_qpos;
+    }
+}
+
+/// Yaw of the frame's local `x` axis seen from above (rad), for any orientation.
+pub fn yaw_of(q: [f64; 4]) -> f64 {
+    let [w, x, y, z] = q;
+    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+}
+
+fn axis_angle(r: [f64; 3]) -> [f64; 4] {
+    let a = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
+    if a < 1e-12 {
+        return [1.0, 0.0, 0.0, 0.0];
+    }
+    let s = (a / 2.0).sin() / a;
+    [(a / 2.0).cos(), r[0] * s, r[1] * s, r[2] * s]
+}
+
+fn quat_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
+    [
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+    ]
+}
+
+/// `q` or `-q`, whichever is on `reference`'s hemisphere (for interpolation).
+fn hemi(q: [f64; 4], reference: [f64; 4]) -> [f64; 4] {
+    let d: f64 = (0..4).map(|i| q[i] * reference[i]).sum();
+    if d < 0.0 { q.map(|v| -v) } else { q }
+}
+
+fn normalize(q: [f64; 4]) -> [f64; 4] {
+    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if n > 0.0 { q.map(|v| v / n) } else { [1.0, 0.0, 0.0, 0.0] }
+}
