@@ -183,13 +183,7 @@ impl SimRobot {
     }
 
     fn observation(&mut self) -> Result<Observation, RobotError> {
-        let time = self.time();
-        let roles = std::mem::take(&mut self.roles);
-        let sim = self.sim.as_mut().ok_or(RobotError::NotRunning("no scene has been reset"))?;
-        let mut values = Vec::with_capacity(9 + 7 * roles.len());
-        sim.observe_into(&mut values, &roles);
-        self.roles = roles;
-        Ok(Observation { time, values })
+        self.observe()
     }
 }
 
@@ -226,24 +220,8 @@ impl Robot for SimRobot {
     }
 
     fn observe(&self) -> Result<Observation, RobotError> {
-        let sim = self.sim()?;
         let mut values = Vec::with_capacity(9 + 7 * self.roles.len());
-        // `observe_into` only needs `&mut` for its scratch space; rebuild from a clone-free path.
-        let w = sim.world();
-        values.extend(w.ee_pos);
-        values.extend(sim.ee_quat());
-        values.push(w.width);
-        values.push(w.gripper);
-        for role in &self.roles {
-            match role {
-                ObjectRole::Nut => {
-                    let (p, q) = sim.nut_pose();
-                    values.extend(p);
-                    values.extend(q);
-                }
-                ObjectRole::Peg => values.extend([w.peg_xy[0], w.peg_xy[1], 0.0, 1.0, 0.0, 0.0, 0.0]),
-            }
-        }
+        self.sim()?.observe_into(&mut values, &self.roles);
         Ok(Observation { time: self.time(), values })
     }
 

@@ -77,13 +77,11 @@ pub struct Sim {
     hand_body: usize,
     grip_site: usize,
     nut_qpos: usize,
-    hand_qpos: usize,
     finger_qpos: [usize; 2],
     peg_xy: [f64; 2],
     target_pos: [f64; 3],
     target_quat: [f64; 4],
     gripper: f64,
-    scratch: Vec<f64>,
 }
 
 fn id(model: &MjModel, kind: mjtObj, name: &str) -> Result<usize, RobotError> {
@@ -104,7 +102,6 @@ impl Sim {
             Ok(model.jnt_qposadr()[j] as usize)
         };
         let nut_qpos = qadr("nut")?;
-        let hand_qpos = qadr("hand")?;
         let finger_qpos = [qadr("finger_l")?, qadr("finger_r")?];
         let data = MjData::new(Box::new(model));
         let mut sim = Sim {
@@ -116,13 +113,11 @@ impl Sim {
             hand_body,
             grip_site,
             nut_qpos,
-            hand_qpos,
             finger_qpos,
             peg_xy: [spec.peg.x, spec.peg.y],
             target_pos: HAND_START,
             target_quat: [1.0, 0.0, 0.0, 0.0],
             gripper: -1.0,
-            scratch: Vec::new(),
         };
         sim.reset();
         Ok(sim)
@@ -257,8 +252,7 @@ impl Sim {
     }
 
     /// Appends the low-dimensional observation (layout: [`crate::observation_layout`]) to `out`.
-    pub fn observe_into(&mut self, out: &mut Vec<f64>, objects: &[crate::scene::ObjectRole]) {
-        self.scratch.clear();
+    pub fn observe_into(&self, out: &mut Vec<f64>, objects: &[crate::scene::ObjectRole]) {
         out.extend(self.ee_pos());
         out.extend(self.ee_quat());
         out.push(self.width());
@@ -275,7 +269,6 @@ impl Sim {
                 }
             }
         }
-        let _ = self.hand_qpos;
     }
 }
 

@@ -1,0 +1,69 @@
+//! The expert alone over Sobol initial states of each scene: prints the success rate per task.
+//!
+//! `cargo run --release -p mulligan-mujoco-sim --example expert_sweep -- --states 500`
+//! (options: `--states N` (default 500), `--seed S` (Sobol scrambling and operator seed, default
+//! 1), `--task square-narrow|square-broad|thread-nut` (default all three), `--verbose`).
+
+use mulligan_core::sobol::sobol;
+use mulligan_core::task::Placement;
+use mulligan_mujoco_sim::{SimConfig, SimRobot};
+use mulligan_robot::{EpisodePurpose, Robot};
+use mulligan_task_sdk::Task;
+
+type Place = fn(&[f64]) -> Result<Placement, mulligan_core::Error>;
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let value = |flag: &str| args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)).cloned();
+    let states: u32 = value("--states").map_or(Ok(500), |v| v.parse()).unwrap_or_else(|e| fail(&format!("--states: {e}")));
+    let seed: u32 = value("--seed").map_or(Ok(1), |v| v.parse()).unwrap_or_else(|e| fail(&format!("--seed: {e}")));
+    let only = value("--task");
+    let verbose = args.iter().any(|a| a == "--verbose");
+    let tasks: [(&str, mulligan_core::task::TaskInfo, Place); 3] = [
+        ("square-narrow", mulligan_task_square::SquareNarrow::describe(), mulligan_task_square::SquareNarrow::place),
+        ("square-broad", mulligan_task_square::SquareBroad::describe(), mulligan_task_square::SquareBroad::place),
+        ("thread-nut", mulligan_task_thread_nut::ThreadNut::describe(), mulligan_task_thread_nut::ThreadNut::place),
+    ];
+    let mut all_ok = true;
+    for (id, info, place) in tasks {
+        if only.as_deref().is_some_and(|t| t != id) {
+            continue;
+        }
+        let points = sobol(&info.space, seed, 0, states).unwrap_or_else(|e| fail(&format!("sobol: {e}")));
+        let mut robot = SimRobot::new(SimConfig { seed: u64::from(seed), ..SimConfig::default() });
+        let (mut ok, mut steps) = (0u32, 0u64);
+        let started = std::time::Instant::now();
+        for (i, state) in points.iter().enumerate() {
+            let placement = place(state).unwrap_or_else(|e| fail(&format!("{id} place: {e}")));
+            robot.reset(&placement, EpisodePurpose::Demo).unwrap_or_else(|e| fail(&format!("{id} reset: {e}")));
+            loop {
+                let step = robot.step(None).unwrap_or_else(|e| fail(&format!("{id} step: {e}")));
+                steps += 1;
+                if step.done {
+                    break;
+                }
+            }
+            let out = robot.outcome();
+            ok += u32::from(out.success);
+            if verbose && !out.success {
+                println!("  {id} #{i} failed at stage {:?}: state {state:?}, events {:?}", out.failed_stage, robot.events());
+            }
+        }
+        let rate = f64::from(ok) / f64::from(states.max(1));
+        println!(
+            "{id}: expert success {ok}/{states} = {:.1}% ({:.1} steps/episode, {:.1} s)",
+            100.0 * rate,
+            steps as f64 / f64::from(states.max(1)),
+            started.elapsed().as_secs_f64()
+        );
+        all_ok &= rate >= 0.98;
+    }
+    if !all_ok {
+        std::process::exit(1);
+    }
+}
+
+fn fail(msg: &str) -> ! {
+    eprintln!("expert_sweep: {msg}");
+    std::process::exit(2)
+}
