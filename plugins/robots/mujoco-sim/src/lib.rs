@@ -238,15 +238,6 @@ impl Robot for SimRobot {
             return Err(RobotError::NotRunning("the episode is over; reset first"));
         }
         let w = self.sim()?.world();
-        let time = self.time();
-        if self.purpose == EpisodePurpose::Collection {
-            // `dropped` was acted on when it happened (see below); here only state checks.
-            match self.gate.decide(&w, self.stages.progress(), false) {
-                Decision::TakeOver(_) => self.operator_events.push(OperatorEvent::InterventionStart { time, step: self.step }),
-                Decision::HandBack => self.operator_events.push(OperatorEvent::InterventionEnd { time, step: self.step }),
-                Decision::Keep => {}
-            }
-        }
         let source = self.controller();
         let action = match source {
             FrameSource::Human => self.expert.act(&w),
@@ -266,13 +257,16 @@ impl Robot for SimRobot {
         let mut new_events = Vec::new();
         let dropped = self.stages.update(&after, now, &mut new_events);
         self.events.extend_from_slice(&new_events);
-        if dropped && self.purpose == EpisodePurpose::Collection && self.gate.controller() == FrameSource::Policy {
-            if let Decision::TakeOver(_) = self.gate.decide(&after, self.stages.progress(), true) {
-                self.operator_events.push(OperatorEvent::InterventionStart { time: now, step: self.step });
-            }
-        }
         let success = self.stages.progress() == 2;
         self.done = success || self.step >= self.config.horizon;
+        // The operator judges the new state, so `controller()` tells who acts next.
+        if self.purpose == EpisodePurpose::Collection && !self.done {
+            match self.gate.decide(&after, self.stages.progress(), dropped) {
+                Decision::TakeOver(_) => self.operator_events.push(OperatorEvent::InterventionStart { time: now, step: self.step }),
+                Decision::HandBack => self.operator_events.push(OperatorEvent::InterventionEnd { time: now, step: self.step }),
+                Decision::Keep => {}
+            }
+        }
         if self.done {
             if self.purpose == EpisodePurpose::Collection && self.gate.counterfactual_due() {
                 self.operator_events.push(OperatorEvent::CounterfactualRequested { time: now });

@@ -1,0 +1,87 @@
+//! The expert alone succeeds on Sobol initial states of every scene (a sample; the full 500 per
+//! scene is `cargo run --release -p mulligan-mujoco-sim --example expert_sweep -- --states 500`),
+//! its demonstrations vary with the seed, and runs are deterministic bit for bit.
+
+mod common;
+
+use common::{run, states};
+use mulligan_mujoco_sim::{SimConfig, SimRobot};
+use mulligan_robot::{Action, EpisodePurpose, FrameSource};
+use mulligan_task_sdk::Task;
+use mulligan_task_square::{SquareBroad, SquareNarrow};
+use mulligan_task_thread_nut::ThreadNut;
+
+const SAMPLE: u32 = 30;
+
+fn expert_rate<T: Task>() -> (usize, usize) {
+    let mut robot = SimRobot::new(SimConfig { seed: 11, ..SimConfig::default() });
+    let sample = states::<T>(3, SAMPLE);
+    let mut ok = 0;
+    for (state, placement) in &sample {
+        let r = run(&mut robot, placement, EpisodePurpose::Demo, |_| unreachable!("a demo never asks the policy"));
+        assert!(r.sources().iter().all(|&s| s == FrameSource::Human), "a demo is all operator steps");
+        if r.success() {
+            ok += 1;
+        } else {
+            eprintln!("{}: expert failed from {state:?}", T::describe().id);
+        }
+    }
+    (ok, sample.len())
+}
+
+fn assert_rate<T: Task>() {
+    let (ok, n) = expert_rate::<T>();
+    assert!(ok as f64 >= 0.98 * n as f64, "{}: expert succeeded on {ok}/{n}", T::describe().id);
+}
+
+#[test]
+fn expert_succeeds_on_square_narrow_sample() {
+    assert_rate::<SquareNarrow>();
+}
+
+#[test]
+fn expert_succeeds_on_square_broad_sample() {
+    assert_rate::<SquareBroad>();
+}
+
+#[test]
+fn expert_succeeds_on_thread_nut_sample() {
+    assert_rate::<ThreadNut>();
+}
+
+#[test]
+fn demonstrations_from_one_state_differ_between_episodes() {
+    let (_, placement) = states::<SquareBroad>(5, 1).remove(0);
+    let mut robot = SimRobot::new(SimConfig::default());
+    let a = run(&mut robot, &placement, EpisodePurpose::Demo, |_| Action::default());
+    let b = run(&mut robot, &placement, EpisodePurpose::Demo, |_| Action::default());
+    assert!(a.success() && b.success());
+    assert_ne!(a.qpos, b.qpos, "the operator's seeded style should vary the demonstration");
+}
+
+#[test]
+fn same_seed_state_and_actions_give_the_same_trajectory_bit_for_bit() {
+    let (_, placement) = states::<SquareNarrow>(9, 1).remove(0);
+    // A policy of seeded random actions, replayed identically in both runs.
+    let policy = || {
+        let mut g = mulligan_core::rng::SplitMix64::new(42);
+        move |_: &SimRobot| {
+            let mut u = |s: f64| s * (2.0 * g.next_f64() - 1.0);
+            Action { delta_pos: [u(0.02), u(0.02), u(0.01)], delta_rot: [0.0, 0.0, u(0.1)], gripper: u(1.0) }
+        }
+    };
+    let config = SimConfig { seed: 7, horizon: 150, ..SimConfig::default() };
+    let mut r1 = SimRobot::new(config);
+    let mut r2 = SimRobot::new(config);
+    let a = run(&mut r1, &placement, EpisodePurpose::Collection, policy());
+    let b = run(&mut r2, &placement, EpisodePurpose::Collection, policy());
+    assert_eq!(a.steps.len(), b.steps.len());
+    let bits = |r: &common::Run| r.qpos.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a), bits(&b));
+    assert_eq!(a.sources(), b.sources());
+    assert_eq!(a.steps, b.steps);
+    // And a different policy gives a different trajectory (the check can fail).
+    let mut r3 = SimRobot::new(config);
+    let c = run(&mut r3, &placement, EpisodePurpose::Collection, |_| Action::default());
+    assert_ne!(bits(&a), bits(&c));
+}

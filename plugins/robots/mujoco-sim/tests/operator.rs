@@ -1,0 +1,125 @@
+//! The simulated operator's gating and counterfactual rule, driven by scripted policies: a "bad
+//! policy" that misses the grasp in one part of SQUARE-NARROW's space gets interventions there
+//! and only there (the per-step tags show it), a drop and a deviation are taken over, and a
+//! counterfactual demonstration follows a big mistake.
+
+mod common;
+
+use common::{Run, run, states};
+use mulligan_mujoco_sim::expert::{Expert, Style};
+use mulligan_mujoco_sim::operator::GateConfig;
+use mulligan_mujoco_sim::{SimConfig, SimRobot};
+use mulligan_robot::{Action, EpisodePurpose, FrameSource, OperatorEvent};
+use mulligan_task_square::SquareNarrow;
+
+/// A policy that is the expert with a fixed style, optionally grasping 6 cm further out along the
+/// handle than the handle reaches (so it closes on air and retries forever).
+fn scripted(miss: bool) -> impl FnMut(&SimRobot) -> Action {
+    let mut e = Expert::new(Style::NOMINAL);
+    if miss {
+        e.grasp_shift = 0.06;
+    }
+    move |robot| e.act(&robot.world().expect("world"))
+}
+
+fn is_start(e: &OperatorEvent) -> bool {
+    matches!(e, OperatorEvent::InterventionStart { .. })
+}
+
+#[test]
+fn bad_policy_gets_interventions_where_it_misses_the_grasp_and_only_there() {
+    // The bad region: nut y above the middle of SQUARE-NARROW's 0.11..0.225 m.
+    let mid = 0.1675;
+    let mut robot = SimRobot::new(SimConfig { seed: 3, ..SimConfig::default() });
+    let sample = states::<SquareNarrow>(21, 12);
+    let (mut bad, mut good) = (0, 0);
+    for (state, placement) in &sample {
+        let in_bad_region = state[1] > mid;
+        let r = run(&mut robot, placement, EpisodePurpose::Collection, scripted(in_bad_region));
+        assert!(r.success(), "the episode ends in success either way (state {state:?})");
+        if in_bad_region {
+            bad += 1;
+            assert_eq!(r.count(is_start), 1, "one intervention (state {state:?})");
+            assert!(r.human_steps() > 0);
+            // The policy acted until past the stall limit, then the operator to the end.
+            let first_human = r.sources().iter().position(|&s| s == FrameSource::Human).expect("a human step");
+            assert_eq!(first_human as u64, GateConfig::default().stall_steps + 1);
+            assert!(r.sources()[first_human..].iter().all(|&s| s == FrameSource::Human));
+            // Failure at the earliest stage: a counterfactual demonstration is requested, and
+            // recorded from the same initial state, all by the operator.
+            assert!(r.counterfactual_requested());
+            let cf = run(&mut robot, placement, EpisodePurpose::Counterfactual, |_| unreachable!());
+            assert!(cf.success() && cf.sources().iter().all(|&s| s == FrameSource::Human));
+            assert_eq!(cf.qpos.first().map(|q| q.len()), r.qpos.first().map(|q| q.len()));
+        } else {
+            good += 1;
+            assert!(r.operator.iter().all(|e| matches!(e, OperatorEvent::Outcome(_))), "no intervention: {:?}", r.operator);
+            assert!(r.sources().iter().all(|&s| s == FrameSource::Policy));
+        }
+    }
+    assert!(bad >= 3 && good >= 3, "the sample covers both regions ({bad} bad, {good} good)");
+}
+
+/// The expert's policy that opens the gripper once it carries the nut high, away from the peg.
+fn dropper() -> impl FnMut(&SimRobot) -> Action {
+    let mut e = Expert::new(Style::NOMINAL);
+    move |robot| {
+        let w = robot.world().expect("world");
+        let mut a = e.act(&w);
+        let far = (w.nut_pos[0] - w.peg_xy[0]).hypot(w.nut_pos[1] - w.peg_xy[1]) > 0.1;
+        if w.pinched && w.nut_pos[2] > 0.12 && far {
+            a.gripper = -1.0;
+        }
+        a
+    }
+}
+
+#[test]
+fn a_drop_is_taken_over_and_asks_for_a_counterfactual() {
+    let (_, placement) = states::<SquareNarrow>(4, 1).remove(0);
+    let mut robot = SimRobot::new(SimConfig::default());
+    let r: Run = run(&mut robot, &placement, EpisodePurpose::Collection, dropper());
+    let lost = r.steps.iter().position(|s| s.events.iter().any(|e| e.kind == mulligan_core::task::EventKind::Lost));
+    let lost = lost.expect("the nut was dropped (grasp lost)");
+    assert!(r.sources()[..=lost].iter().all(|&s| s == FrameSource::Policy));
+    assert!(r.sources()[lost + 1..].iter().all(|&s| s == FrameSource::Human), "the operator takes over after the drop");
+    assert!(r.counterfactual_requested() && r.success());
+}
+
+#[test]
+fn a_deviation_while_holding_is_corrected_and_handed_back() {
+    let (_, placement) = states::<SquareNarrow>(4, 1).remove(0);
+    let mut robot = SimRobot::new(SimConfig::default());
+    // Carries the nut straight up out of the safe region once, then behaves.
+    let mut e = Expert::new(Style::NOMINAL);
+    let mut deviated = false;
+    let r = run(&mut robot, &placement, EpisodePurpose::Collection, move |robot| {
+        let w = robot.world().expect("world");
+        let a = e.act(&w);
+        if w.grasped() && !deviated {
+            if w.ee_pos[2] > 0.30 {
+                deviated = true;
+            }
+            return Action { delta_pos: [0.0, 0.0, 0.02], delta_rot: [0.0; 3], gripper: 1.0 };
+        }
+        a
+    });
+    assert_eq!(r.count(is_start), 1);
+    assert_eq!(r.count(|e| matches!(e, OperatorEvent::InterventionEnd { .. })), 1, "{:?}", r.operator);
+    let s = r.sources();
+    let first_h = s.iter().position(|&x| x == FrameSource::Human).expect("human");
+    let back = s[first_h..].iter().position(|&x| x == FrameSource::Policy).expect("handed back") + first_h;
+    assert!(s[back..].iter().all(|&x| x == FrameSource::Policy), "the policy finishes");
+    assert!(r.success() && !r.counterfactual_requested(), "a small mistake gets a correction only");
+}
+
+#[test]
+fn evaluation_episodes_are_never_taken_over() {
+    let (_, placement) = states::<SquareNarrow>(4, 1).remove(0);
+    let mut robot = SimRobot::new(SimConfig { horizon: 200, ..SimConfig::default() });
+    let r = run(&mut robot, &placement, EpisodePurpose::Evaluation, scripted(true));
+    assert_eq!(r.steps.len(), 200);
+    assert!(r.sources().iter().all(|&s| s == FrameSource::Policy));
+    assert!(!r.success());
+    assert!(matches!(r.operator.as_slice(), [OperatorEvent::Outcome(o)] if o.failed_stage == Some(0)));
+}
