@@ -18,9 +18,8 @@ fn main() {
     println!("cargo::rerun-if-changed=build.rs");
     let manifest = PathBuf::from(std::env::var_os("CARGO_MANIFEST_DIR").unwrap_or_default());
     let root = manifest.ancestors().nth(3).map_or_else(|| manifest.clone(), Path::to_path_buf);
-    let dir = std::env::var_os("MUJOCO_DYNAMIC_LINK_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root.join(".venv/mujoco-lib"));
+    let dir =
+        std::env::var_os("MUJOCO_DYNAMIC_LINK_DIR").map(PathBuf::from).unwrap_or_else(|| root.join(".venv/mujoco-lib"));
     let link = dir.join("libmujoco.so");
     // Fallback: the wheel inside the repository's venv, when the link folder is not there.
     let found = std::fs::canonicalize(&link).ok().or_else(|| {

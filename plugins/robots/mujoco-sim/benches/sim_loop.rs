@@ -27,7 +27,7 @@ fn raw_rate(sim: &mut Sim) -> f64 {
             sim.raw_step();
         }
         n += SUBSTEPS as u64;
-        if n % (400 * SUBSTEPS as u64) == 0 {
+        if n.is_multiple_of(400 * SUBSTEPS as u64) {
             sim.reset();
         }
     }

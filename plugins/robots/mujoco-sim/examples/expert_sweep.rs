@@ -15,7 +15,8 @@ type Place = fn(&[f64]) -> Result<Placement, mulligan_core::Error>;
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let value = |flag: &str| args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)).cloned();
-    let states: u32 = value("--states").map_or(Ok(500), |v| v.parse()).unwrap_or_else(|e| fail(&format!("--states: {e}")));
+    let states: u32 =
+        value("--states").map_or(Ok(500), |v| v.parse()).unwrap_or_else(|e| fail(&format!("--states: {e}")));
     let seed: u32 = value("--seed").map_or(Ok(1), |v| v.parse()).unwrap_or_else(|e| fail(&format!("--seed: {e}")));
     let only = value("--task");
     let verbose = args.iter().any(|a| a == "--verbose");
@@ -46,7 +47,11 @@ fn main() {
             let out = robot.outcome();
             ok += u32::from(out.success);
             if verbose && !out.success {
-                println!("  {id} #{i} failed at stage {:?}: state {state:?}, events {:?}", out.failed_stage, robot.events());
+                println!(
+                    "  {id} #{i} failed at stage {:?}: state {state:?}, events {:?}",
+                    out.failed_stage,
+                    robot.events()
+                );
             }
         }
         let rate = f64::from(ok) / f64::from(states.max(1));

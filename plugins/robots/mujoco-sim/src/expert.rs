@@ -64,6 +64,9 @@ pub struct Expert {
     /// Extra offset of the grasp point along the handle (m); 0 for the expert. Fixtures use it
     /// to miss the handle.
     pub grasp_shift: f64,
+    /// Offset of where the expert aims the nut's centre from the peg's axis (m); 0 for the
+    /// expert. Fixtures use it to show that small pose errors fail the insertion.
+    pub peg_shift: [f64; 2],
     closing: u32,
 }
 
@@ -80,7 +83,7 @@ fn wrap(a: f64, period: f64) -> f64 {
 impl Expert {
     /// An expert with a style.
     pub fn new(style: Style) -> Self {
-        Expert { style, grasp_shift: 0.0, closing: 0 }
+        Expert { style, grasp_shift: 0.0, peg_shift: [0.0, 0.0], closing: 0 }
     }
 
     fn toward(&self, from: [f64; 3], to: [f64; 3]) -> [f64; 3] {
@@ -107,8 +110,8 @@ impl Expert {
         if w.pinched && w.gripper > 0.0 {
             self.closing = 0;
             let carry = peg_top + rest_z + self.style.carry_margin;
-            let dx = w.peg_xy[0] - nut[0];
-            let dy = w.peg_xy[1] - nut[1];
+            let dx = w.peg_xy[0] + self.peg_shift[0] - nut[0];
+            let dy = w.peg_xy[1] + self.peg_shift[1] - nut[1];
             let dxy = dx.hypot(dy);
             let yaw_err = wrap(-w.nut_yaw, shape.yaw_period);
             let mut gripper = 1.0;

@@ -65,11 +65,7 @@ struct Stages {
 impl Stages {
     /// Leading stages held.
     fn progress(&self) -> u32 {
-        if self.grasp && self.insert {
-            2
-        } else {
-            u32::from(self.grasp)
-        }
+        if self.grasp && self.insert { 2 } else { u32::from(self.grasp) }
     }
 
     /// Updates from the state; returns the events and whether the grasp was lost.
@@ -114,10 +110,11 @@ pub struct SimRobot {
 
 /// The observation layout for a scene's object names.
 pub fn observation_layout(objects: &[(String, ObjectRole)]) -> Vec<String> {
-    let mut names: Vec<String> = ["ee.x", "ee.y", "ee.z", "ee.qw", "ee.qx", "ee.qy", "ee.qz", "gripper.width", "gripper.command"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let mut names: Vec<String> =
+        ["ee.x", "ee.y", "ee.z", "ee.qw", "ee.qx", "ee.qy", "ee.qz", "gripper.width", "gripper.command"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
     for (name, _) in objects {
         for f in ["x", "y", "z", "qw", "qx", "qy", "qz"] {
             names.push(format!("{name}.{f}"));
@@ -262,8 +259,12 @@ impl Robot for SimRobot {
         // The operator judges the new state, so `controller()` tells who acts next.
         if self.purpose == EpisodePurpose::Collection && !self.done {
             match self.gate.decide(&after, self.stages.progress(), dropped) {
-                Decision::TakeOver(_) => self.operator_events.push(OperatorEvent::InterventionStart { time: now, step: self.step }),
-                Decision::HandBack => self.operator_events.push(OperatorEvent::InterventionEnd { time: now, step: self.step }),
+                Decision::TakeOver(_) => {
+                    self.operator_events.push(OperatorEvent::InterventionStart { time: now, step: self.step })
+                }
+                Decision::HandBack => {
+                    self.operator_events.push(OperatorEvent::InterventionEnd { time: now, step: self.step })
+                }
                 Decision::Keep => {}
             }
         }

@@ -33,7 +33,12 @@ pub struct GateConfig {
 
 impl Default for GateConfig {
     fn default() -> Self {
-        GateConfig { stall_steps: 120, safe_box: [-0.35, 0.38, -0.38, 0.38, 0.32], push_limit: 0.04, min_operator_steps: 6 }
+        GateConfig {
+            stall_steps: 120,
+            safe_box: [-0.35, 0.38, -0.38, 0.38, 0.32],
+            push_limit: 0.04,
+            min_operator_steps: 6,
+        }
     }
 }
 
@@ -121,7 +126,8 @@ impl Gate {
                 let [x0, x1, y0, y1, z1] = self.config.safe_box;
                 let [x, y, z] = w.ee_pos;
                 let pushed = !self.ever_grasped
-                    && (w.nut_pos[0] - self.nut_start[0]).hypot(w.nut_pos[1] - self.nut_start[1]) > self.config.push_limit;
+                    && (w.nut_pos[0] - self.nut_start[0]).hypot(w.nut_pos[1] - self.nut_start[1])
+                        > self.config.push_limit;
                 let reason = if dropped {
                     Some(Takeover::Dropped)
                 } else if !(x0..=x1).contains(&x) || !(y0..=y1).contains(&y) || z > z1 || pushed {
@@ -149,7 +155,8 @@ impl Gate {
                 }
                 let [x0, x1, y0, y1, z1] = self.config.safe_box;
                 let [x, y, z] = w.ee_pos;
-                let inside = (x0 + 0.03..=x1 - 0.03).contains(&x) && (y0 + 0.03..=y1 - 0.03).contains(&y) && z < z1 - 0.03;
+                let inside =
+                    (x0 + 0.03..=x1 - 0.03).contains(&x) && (y0 + 0.03..=y1 - 0.03).contains(&y) && z < z1 - 0.03;
                 let on_track = match self.takeover {
                     Some(Takeover::Deviated) => inside && progress >= self.takeover_progress,
                     _ => progress > self.takeover_progress && inside,

@@ -129,7 +129,12 @@ impl SceneSpec {
                 "round-nut" => (&mut nut, SceneKind::ThreadNut, ObjectRole::Nut),
                 "square-peg" => (&mut peg, SceneKind::Square, ObjectRole::Peg),
                 "round-peg" => (&mut peg, SceneKind::ThreadNut, ObjectRole::Peg),
-                other => return Err(bad(format!("object {:?} has kind {other:?}, which this simulator does not build", o.name))),
+                other => {
+                    return Err(bad(format!(
+                        "object {:?} has kind {other:?}, which this simulator does not build",
+                        o.name
+                    )));
+                }
             };
             if slot.is_some() {
                 return Err(bad(format!("a second {} ({:?})", o.kind, o.name)));
@@ -138,7 +143,9 @@ impl SceneSpec {
             names.push((o.name.clone(), role));
         }
         let (Some((nk, nut)), Some((pk, peg))) = (nut, peg) else {
-            return Err(bad("a scene needs a nut and a peg (square-nut + square-peg, or round-nut + round-peg)".into()));
+            return Err(
+                bad("a scene needs a nut and a peg (square-nut + square-peg, or round-nut + round-peg)".into()),
+            );
         };
         if nk != pk {
             return Err(bad("the nut and the peg are of different tasks".into()));
@@ -173,7 +180,8 @@ impl SceneSpec {
         let hp = PEG_HEIGHT / 2.0;
         match self.kind {
             SceneKind::Square => {
-                let _ = writeln!(s, r#"    <geom name="peg" type="box" pos="{px} {py} {hp}" size="0.016 0.016 {hp}"/>"#);
+                let _ =
+                    writeln!(s, r#"    <geom name="peg" type="box" pos="{px} {py} {hp}" size="0.016 0.016 {hp}"/>"#);
             }
             SceneKind::ThreadNut => {
                 let _ = writeln!(s, r#"    <geom name="peg" type="cylinder" pos="{px} {py} {hp}" size="0.014 {hp}"/>"#);
@@ -187,10 +195,14 @@ impl SceneSpec {
             SceneKind::Square => {
                 // Walls 21 mm wide around a 45.5 mm hole: centres at ±(22.75 + 10.5) mm.
                 let c = 0.03325;
-                let _ = writeln!(s, r#"      <geom type="box" pos="0 {c} 0" size="0.04375 0.0105 {t}" density="1000"/>"#);
-                let _ = writeln!(s, r#"      <geom type="box" pos="0 -{c} 0" size="0.04375 0.0105 {t}" density="1000"/>"#);
-                let _ = writeln!(s, r#"      <geom type="box" pos="{c} 0 0" size="0.0105 0.02275 {t}" density="1000"/>"#);
-                let _ = writeln!(s, r#"      <geom type="box" pos="-{c} 0 0" size="0.0105 0.02275 {t}" density="1000"/>"#);
+                let _ =
+                    writeln!(s, r#"      <geom type="box" pos="0 {c} 0" size="0.04375 0.0105 {t}" density="1000"/>"#);
+                let _ =
+                    writeln!(s, r#"      <geom type="box" pos="0 -{c} 0" size="0.04375 0.0105 {t}" density="1000"/>"#);
+                let _ =
+                    writeln!(s, r#"      <geom type="box" pos="{c} 0 0" size="0.0105 0.02275 {t}" density="1000"/>"#);
+                let _ =
+                    writeln!(s, r#"      <geom type="box" pos="-{c} 0 0" size="0.0105 0.02275 {t}" density="1000"/>"#);
             }
             SceneKind::ThreadNut => {
                 // 16 boxes around the ring (inner radius 18 mm, outer 35 mm); each box's

@@ -2,9 +2,9 @@
 //! commanded, [`SUBSTEPS`] physics steps), reading the state, and the physics-based stage checks
 //! (grasped = lifted between both fingers; inserted = nut around the peg, low, released).
 
-use mujoco_rs::wrappers::mj_model::MjtObjBase as mjtObj;
 use mujoco_rs::wrappers::mj_data::MjData;
 use mujoco_rs::wrappers::mj_model::MjModel;
+use mujoco_rs::wrappers::mj_model::MjtObjBase as mjtObj;
 
 use mulligan_robot::{Action, RobotError};
 

@@ -53,7 +53,11 @@ fn bad_policy_gets_interventions_where_it_misses_the_grasp_and_only_there() {
             assert_eq!(cf.qpos.first().map(|q| q.len()), r.qpos.first().map(|q| q.len()));
         } else {
             good += 1;
-            assert!(r.operator.iter().all(|e| matches!(e, OperatorEvent::Outcome(_))), "no intervention: {:?}", r.operator);
+            assert!(
+                r.operator.iter().all(|e| matches!(e, OperatorEvent::Outcome(_))),
+                "no intervention: {:?}",
+                r.operator
+            );
             assert!(r.sources().iter().all(|&s| s == FrameSource::Policy));
         }
     }
@@ -122,4 +126,28 @@ fn evaluation_episodes_are_never_taken_over() {
     assert!(r.sources().iter().all(|&s| s == FrameSource::Policy));
     assert!(!r.success());
     assert!(matches!(r.operator.as_slice(), [OperatorEvent::Outcome(o)] if o.failed_stage == Some(0)));
+}
+
+/// Aims the nut `shift` off the peg's axis (along x) and otherwise acts as the expert.
+fn aim_off(shift: f64) -> impl FnMut(&SimRobot) -> Action {
+    let mut e = Expert::new(Style::NOMINAL);
+    e.peg_shift = [shift, 0.0];
+    move |robot| e.act(&robot.world().expect("world"))
+}
+
+#[test]
+fn tight_clearance_fails_the_insertion_on_small_pose_errors() {
+    use mulligan_task_thread_nut::ThreadNut;
+    // Square: 6.75 mm clearance a side; thread nut: 4 mm.
+    let square = states::<SquareNarrow>(4, 1).remove(0).1;
+    let round = states::<ThreadNut>(4, 1).remove(0).1;
+    for (placement, ok_shift, bad_shift) in [(&square, 0.003, 0.009), (&round, 0.002, 0.006)] {
+        let mut robot = SimRobot::new(SimConfig { horizon: 250, ..SimConfig::default() });
+        let good = run(&mut robot, placement, EpisodePurpose::Evaluation, aim_off(ok_shift));
+        assert!(good.success(), "{ok_shift} m off the axis still fits");
+        let bad = run(&mut robot, placement, EpisodePurpose::Evaluation, aim_off(bad_shift));
+        assert!(!bad.success(), "{bad_shift} m off the axis must catch on the peg");
+        let inserted = bad.steps.iter().flat_map(|s| &s.events).any(|e| e.stage == mulligan_mujoco_sim::STAGE_INSERT);
+        assert!(!inserted, "the insert stage is never reached");
+    }
 }
