@@ -183,3 +183,45 @@ fn export_rejects_ragged_vectors() {
     }
     assert!(!out.exists());
 }
+
+/// The export is streamed row by row; its bytes are exactly those of the earlier in-memory
+/// implementation (the sha256 of every file below was produced by it, at commit ec05ed9, from
+/// this same fixture).
+#[test]
+fn export_bytes_match_the_in_memory_implementation() {
+    use FrameSource::{Human as H, Policy as A};
+    let mut c = campaign();
+    episode(&mut c, "corr", EpisodePurpose::Collection, &[A, A, H, H], Some(true));
+    episode(&mut c, "fdemo", EpisodePurpose::Demo, &[H, H, H], Some(false));
+    episode(&mut c, "ab", EpisodePurpose::Demo, &[H, H], None);
+    episode(&mut c, "demo", EpisodePurpose::Demo, &[H, H, H], Some(true));
+    let long: Vec<FrameSource> = (0..1234).map(|i| if i % 3 == 0 { A } else { H }).collect();
+    episode(&mut c, "long", EpisodePurpose::Collection, &long, Some(true));
+    let out = c.dir.path().join("export");
+    let summary = export(&c.store, &out).unwrap();
+    assert_eq!((summary.frames, summary.episodes), (10 + 1234, 4));
+    let mut got = Vec::new();
+    let mut names: Vec<_> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name()).collect();
+    names.sort();
+    for name in names {
+        let bytes = std::fs::read(out.join(&name)).unwrap();
+        got.push(format!("{} {}", name.to_string_lossy(), mulligan_store::store::sha256_hex(&bytes)));
+    }
+    let want = GOLDEN_EXPORT.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>();
+    assert_eq!(got, want, "got:\n{}", got.join("\n"));
+}
+
+const GOLDEN_EXPORT: &str = "
+action.npy 75d34dc3110d6b1efe90f7388a4e821fbdb543defed0cfa47fa34031732ce90a
+d_h_index.npy d44f2ffc17243472ddfc2fe694d7835b3f9cd5048e72dd213068ce006196422b
+done.npy b552990d0a53b36df95a939f68ef670c64cd7f9162bf7bebca559a455e85fd44
+episode.npy f8cc005517a5fb47a54670d210857049595251f565d223b0816a8381c309dce1
+in_d_h.npy 164a579ab444f0b1c965f57a574798225352594266cc48d63c210555b112e667
+manifest.json 79096130692d412e28e9f0c00fb120c2918737489bc12db313cf73843c295c2e
+observation.npy 1bd7210c7830f7e45c312f278e3728670322b29cdbf0fd3118edc98730bf1853
+reward.npy 52f10ff435864f04b67981f1ba52dfabb9bce29198b25cf3c5ca596f3de74ac9
+source.npy 2d736c463548746eae406b7f8cd24deda765c34890c1088bb50124b03551220a
+stage.npy 4b08568a5343d0ef8a5023c97c8dc3bb73fdf7093442ceb69314f51a9479e19d
+step.npy f1a7ef9d25124f68842272df26fffe7d14ec8b761dfebd9c6762380dadcc3503
+terminated.npy 8fd2ea806f97dc114985a9651146019778a71c898949357ed6c059cf7034bdde
+";
