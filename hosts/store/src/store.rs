@@ -6,11 +6,16 @@
 //!   (bad input, a constraint, an I/O error) leaves the database as it was.
 //! - Every row read back is validated (types, enum names, JSON, hashes, invariants); a bad row is
 //!   a [`StoreError::Corrupt`] naming its table, column and id, never a panic.
-//! - [`Store::open`] is for the campaign's single writer: it marks episodes left `in_flight` by a
-//!   crashed run as `aborted` ([`Store::mark_in_flight_aborted`]). Readers that may run while
-//!   the writer records use [`Store::open_read_only`]. Nothing stops two writers from opening
-//!   one campaign at once yet; do not.
+//! - [`Store::open`] is for the campaign's single writer: it takes an exclusive lock (`flock`)
+//!   on the lock file `<database>.lock` next to the database, held until the [`Store`] is
+//!   dropped (the OS releases it when the process dies, even by SIGKILL), so a second writer,
+//!   in this process or another, gets [`StoreError::Locked`] naming the database and the lock
+//!   file. It then marks episodes left `in_flight` by a crashed run as `aborted`
+//!   ([`Store::mark_in_flight_aborted`]). Readers that may run while the writer records use
+//!   [`Store::open_read_only`], which takes no lock.
 
+use std::fs::{File, TryLockError};
+use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
@@ -64,6 +69,32 @@ pub enum StoreError {
         field: String,
         /// Why.
         reason: String,
+    },
+    /// Another writer holds the campaign's lock: a campaign has one writer at a time
+    /// ([`Store::open`]); readers use [`Store::open_read_only`], which takes no lock.
+    #[error(
+        "campaign store {path} is already open for writing by another process or handle (lock file {lock} is \
+         locked{holder}); a campaign has a single writer: close the other one, or open read-only to read"
+    )]
+    Locked {
+        /// The database file.
+        path: PathBuf,
+        /// The lock file.
+        lock: PathBuf,
+        /// `, held by pid N` when the lock file names its holder, else empty.
+        holder: String,
+    },
+    /// The lock file could not be created or locked.
+    #[error("campaign store {path}: lock file {lock}: {op}: {source}")]
+    Lock {
+        /// The database file.
+        path: PathBuf,
+        /// The lock file.
+        lock: PathBuf,
+        /// What the store was doing.
+        op: &'static str,
+        /// The OS error.
+        source: std::io::Error,
     },
     /// A referenced row does not exist.
     #[error("{table} has no row with id {id}")]
@@ -520,17 +551,61 @@ pub struct Store {
     conn: Connection,
     path: PathBuf,
     aborted_on_open: Vec<EpisodeId>,
+    /// The writer's lock (`None` when read-only); released when dropped.
+    _lock: Option<File>,
+}
+
+/// The lock file of the database at `path`: `<path>.lock`.
+pub fn lock_path(path: &Path) -> PathBuf {
+    let mut s = path.as_os_str().to_owned();
+    s.push(".lock");
+    PathBuf::from(s)
+}
+
+/// Takes the exclusive writer lock of the database at `path` (without waiting) and writes this
+/// process's id into the lock file (for the error message of the next writer).
+fn lock_writer(path: &Path) -> Result<File> {
+    let lock = lock_path(path);
+    let io = |op| {
+        let (path, lock) = (path.to_path_buf(), lock.clone());
+        move |source| StoreError::Lock { path, lock, op, source }
+    };
+    let mut file =
+        File::options().read(true).write(true).create(true).truncate(false).open(&lock).map_err(io("open"))?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(TryLockError::WouldBlock) => {
+            let mut text = String::new();
+            let holder = match file.read_to_string(&mut text) {
+                Ok(_) => match text.trim().strip_prefix("pid ").and_then(|p| p.parse::<u32>().ok()) {
+                    Some(pid) => format!(", held by pid {pid}"),
+                    None => String::new(),
+                },
+                Err(_) => String::new(),
+            };
+            return Err(StoreError::Locked { path: path.to_path_buf(), lock, holder });
+        }
+        Err(TryLockError::Error(e)) => return Err(io("lock")(e)),
+    }
+    file.set_len(0).map_err(io("truncate"))?;
+    file.seek(SeekFrom::Start(0)).map_err(io("seek"))?;
+    file.write_all(format!("pid {}\n", std::process::id()).as_bytes()).map_err(io("write"))?;
+    Ok(file)
 }
 
 impl Store {
     /// Opens the store at `path`, creating the file if it does not exist, applying pending
     /// migrations and marking episodes left `in_flight` as aborted (see
     /// [`Store::aborted_on_open`]). Use it from the campaign's single writer.
+    ///
+    /// Fails with [`StoreError::Locked`] if another writer (another process, or another `Store`
+    /// in this one) has the campaign open.
     pub fn open(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref().to_path_buf();
+        let lock = lock_writer(&path)?;
         let conn =
             Connection::open(&path).map_err(|source| StoreError::Sqlite { path: path.clone(), op: "open", source })?;
-        let mut store = Store { conn, path, aborted_on_open: Vec::new() };
+        let mut store = Store { conn, path, aborted_on_open: Vec::new(), _lock: Some(lock) };
         store.configure()?;
         store.migrate()?;
         store.aborted_on_open = store.mark_in_flight_aborted("in flight when the store was reopened")?;
@@ -548,7 +623,7 @@ impl Store {
             op: "open read-only",
             source,
         })?;
-        let store = Store { conn, path, aborted_on_open: Vec::new() };
+        let store = Store { conn, path, aborted_on_open: Vec::new(), _lock: None };
         store.conn.busy_timeout(Duration::from_secs(5)).map_err(store.sql("set busy_timeout"))?;
         let found = store.schema_version()?;
         if found != i64::from(SCHEMA_VERSION) {
