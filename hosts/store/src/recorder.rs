@@ -47,8 +47,12 @@
 //!
 //! The writer finishes the current chunk and flushes it to the OS at least every
 //! [`RecorderOptions::flush_interval`], so a killed process leaves a file readable up to its last
-//! complete chunk; what a kill loses is that chunk plus the batch not yet handed over. The store row stays `in_flight` until [`Recorder::finish`] has closed the file,
-//! synced it and computed its sha256; the row is then updated in one transaction.
+//! complete chunk; what a kill loses is that chunk plus the batch not yet handed over. The store
+//! row stays `in_flight` until [`Recorder::finish`] has closed the file, synced it and computed
+//! its sha256; the row is then updated in one transaction. [`Recorder::start`] commits an intent
+//! to create the file before creating it, so a kill after the file exists but before its row
+//! does leaves an orphan that the next [`Store::open`] moves to `quarantine/` beside the file and
+//! logs (see [`Store::quarantined_on_open`]); nothing is deleted.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -160,6 +164,10 @@ pub struct RecorderOptions {
     pub flush_interval: Duration,
     /// The cameras, one channel each (see the module docs for the topics).
     pub cameras: Vec<Camera>,
+    /// Test hook: called by [`Recorder::start`] right after it created the file and before it
+    /// inserted the episode row (the crash test kills the process there).
+    #[doc(hidden)]
+    pub on_file_created: Option<fn(&Path)>,
 }
 
 /// A camera stream.
@@ -194,6 +202,7 @@ impl Default for RecorderOptions {
             compression_threads: 0,
             flush_interval: Duration::from_secs(1),
             cameras: Vec::new(),
+            on_file_created: None,
         }
     }
 }
@@ -558,11 +567,33 @@ impl Recorder {
             let path = path.clone();
             move |source| RecordError::Io { path, op, source }
         };
-        let file = File::options().write(true).create_new(true).open(&path).map_err(io("create"))?;
+        // The intent is committed before the file exists, so a crash before the episode row
+        // is inserted leaves a file the next `Store::open` finds (and quarantines). A file that
+        // exists already is never registered: it is not the recorder's.
+        if std::fs::symlink_metadata(&path).is_ok() {
+            return Err(io("create")(std::io::ErrorKind::AlreadyExists.into()));
+        }
+        store.register_file_intent(&episode.mcap_path)?;
+        let undo = |store: &mut Store, created: bool| {
+            if created {
+                let _ = std::fs::remove_file(&path);
+            }
+            let _ = store.clear_file_intent(&episode.mcap_path);
+        };
+        let file = match File::options().write(true).create_new(true).open(&path) {
+            Ok(f) => f,
+            Err(e) => {
+                undo(store, false);
+                return Err(io("create")(e));
+            }
+        };
+        if let Some(hook) = options.on_file_created {
+            hook(&path);
+        }
         let mut writer = match open_writer(&path, file, options) {
             Ok(w) => w,
             Err(e) => {
-                let _ = std::fs::remove_file(&path);
+                undo(store, true);
                 return Err(e);
             }
         };
@@ -570,7 +601,7 @@ impl Recorder {
             Ok(id) => id,
             Err(e) => {
                 drop(writer);
-                let _ = std::fs::remove_file(&path);
+                undo(store, true);
                 return Err(e.into());
             }
         };

@@ -9,7 +9,7 @@
 //! have been written by another tool.
 
 /// The migrations, in order; `MIGRATIONS[i]` takes the schema from version `i` to `i + 1`.
-pub(crate) const MIGRATIONS: &[&str] = &[V1];
+pub(crate) const MIGRATIONS: &[&str] = &[V1, V2];
 
 /// The schema version this build writes and reads.
 pub const SCHEMA_VERSION: u32 = MIGRATIONS.len() as u32;
@@ -125,4 +125,15 @@ CREATE TABLE episodes (
 
 CREATE INDEX episodes_by_round_arm ON episodes (round_id, arm_id);
 CREATE INDEX episodes_by_status ON episodes (status);
+"#;
+
+/// Version 2: intents to create episode files, so a file created just before a crash, with no
+/// episode row yet, is found on the next open (see [`crate::store::Store::quarantined_on_open`]).
+const V2: &str = r#"
+-- A file the recorder is about to create: committed before the file is created, deleted in the
+-- transaction that inserts its episode. A row left behind means the process stopped in between.
+CREATE TABLE file_intents (
+    path          TEXT PRIMARY KEY CHECK (length(path) > 0),
+    created_at_ms INTEGER NOT NULL
+) STRICT;
 "#;

@@ -5,12 +5,19 @@
 //! counts match) and was not lost since the previous round, every aborted episode's file is
 //! readable up to its last complete chunk, and every plan has all of its picks or does not exist.
 //!
+//! Some kills (chosen from the seed) land exactly between the creation of an episode file and
+//! the insertion of its row (the child pauses there through a test hook and says so): the
+//! reopened store must move that orphaned file to `quarantine/`, log it and report it; no file
+//! without a row may remain beside the database.
+//!
 //! The child is this test binary itself, re-run with `MULLIGAN_STORE_CRASH_CHILD` set
 //! ([`crash_child_process`] does nothing without it).
 
 use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use mulligan_core::episode::{EpisodePurpose, FrameSource};
@@ -22,6 +29,18 @@ use mulligan_store::{Outcome, Record, Recorder, RecorderOptions, Store};
 use serde_json::json;
 
 const CHILD_ENV: &str = "MULLIGAN_STORE_CRASH_CHILD";
+/// When set to `k`, the child pauses (until killed) inside its `k`-th `Recorder::start`, after
+/// creating the file and before inserting the row.
+const PAUSE_ENV: &str = "MULLIGAN_STORE_CRASH_PAUSE_IN_START";
+
+fn pause_in_start(path: &Path) {
+    static STARTS: AtomicU64 = AtomicU64::new(0);
+    let n = STARTS.fetch_add(1, Ordering::Relaxed);
+    if std::env::var(PAUSE_ENV).ok().and_then(|s| s.parse::<u64>().ok()) == Some(n) {
+        eprintln!("CREATED {}", path.display());
+        std::thread::sleep(Duration::from_secs(20));
+    }
+}
 const PICKS_PER_PLAN: usize = 5;
 
 /// xorshift64*: the test's only randomness, from a printed seed.
@@ -53,7 +72,12 @@ fn child(dir: &Path) {
         None => store.add_round(0, "").expect("child: add round"),
     };
     let pid = std::process::id();
-    let opts = RecorderOptions { chunk_size: 4096, flush_interval: Duration::from_millis(2), ..Default::default() };
+    let opts = RecorderOptions {
+        chunk_size: 4096,
+        flush_interval: Duration::from_millis(2),
+        on_file_created: Some(pause_in_start),
+        ..Default::default()
+    };
     for n in 0u64.. {
         // Never outlive a parent that died.
         if started.elapsed() > Duration::from_secs(30) {
@@ -142,18 +166,43 @@ fn sigkill_at_random_points_loses_nothing_committed() {
     let deadline = Instant::now() + Duration::from_secs(25);
     let mut finished_before: BTreeMap<i64, String> = BTreeMap::new();
     let (mut kills, mut aborted_total, mut mid_file_kills) = (0, 0, 0);
+    let mut window_kills = 0;
     while kills < 30 && Instant::now() < deadline {
-        let mut child = Command::new(&exe)
-            .args(["--exact", "crash_child_process", "--test-threads=1", "--nocapture"])
+        // One kill in four, inside Recorder::start between creating the file and the row.
+        let pause_at = (rng.below(4) == 0).then(|| rng.below(3));
+        let mut cmd = Command::new(&exe);
+        cmd.args(["--exact", "crash_child_process", "--test-threads=1", "--nocapture"])
             .env(CHILD_ENV, dir.path())
             .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        std::thread::sleep(Duration::from_millis(30 + rng.below(300)));
-        if let Ok(Some(status)) = child.try_wait() {
-            let out = child.wait_with_output().unwrap();
-            panic!("the child exited before it was killed ({status}):\n{}", String::from_utf8_lossy(&out.stderr));
+            .stderr(Stdio::piped());
+        if let Some(k) = pause_at {
+            cmd.env(PAUSE_ENV, k.to_string());
+        }
+        let mut child = cmd.spawn().unwrap();
+        let mut orphan = None;
+        if pause_at.is_some() {
+            let stderr = child.stderr.take().unwrap();
+            let (tx, rx) = std::sync::mpsc::channel();
+            std::thread::spawn(move || {
+                for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                    if let Some(p) = line.strip_prefix("CREATED ") {
+                        let _ = tx.send(p.to_owned());
+                    }
+                }
+            });
+            match rx.recv_timeout(Duration::from_secs(20)) {
+                Ok(p) => orphan = Some(p),
+                Err(_) => {
+                    let _ = child.kill();
+                    panic!("the child never paused in Recorder::start");
+                }
+            }
+        } else {
+            std::thread::sleep(Duration::from_millis(30 + rng.below(300)));
+            if let Ok(Some(status)) = child.try_wait() {
+                let out = child.wait_with_output().unwrap();
+                panic!("the child exited before it was killed ({status}):\n{}", String::from_utf8_lossy(&out.stderr));
+            }
         }
         child.kill().unwrap(); // SIGKILL on Unix
         child.wait().unwrap();
@@ -161,6 +210,22 @@ fn sigkill_at_random_points_loses_nothing_committed() {
 
         let store = Store::open(dir.path().join("campaign.sqlite")).unwrap();
         assert!(store.aborted_on_open().len() <= 1, "{:?}", store.aborted_on_open());
+        if let Some(orphan) = &orphan {
+            window_kills += 1;
+            let q = store.quarantined_on_open();
+            assert_eq!(q.len(), 1, "{q:?}");
+            assert_eq!(q[0].file, Path::new(orphan));
+            assert!(!q[0].file.exists() && q[0].moved_to.exists(), "{q:?}");
+            assert_eq!(q[0].moved_to.parent(), Some(dir.path().join("quarantine").as_path()));
+            let log = std::fs::read_to_string(dir.path().join("quarantine/quarantine.log")).unwrap();
+            assert!(log.lines().last().is_some_and(|l| l.contains(orphan.as_str())), "{log}");
+            assert!(store.aborted_on_open().is_empty(), "the killed start had no row yet");
+        } else {
+            // A random kill may hit the window too; then it is handled the same way.
+            assert!(store.quarantined_on_open().len() <= 1, "{:?}", store.quarantined_on_open());
+        }
+        let intents: i64 = store.connection().query_row("SELECT count(*) FROM file_intents", [], |r| r.get(0)).unwrap();
+        assert_eq!(intents, 0, "file intents left after open");
         aborted_total += store.aborted_on_open().len();
         let episodes = store.episodes().unwrap();
         let mut finished = BTreeMap::new();
@@ -192,7 +257,8 @@ fn sigkill_at_random_points_loses_nothing_committed() {
                 assert_eq!(plan.picks.len(), PICKS_PER_PLAN, "plan {} is partial", plan.id);
             }
         }
-        // Files without a row: only from a kill between creating the file and inserting the row.
+        // Files without a row (a kill between creating the file and inserting the row) were
+        // moved to quarantine by the open: none may remain.
         let rows: std::collections::BTreeSet<_> = episodes.iter().map(|e| e.mcap_path.clone()).collect();
         let orphans = std::fs::read_dir(dir.path())
             .unwrap()
@@ -201,12 +267,14 @@ fn sigkill_at_random_points_loses_nothing_committed() {
             .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
             .filter(|p| !rows.contains(p.to_string_lossy().as_ref()))
             .count();
-        assert!(orphans <= kills, "{orphans} orphan files after {kills} kills");
+        assert_eq!(orphans, 0, "{orphans} files without a row beside the database after reopening");
     }
     eprintln!(
-        "{kills} kills: {} finished episodes intact, {aborted_total} aborted on reopen ({mid_file_kills} mid-file)",
+        "{kills} kills: {} finished episodes intact, {aborted_total} aborted on reopen ({mid_file_kills} mid-file), \
+         {window_kills} between file and row (quarantined)",
         finished_before.len()
     );
+    assert!(window_kills > 0, "no kill landed between creating a file and its row");
     assert!(kills >= 5, "only {kills} kills in the time budget");
     assert!(!finished_before.is_empty(), "no episode finished: kills came too early to test anything");
     assert!(aborted_total > 0, "no kill hit an episode in flight");

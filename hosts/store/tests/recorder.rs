@@ -354,6 +354,52 @@ fn a_failed_start_leaves_nothing_behind() {
     assert!(Recorder::start(&mut c.store, &e, "t", "v", &RecorderOptions::default()).is_err());
     assert_eq!(std::fs::read(&e.mcap_path).unwrap(), b"keep");
     assert!(c.store.episodes().unwrap().is_empty());
+    // No intent to create a file is left behind, so reopening quarantines nothing.
+    let intents: i64 = c.store.connection().query_row("SELECT count(*) FROM file_intents", [], |r| r.get(0)).unwrap();
+    assert_eq!(intents, 0);
+    let db = c.store.path().to_path_buf();
+    drop(c.store);
+    let store = Store::open(&db).unwrap();
+    assert!(store.quarantined_on_open().is_empty());
+    assert_eq!(std::fs::read(&e.mcap_path).unwrap(), b"keep");
+}
+
+/// A kill between creating the file and inserting the row (simulated: the hook panics there,
+/// and the row-less intent is what a SIGKILL leaves; `tests/crash.rs` does it with SIGKILL):
+/// the next open moves the file to quarantine, logs it and reports it; an intent whose file
+/// never got created is just cleared.
+#[test]
+fn an_orphaned_file_is_quarantined_on_open() {
+    let mut c = campaign();
+    fn stop(_: &Path) {
+        panic!("stopped after creating the file");
+    }
+    let e = new_episode(&c, "orphan");
+    let opts = RecorderOptions { on_file_created: Some(stop), ..Default::default() };
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let _ = Recorder::start(&mut c.store, &e, "t", "v", &opts);
+    }));
+    assert!(r.is_err());
+    assert!(Path::new(&e.mcap_path).exists());
+    // A second orphan with the same name in an earlier quarantine gets a suffix.
+    std::fs::create_dir_all(c.dir.path().join("quarantine")).unwrap();
+    std::fs::write(c.dir.path().join("quarantine/orphan.mcap"), b"older").unwrap();
+    let db = c.store.path().to_path_buf();
+    drop(c.store);
+    let store = Store::open(&db).unwrap();
+    let q = store.quarantined_on_open();
+    assert_eq!(q.len(), 1, "{q:?}");
+    assert_eq!(q[0].file, Path::new(&e.mcap_path));
+    assert_eq!(q[0].moved_to, c.dir.path().join("quarantine/orphan.mcap.1"));
+    assert!(!Path::new(&e.mcap_path).exists() && q[0].moved_to.exists());
+    assert_eq!(std::fs::read(c.dir.path().join("quarantine/orphan.mcap")).unwrap(), b"older");
+    let log = std::fs::read_to_string(c.dir.path().join("quarantine/quarantine.log")).unwrap();
+    assert_eq!(log.lines().count(), 1);
+    assert!(log.contains(&e.mcap_path) && log.contains("orphan.mcap.1"), "{log}");
+    assert!(store.episodes().unwrap().is_empty());
+    drop(store);
+    // Reported once: the intent is gone.
+    assert!(Store::open(&db).unwrap().quarantined_on_open().is_empty());
 }
 
 #[test]
