@@ -19,6 +19,8 @@ from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 ROS2_TOPICS = {
     "/robot/joint_states": "sensor_msgs/msg/JointState",
     "/robot/ee_pose": "geometry_msgs/msg/PoseStamped",
+    "/robot/command/ee_pose": "geometry_msgs/msg/PoseStamped",
+    "/robot/command/gripper": "sensor_msgs/msg/JointState",
 }
 
 

@@ -359,6 +359,56 @@ mod tests {
     }
 
     #[test]
+    fn pose_stamped_layout() {
+        let p = PoseStamped {
+            header: Header { stamp: Time { sec: 7, nanosec: 500 }, frame_id: "world".into() },
+            position: [0.5, -0.25, 1.0],
+            orientation: [0.0, 0.0, 0.7071067811865476, 0.7071067811865476],
+        };
+        let b = p.encode(Vec::new());
+        let mut want = vec![0, 1, 0, 0];
+        want.extend_from_slice(&7i32.to_le_bytes()); // sec @0
+        want.extend_from_slice(&500u32.to_le_bytes()); // nanosec @4
+        want.extend_from_slice(&6u32.to_le_bytes()); // "world\0" @8
+        want.extend_from_slice(b"world\0"); // @12..18
+        want.extend_from_slice(&[0; 6]); // pad to 8 @18
+        for x in [0.5f64, -0.25, 1.0, 0.0, 0.0, 0.7071067811865476, 0.7071067811865476] {
+            want.extend_from_slice(&x.to_le_bytes()); // position @24, orientation @48
+        }
+        assert_eq!(b, want);
+        assert_eq!(b.len(), 4 + 24 + 56);
+    }
+
+    #[test]
+    fn gripper_command_as_joint_state_layout() {
+        // The gripper command convention: one joint, the opening width, a force limit.
+        let g = JointState {
+            header: Header { stamp: Time { sec: 0, nanosec: 1 }, frame_id: String::new() },
+            name: vec!["gripper".into()],
+            position: vec![0.04],
+            velocity: vec![],
+            effort: vec![20.0],
+        };
+        let b = g.encode(Vec::new());
+        let mut want = vec![0, 1, 0, 0];
+        want.extend_from_slice(&0i32.to_le_bytes()); // sec @0
+        want.extend_from_slice(&1u32.to_le_bytes()); // nanosec @4
+        want.extend_from_slice(&1u32.to_le_bytes()); // "" @8
+        want.push(0); // NUL @12
+        want.extend_from_slice(&[0; 3]); // pad to 4 @13
+        want.extend_from_slice(&1u32.to_le_bytes()); // name count @16
+        want.extend_from_slice(&8u32.to_le_bytes()); // "gripper\0" @20
+        want.extend_from_slice(b"gripper\0"); // @24..32
+        want.extend_from_slice(&1u32.to_le_bytes()); // position count @32
+        want.extend_from_slice(&[0; 4]); // pad to 8 @36
+        want.extend_from_slice(&0.04f64.to_le_bytes()); // @40
+        want.extend_from_slice(&0u32.to_le_bytes()); // velocity count @48
+        want.extend_from_slice(&1u32.to_le_bytes()); // effort count @52
+        want.extend_from_slice(&20.0f64.to_le_bytes()); // @56 (aligned)
+        assert_eq!(b, want);
+    }
+
+    #[test]
     fn time_from_nanos() {
         assert_eq!(Time::from_nanos(3_000_000_007), Time { sec: 3, nanosec: 7 });
         assert_eq!(Time::from_nanos(u64::MAX).sec, i32::MAX);

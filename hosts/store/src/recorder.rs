@@ -14,8 +14,20 @@
 //! | `/mulligan/counterfactual`| `mulligan.Counterfactual` (jsonschema)     | json             |
 //! | `/robot/joint_states`     | `sensor_msgs/msg/JointState` (ros2msg)     | cdr              |
 //! | `/robot/ee_pose`          | `geometry_msgs/msg/PoseStamped` (ros2msg)  | cdr              |
+//! | `/robot/command/ee_pose`  | `geometry_msgs/msg/PoseStamped` (ros2msg)  | cdr              |
+//! | `/robot/command/gripper`  | `sensor_msgs/msg/JointState` (ros2msg)     | cdr              |
 //! | `/camera/NAME/image_raw`  | `sensor_msgs/msg/Image` (ros2msg)          | cdr              |
 //! | `/camera/NAME/image_raw/compressed` | `sensor_msgs/msg/CompressedImage` (ros2msg) | cdr    |
+//!
+//! Robot commands: `/robot/command/ee_pose` is the commanded end-effector target
+//! ([`Record::PoseCommand`]; `header.frame_id` is the frame the target is expressed in), and
+//! `/robot/command/gripper` the gripper command ([`Record::GripperCommand`]) as a
+//! `sensor_msgs/JointState`: `name` the gripper joint(s) (e.g. `gripper`), `position` the
+//! commanded opening width in metres (one value for a parallel gripper), `velocity` the speed
+//! and `effort` the force limit in newtons when the robot takes them (else empty). JointState
+//! is chosen over `std_msgs/Float64` because it carries a stamp and the joint's name, and over
+//! `control_msgs/GripperCommand` because it is in the core message set every ROS 2 and
+//! Foxglove install decodes.
 //!
 //! Cameras are declared in [`RecorderOptions::cameras`]; each gets one channel, raw or
 //! compressed.
@@ -292,8 +304,12 @@ pub enum Record {
     },
     /// Robot joint state.
     JointState(JointState),
-    /// End-effector pose.
+    /// End-effector pose (measured).
     Pose(PoseStamped),
+    /// Commanded end-effector target.
+    PoseCommand(PoseStamped),
+    /// Gripper command (see the module docs for the JointState convention).
+    GripperCommand(JointState),
     /// A raw frame of camera `camera` (index into [`RecorderOptions::cameras`]).
     Image {
         /// Camera index.
@@ -310,7 +326,7 @@ pub enum Record {
     },
 }
 
-const TOPICS: usize = 9;
+const TOPICS: usize = 11;
 const T_HEADER: usize = 0;
 const T_OBS: usize = 1;
 const T_ACTION: usize = 2;
@@ -320,6 +336,8 @@ const T_INTERVENTION: usize = 5;
 const T_CF: usize = 6;
 const T_JOINTS: usize = 7;
 const T_POSE: usize = 8;
+const T_POSE_CMD: usize = 9;
+const T_GRIPPER_CMD: usize = 10;
 
 /// The fixed topics, by channel slot (camera topics follow).
 pub const TOPIC_NAMES: [&str; TOPICS] = [
@@ -332,6 +350,8 @@ pub const TOPIC_NAMES: [&str; TOPICS] = [
     "/mulligan/counterfactual",
     "/robot/joint_states",
     "/robot/ee_pose",
+    "/robot/command/ee_pose",
+    "/robot/command/gripper",
 ];
 
 fn number_array() -> Value {
@@ -494,8 +514,10 @@ fn payload_bytes(r: &Record) -> u64 {
         Record::Stage { stage, .. } => stage.len(),
         Record::Counterfactual { note, .. } => note.len(),
         Record::Intervention { .. } => 0,
-        Record::JointState(m) => 8 * (m.position.len() + m.velocity.len() + m.effort.len()) + 16 * m.name.len(),
-        Record::Pose(_) => 56,
+        Record::JointState(m) | Record::GripperCommand(m) => {
+            8 * (m.position.len() + m.velocity.len() + m.effort.len()) + 16 * m.name.len()
+        }
+        Record::Pose(_) | Record::PoseCommand(_) => 56,
         Record::Image { image, .. } => image.data.len(),
         Record::CompressedImage { image, .. } => image.data.len(),
     };
@@ -701,6 +723,8 @@ impl Recorder {
             Record::Counterfactual { .. } => T_CF,
             Record::JointState(_) => T_JOINTS,
             Record::Pose(_) => T_POSE,
+            Record::PoseCommand(_) => T_POSE_CMD,
+            Record::GripperCommand(_) => T_GRIPPER_CMD,
             Record::Image { camera, .. } | Record::CompressedImage { camera, .. } => {
                 let compressed = matches!(record, Record::CompressedImage { .. });
                 match self.cameras.get(*camera) {
@@ -924,8 +948,12 @@ fn writer_header(path: &Path, w: &mut McapWriter, cameras: &[Camera]) -> Result<
     let no_meta = BTreeMap::new();
     for (slot, topic) in TOPIC_NAMES.iter().enumerate() {
         let (schema, encoding) = match slot {
-            T_JOINTS => (w.add_schema(JOINT_STATE_SCHEMA.0, "ros2msg", JOINT_STATE_SCHEMA.1.as_bytes()), "cdr"),
-            T_POSE => (w.add_schema(POSE_STAMPED_SCHEMA.0, "ros2msg", POSE_STAMPED_SCHEMA.1.as_bytes()), "cdr"),
+            T_JOINTS | T_GRIPPER_CMD => {
+                (w.add_schema(JOINT_STATE_SCHEMA.0, "ros2msg", JOINT_STATE_SCHEMA.1.as_bytes()), "cdr")
+            }
+            T_POSE | T_POSE_CMD => {
+                (w.add_schema(POSE_STAMPED_SCHEMA.0, "ros2msg", POSE_STAMPED_SCHEMA.1.as_bytes()), "cdr")
+            }
             _ => {
                 let (name, schema) = json_schema(slot);
                 (w.add_schema(name, "jsonschema", schema.to_string().as_bytes()), "json")
@@ -1051,8 +1079,8 @@ fn encode(record: &Record, mut buf: Vec<u8>) -> Vec<u8> {
             serde_json::to_writer(&mut buf, &EventJson { step: *step, event: if *start { "start" } else { "stop" } })
         }
         Record::Counterfactual { step, note } => serde_json::to_writer(&mut buf, &NoteJson { step: *step, note }),
-        Record::JointState(m) => return m.encode(buf),
-        Record::Pose(m) => return m.encode(buf),
+        Record::JointState(m) | Record::GripperCommand(m) => return m.encode(buf),
+        Record::Pose(m) | Record::PoseCommand(m) => return m.encode(buf),
         Record::Image { image, .. } => return image.encode(buf),
         Record::CompressedImage { image, .. } => return image.encode(buf),
     };

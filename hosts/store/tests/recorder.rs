@@ -66,6 +66,16 @@ fn joint_state(k: u64) -> JointState {
     }
 }
 
+fn gripper_command(step: u64) -> JointState {
+    JointState {
+        header: Header { stamp: Time::from_nanos(step * STEP_NS), frame_id: String::new() },
+        name: vec!["gripper".into()],
+        position: vec![if step < 20 { 0.08 } else { 0.0 }],
+        velocity: vec![],
+        effort: vec![20.0],
+    }
+}
+
 /// Records the sample episode (a correction: steps 10..20 are human); returns what a reader
 /// must find, per topic, as (log_time, decoded value).
 fn record_sample(c: &mut Campaign, name: &str, options: &RecorderOptions) -> (Recorder, Expected) {
@@ -103,6 +113,26 @@ fn record_sample(c: &mut Campaign, name: &str, options: &RecorderOptions) -> (Re
             json!({"sec": (t / 1_000_000_000), "nanosec": (t % 1_000_000_000), "frame_id": "world",
                    "position": [step as f64, 0.5, -0.5], "orientation": [0.0, 0.0, 0.0, 1.0]}),
         );
+        // Commands: the end-effector target (every step) and the gripper (every other step).
+        let target = PoseStamped {
+            header: Header { stamp: Time::from_nanos(t), frame_id: "base".into() },
+            position: [0.25 + step as f64 * 1e-3, -0.125, 0.5],
+            orientation: [1.0, 0.0, 0.0, 0.0],
+        };
+        put(
+            &mut rec,
+            t,
+            Record::PoseCommand(target),
+            "/robot/command/ee_pose",
+            json!({"sec": (t / 1_000_000_000), "nanosec": (t % 1_000_000_000), "frame_id": "base",
+                   "position": [0.25 + step as f64 * 1e-3, -0.125, 0.5], "orientation": [1.0, 0.0, 0.0, 0.0]}),
+        );
+        if step % 2 == 0 {
+            let g = gripper_command(step);
+            let v = json!({"sec": g.header.stamp.sec, "nanosec": g.header.stamp.nanosec, "frame_id": "",
+                           "name": ["gripper"], "position": g.position, "velocity": [], "effort": [20.0]});
+            put(&mut rec, t, Record::GripperCommand(g), "/robot/command/gripper", v);
+        }
         let obs = vec![step as f64 / 4.0, -(step as f64), 3.0e10];
         put(
             &mut rec,
@@ -269,6 +299,20 @@ fn records_an_episode_that_the_rust_reader_decodes() {
     // The CDR bytes of joint states are exactly the encoder's.
     for (k, (_, _, _, data)) in got["/robot/joint_states"].iter().enumerate() {
         assert_eq!(data, &joint_state(k as u64).encode(Vec::new()));
+    }
+    // So are those of the commands (the encoder's layout is tested byte by byte in `cdr`).
+    for (k, (_, _, _, data)) in got["/robot/command/gripper"].iter().enumerate() {
+        assert_eq!(data, &gripper_command(2 * k as u64).encode(Vec::new()));
+    }
+    assert_eq!(got["/robot/command/ee_pose"].len(), STEPS as usize);
+    for (step, (_, _, _, data)) in got["/robot/command/ee_pose"].iter().enumerate() {
+        let t = step as u64 * STEP_NS;
+        let target = PoseStamped {
+            header: Header { stamp: Time::from_nanos(t), frame_id: "base".into() },
+            position: [0.25 + step as f64 * 1e-3, -0.125, 0.5],
+            orientation: [1.0, 0.0, 0.0, 0.0],
+        };
+        assert_eq!(data, &target.encode(Vec::new()));
     }
 }
 
