@@ -182,6 +182,29 @@ fn export_rejects_ragged_vectors() {
         other => panic!("expected Ragged, got {other:?}"),
     }
     assert!(!out.exists());
+    // The rows streamed before the error went to the partial directory, which is removed.
+    let left: Vec<_> = std::fs::read_dir(c.dir.path())
+        .unwrap()
+        .filter_map(Result::ok)
+        .filter(|e| e.file_name().to_string_lossy().contains("partial"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
+#[test]
+fn an_empty_campaign_exports_empty_columns() {
+    let c = campaign();
+    let out = c.dir.path().join("export");
+    assert_eq!(
+        export(&c.store, &out).unwrap(),
+        mulligan_store::export::ExportSummary { frames: 0, d_h_frames: 0, episodes: 0 }
+    );
+    let obs = std::fs::read(out.join("observation.npy")).unwrap();
+    assert_eq!(obs.len(), 128);
+    assert!(String::from_utf8_lossy(&obs).contains("'shape': (0, 0)"));
+    let d_h = std::fs::read(out.join("d_h_index.npy")).unwrap();
+    assert!(String::from_utf8_lossy(&d_h).contains("'shape': (0,)") && d_h.len() == 64 * (d_h.len() / 64));
+    assert_eq!(std::fs::read_dir(&out).unwrap().count(), 12, "11 columns and the manifest, no spool");
 }
 
 /// The export is streamed row by row; its bytes are exactly those of the earlier in-memory
