@@ -5,11 +5,14 @@
 //!    run in the same process: the `mcap` crate writing the same pre-encoded JSON on one thread,
 //!    and the Python `mcap` writer (`tests/python/bench_writer.py`, if the venv exists).
 //! 2. A real-time run: a 1 kHz `JointState` stream plus three 30 Hz 640×480 rgb8 cameras for
-//!    `--seconds` (default 60): the control thread's `record` latency (p50 / p99 / max), the
-//!    messages that waited on a full queue, and the dropped messages (always 0: the queue is
-//!    lossless).
+//!    `--seconds` (default 5; issue #5's check is `--seconds 60`): the control thread's
+//!    `record` latency (p50 / p99 / max), the messages that waited on a full queue, and the
+//!    dropped messages (always 0: the queue is lossless).
 //!
-//! `cargo bench -p mulligan-store --bench recorder -- [--messages N] [--seconds S]`
+//! `cargo bench -p mulligan-store --bench recorder -- [--messages N] [--seconds S] [--level L] [--only throughput|realtime]`
+//!
+//! `--level` is the zstd level of the throughput run, for the recorder and the mcap-crate
+//! baseline alike (default: the recorder's default; the Python writer uses its own default).
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -24,6 +27,17 @@ use serde_json::json;
 fn arg(name: &str, default: u64) -> u64 {
     let args: Vec<String> = std::env::args().collect();
     args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
+/// CPU time of this process so far (user + system, all threads), from `/proc/self/stat`
+/// (10 ms ticks); 0 where there is no procfs.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the command name (which is in parentheses): state is field 3, utime 14, stime 15.
+    let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<f64> = rest.split_whitespace().filter_map(|x| x.parse().ok()).collect();
+    // `rest` starts at field 3 (state, not a number, filtered out): utime is f[10], stime f[11].
+    f.get(10).zip(f.get(11)).map_or(0.0, |(u, s)| (u + s) / 100.0)
 }
 
 fn store(dir: &Path) -> Store {
@@ -52,9 +66,14 @@ fn values(i: u64) -> Vec<f64> {
 fn throughput(dir: &Path, n: u64) {
     let mut s = store(dir);
     let e = episode(&s, dir, "throughput");
-    let opts = RecorderOptions { capacity: 1 << 16, ..Default::default() };
+    let defaults = RecorderOptions::default();
+    let level = arg("--level", u64::from(defaults.compression_level)) as u32;
+    let threads = arg("--zstd-threads", u64::from(defaults.compression_threads)) as u32;
+    let opts =
+        RecorderOptions { capacity: 1 << 16, compression_level: level, compression_threads: threads, ..defaults };
     let mut rec = Recorder::start(&mut s, &e, "bench", "0", &opts).expect("start");
     let t0 = Instant::now();
+    let cpu0 = cpu_seconds();
     for i in 0..n {
         rec.record(i, Record::Observation { step: i, values: values(i) }).expect("record");
     }
@@ -65,14 +84,16 @@ fn throughput(dir: &Path, n: u64) {
         .finish(&mut s, &Outcome { success: true, failed_stage: None, score: None, duration_s: 1.0 })
         .expect("finish");
     let total = t0.elapsed();
+    let cpu = cpu_seconds() - cpu0;
     let ours = n as f64 / total.as_secs_f64();
     println!(
-        "recorder: {n} small messages in {:.3} s = {:.2} M msg/s (queued in {:.3} s; {} waited on a full queue; {:.1} MB file)",
+        "recorder (zstd level {level}, {threads} zstd worker threads): {n} small messages in {:.3} s = {:.2} M msg/s (queued in {:.3} s; {} waited on a full queue; {:.1} MB file; {:.2} µs CPU per message, all threads)",
         total.as_secs_f64(),
         ours / 1e6,
         queued.as_secs_f64(),
         r.backpressure.waited,
-        r.bytes as f64 / 1e6
+        r.bytes as f64 / 1e6,
+        cpu * 1e6 / n as f64
     );
 
     // Baseline 1: the mcap crate on one thread, the same JSON pre-encoded.
@@ -80,8 +101,10 @@ fn throughput(dir: &Path, n: u64) {
         (0..4096).map(|i| serde_json::to_vec(&json!({"step": i, "values": values(i)})).expect("json")).collect();
     let file = std::fs::File::create(dir.join("baseline.mcap")).expect("create");
     let t0 = Instant::now();
+    let cpu0 = cpu_seconds();
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
+        .compression_level(level)
         .compression_threads(0)
         .chunk_size(Some(1 << 20))
         .create(std::io::BufWriter::new(file))
@@ -94,9 +117,11 @@ fn throughput(dir: &Path, n: u64) {
     }
     w.finish().expect("finish");
     let base = n as f64 / t0.elapsed().as_secs_f64();
+    let base_cpu = cpu_seconds() - cpu0;
     println!(
-        "baseline mcap crate, one thread, pre-encoded: {:.2} M msg/s; recorder/baseline = {:.2}",
+        "baseline mcap crate (zstd level {level}, no workers), one thread, pre-encoded: {:.2} M msg/s ({:.2} µs CPU per message); recorder/baseline = {:.2}",
         base / 1e6,
+        base_cpu * 1e6 / n as f64,
         ours / base
     );
 
@@ -195,7 +220,13 @@ fn main() {
     for sub in ["throughput", "realtime"] {
         std::fs::create_dir_all(dir.join(sub)).expect("temp dir");
     }
-    throughput(&dir.join("throughput"), arg("--messages", 2_000_000));
-    realtime(&dir.join("realtime"), arg("--seconds", 60));
+    let args: Vec<String> = std::env::args().collect();
+    let only = args.iter().position(|a| a == "--only").and_then(|i| args.get(i + 1)).map(String::as_str);
+    if only.is_none_or(|o| o == "throughput") {
+        throughput(&dir.join("throughput"), arg("--messages", 2_000_000));
+    }
+    if only.is_none_or(|o| o == "realtime") {
+        realtime(&dir.join("realtime"), arg("--seconds", 5));
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

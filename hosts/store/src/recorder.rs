@@ -168,7 +168,10 @@ pub struct RecorderOptions {
     pub max_queued_bytes: u64,
     /// Uncompressed chunk size, bytes.
     pub chunk_size: u64,
-    /// zstd level (0 = zstd's default).
+    /// zstd level (0 = zstd's default, 3). The default is 1, zstd's fastest standard level: the
+    /// writer thread spends most of its time compressing, and on the recorder's small messages
+    /// level 1 compresses about as well as level 3 (the bench's file is 0.6 % smaller, in fact)
+    /// for ~15 % less CPU per message.
     pub compression_level: u32,
     /// zstd worker threads (0 = compress on the writer thread itself).
     pub compression_threads: u32,
@@ -210,7 +213,7 @@ impl Default for RecorderOptions {
             batch_age: Duration::from_millis(5),
             max_queued_bytes: 256 << 20,
             chunk_size: 1 << 20,
-            compression_level: 0,
+            compression_level: 1,
             compression_threads: 0,
             flush_interval: Duration::from_secs(1),
             cameras: Vec::new(),
@@ -1060,14 +1063,55 @@ struct NoteJson<'a> {
     note: &'a str,
 }
 
+/// Appends `{"step":N,` (the start of every per-step record).
+fn push_step(buf: &mut Vec<u8>, step: u64) {
+    buf.extend_from_slice(b"{\"step\":");
+    buf.extend_from_slice(itoa::Buffer::new().format(step).as_bytes());
+    buf.push(b',');
+}
+
+/// Appends `values` as a JSON array exactly as serde_json writes it: shortest round-trip floats
+/// (zmij, as serde_json uses), `null` for non-finite values.
+fn push_f64s(buf: &mut Vec<u8>, values: &[f64]) {
+    let mut f = zmij::Buffer::new();
+    buf.push(b'[');
+    for (i, &x) in values.iter().enumerate() {
+        if i > 0 {
+            buf.push(b',');
+        }
+        if x.is_finite() {
+            buf.extend_from_slice(f.format_finite(x).as_bytes());
+        } else {
+            buf.extend_from_slice(b"null");
+        }
+    }
+    buf.push(b']');
+}
+
 /// Encodes `record` into `buf` (cleared first; returned for reuse).
+///
+/// Observations and actions, the bulk of the records, are written directly (no serde, no
+/// allocation); their bytes equal serde_json's for [`StepValues`] / [`ActionJson`] (tested).
 fn encode(record: &Record, mut buf: Vec<u8>) -> Vec<u8> {
     buf.clear();
     // Serializing these structs into a Vec cannot fail (no maps, no I/O).
     let _ = match record {
-        Record::Observation { step, values } => serde_json::to_writer(&mut buf, &StepValues { step: *step, values }),
+        Record::Observation { step, values } => {
+            push_step(&mut buf, *step);
+            buf.extend_from_slice(b"\"values\":");
+            push_f64s(&mut buf, values);
+            buf.push(b'}');
+            return buf;
+        }
         Record::Action { step, source, values } => {
-            serde_json::to_writer(&mut buf, &ActionJson { step: *step, source: source.as_str(), values })
+            push_step(&mut buf, *step);
+            // The source names need no escaping.
+            buf.extend_from_slice(b"\"source\":\"");
+            buf.extend_from_slice(source.as_str().as_bytes());
+            buf.extend_from_slice(b"\",\"values\":");
+            push_f64s(&mut buf, values);
+            buf.push(b'}');
+            return buf;
         }
         Record::ActionChunk { step, chunk, bon_scores, chosen } => {
             serde_json::to_writer(&mut buf, &ChunkJson { step: *step, chunk, bon_scores, chosen: *chosen })
@@ -1103,4 +1147,41 @@ pub fn file_sha256(path: &Path) -> Result<(String, u64)> {
         n += k as u64;
     }
     Ok((hex(&h.finalize()), n))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn direct_json_equals_serde_json() {
+        let cases: Vec<Vec<f64>> = vec![
+            vec![],
+            vec![0.0],
+            vec![-0.0, 1.0, -1.25, 3.0, 96.0, 0.1, 1.0 / 3.0, 2.5e-8, 1e21, 1e22, 123456789012345680.0],
+            vec![f64::NAN, f64::INFINITY, f64::NEG_INFINITY, f64::MAX, f64::MIN_POSITIVE, 5e-324, -1e-300],
+        ];
+        // Seeded pseudo-random bit patterns as well (xorshift64*).
+        let mut x = 0x0123_4567_89ab_cdef_u64;
+        let random: Vec<f64> = (0..2000)
+            .map(|_| {
+                x ^= x >> 12;
+                x ^= x << 25;
+                x ^= x >> 27;
+                f64::from_bits(x.wrapping_mul(0x2545_f491_4f6c_dd1d))
+            })
+            .collect();
+        for (i, values) in cases.iter().chain(std::iter::once(&random)).enumerate() {
+            for step in [0, 7, u64::MAX] {
+                let got = encode(&Record::Observation { step, values: values.clone() }, Vec::new());
+                let want = serde_json::to_vec(&StepValues { step, values }).unwrap();
+                assert_eq!(String::from_utf8_lossy(&got), String::from_utf8_lossy(&want), "case {i}");
+                for source in [FrameSource::Human, FrameSource::Policy] {
+                    let got = encode(&Record::Action { step, source, values: values.clone() }, vec![1, 2, 3]);
+                    let want = serde_json::to_vec(&ActionJson { step, source: source.as_str(), values }).unwrap();
+                    assert_eq!(got, want, "case {i}");
+                }
+            }
+        }
+    }
 }
