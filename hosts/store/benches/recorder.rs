@@ -151,6 +151,7 @@ fn realtime(dir: &Path, seconds: u64) {
     let mut rec = Recorder::start(&mut s, &e, "bench", "0", &opts).expect("start");
     let frame: Vec<u8> = (0..640 * 480 * 3).map(|i: u32| ((i / 3) % 640 / 3 + (i % 3) * 40) as u8).collect();
     let mut lat: Vec<u32> = Vec::with_capacity((seconds * 1100) as usize);
+    let mut joint_lat: Vec<u32> = Vec::with_capacity((seconds * 1000) as usize);
     let start = Instant::now();
     let mut next_cam = [0u64; 3];
     for tick in 0..seconds * 1000 {
@@ -172,7 +173,9 @@ fn realtime(dir: &Path, seconds: u64) {
         };
         let t = Instant::now();
         rec.record(t_ns, Record::JointState(js)).expect("record");
-        lat.push(t.elapsed().as_nanos() as u32);
+        let dt = t.elapsed().as_nanos() as u32;
+        lat.push(dt);
+        joint_lat.push(dt);
         for (cam, next) in next_cam.iter_mut().enumerate() {
             if tick * 30 >= *next * 1000 {
                 *next += 1;
@@ -197,15 +200,22 @@ fn realtime(dir: &Path, seconds: u64) {
         .finish(&mut s, &Outcome { success: true, failed_stage: None, score: None, duration_s: seconds as f64 })
         .expect("finish");
     lat.sort_unstable();
+    joint_lat.sort_unstable();
     let q = |p: f64| lat[((lat.len() - 1) as f64 * p) as usize] as f64 / 1e3;
+    let qj = |p: f64| joint_lat[((joint_lat.len() - 1) as f64 * p) as usize] as f64 / 1e3;
+    let over = lat.iter().filter(|&&ns| ns > 100_000).count();
     let topic_counts: Vec<String> =
         r.topics.iter().zip(&r.messages).filter(|(_, n)| **n > 0).map(|(t, n)| format!("{t}={n}")).collect();
     println!(
-        "real time {seconds} s (1 kHz joint states + 3 × 30 Hz 640×480 rgb8): record() p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; \
+        "real time {seconds} s (1 kHz joint states + 3 × 30 Hz 640×480 rgb8): record() p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs ({over} of {} calls over 100 µs; joint states alone: p99 {:.1} µs, max {:.1} µs); \
          {} of {} messages waited on a full queue (max wait {:.1} µs), 0 dropped; {:.1} MB file; {}",
         q(0.5),
         q(0.99),
+        q(0.999),
         q(1.0),
+        lat.len(),
+        qj(0.99),
+        qj(1.0),
         r.backpressure.waited,
         r.backpressure.sent,
         r.backpressure.max_wait.as_secs_f64() * 1e6,
