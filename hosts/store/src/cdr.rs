@@ -363,7 +363,7 @@ mod tests {
         let p = PoseStamped {
             header: Header { stamp: Time { sec: 7, nanosec: 500 }, frame_id: "world".into() },
             position: [0.5, -0.25, 1.0],
-            orientation: [0.0, 0.0, 0.7071067811865476, 0.7071067811865476],
+            orientation: [0.0, 0.0, std::f64::consts::FRAC_1_SQRT_2, std::f64::consts::FRAC_1_SQRT_2],
         };
         let b = p.encode(Vec::new());
         let mut want = vec![0, 1, 0, 0];
@@ -372,7 +372,7 @@ mod tests {
         want.extend_from_slice(&6u32.to_le_bytes()); // "world\0" @8
         want.extend_from_slice(b"world\0"); // @12..18
         want.extend_from_slice(&[0; 6]); // pad to 8 @18
-        for x in [0.5f64, -0.25, 1.0, 0.0, 0.0, 0.7071067811865476, 0.7071067811865476] {
+        for x in [0.5f64, -0.25, 1.0, 0.0, 0.0, std::f64::consts::FRAC_1_SQRT_2, std::f64::consts::FRAC_1_SQRT_2] {
             want.extend_from_slice(&x.to_le_bytes()); // position @24, orientation @48
         }
         assert_eq!(b, want);
