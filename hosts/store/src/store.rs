@@ -13,6 +13,10 @@
 //!   file. It then marks episodes left `in_flight` by a crashed run as `aborted`
 //!   ([`Store::mark_in_flight_aborted`]). Readers that may run while the writer records use
 //!   [`Store::open_read_only`], which takes no lock.
+//! - An episode file created just before a crash, before its row existed, is found on the next
+//!   [`Store::open`] through the intent the recorder committed first, and moved (never
+//!   deleted) to `quarantine/` beside it, with a line in `quarantine/quarantine.log`; see
+//!   [`Store::quarantined_on_open`].
 
 use std::fs::{File, TryLockError};
 use std::io::{Read, Seek, SeekFrom, Write};
