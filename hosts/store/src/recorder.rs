@@ -14,8 +14,20 @@
 //! | `/mulligan/counterfactual`| `mulligan.Counterfactual` (jsonschema)     | json             |
 //! | `/robot/joint_states`     | `sensor_msgs/msg/JointState` (ros2msg)     | cdr              |
 //! | `/robot/ee_pose`          | `geometry_msgs/msg/PoseStamped` (ros2msg)  | cdr              |
+//! | `/robot/command/ee_pose`  | `geometry_msgs/msg/PoseStamped` (ros2msg)  | cdr              |
+//! | `/robot/command/gripper`  | `sensor_msgs/msg/JointState` (ros2msg)     | cdr              |
 //! | `/camera/NAME/image_raw`  | `sensor_msgs/msg/Image` (ros2msg)          | cdr              |
 //! | `/camera/NAME/image_raw/compressed` | `sensor_msgs/msg/CompressedImage` (ros2msg) | cdr    |
+//!
+//! Robot commands: `/robot/command/ee_pose` is the commanded end-effector target
+//! ([`Record::PoseCommand`]; `header.frame_id` is the frame the target is expressed in), and
+//! `/robot/command/gripper` the gripper command ([`Record::GripperCommand`]) as a
+//! `sensor_msgs/JointState`: `name` the gripper joint(s) (e.g. `gripper`), `position` the
+//! commanded opening width in metres (one value for a parallel gripper), `velocity` the speed
+//! and `effort` the force limit in newtons when the robot takes them (else empty). JointState
+//! is chosen over `std_msgs/Float64` because it carries a stamp and the joint's name, and over
+//! `control_msgs/GripperCommand` because it is in the core message set every ROS 2 and
+//! Foxglove install decodes.
 //!
 //! Cameras are declared in [`RecorderOptions::cameras`]; each gets one channel, raw or
 //! compressed.
@@ -25,6 +37,10 @@
 //! records or its oldest record is [`RecorderOptions::batch_age`] old (checked on each
 //! [`Recorder::record`]; [`Recorder::finish`], [`Recorder::abort`] and drop hand over the rest).
 //! Batching keeps the control thread off the channel and the writer's wake-ups on most calls.
+//! The writer thread polls the queue (sleeping 20 µs, doubling up to 1 ms, while it is empty)
+//! instead of blocking on it, so a hand-over never has to wake a sleeping thread: the control
+//! thread makes no syscall and is not preempted by the thread it woke (in the 1 kHz + 3 cameras
+//! bench this took `record()`'s p99 from ~50–100 µs to single-digit µs on a loaded machine).
 //!
 //! Every executed action carries its source tag (`human` | `policy`); the recorder counts frames
 //! (= actions), human frames and intervention starts itself, so the outcome stored for the
@@ -47,14 +63,18 @@
 //!
 //! The writer finishes the current chunk and flushes it to the OS at least every
 //! [`RecorderOptions::flush_interval`], so a killed process leaves a file readable up to its last
-//! complete chunk; what a kill loses is that chunk plus the batch not yet handed over. The store row stays `in_flight` until [`Recorder::finish`] has closed the file,
-//! synced it and computed its sha256; the row is then updated in one transaction.
+//! complete chunk; what a kill loses is that chunk plus the batch not yet handed over. The store
+//! row stays `in_flight` until [`Recorder::finish`] has closed the file, synced it and computed
+//! its sha256; the row is then updated in one transaction. [`Recorder::start`] commits an intent
+//! to create the file before creating it, so a kill after the file exists but before its row
+//! does leaves an orphan that the next [`Store::open`] moves to `quarantine/` beside the file and
+//! logs (see [`Store::quarantined_on_open`]); nothing is deleted.
 
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Read};
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 use std::sync::{Arc, Condvar, Mutex, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -152,7 +172,10 @@ pub struct RecorderOptions {
     pub max_queued_bytes: u64,
     /// Uncompressed chunk size, bytes.
     pub chunk_size: u64,
-    /// zstd level (0 = zstd's default).
+    /// zstd level (0 = zstd's default, 3). The default is 1, zstd's fastest standard level: the
+    /// writer thread spends most of its time compressing, and on the recorder's small messages
+    /// level 1 compresses about as well as level 3 (the bench's file is 0.6 % smaller, in fact)
+    /// for ~15 % less CPU per message.
     pub compression_level: u32,
     /// zstd worker threads (0 = compress on the writer thread itself).
     pub compression_threads: u32,
@@ -160,6 +183,10 @@ pub struct RecorderOptions {
     pub flush_interval: Duration,
     /// The cameras, one channel each (see the module docs for the topics).
     pub cameras: Vec<Camera>,
+    /// Test hook: called by [`Recorder::start`] right after it created the file and before it
+    /// inserted the episode row (the crash test kills the process there).
+    #[doc(hidden)]
+    pub on_file_created: Option<fn(&Path)>,
 }
 
 /// A camera stream.
@@ -190,10 +217,11 @@ impl Default for RecorderOptions {
             batch_age: Duration::from_millis(5),
             max_queued_bytes: 256 << 20,
             chunk_size: 1 << 20,
-            compression_level: 0,
+            compression_level: 1,
             compression_threads: 0,
             flush_interval: Duration::from_secs(1),
             cameras: Vec::new(),
+            on_file_created: None,
         }
     }
 }
@@ -283,8 +311,12 @@ pub enum Record {
     },
     /// Robot joint state.
     JointState(JointState),
-    /// End-effector pose.
+    /// End-effector pose (measured).
     Pose(PoseStamped),
+    /// Commanded end-effector target.
+    PoseCommand(PoseStamped),
+    /// Gripper command (see the module docs for the JointState convention).
+    GripperCommand(JointState),
     /// A raw frame of camera `camera` (index into [`RecorderOptions::cameras`]).
     Image {
         /// Camera index.
@@ -301,7 +333,7 @@ pub enum Record {
     },
 }
 
-const TOPICS: usize = 9;
+const TOPICS: usize = 11;
 const T_HEADER: usize = 0;
 const T_OBS: usize = 1;
 const T_ACTION: usize = 2;
@@ -311,6 +343,8 @@ const T_INTERVENTION: usize = 5;
 const T_CF: usize = 6;
 const T_JOINTS: usize = 7;
 const T_POSE: usize = 8;
+const T_POSE_CMD: usize = 9;
+const T_GRIPPER_CMD: usize = 10;
 
 /// The fixed topics, by channel slot (camera topics follow).
 pub const TOPIC_NAMES: [&str; TOPICS] = [
@@ -323,6 +357,8 @@ pub const TOPIC_NAMES: [&str; TOPICS] = [
     "/mulligan/counterfactual",
     "/robot/joint_states",
     "/robot/ee_pose",
+    "/robot/command/ee_pose",
+    "/robot/command/gripper",
 ];
 
 fn number_array() -> Value {
@@ -485,8 +521,10 @@ fn payload_bytes(r: &Record) -> u64 {
         Record::Stage { stage, .. } => stage.len(),
         Record::Counterfactual { note, .. } => note.len(),
         Record::Intervention { .. } => 0,
-        Record::JointState(m) => 8 * (m.position.len() + m.velocity.len() + m.effort.len()) + 16 * m.name.len(),
-        Record::Pose(_) => 56,
+        Record::JointState(m) | Record::GripperCommand(m) => {
+            8 * (m.position.len() + m.velocity.len() + m.effort.len()) + 16 * m.name.len()
+        }
+        Record::Pose(_) | Record::PoseCommand(_) => 56,
         Record::Image { image, .. } => image.data.len(),
         Record::CompressedImage { image, .. } => image.data.len(),
     };
@@ -558,11 +596,33 @@ impl Recorder {
             let path = path.clone();
             move |source| RecordError::Io { path, op, source }
         };
-        let file = File::options().write(true).create_new(true).open(&path).map_err(io("create"))?;
+        // The intent is committed before the file exists, so a crash before the episode row
+        // is inserted leaves a file the next `Store::open` finds (and quarantines). A file that
+        // exists already is never registered: it is not the recorder's.
+        if std::fs::symlink_metadata(&path).is_ok() {
+            return Err(io("create")(std::io::ErrorKind::AlreadyExists.into()));
+        }
+        store.register_file_intent(&episode.mcap_path)?;
+        let undo = |store: &mut Store, created: bool| {
+            if created {
+                let _ = std::fs::remove_file(&path);
+            }
+            let _ = store.clear_file_intent(&episode.mcap_path);
+        };
+        let file = match File::options().write(true).create_new(true).open(&path) {
+            Ok(f) => f,
+            Err(e) => {
+                undo(store, false);
+                return Err(io("create")(e));
+            }
+        };
+        if let Some(hook) = options.on_file_created {
+            hook(&path);
+        }
         let mut writer = match open_writer(&path, file, options) {
             Ok(w) => w,
             Err(e) => {
-                let _ = std::fs::remove_file(&path);
+                undo(store, true);
                 return Err(e);
             }
         };
@@ -570,7 +630,7 @@ impl Recorder {
             Ok(id) => id,
             Err(e) => {
                 drop(writer);
-                let _ = std::fs::remove_file(&path);
+                undo(store, true);
                 return Err(e.into());
             }
         };
@@ -670,6 +730,8 @@ impl Recorder {
             Record::Counterfactual { .. } => T_CF,
             Record::JointState(_) => T_JOINTS,
             Record::Pose(_) => T_POSE,
+            Record::PoseCommand(_) => T_POSE_CMD,
+            Record::GripperCommand(_) => T_GRIPPER_CMD,
             Record::Image { camera, .. } | Record::CompressedImage { camera, .. } => {
                 let compressed = matches!(record, Record::CompressedImage { .. });
                 match self.cameras.get(*camera) {
@@ -893,8 +955,12 @@ fn writer_header(path: &Path, w: &mut McapWriter, cameras: &[Camera]) -> Result<
     let no_meta = BTreeMap::new();
     for (slot, topic) in TOPIC_NAMES.iter().enumerate() {
         let (schema, encoding) = match slot {
-            T_JOINTS => (w.add_schema(JOINT_STATE_SCHEMA.0, "ros2msg", JOINT_STATE_SCHEMA.1.as_bytes()), "cdr"),
-            T_POSE => (w.add_schema(POSE_STAMPED_SCHEMA.0, "ros2msg", POSE_STAMPED_SCHEMA.1.as_bytes()), "cdr"),
+            T_JOINTS | T_GRIPPER_CMD => {
+                (w.add_schema(JOINT_STATE_SCHEMA.0, "ros2msg", JOINT_STATE_SCHEMA.1.as_bytes()), "cdr")
+            }
+            T_POSE | T_POSE_CMD => {
+                (w.add_schema(POSE_STAMPED_SCHEMA.0, "ros2msg", POSE_STAMPED_SCHEMA.1.as_bytes()), "cdr")
+            }
             _ => {
                 let (name, schema) = json_schema(slot);
                 (w.add_schema(name, "jsonschema", schema.to_string().as_bytes()), "json")
@@ -910,6 +976,11 @@ fn writer_header(path: &Path, w: &mut McapWriter, cameras: &[Camera]) -> Result<
     Ok(ids)
 }
 
+/// The longest the writer thread sleeps when its queue is empty.
+const POLL: Duration = Duration::from_millis(1);
+/// Its first sleep on an empty queue.
+const IDLE_MIN: Duration = Duration::from_micros(20);
+
 fn write_loop(
     path: &Path,
     mut w: McapWriter,
@@ -924,10 +995,16 @@ fn write_loop(
     seq[T_HEADER] = 1;
     let mut last_flush = Instant::now();
     let mut dirty = false;
+    let mut idle = IDLE_MIN;
     loop {
-        let timeout = flush_interval.saturating_sub(last_flush.elapsed());
-        match rx.recv_timeout(timeout) {
+        // Poll rather than block: a sender then never has to wake this thread up, which costs
+        // the control thread a syscall and, on a busy machine, often its core (the woken writer
+        // preempts it). While the queue stays empty the writer sleeps IDLE_MIN, doubling up to
+        // POLL, so a busy queue (or a small one a sender waits on) is drained promptly and an
+        // idle one costs a wake-up per POLL.
+        match rx.try_recv() {
             Ok(Msg::Batch(batch, bytes)) => {
+                idle = IDLE_MIN;
                 for Data { slot, log_time, record } in batch {
                     buf = encode(&record, buf);
                     let header = MessageHeader {
@@ -945,8 +1022,11 @@ fn write_loop(
                 q.bytes = q.bytes.saturating_sub(bytes);
                 cv.notify_all();
             }
-            Ok(Msg::Finish) | Err(RecvTimeoutError::Disconnected) => break,
-            Err(RecvTimeoutError::Timeout) => {}
+            Ok(Msg::Finish) | Err(TryRecvError::Disconnected) => break,
+            Err(TryRecvError::Empty) => {
+                std::thread::sleep(idle.min(flush_interval.saturating_sub(last_flush.elapsed())));
+                idle = (idle * 2).min(POLL);
+            }
         }
         if last_flush.elapsed() >= flush_interval {
             if dirty {
@@ -961,12 +1041,14 @@ fn write_loop(
 }
 
 /// JSON bodies of Mulligan's records (borrowed: no copies on the writer thread).
+#[cfg(test)]
 #[derive(Serialize)]
 struct StepValues<'a> {
     step: u64,
     values: &'a [f64],
 }
 
+#[cfg(test)]
 #[derive(Serialize)]
 struct ActionJson<'a> {
     step: u64,
@@ -1001,14 +1083,56 @@ struct NoteJson<'a> {
     note: &'a str,
 }
 
+/// Appends `{"step":N,` (the start of every per-step record).
+fn push_step(buf: &mut Vec<u8>, step: u64) {
+    buf.extend_from_slice(b"{\"step\":");
+    buf.extend_from_slice(itoa::Buffer::new().format(step).as_bytes());
+    buf.push(b',');
+}
+
+/// Appends `values` as a JSON array exactly as serde_json writes it: shortest round-trip floats
+/// (zmij, as serde_json uses), `null` for non-finite values.
+fn push_f64s(buf: &mut Vec<u8>, values: &[f64]) {
+    let mut f = zmij::Buffer::new();
+    buf.push(b'[');
+    for (i, &x) in values.iter().enumerate() {
+        if i > 0 {
+            buf.push(b',');
+        }
+        if x.is_finite() {
+            buf.extend_from_slice(f.format_finite(x).as_bytes());
+        } else {
+            buf.extend_from_slice(b"null");
+        }
+    }
+    buf.push(b']');
+}
+
 /// Encodes `record` into `buf` (cleared first; returned for reuse).
+///
+/// Observations and actions, the bulk of the records, are written directly (no serde, no
+/// allocation); their bytes equal serde_json's for the structs `StepValues` / `ActionJson`
+/// (tested).
 fn encode(record: &Record, mut buf: Vec<u8>) -> Vec<u8> {
     buf.clear();
     // Serializing these structs into a Vec cannot fail (no maps, no I/O).
     let _ = match record {
-        Record::Observation { step, values } => serde_json::to_writer(&mut buf, &StepValues { step: *step, values }),
+        Record::Observation { step, values } => {
+            push_step(&mut buf, *step);
+            buf.extend_from_slice(b"\"values\":");
+            push_f64s(&mut buf, values);
+            buf.push(b'}');
+            return buf;
+        }
         Record::Action { step, source, values } => {
-            serde_json::to_writer(&mut buf, &ActionJson { step: *step, source: source.as_str(), values })
+            push_step(&mut buf, *step);
+            // The source names need no escaping.
+            buf.extend_from_slice(b"\"source\":\"");
+            buf.extend_from_slice(source.as_str().as_bytes());
+            buf.extend_from_slice(b"\",\"values\":");
+            push_f64s(&mut buf, values);
+            buf.push(b'}');
+            return buf;
         }
         Record::ActionChunk { step, chunk, bon_scores, chosen } => {
             serde_json::to_writer(&mut buf, &ChunkJson { step: *step, chunk, bon_scores, chosen: *chosen })
@@ -1020,8 +1144,8 @@ fn encode(record: &Record, mut buf: Vec<u8>) -> Vec<u8> {
             serde_json::to_writer(&mut buf, &EventJson { step: *step, event: if *start { "start" } else { "stop" } })
         }
         Record::Counterfactual { step, note } => serde_json::to_writer(&mut buf, &NoteJson { step: *step, note }),
-        Record::JointState(m) => return m.encode(buf),
-        Record::Pose(m) => return m.encode(buf),
+        Record::JointState(m) | Record::GripperCommand(m) => return m.encode(buf),
+        Record::Pose(m) | Record::PoseCommand(m) => return m.encode(buf),
         Record::Image { image, .. } => return image.encode(buf),
         Record::CompressedImage { image, .. } => return image.encode(buf),
     };
@@ -1044,4 +1168,41 @@ pub fn file_sha256(path: &Path) -> Result<(String, u64)> {
         n += k as u64;
     }
     Ok((hex(&h.finalize()), n))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn direct_json_equals_serde_json() {
+        let cases: Vec<Vec<f64>> = vec![
+            vec![],
+            vec![0.0],
+            vec![-0.0, 1.0, -1.25, 3.0, 96.0, 0.1, 1.0 / 3.0, 2.5e-8, 1e21, 1e22, 123456789012345680.0],
+            vec![f64::NAN, f64::INFINITY, f64::NEG_INFINITY, f64::MAX, f64::MIN_POSITIVE, 5e-324, -1e-300],
+        ];
+        // Seeded pseudo-random bit patterns as well (xorshift64*).
+        let mut x = 0x0123_4567_89ab_cdef_u64;
+        let random: Vec<f64> = (0..2000)
+            .map(|_| {
+                x ^= x >> 12;
+                x ^= x << 25;
+                x ^= x >> 27;
+                f64::from_bits(x.wrapping_mul(0x2545_f491_4f6c_dd1d))
+            })
+            .collect();
+        for (i, values) in cases.iter().chain(std::iter::once(&random)).enumerate() {
+            for step in [0, 7, u64::MAX] {
+                let got = encode(&Record::Observation { step, values: values.clone() }, Vec::new());
+                let want = serde_json::to_vec(&StepValues { step, values }).unwrap();
+                assert_eq!(String::from_utf8_lossy(&got), String::from_utf8_lossy(&want), "case {i}");
+                for source in [FrameSource::Human, FrameSource::Policy] {
+                    let got = encode(&Record::Action { step, source, values: values.clone() }, vec![1, 2, 3]);
+                    let want = serde_json::to_vec(&ActionJson { step, source: source.as_str(), values }).unwrap();
+                    assert_eq!(got, want, "case {i}");
+                }
+            }
+        }
+    }
 }
