@@ -127,6 +127,13 @@ impl PickReason {
             PickReason::Counterfactual => "counterfactual",
         }
     }
+
+    /// The reason named `name` (as [`PickReason::as_str`] spells it).
+    pub fn parse(name: &str) -> Option<Self> {
+        [PickReason::PromotedFailure, PickReason::CoverageFill, PickReason::Counterfactual]
+            .into_iter()
+            .find(|r| r.as_str() == name)
+    }
 }
 
 /// One initial state of a plan.

@@ -3,7 +3,8 @@
 
 use mulligan_task_sdk::{Dimension, Error, Metric, Placement, ResetSpace, Stage, Table, Task, TaskInfo};
 
-struct BadDescribe;
+/// The plugin (public so a native build has a use for it).
+pub struct BadDescribe;
 
 impl Task for BadDescribe {
     fn describe() -> TaskInfo {

@@ -20,9 +20,11 @@ pub const MODES: &[&str] = &[
     "plugin-error",
 ];
 
-struct Misbehaving;
+/// The plugin (public so a native build has a use for it).
+pub struct Misbehaving;
 
-fn object(name: &str, x: f64) -> PlacedObject {
+/// A 5 cm box at `x`.
+pub fn object(name: &str, x: f64) -> PlacedObject {
     PlacedObject {
         name: name.into(),
         kind: "box".into(),
