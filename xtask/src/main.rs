@@ -24,7 +24,8 @@ const COMPONENTS: &[(&str, &str)] = &[("mulligan-planner-component", "planner")]
 
 /// The Python test venv, the requirements installed into it, and the stamp of what was installed.
 const VENV: &str = ".venv";
-const REQUIREMENTS: &[&str] = &["tests/python/requirements.txt", "hosts/python/requirements.txt"];
+const REQUIREMENTS: &[&str] =
+    &["tests/python/requirements.txt", "hosts/python/requirements.txt", "hosts/learn/requirements.txt"];
 const PYTHON_HOST: &str = "hosts/python";
 const STAMP: &str = "mulligan-requirements.stamp";
 
@@ -167,6 +168,26 @@ fn build_components() -> Result<PathBuf, String> {
     Ok(out)
 }
 
+/// The ONNX Runtime library of the venv's `onnxruntime` wheel, as the venv's python reports it.
+/// `hosts/learn` loads it at run time; `test` passes it as `MULLIGAN_ORT_DYLIB`, and fails if the
+/// wheel (`hosts/learn/requirements.txt`) is missing, so its tests never silently skip.
+fn ort_dylib() -> Result<PathBuf, String> {
+    let script = "import onnxruntime, pathlib; capi = pathlib.Path(onnxruntime.__file__).parent / 'capi'; \
+                  libs = sorted(capi.glob('libonnxruntime.so*')); print(libs[-1] if libs else '')";
+    let out = Command::new(venv_python())
+        .args(["-c", script])
+        .output()
+        .map_err(|e| format!("cannot run the venv's python to find ONNX Runtime: {e}"))?;
+    let path = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    if !out.status.success() || path.is_empty() {
+        return Err(format!(
+            "no ONNX Runtime library in the venv's onnxruntime wheel (hosts/learn/requirements.txt): {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    Ok(PathBuf::from(path))
+}
+
 fn test() -> Result<(), String> {
     let components = build_components()?;
     let planner = components.join("planner.wasm");
@@ -185,7 +206,8 @@ fn test() -> Result<(), String> {
         .env("PROPTEST_RNG_SEED", std::env::var("PROPTEST_RNG_SEED").unwrap_or_else(|_| "20261214".into()))
         .env("MULLIGAN_COMPONENTS", &components)
         .env("MULLIGAN_PLANNER_WASM", &planner)
-        .env("MULLIGAN_PYTHON", venv_python()))?;
+        .env("MULLIGAN_PYTHON", venv_python())
+        .env("MULLIGAN_ORT_DYLIB", ort_dylib()?))?;
     // `cargo test` built the `mulligan` binary the Python host's parity tests compare against.
     run(Command::new(venv_python())
         .current_dir(root())

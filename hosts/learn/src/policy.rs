@@ -1,0 +1,324 @@
+//! Deployment: the actor and critic as ONNX Runtime sessions, checked against the contract on
+//! load, and best-of-N sampling (eq. 1 of the paper).
+//!
+//! [`Policy::act`] draws N chunks from seeded Gaussian noise and denoises them with DDIM, **one
+//! batched actor call (batch N) per denoising step**; the critic scores the first h actions of all
+//! N chunks in **one** call; `mulligan_core::targets::best_of_n` picks the argmax, and the first h
+//! actions of that chunk are the ones to execute. Without a critic (actor-only deployment, early
+//! rounds and HG-DAgger) N must be 1. The same observation and seed give the same actions.
+
+use std::path::Path;
+
+use ort::session::Session;
+use ort::value::TensorRef;
+
+use crate::contract::{self, ActorSpec, ContractError, CriticSpec, names};
+use crate::ddim::{DdimSchedule, SchedulerError};
+use crate::rng::Gaussian;
+use crate::runtime::{Runtime, RuntimeError, SessionOptions, session_signature};
+
+/// Errors of loading or running a policy.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    /// ONNX Runtime failed.
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    /// A model does not match the contract.
+    #[error(transparent)]
+    Contract(#[from] ContractError),
+    /// The scheduler parameters are invalid.
+    #[error(transparent)]
+    Scheduler(#[from] SchedulerError),
+    /// A model file could not be read.
+    #[error("reading {path}: {source}")]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A bad argument (named by `field`).
+    #[error("policy input `{field}`: {problem}")]
+    Input {
+        /// The argument.
+        field: &'static str,
+        /// What is wrong.
+        problem: String,
+    },
+    /// A model returned something the contract does not allow (wrong size, NaN).
+    #[error("{model} output `{field}`: {problem}")]
+    Output {
+        /// `actor` or `critic`.
+        model: &'static str,
+        /// The output.
+        field: &'static str,
+        /// What is wrong.
+        problem: String,
+    },
+}
+
+fn ort_err(what: &str) -> impl Fn(ort::Error) -> PolicyError + '_ {
+    move |e| PolicyError::Runtime(RuntimeError::Ort { what: what.to_string(), message: e.to_string() })
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, PolicyError> {
+    std::fs::read(path).map_err(|source| PolicyError::Io { path: path.to_path_buf(), source })
+}
+
+/// The actor: a noise predictor in the contract.
+#[derive(Debug)]
+pub struct Actor {
+    session: Session,
+    spec: ActorSpec,
+}
+
+impl Actor {
+    /// Loads and checks the actor in `path`.
+    pub fn load(rt: &Runtime, path: &Path, options: &SessionOptions) -> Result<Self, PolicyError> {
+        Self::from_bytes(rt, &read(path)?, options, &path.display().to_string())
+    }
+
+    /// Loads and checks an actor from ONNX bytes (`what` names it in errors).
+    pub fn from_bytes(rt: &Runtime, model: &[u8], options: &SessionOptions, what: &str) -> Result<Self, PolicyError> {
+        let session = rt.session(model, options, what)?;
+        let spec = contract::check_actor(&session_signature(&session)?)?;
+        Ok(Self { session, spec })
+    }
+
+    /// The contract values.
+    pub fn spec(&self) -> &ActorSpec {
+        &self.spec
+    }
+
+    /// One batched call: predicted noise `[B, H, A]` for `obs` `[B, O]`, `x` `[B, H, A]` and
+    /// `timestep` `[B]` (row-major slices; B = `timestep.len()`).
+    pub fn predict_noise(&mut self, obs: &[f32], x: &[f32], timestep: &[i64]) -> Result<Vec<f32>, PolicyError> {
+        let mut out = vec![0.0; x.len()];
+        self.predict_noise_into(obs, x, timestep, &mut out)?;
+        Ok(out)
+    }
+
+    fn predict_noise_into(&mut self, obs: &[f32], x: &[f32], t: &[i64], out: &mut [f32]) -> Result<(), PolicyError> {
+        let d = self.spec.dims;
+        let b = t.len();
+        check_len("obs", obs.len(), b * d.obs_dim)?;
+        check_len("noisy_action", x.len(), b * d.horizon * d.act_dim)?;
+        let run = ort_err("running the actor");
+        let obs = TensorRef::from_array_view(([b, d.obs_dim], obs)).map_err(&run)?;
+        let xs = TensorRef::from_array_view(([b, d.horizon, d.act_dim], x)).map_err(&run)?;
+        let ts = TensorRef::from_array_view(([b], t)).map_err(&run)?;
+        let outputs = self
+            .session
+            .run(ort::inputs![names::OBS => obs, names::NOISY_ACTION => xs, names::TIMESTEP => ts])
+            .map_err(&run)?;
+        let (_, eps) = outputs[names::NOISE].try_extract_tensor::<f32>().map_err(&run)?;
+        let bad = |problem: String| PolicyError::Output { model: "actor", field: names::NOISE, problem };
+        if eps.len() != out.len() {
+            return Err(bad(format!("{} values, expected {}", eps.len(), out.len())));
+        }
+        if let Some(i) = eps.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!("value {i} is {}", eps[i])));
+        }
+        out.copy_from_slice(eps);
+        Ok(())
+    }
+}
+
+/// The critic: Q(s, first h actions) in the contract.
+#[derive(Debug)]
+pub struct Critic {
+    session: Session,
+    spec: CriticSpec,
+}
+
+impl Critic {
+    /// Loads and checks the critic in `path`.
+    pub fn load(rt: &Runtime, path: &Path, options: &SessionOptions) -> Result<Self, PolicyError> {
+        Self::from_bytes(rt, &read(path)?, options, &path.display().to_string())
+    }
+
+    /// Loads and checks a critic from ONNX bytes.
+    pub fn from_bytes(rt: &Runtime, model: &[u8], options: &SessionOptions, what: &str) -> Result<Self, PolicyError> {
+        let session = rt.session(model, options, what)?;
+        let spec = contract::check_critic(&session_signature(&session)?)?;
+        Ok(Self { session, spec })
+    }
+
+    /// The contract values.
+    pub fn spec(&self) -> &CriticSpec {
+        &self.spec
+    }
+
+    /// Q of a batch: `obs` `[B, O]`, `action` `[B, h, A]` (action units) → `[B]`.
+    pub fn q(&mut self, obs: &[f32], action: &[f32]) -> Result<Vec<f32>, PolicyError> {
+        let d = self.spec.dims;
+        let per = d.exec_horizon * d.act_dim;
+        if obs.len() % d.obs_dim != 0 || obs.is_empty() {
+            return Err(PolicyError::Input {
+                field: "obs",
+                problem: format!("{} values is not a positive multiple of obs_dim {}", obs.len(), d.obs_dim),
+            });
+        }
+        let b = obs.len() / d.obs_dim;
+        check_len("action", action.len(), b * per)?;
+        let run = ort_err("running the critic");
+        let o = TensorRef::from_array_view(([b, d.obs_dim], obs)).map_err(&run)?;
+        let a = TensorRef::from_array_view(([b, d.exec_horizon, d.act_dim], action)).map_err(&run)?;
+        let outputs = self.session.run(ort::inputs![names::OBS => o, names::ACTION => a]).map_err(&run)?;
+        let (_, q) = outputs[names::Q].try_extract_tensor::<f32>().map_err(&run)?;
+        if q.len() != b {
+            return Err(PolicyError::Output {
+                model: "critic",
+                field: names::Q,
+                problem: format!("{} values, expected {b}", q.len()),
+            });
+        }
+        Ok(q.to_vec())
+    }
+}
+
+fn check_len(field: &'static str, got: usize, want: usize) -> Result<(), PolicyError> {
+    if got == want {
+        Ok(())
+    } else {
+        Err(PolicyError::Input { field, problem: format!("has {got} values, expected {want}") })
+    }
+}
+
+/// How a policy samples.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PolicyConfig {
+    /// N: chunks drawn per decision (1 without a critic).
+    pub samples: usize,
+    /// DDIM inference steps (1..=T).
+    pub inference_steps: usize,
+}
+
+impl Default for PolicyConfig {
+    fn default() -> Self {
+        Self { samples: 32, inference_steps: 16 }
+    }
+}
+
+/// One decision.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decision {
+    /// The chosen chunk, `[H, A]` row-major, in action units.
+    pub chunk: Vec<f32>,
+    /// Its first h actions, `[h, A]`: the ones to execute.
+    pub executed: Vec<f32>,
+    /// Index of the chosen sample among the N.
+    pub index: usize,
+    /// The critic's Q of every sample (empty without a critic).
+    pub q: Vec<f32>,
+    /// All N chunks, `[N, H, A]`, in action units.
+    pub samples: Vec<f32>,
+}
+
+/// An actor, optionally a critic, and the sampling buffers.
+#[derive(Debug)]
+pub struct Policy {
+    actor: Actor,
+    critic: Option<Critic>,
+    schedule: DdimSchedule,
+    samples: usize,
+    obs: Vec<f32>,
+    x: Vec<f32>,
+    eps: Vec<f32>,
+    t: Vec<i64>,
+    first: Vec<f32>,
+}
+
+impl Policy {
+    /// Best-of-N with a critic (`critic = Some`, N ≥ 1) or actor-only (`None`, N = 1).
+    pub fn new(actor: Actor, critic: Option<Critic>, config: &PolicyConfig) -> Result<Self, PolicyError> {
+        if let Some(c) = &critic {
+            contract::check_pair(actor.spec(), c.spec())?;
+        }
+        if config.samples == 0 || config.samples > 4096 {
+            return Err(PolicyError::Input { field: "samples", problem: format!("must be in 1..=4096, got {}", config.samples) });
+        }
+        if critic.is_none() && config.samples != 1 {
+            return Err(PolicyError::Input {
+                field: "samples",
+                problem: format!("is {} but there is no critic to choose among them (actor-only needs 1)", config.samples),
+            });
+        }
+        let schedule = DdimSchedule::new(&actor.spec().scheduler, config.inference_steps)?;
+        let d = actor.spec().dims;
+        let n = config.samples;
+        Ok(Self {
+            schedule,
+            samples: n,
+            obs: vec![0.0; n * d.obs_dim],
+            x: vec![0.0; n * d.horizon * d.act_dim],
+            eps: vec![0.0; n * d.horizon * d.act_dim],
+            t: vec![0; n],
+            first: vec![0.0; n * d.exec_horizon * d.act_dim],
+            actor,
+            critic,
+        })
+    }
+
+    /// The actor.
+    pub fn actor(&self) -> &Actor {
+        &self.actor
+    }
+
+    /// The critic, if any.
+    pub fn critic_mut(&mut self) -> Option<&mut Critic> {
+        self.critic.as_mut()
+    }
+
+    /// One decision for observation `obs` (`obs_dim` finite values) from noise seeded by `seed`.
+    pub fn act(&mut self, obs: &[f32], seed: u64) -> Result<Decision, PolicyError> {
+        let spec = self.actor.spec.clone();
+        let d = spec.dims;
+        check_len("obs", obs.len(), d.obs_dim)?;
+        if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
+            return Err(PolicyError::Input { field: "obs", problem: format!("value {i} is {}", obs[i]) });
+        }
+        for row in self.obs.chunks_exact_mut(d.obs_dim) {
+            row.copy_from_slice(obs);
+        }
+        let mut g = Gaussian::new(seed);
+        g.fill(&mut self.x);
+        for j in 0..self.schedule.steps().len() {
+            self.t.fill(self.schedule.steps()[j].timestep);
+            self.actor.predict_noise_into(&self.obs, &self.x, &self.t, &mut self.eps)?;
+            self.schedule.step(j, &self.eps, &mut self.x);
+        }
+        // Normalized [-1, 1] → action units.
+        let mut samples = self.x.clone();
+        for step in samples.chunks_exact_mut(d.act_dim) {
+            for ((v, &lo), &hi) in step.iter_mut().zip(&spec.action_low).zip(&spec.action_high) {
+                *v = lo + (*v + 1.0) * 0.5 * (hi - lo);
+            }
+        }
+        let chunk_len = d.horizon * d.act_dim;
+        let first_len = d.exec_horizon * d.act_dim;
+        let (index, q) = match &mut self.critic {
+            None => (0, Vec::new()),
+            Some(critic) => {
+                for (dst, src) in self.first.chunks_exact_mut(first_len).zip(samples.chunks_exact(chunk_len)) {
+                    dst.copy_from_slice(&src[..first_len]);
+                }
+                let q = critic.q(&self.obs, &self.first)?;
+                let q64: Vec<f64> = q.iter().map(|&v| f64::from(v)).collect();
+                let best = mulligan_core::targets::best_of_n(&q64).map_err(|e| PolicyError::Output {
+                    model: "critic",
+                    field: names::Q,
+                    problem: e.to_string(),
+                })?;
+                (best as usize, q)
+            }
+        };
+        let chunk = samples[index * chunk_len..(index + 1) * chunk_len].to_vec();
+        Ok(Decision { executed: chunk[..first_len].to_vec(), chunk, index, q, samples })
+    }
+
+    /// The number of samples N.
+    pub fn samples(&self) -> usize {
+        self.samples
+    }
+}

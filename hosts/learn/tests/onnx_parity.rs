@@ -1,0 +1,194 @@
+//! The exported ONNX graphs compute the trainer's own forward passes (ONNX Runtime vs candle,
+//! within 1e-4), load through the contract checks, and best-of-N is deterministic per seed.
+
+mod common;
+
+use candle_core::{Device, Tensor};
+use mulligan_learn::contract::Dims;
+use mulligan_learn::ddim::DdimConfig;
+use mulligan_learn::nn::{ActorNet, ActorShape, CriticNet, CriticShape, Standardize};
+use mulligan_learn::onnx::{export_actor, export_critic};
+use mulligan_learn::rng::Gaussian;
+use mulligan_learn::{Actor, ActorSpec, Critic, CriticSpec, Policy, PolicyConfig, PolicyError, SessionOptions};
+
+const O: usize = 5;
+const A: usize = 3;
+const H: usize = 6;
+const HE: usize = 2;
+
+fn norm(dim: usize, seed: u64) -> Standardize {
+    let mut g = Gaussian::new(seed);
+    Standardize {
+        mean: (0..dim).map(|_| g.next_f64() as f32).collect(),
+        inv_std: (0..dim).map(|_| (0.5 + g.uniform()) as f32).collect(),
+    }
+}
+
+fn actor() -> (ActorNet, ActorSpec) {
+    let shape = ActorShape { obs_dim: O, act_dim: A, horizon: H, time_embed: 16, hidden: vec![32, 32] };
+    let net = ActorNet::new(shape, norm(O, 1), 11).unwrap();
+    let spec = ActorSpec {
+        dims: Dims { obs_dim: O, act_dim: A, horizon: H, exec_horizon: HE },
+        scheduler: DdimConfig::default(),
+        action_low: vec![-1.0, -0.5, 0.0],
+        action_high: vec![1.0, 0.5, 2.0],
+    };
+    (net, spec)
+}
+
+fn critic() -> (CriticNet, CriticSpec) {
+    let shape = CriticShape { obs_dim: O, act_dim: A, exec_horizon: HE, hidden: vec![32, 32], bins: 21, v_min: 0.0, v_max: 1.0 };
+    let net = CriticNet::new(shape, norm(O, 2), norm(HE * A, 3), 12).unwrap();
+    (net, CriticSpec { dims: Dims { obs_dim: O, act_dim: A, horizon: H, exec_horizon: HE } })
+}
+
+fn randn(n: usize, seed: u64) -> Vec<f32> {
+    let mut v = vec![0.0; n];
+    Gaussian::new(seed).fill(&mut v);
+    v
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+#[test]
+fn actor_onnx_matches_candle() {
+    let rt = common::runtime();
+    let (net, spec) = actor();
+    let bytes = export_actor(&net, &spec).unwrap();
+    let mut ort_actor = Actor::from_bytes(&rt, &bytes, &SessionOptions::default(), "actor").unwrap();
+    assert_eq!(ort_actor.spec(), &spec);
+    let b = 7;
+    let obs = randn(b * O, 20);
+    let x = randn(b * H * A, 21);
+    let t: Vec<i64> = (0..b as i64).map(|i| i * 13 % 100).collect();
+    let got = ort_actor.predict_noise(&obs, &x, &t).unwrap();
+    let dev = Device::Cpu;
+    let want = net
+        .forward(
+            &Tensor::from_slice(&obs, (b, O), &dev).unwrap(),
+            &Tensor::from_slice(&x, (b, H * A), &dev).unwrap(),
+            &Tensor::from_vec(t.iter().map(|&v| v as f32).collect::<Vec<_>>(), b, &dev).unwrap(),
+        )
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
+    let d = max_diff(&got, &want);
+    assert!(d < 1e-4, "max |ort - candle| = {d}");
+    assert!(want.iter().any(|v| v.abs() > 1e-2), "degenerate outputs");
+}
+
+#[test]
+fn critic_onnx_matches_candle() {
+    let rt = common::runtime();
+    let (net, spec) = critic();
+    let bytes = export_critic(&net, &spec).unwrap();
+    let mut c = Critic::from_bytes(&rt, &bytes, &SessionOptions::default(), "critic").unwrap();
+    let b = 9;
+    let obs = randn(b * O, 30);
+    let a = randn(b * HE * A, 31);
+    let got = c.q(&obs, &a).unwrap();
+    let dev = Device::Cpu;
+    let want = net
+        .q_forward(&Tensor::from_slice(&obs, (b, O), &dev).unwrap(), &Tensor::from_slice(&a, (b, HE * A), &dev).unwrap())
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
+    let d = max_diff(&got, &want);
+    assert!(d < 1e-4, "max |ort - candle| = {d}");
+}
+
+#[test]
+fn best_of_n_is_seeded_and_picks_the_argmax() {
+    let rt = common::runtime();
+    let (an, aspec) = actor();
+    let (cn, cspec) = critic();
+    let abytes = export_actor(&an, &aspec).unwrap();
+    let cbytes = export_critic(&cn, &cspec).unwrap();
+    let opts = SessionOptions::default();
+    let mk = || {
+        Policy::new(
+            Actor::from_bytes(&rt, &abytes, &opts, "actor").unwrap(),
+            Some(Critic::from_bytes(&rt, &cbytes, &opts, "critic").unwrap()),
+            &PolicyConfig { samples: 8, inference_steps: 10 },
+        )
+        .unwrap()
+    };
+    let (mut p1, mut p2) = (mk(), mk());
+    let obs = randn(O, 40);
+    let d1 = p1.act(&obs, 5).unwrap();
+    let d2 = p2.act(&obs, 5).unwrap();
+    assert_eq!(d1, d2, "same inputs and seed must give the same decision");
+    let d3 = p1.act(&obs, 6).unwrap();
+    assert_ne!(d1.samples, d3.samples);
+    assert_eq!(d1.q.len(), 8);
+    let best = d1.q.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+    assert_eq!(d1.q[d1.index], best);
+    assert_eq!(d1.chunk, d1.samples[d1.index * H * A..(d1.index + 1) * H * A]);
+    assert_eq!(d1.executed, d1.chunk[..HE * A]);
+    // Actions are in action units: within the declared bounds (clip_sample keeps x0 in [-1, 1]).
+    for s in d1.samples.chunks_exact(A) {
+        for ((v, lo), hi) in s.iter().zip(&aspec.action_low).zip(&aspec.action_high) {
+            assert!(*v >= lo - 1e-4 && *v <= hi + 1e-4, "{v} outside [{lo}, {hi}]");
+        }
+    }
+    // The critic scores what was executed: recompute Q of the chosen prefixes directly.
+    let first: Vec<f32> = d1.samples.chunks_exact(H * A).flat_map(|c| c[..HE * A].to_vec()).collect();
+    let obs_b: Vec<f32> = (0..8).flat_map(|_| obs.clone()).collect();
+    let q = p1.critic_mut().unwrap().q(&obs_b, &first).unwrap();
+    assert_eq!(q, d1.q);
+}
+
+#[test]
+fn actor_only_and_bad_inputs() {
+    let rt = common::runtime();
+    let (an, aspec) = actor();
+    let (cn, mut cspec) = critic();
+    let abytes = export_actor(&an, &aspec).unwrap();
+    let opts = SessionOptions::default();
+    let actor = || Actor::from_bytes(&rt, &abytes, &opts, "actor").unwrap();
+    let cfg = PolicyConfig { samples: 1, inference_steps: 4 };
+    let mut p = Policy::new(actor(), None, &cfg).unwrap();
+    let d = p.act(&randn(O, 1), 1).unwrap();
+    assert!(d.q.is_empty());
+    assert_eq!(d.chunk.len(), H * A);
+    let err = Policy::new(actor(), None, &PolicyConfig { samples: 4, inference_steps: 4 }).unwrap_err();
+    assert!(matches!(err, PolicyError::Input { field: "samples", .. }), "{err}");
+    let err = p.act(&randn(O + 1, 1), 1).unwrap_err();
+    assert!(matches!(err, PolicyError::Input { field: "obs", .. }), "{err}");
+    let mut bad = randn(O, 1);
+    bad[2] = f32::NAN;
+    assert!(matches!(p.act(&bad, 1).unwrap_err(), PolicyError::Input { field: "obs", .. }));
+    // A critic of another act_dim does not pair with the actor... (rebuild with exec_horizon 3).
+    cspec.dims.exec_horizon = 3;
+    let shape = CriticShape { exec_horizon: 3, ..cn.shape.clone() };
+    let cn3 = CriticNet::new(shape, cn.obs_norm.clone(), norm(3 * A, 3), 1).unwrap();
+    let c3 = Critic::from_bytes(&rt, &export_critic(&cn3, &cspec).unwrap(), &opts, "critic").unwrap();
+    match Policy::new(actor(), Some(c3), &cfg).unwrap_err() {
+        PolicyError::Contract(e) => assert_eq!(e.field, "metadata mulligan.exec_horizon"),
+        other => panic!("{other}"),
+    }
+    // A model whose metadata breaks the contract is refused on load, naming the field.
+    let broken = mulligan_learn::onnx::with_metadata(&abytes, &[("mulligan.horizon", Some("7"))]).unwrap();
+    match Actor::from_bytes(&rt, &broken, &opts, "actor").unwrap_err() {
+        PolicyError::Contract(e) => assert_eq!(e.field, "input noisy_action"),
+        other => panic!("{other}"),
+    }
+    let broken = mulligan_learn::onnx::with_metadata(&abytes, &[("mulligan.beta_schedule", None)]).unwrap();
+    match Actor::from_bytes(&rt, &broken, &opts, "actor").unwrap_err() {
+        PolicyError::Contract(e) => assert_eq!(e.field, "metadata mulligan.beta_schedule"),
+        other => panic!("{other}"),
+    }
+    // A critic is not an actor.
+    let cb = export_critic(&cn, &critic().1).unwrap();
+    match Actor::from_bytes(&rt, &cb, &opts, "critic as actor").unwrap_err() {
+        PolicyError::Contract(e) => assert_eq!(e.field, "metadata mulligan.role"),
+        other => panic!("{other}"),
+    }
+    // Not an ONNX file at all: ONNX Runtime's error, not a panic.
+    assert!(matches!(Actor::from_bytes(&rt, b"not onnx", &opts, "junk").unwrap_err(), PolicyError::Runtime(_)));
+}
