@@ -1,0 +1,197 @@
+//! Learning on a small synthetic task (no simulator): the actor's BC loss falls and its samples
+//! match the demonstrated action distribution; the critic ranks a known-good chunk above a
+//! known-bad one; best-of-N with the critic beats the actor alone.
+//!
+//! The task: a state s ∈ [−1, 1]² (observation `[s0, s1, 0]`); the decisive chunk is the first
+//! h = 2 actions, `a = g(s) + δ` with a per-episode offset δ; the episode succeeds with probability
+//! `exp(−|δ|²/(2·0.2²))`. After the chunk the observation shows the outcome (`[s0, s1, +1]` on
+//! track, `[s0, s1, −1]` dropped); a success gets reward 1 two frames later and terminates, a
+//! failure stays dropped for 10 frames and is truncated. Human attempts draw δ ~ N(0, 0.25²I);
+//! their successes are D_h. Policy rollouts draw δ ~ N(0, 0.35²I) and go to D_all only.
+
+mod common;
+
+use mulligan_learn::data::{Episode, TrainingSet};
+use mulligan_learn::onnx::{export_actor, export_critic};
+use mulligan_learn::rng::Gaussian;
+use mulligan_learn::train::{ActorConfig, CriticConfig, Progress, train_actor, train_critic};
+use mulligan_learn::{Actor, Critic, Policy, PolicyConfig, SessionOptions};
+
+const SIGMA_SUCCESS: f64 = 0.2;
+
+fn g(s: [f32; 2]) -> [f32; 2] {
+    [0.5 * s[0], -0.5 * s[1] + 0.2 * s[0]]
+}
+
+fn p_success(d: [f64; 2]) -> f64 {
+    (-(d[0] * d[0] + d[1] * d[1]) / (2.0 * SIGMA_SUCCESS * SIGMA_SUCCESS)).exp()
+}
+
+fn episode(rng: &mut Gaussian, spread: f64, human: bool) -> (Episode, [f64; 2], bool) {
+    let s = [(rng.uniform() * 2.0 - 1.0) as f32, (rng.uniform() * 2.0 - 1.0) as f32];
+    let d = [rng.next_f64() * spread, rng.next_f64() * spread];
+    let success = rng.uniform() < p_success(d);
+    let a = g(s);
+    let act = [a[0] + d[0] as f32, a[1] + d[1] as f32];
+    let tail = if success { 2 } else { 10 };
+    let mut obs = vec![s[0], s[1], 0.0, s[0], s[1], 0.0];
+    let mut actions = vec![act[0], act[1], act[0], act[1]];
+    for _ in 0..tail {
+        obs.extend([s[0], s[1], if success { 1.0 } else { -1.0 }]);
+        actions.extend([0.0, 0.0]);
+    }
+    let t = 2 + tail;
+    let mut rewards = vec![0.0; t];
+    if success {
+        rewards[t - 1] = 1.0;
+    }
+    let in_d_h = vec![human && success; t];
+    (Episode { obs, actions, rewards, terminated: success, in_d_h }, d, success)
+}
+
+#[test]
+fn actor_critic_and_best_of_n_learn_the_task() {
+    let mut rng = Gaussian::new(2026);
+    let mut episodes = Vec::new();
+    let mut demo_offsets = Vec::new();
+    for _ in 0..500 {
+        let (e, d, ok) = episode(&mut rng, 0.25, true);
+        if ok {
+            demo_offsets.push(d);
+        }
+        episodes.push(e);
+    }
+    for _ in 0..700 {
+        episodes.push(episode(&mut rng, 0.35, false).0);
+    }
+    let data = TrainingSet::new(3, 2, episodes).unwrap();
+    assert!(data.d_h_frames() > 600, "{} D_h frames", data.d_h_frames());
+
+    let mut reports: Vec<Progress> = Vec::new();
+    let actor_cfg = ActorConfig {
+        horizon: 4,
+        exec_horizon: 2,
+        hidden: vec![64, 64],
+        time_embed: 16,
+        steps: 1500,
+        batch: 128,
+        lr: 2e-3,
+        seed: 1,
+        report_every: 500,
+        ..Default::default()
+    };
+    let actor = train_actor(&data, &actor_cfg, &mut |p| reports.push(*p)).unwrap();
+    eprintln!("actor: {:.0} samples/s", actor.report.samples_per_sec);
+    let l = &actor.report.losses;
+    let first: f64 = l[..20].iter().sum::<f64>() / 20.0;
+    let last: f64 = l[l.len() - 100..].iter().sum::<f64>() / 100.0;
+    assert!(last < 0.6 * first, "BC loss did not fall: first {first:.4}, last {last:.4}");
+    assert_eq!(reports.iter().map(|p| p.step).collect::<Vec<_>>(), [500, 1000, 1500]);
+
+    let critic_cfg = CriticConfig {
+        horizon: 4,
+        exec_horizon: 2,
+        hidden: vec![64, 64],
+        bins: 41,
+        gamma: 0.9,
+        steps: 1000,
+        batch: 128,
+        lr: 2e-3,
+        lambda_anneal_steps: 500,
+        target_interval: 25,
+        seed: 2,
+        report_every: 0,
+        ..Default::default()
+    };
+    let critic = train_critic(&data, &critic_cfg, &mut |_| {}).unwrap();
+    eprintln!("critic: {:.0} samples/s", critic.report.samples_per_sec);
+
+    let rt = common::runtime();
+    let opts = SessionOptions::default();
+    let abytes = export_actor(&actor.net, &actor.spec).unwrap();
+    let cbytes = export_critic(&critic.net, &critic.spec).unwrap();
+    let mk_actor = || Actor::from_bytes(&rt, &abytes, &opts, "actor").unwrap();
+    let mut critic_session = Critic::from_bytes(&rt, &cbytes, &opts, "critic").unwrap();
+
+    // The critic ranks the known-good chunk (δ = 0) above known-bad ones (|δ| = 0.5).
+    let mut eval = Gaussian::new(99);
+    let states: Vec<[f32; 2]> =
+        (0..40).map(|_| [(eval.uniform() * 2.0 - 1.0) as f32, (eval.uniform() * 2.0 - 1.0) as f32]).collect();
+    for s in &states {
+        let a = g(*s);
+        let obs = [s[0], s[1], 0.0];
+        let chunk = |d: [f32; 2]| vec![a[0] + d[0], a[1] + d[1], a[0] + d[0], a[1] + d[1]];
+        for bad in [[0.5, 0.0], [0.0, -0.5], [-0.35, 0.35]] {
+            let q = critic_session.q(&[obs, obs].concat(), &[chunk([0.0, 0.0]), chunk(bad)].concat()).unwrap();
+            assert!(q[0] > q[1], "state {s:?}: Q(good) = {} <= Q(bad {bad:?}) = {}", q[0], q[1]);
+        }
+    }
+
+    // Actor alone vs best-of-16 with the critic, on the same states and seeds.
+    let mut alone = Policy::new(mk_actor(), None, &PolicyConfig { samples: 1, inference_steps: 16 }).unwrap();
+    let mut bon = Policy::new(mk_actor(), Some(critic_session), &PolicyConfig { samples: 16, inference_steps: 16 }).unwrap();
+    let offset = |s: &[f32; 2], exec: &[f32]| {
+        let a = g(*s);
+        let d0 = (f64::from(exec[0] - a[0]) + f64::from(exec[2] - a[0])) / 2.0;
+        let d1 = (f64::from(exec[1] - a[1]) + f64::from(exec[3] - a[1])) / 2.0;
+        [d0, d1]
+    };
+    let (mut p_alone, mut p_bon) = (0.0, 0.0);
+    let mut sampled = Vec::new();
+    for (i, s) in states.iter().enumerate() {
+        let obs = [s[0], s[1], 0.0];
+        for k in 0..5u64 {
+            let seed = (i as u64) * 100 + k;
+            let d = alone.act(&obs, seed).unwrap();
+            let o = offset(s, &d.executed);
+            sampled.push(o);
+            p_alone += p_success(o);
+            p_bon += p_success(offset(s, &bon.act(&obs, seed).unwrap().executed));
+        }
+    }
+    let n = (states.len() * 5) as f64;
+    let (p_alone, p_bon) = (p_alone / n, p_bon / n);
+
+    // The actor's samples match the demonstrated offsets (mean ~0, spread like D_h's).
+    let moments = |xs: &[[f64; 2]], j: usize| {
+        let m = xs.iter().map(|x| x[j]).sum::<f64>() / xs.len() as f64;
+        let v = xs.iter().map(|x| (x[j] - m).powi(2)).sum::<f64>() / xs.len() as f64;
+        (m, v.sqrt())
+    };
+    for j in 0..2 {
+        let (dm, ds) = moments(&demo_offsets, j);
+        let (sm, ss) = moments(&sampled, j);
+        eprintln!("dim {j}: demos mean {dm:+.3} std {ds:.3}; actor samples mean {sm:+.3} std {ss:.3}");
+        assert!((sm - dm).abs() < 0.06, "dim {j}: sample mean {sm:.3} vs demos {dm:.3}");
+        assert!(ss > 0.6 * ds && ss < 1.5 * ds, "dim {j}: sample std {ss:.3} vs demos {ds:.3}");
+    }
+    eprintln!("success probability: actor alone {p_alone:.3}, best-of-16 {p_bon:.3}");
+    assert!(p_bon > p_alone + 0.08, "BoN {p_bon:.3} does not beat the actor alone {p_alone:.3}");
+}
+
+#[test]
+fn training_is_reproducible_and_stops_on_nan() {
+    let mut rng = Gaussian::new(5);
+    let episodes: Vec<Episode> = (0..40).map(|_| episode(&mut rng, 0.25, true).0).collect();
+    let data = TrainingSet::new(3, 2, episodes).unwrap();
+    let cfg = ActorConfig { horizon: 4, exec_horizon: 2, hidden: vec![16], time_embed: 8, steps: 20, batch: 32, seed: 9, ..Default::default() };
+    let a = train_actor(&data, &cfg, &mut |_| {}).unwrap();
+    let b = train_actor(&data, &cfg, &mut |_| {}).unwrap();
+    assert_eq!(a.report.losses, b.report.losses);
+    assert_eq!(export_actor(&a.net, &a.spec).unwrap(), export_actor(&b.net, &b.spec).unwrap());
+    let c = train_actor(&data, &ActorConfig { seed: 10, ..cfg.clone() }, &mut |_| {}).unwrap();
+    assert_ne!(a.report.losses, c.report.losses);
+    let ccfg = CriticConfig { horizon: 4, exec_horizon: 2, hidden: vec![16], bins: 11, steps: 20, batch: 32, seed: 3, ..Default::default() };
+    let x = train_critic(&data, &ccfg, &mut |_| {}).unwrap();
+    let y = train_critic(&data, &ccfg, &mut |_| {}).unwrap();
+    assert_eq!(x.report.losses, y.report.losses);
+
+    // A learning rate that blows the weights up ends in a typed error, not NaN weights.
+    let err = train_actor(&data, &ActorConfig { lr: 1e30, steps: 200, ..cfg.clone() }, &mut |_| {}).unwrap_err();
+    assert!(matches!(err, mulligan_learn::train::TrainError::NonFinite { model: "actor", .. }), "{err}");
+    // Bad settings are named.
+    let err = train_critic(&data, &CriticConfig { tau: 0.4, ..ccfg.clone() }, &mut |_| {}).unwrap_err();
+    assert!(err.to_string().contains("`tau`"), "{err}");
+    let err = train_actor(&data, &ActorConfig { exec_horizon: 5, ..cfg }, &mut |_| {}).unwrap_err();
+    assert!(err.to_string().contains("`exec_horizon`"), "{err}");
+}
