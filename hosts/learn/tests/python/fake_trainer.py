@@ -1,0 +1,75 @@
+#!/usr/bin/env python3
+"""A stand-in for a lab's external trainer (`train.command`), used by tests/external.rs.
+
+Reads the job manifest named by MULLIGAN_TRAIN_MANIFEST and the round's data export (numpy), and
+writes an actor and a critic in the model contract with the `onnx` package: the actor predicts
+noise = 0.5 * noisy_action, the critic scores Q = -mean((a - mean action of D_h)^2). With
+`--break KEY=VALUE` it overwrites one metadata entry, so the test can check that a mismatched model
+is refused (the test must be able to fail).
+"""
+
+import json
+import os
+import sys
+
+import numpy as np
+import onnx
+from onnx import TensorProto, helper
+
+
+def model(nodes, inputs, outputs, inits, meta):
+    graph = helper.make_graph(nodes, "fake", inputs, outputs, initializer=inits)
+    m = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)], ir_version=8)
+    helper.set_model_props(m, meta)
+    onnx.checker.check_model(m)
+    return m
+
+
+def main():
+    job = json.load(open(os.environ["MULLIGAN_TRAIN_MANIFEST"]))
+    data = job["data_dir"]
+    act = np.load(os.path.join(data, "action.npy"))
+    d_h = np.load(os.path.join(data, "d_h_index.npy"))
+    o, a, h, hh = job["observation_dim"], job["action_dim"], job["horizon"], job["exec_horizon"]
+    assert act.shape == (job["frames"], a), act.shape
+    demo = act[d_h]
+    low, high = demo.min(axis=0) - 0.1, demo.max(axis=0) + 0.1
+    common = {"mulligan.contract": "1", "mulligan.obs_dim": str(o), "mulligan.act_dim": str(a),
+              "mulligan.horizon": str(h), "mulligan.exec_horizon": str(hh)}
+    actor_meta = dict(common, **{
+        "mulligan.role": "actor", "mulligan.scheduler": "ddim", "mulligan.prediction_type": "epsilon",
+        "mulligan.num_train_timesteps": "100", "mulligan.beta_schedule": "squaredcos_cap_v2",
+        "mulligan.beta_start": "0.0001", "mulligan.beta_end": "0.02", "mulligan.clip_sample": "true",
+        "mulligan.clip_sample_range": "1.0", "mulligan.set_alpha_to_one": "true", "mulligan.steps_offset": "0",
+        "mulligan.action_low": json.dumps(low.tolist()), "mulligan.action_high": json.dumps(high.tolist())})
+    critic_meta = dict(common, **{"mulligan.role": "critic"})
+    for arg in sys.argv[1:]:
+        if arg.startswith("--break="):
+            key, value = arg[len("--break="):].split("=", 1)
+            actor_meta[key] = value
+    f = TensorProto.FLOAT
+    actor = model(
+        [helper.make_node("Mul", ["noisy_action", "half"], ["noise"])],
+        [helper.make_tensor_value_info("obs", f, ["batch", o]),
+         helper.make_tensor_value_info("noisy_action", f, ["batch", h, a]),
+         helper.make_tensor_value_info("timestep", TensorProto.INT64, ["batch"])],
+        [helper.make_tensor_value_info("noise", f, ["batch", h, a])],
+        [helper.make_tensor("half", f, [], [0.5])], actor_meta)
+    centre = demo.mean(axis=0).astype(np.float32).reshape(1, 1, a)
+    critic = model(
+        [helper.make_node("Sub", ["action", "centre"], ["d"]),
+         helper.make_node("Mul", ["d", "d"], ["d2"]),
+         helper.make_node("ReduceMean", ["d2"], ["m"], axes=[1, 2], keepdims=0),
+         helper.make_node("Neg", ["m"], ["q"])],
+        [helper.make_tensor_value_info("obs", f, ["batch", o]),
+         helper.make_tensor_value_info("action", f, ["batch", hh, a])],
+        [helper.make_tensor_value_info("q", f, ["batch"])],
+        [helper.make_tensor("centre", f, [1, 1, a], centre.ravel().tolist())], critic_meta)
+    onnx.save(actor, job["outputs"]["actor"])
+    if job["outputs"]["critic"]:
+        onnx.save(critic, job["outputs"]["critic"])
+    print(f"round {job['round']}: {job['frames']} frames, {len(d_h)} in D_h; wrote the models")
+
+
+if __name__ == "__main__":
+    main()
