@@ -267,7 +267,13 @@ fn header(sig: &Signature, role: Role) -> Result<(), ContractError> {
 
 /// Checks one declared tensor: present, of the element type, and with the static sizes
 /// `want` (`None` = the batch dimension, which must be dynamic or 1+).
-fn tensor(list: &[TensorSig], kind: &str, name: &str, elem: ElemType, want: &[Option<usize>]) -> Result<(), ContractError> {
+fn tensor(
+    list: &[TensorSig],
+    kind: &str,
+    name: &str,
+    elem: ElemType,
+    want: &[Option<usize>],
+) -> Result<(), ContractError> {
     let field = format!("{kind} {name}");
     let Some(t) = list.iter().find(|t| t.name == name) else {
         let have: Vec<&str> = list.iter().map(|t| t.name.as_str()).collect();
@@ -282,7 +288,8 @@ fn tensor(list: &[TensorSig], kind: &str, name: &str, elem: ElemType, want: &[Op
     };
     if let Some(dims) = &t.dims {
         let found: Vec<String> = dims.iter().map(|d| d.map_or_else(|| "?".to_string(), |d| d.to_string())).collect();
-        let mismatch = || ContractError::new(field.clone(), format!("shape is [{}], expected {}", found.join(", "), show(want)));
+        let mismatch =
+            || ContractError::new(field.clone(), format!("shape is [{}], expected {}", found.join(", "), show(want)));
         if dims.len() != want.len() {
             return Err(mismatch());
         }
@@ -305,7 +312,10 @@ fn tensor(list: &[TensorSig], kind: &str, name: &str, elem: ElemType, want: &[Op
 
 fn no_extra_inputs(sig: &Signature, allowed: &[&str]) -> Result<(), ContractError> {
     match sig.inputs.iter().find(|t| !allowed.contains(&t.name.as_str())) {
-        Some(t) => Err(ContractError::new(format!("input {}", t.name), format!("not part of the contract (inputs are {allowed:?})"))),
+        Some(t) => Err(ContractError::new(
+            format!("input {}", t.name),
+            format!("not part of the contract (inputs are {allowed:?})"),
+        )),
         None => Ok(()),
     }
 }
@@ -316,7 +326,10 @@ pub fn check_actor(sig: &Signature) -> Result<ActorSpec, ContractError> {
     let d = dims(sig)?;
     let sched = meta(sig, keys::SCHEDULER)?;
     if sched != "ddim" {
-        return Err(ContractError::new(format!("metadata {}", keys::SCHEDULER), format!("expected \"ddim\", got {sched:?}")));
+        return Err(ContractError::new(
+            format!("metadata {}", keys::SCHEDULER),
+            format!("expected \"ddim\", got {sched:?}"),
+        ));
     }
     let pred = meta(sig, keys::PREDICTION_TYPE)?;
     if pred != "epsilon" {
@@ -390,7 +403,8 @@ pub fn check_pair(actor: &ActorSpec, critic: &CriticSpec) -> Result<(), Contract
 pub fn actor_metadata(spec: &ActorSpec) -> BTreeMap<String, String> {
     let s = &spec.scheduler;
     let mut m = dims_metadata(Role::Actor, &spec.dims);
-    let floats = |xs: &[f32]| serde_json::to_string(&xs.iter().map(|&x| f64::from(x)).collect::<Vec<_>>()).unwrap_or_default();
+    let floats =
+        |xs: &[f32]| serde_json::to_string(&xs.iter().map(|&x| f64::from(x)).collect::<Vec<_>>()).unwrap_or_default();
     for (k, v) in [
         (keys::SCHEDULER, "ddim".to_string()),
         (keys::PREDICTION_TYPE, "epsilon".to_string()),

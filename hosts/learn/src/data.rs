@@ -91,10 +91,16 @@ impl TrainingSet {
                 return Err(invalid(format!("episodes[{i}].obs[{j}]"), format!("must be finite, got {}", e.obs[j])));
             }
             if let Some(j) = e.actions.iter().position(|v| !v.is_finite()) {
-                return Err(invalid(format!("episodes[{i}].actions[{j}]"), format!("must be finite, got {}", e.actions[j])));
+                return Err(invalid(
+                    format!("episodes[{i}].actions[{j}]"),
+                    format!("must be finite, got {}", e.actions[j]),
+                ));
             }
             if let Some(j) = e.rewards.iter().position(|v| !v.is_finite()) {
-                return Err(invalid(format!("episodes[{i}].rewards[{j}]"), format!("must be finite, got {}", e.rewards[j])));
+                return Err(invalid(
+                    format!("episodes[{i}].rewards[{j}]"),
+                    format!("must be finite, got {}", e.rewards[j]),
+                ));
             }
         }
         Ok(Self { obs_dim, act_dim, episodes })
@@ -110,14 +116,26 @@ impl TrainingSet {
             let (od, ad) = *dims.get_or_insert((f.observation.len(), f.action.len()));
             let at = || format!("episode {} step {}", f.episode.0, f.step);
             if f.observation.len() != od {
-                return Err(invalid(format!("{}: observation", at()), format!("has {} values, earlier frames {od}", f.observation.len())));
+                return Err(invalid(
+                    format!("{}: observation", at()),
+                    format!("has {} values, earlier frames {od}", f.observation.len()),
+                ));
             }
             if f.action.len() != ad {
-                return Err(invalid(format!("{}: action", at()), format!("has {} values, earlier frames {ad}", f.action.len())));
+                return Err(invalid(
+                    format!("{}: action", at()),
+                    format!("has {} values, earlier frames {ad}", f.action.len()),
+                ));
             }
             if current != Some(f.episode) {
                 current = Some(f.episode);
-                episodes.push(Episode { obs: vec![], actions: vec![], rewards: vec![], terminated: false, in_d_h: vec![] });
+                episodes.push(Episode {
+                    obs: vec![],
+                    actions: vec![],
+                    rewards: vec![],
+                    terminated: false,
+                    in_d_h: vec![],
+                });
             }
             let Some(e) = episodes.last_mut() else { continue };
             e.obs.extend(f.observation.iter().map(|&v| v as f32));

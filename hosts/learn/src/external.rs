@@ -157,8 +157,10 @@ pub fn run_external(store: &Store, work_dir: &Path, job: &ExternalJob) -> Result
     let data_dir = work_dir.join("data");
     let summary = mulligan_store::export::export(store, &data_dir)?;
     let data_manifest = data_dir.join("manifest.json");
-    let dm: serde_json::Value = serde_json::from_slice(&std::fs::read(&data_manifest).map_err(io(&data_manifest, "read"))?)
-        .map_err(|e| ExternalError::Io { path: data_manifest.clone(), op: "parse", source: std::io::Error::other(e) })?;
+    let dm: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&data_manifest).map_err(io(&data_manifest, "read"))?).map_err(|e| {
+            ExternalError::Io { path: data_manifest.clone(), op: "parse", source: std::io::Error::other(e) }
+        })?;
     let obs_dim = dm["observation_dim"].as_u64().unwrap_or(0) as usize;
     let act_dim = dm["action_dim"].as_u64().unwrap_or(0) as usize;
     if obs_dim == 0 || act_dim == 0 || summary.d_h_frames == 0 {
@@ -203,7 +205,11 @@ pub fn run_external(store: &Store, work_dir: &Path, job: &ExternalJob) -> Result
         .status()
         .map_err(io(Path::new("sh"), "start"))?;
     if !status.success() {
-        return Err(ExternalError::Command { command: job.command.clone(), status: status.to_string(), log_tail: tail(&log_path) });
+        return Err(ExternalError::Command {
+            command: job.command.clone(),
+            status: status.to_string(),
+            log_tail: tail(&log_path),
+        });
     }
     let want = Dims { obs_dim, act_dim, horizon: job.horizon, exec_horizon: job.exec_horizon };
     let load = |model: &'static str, path: &Path| -> Result<Vec<u8>, ExternalError> {

@@ -101,7 +101,8 @@ impl Standardize {
                 *s += (f64::from(v) - m).powi(2);
             }
         }
-        let inv_std = var.iter().map(|s| (s / n).sqrt()).map(|sd| if sd > 1e-6 { (1.0 / sd) as f32 } else { 1.0 }).collect();
+        let inv_std =
+            var.iter().map(|s| (s / n).sqrt()).map(|sd| if sd > 1e-6 { (1.0 / sd) as f32 } else { 1.0 }).collect();
         Self { mean: mean.into_iter().map(|m| m as f32).collect(), inv_std }
     }
 
@@ -214,7 +215,12 @@ pub struct CriticNet {
 
 impl CriticNet {
     /// A freshly initialized critic.
-    pub fn new(shape: CriticShape, obs_norm: Standardize, act_norm: Standardize, seed: u64) -> candle_core::Result<Self> {
+    pub fn new(
+        shape: CriticShape,
+        obs_norm: Standardize,
+        act_norm: Standardize,
+        seed: u64,
+    ) -> candle_core::Result<Self> {
         let mut rng = Gaussian::new(seed);
         let ha = shape.exec_horizon * shape.act_dim;
         let sizes = |inp: usize, out: usize| {

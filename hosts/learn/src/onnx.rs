@@ -9,8 +9,8 @@ use std::collections::BTreeMap;
 use onnx_protobuf::attribute_proto::AttributeType;
 use onnx_protobuf::tensor_shape_proto::{Dimension, dimension};
 use onnx_protobuf::{
-    AttributeProto, GraphProto, Message, ModelProto, NodeProto, OperatorSetIdProto, StringStringEntryProto, TensorProto,
-    TensorShapeProto, TypeProto, ValueInfoProto, type_proto,
+    AttributeProto, GraphProto, Message, ModelProto, NodeProto, OperatorSetIdProto, StringStringEntryProto,
+    TensorProto, TensorShapeProto, TypeProto, ValueInfoProto, type_proto,
 };
 
 use crate::contract::{self, ActorSpec, CriticSpec, ElemType, Signature, TensorSig, names};
@@ -281,7 +281,10 @@ pub fn export_critic(net: &CriticNet, spec: &CriticSpec) -> Result<Vec<u8>, Onnx
     model(
         b,
         "mulligan_critic",
-        vec![value_info(names::OBS, FLOAT, &[None, Some(o)]), value_info(names::ACTION, FLOAT, &[None, Some(h), Some(a)])],
+        vec![
+            value_info(names::OBS, FLOAT, &[None, Some(o)]),
+            value_info(names::ACTION, FLOAT, &[None, Some(h), Some(a)]),
+        ],
         vec![value_info(names::Q, FLOAT, &[None])],
         contract::critic_metadata(spec),
     )
@@ -290,11 +293,16 @@ pub fn export_critic(net: &CriticNet, spec: &CriticSpec) -> Result<Vec<u8>, Onnx
 /// Replaces (or adds) metadata entries of an ONNX model; used by tests to build models that break
 /// the contract in one field, and by exporters that add their own keys.
 pub fn with_metadata(bytes: &[u8], set: &[(&str, Option<&str>)]) -> Result<Vec<u8>, OnnxError> {
-    let mut m = ModelProto::parse_from_bytes(bytes).map_err(|e| OnnxError::Parse { what: "model".into(), message: e.to_string() })?;
+    let mut m = ModelProto::parse_from_bytes(bytes)
+        .map_err(|e| OnnxError::Parse { what: "model".into(), message: e.to_string() })?;
     for (k, v) in set {
         m.metadata_props.retain(|e| e.key != *k);
         if let Some(v) = v {
-            m.metadata_props.push(StringStringEntryProto { key: k.to_string(), value: v.to_string(), ..Default::default() });
+            m.metadata_props.push(StringStringEntryProto {
+                key: k.to_string(),
+                value: v.to_string(),
+                ..Default::default()
+            });
         }
     }
     m.write_to_bytes().map_err(|e| OnnxError::Write(e.to_string()))

@@ -153,7 +153,7 @@ impl Critic {
     pub fn q(&mut self, obs: &[f32], action: &[f32]) -> Result<Vec<f32>, PolicyError> {
         let d = self.spec.dims;
         let per = d.exec_horizon * d.act_dim;
-        if obs.len() % d.obs_dim != 0 || obs.is_empty() {
+        if !obs.len().is_multiple_of(d.obs_dim) || obs.is_empty() {
             return Err(PolicyError::Input {
                 field: "obs",
                 problem: format!("{} values is not a positive multiple of obs_dim {}", obs.len(), d.obs_dim),
@@ -236,12 +236,18 @@ impl Policy {
             contract::check_pair(actor.spec(), c.spec())?;
         }
         if config.samples == 0 || config.samples > 4096 {
-            return Err(PolicyError::Input { field: "samples", problem: format!("must be in 1..=4096, got {}", config.samples) });
+            return Err(PolicyError::Input {
+                field: "samples",
+                problem: format!("must be in 1..=4096, got {}", config.samples),
+            });
         }
         if critic.is_none() && config.samples != 1 {
             return Err(PolicyError::Input {
                 field: "samples",
-                problem: format!("is {} but there is no critic to choose among them (actor-only needs 1)", config.samples),
+                problem: format!(
+                    "is {} but there is no critic to choose among them (actor-only needs 1)",
+                    config.samples
+                ),
             });
         }
         let schedule = DdimSchedule::new(&actor.spec().scheduler, config.inference_steps)?;

@@ -90,9 +90,7 @@ fn venv_candidates(root: &Path) -> Vec<PathBuf> {
             let mut libs: Vec<PathBuf> = files
                 .flatten()
                 .map(|f| f.path())
-                .filter(|p| {
-                    p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("libonnxruntime.so"))
-                })
+                .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("libonnxruntime.so")))
                 .collect();
             libs.sort();
             // Prefer the versioned file (`libonnxruntime.so.1.31.1`), the one the wheel ships.
@@ -129,7 +127,8 @@ impl Runtime {
     /// the same runtime, with another path [`RuntimeError::AlreadyLoaded`]).
     pub fn load(path: &Path) -> Result<Self, RuntimeError> {
         let _guard = LOADING.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let canonical = path.canonicalize().map_err(|e| RuntimeError::Load { path: path.to_path_buf(), reason: e.to_string() })?;
+        let canonical =
+            path.canonicalize().map_err(|e| RuntimeError::Load { path: path.to_path_buf(), reason: e.to_string() })?;
         if let Some(rt) = RUNTIME.get() {
             return if rt.path == canonical {
                 Ok(rt.clone())

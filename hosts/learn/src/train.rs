@@ -29,7 +29,9 @@ use std::time::Instant;
 
 use candle_core::{D, Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
-use mulligan_core::targets::{LambdaSchedule, categorical_projection, chunk_rewards, expectile_weights, lambda_returns};
+use mulligan_core::targets::{
+    LambdaSchedule, categorical_projection, chunk_rewards, expectile_weights, lambda_returns,
+};
 
 use crate::contract::{ActorSpec, CriticSpec, Dims};
 use crate::data::TrainingSet;
@@ -230,7 +232,14 @@ fn cfg_err(field: &'static str, problem: impl Into<String>) -> TrainError {
     TrainError::Config { field, problem: problem.into() }
 }
 
-fn check_common(horizon: usize, exec: usize, hidden: &[usize], steps: usize, batch: usize, lr: f64) -> Result<(), TrainError> {
+fn check_common(
+    horizon: usize,
+    exec: usize,
+    hidden: &[usize],
+    steps: usize,
+    batch: usize,
+    lr: f64,
+) -> Result<(), TrainError> {
     if horizon == 0 {
         return Err(cfg_err("horizon", "must be at least 1"));
     }
@@ -253,15 +262,19 @@ fn check_common(horizon: usize, exec: usize, hidden: &[usize], steps: usize, bat
 }
 
 fn report(cb: &mut dyn FnMut(&Progress), model: &'static str, every: usize, step: usize, steps: usize, loss: f64) {
-    if every > 0 && (step % every == 0 || step == steps) {
+    if every > 0 && (step.is_multiple_of(every) || step == steps) {
         cb(&Progress { model, step, steps, loss });
     }
 }
 
 /// Trains the actor by BC on the D_h frames of `data`.
-pub fn train_actor(data: &TrainingSet, cfg: &ActorConfig, progress: &mut dyn FnMut(&Progress)) -> Result<TrainedActor, TrainError> {
+pub fn train_actor(
+    data: &TrainingSet,
+    cfg: &ActorConfig,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<TrainedActor, TrainError> {
     check_common(cfg.horizon, cfg.exec_horizon, &cfg.hidden, cfg.steps, cfg.batch, cfg.lr)?;
-    if cfg.time_embed < 2 || cfg.time_embed % 2 != 0 {
+    if cfg.time_embed < 2 || !cfg.time_embed.is_multiple_of(2) {
         return Err(cfg_err("time_embed", format!("must be even and at least 2, got {}", cfg.time_embed)));
     }
     cfg.scheduler.validate().map_err(|e| cfg_err("scheduler", e.to_string()))?;
@@ -287,20 +300,22 @@ pub fn train_actor(data: &TrainingSet, cfg: &ActorConfig, progress: &mut dyn FnM
     let normalized: Vec<f32> = samples
         .actions
         .chunks_exact(a)
-        .flat_map(|s| s.iter().zip(&low).zip(&high).map(|((&v, &l), &hi)| 2.0 * (v - l) / (hi - l) - 1.0).collect::<Vec<_>>())
+        .flat_map(|s| {
+            s.iter().zip(&low).zip(&high).map(|((&v, &l), &hi)| 2.0 * (v - l) / (hi - l) - 1.0).collect::<Vec<_>>()
+        })
         .collect();
     let obs_norm = Standardize::fit(&samples.obs, o);
-    let shape = ActorShape { obs_dim: o, act_dim: a, horizon: h, time_embed: cfg.time_embed, hidden: cfg.hidden.clone() };
+    let shape =
+        ActorShape { obs_dim: o, act_dim: a, horizon: h, time_embed: cfg.time_embed, hidden: cfg.hidden.clone() };
     let net = ActorNet::new(shape, obs_norm, cfg.seed)?;
-    let mut opt = AdamW::new(
-        net.vars(),
-        ParamsAdamW { lr: cfg.lr, weight_decay: cfg.weight_decay, ..Default::default() },
-    )?;
+    let mut opt =
+        AdamW::new(net.vars(), ParamsAdamW { lr: cfg.lr, weight_decay: cfg.weight_decay, ..Default::default() })?;
     let ac = cfg.scheduler.alphas_cumprod();
     let tcount = cfg.scheduler.num_train_timesteps;
     let mut rng = Gaussian::new(cfg.seed ^ 0x5eed_ac70);
     let (b, chunk) = (cfg.batch, h * a);
-    let (mut bo, mut bx, mut be, mut bt) = (vec![0f32; b * o], vec![0f32; b * chunk], vec![0f32; b * chunk], vec![0f32; b]);
+    let (mut bo, mut bx, mut be, mut bt) =
+        (vec![0f32; b * o], vec![0f32; b * chunk], vec![0f32; b * chunk], vec![0f32; b]);
     let mut losses = Vec::with_capacity(cfg.steps);
     let start = Instant::now();
     for step in 1..=cfg.steps {
@@ -340,9 +355,18 @@ pub fn train_actor(data: &TrainingSet, cfg: &ActorConfig, progress: &mut dyn FnM
 
 /// λ-return targets (eq. 3) for every frame of `data`, in [`TrainingSet::critic_samples`] order,
 /// bootstrapping from `values` (V at every frame's observation, same order).
-pub fn lambda_targets(data: &TrainingSet, values: &[f64], gamma: f64, exec_horizon: usize, lambda: f64) -> Result<Vec<f64>, TrainError> {
+pub fn lambda_targets(
+    data: &TrainingSet,
+    values: &[f64],
+    gamma: f64,
+    exec_horizon: usize,
+    lambda: f64,
+) -> Result<Vec<f64>, TrainError> {
     if values.len() != data.frames() {
-        return Err(cfg_err("values", format!("has {} values, the training set {} frames", values.len(), data.frames())));
+        return Err(cfg_err(
+            "values",
+            format!("has {} values, the training set {} frames", values.len(), data.frames()),
+        ));
     }
     let h = u32::try_from(exec_horizon).map_err(|_| cfg_err("exec_horizon", "too large"))?;
     let mut out = vec![0.0; values.len()];
@@ -374,7 +398,11 @@ fn values_of(net: &CriticNet, obs: &[f32], o: usize) -> Result<Vec<f64>, TrainEr
 }
 
 /// Trains the critic (Q with eq. 4's rescaling, DIVL V) by IQL on all frames of `data`.
-pub fn train_critic(data: &TrainingSet, cfg: &CriticConfig, progress: &mut dyn FnMut(&Progress)) -> Result<TrainedCritic, TrainError> {
+pub fn train_critic(
+    data: &TrainingSet,
+    cfg: &CriticConfig,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<TrainedCritic, TrainError> {
     check_common(cfg.horizon, cfg.exec_horizon, &cfg.hidden, cfg.steps, cfg.batch, cfg.lr)?;
     if !(cfg.tau > 0.5 && cfg.tau < 1.0) {
         return Err(cfg_err("tau", format!("must be in (0.5, 1), got {}", cfg.tau)));
@@ -406,7 +434,8 @@ pub fn train_critic(data: &TrainingSet, cfg: &CriticConfig, progress: &mut dyn F
         v_min: cfg.v_min,
         v_max: cfg.v_max,
     };
-    let net = CriticNet::new(shape, Standardize::fit(&samples.obs, o), Standardize::fit(&samples.actions, ha), cfg.seed)?;
+    let net =
+        CriticNet::new(shape, Standardize::fit(&samples.obs, o), Standardize::fit(&samples.actions, ha), cfg.seed)?;
     let mut vars = net.q_vars();
     vars.extend(net.v_vars());
     let mut opt = AdamW::new(vars, ParamsAdamW { lr: cfg.lr, weight_decay: 0.0, ..Default::default() })?;
@@ -447,7 +476,11 @@ pub fn train_critic(data: &TrainingSet, cfg: &CriticConfig, progress: &mut dyn F
         let w = expectile_weights(&diffs, cfg.tau)?;
         let proj = categorical_projection(&qd, cfg.v_min, cfg.v_max, cfg.bins, sigma)?;
         let w = Tensor::from_vec(w.into_iter().map(|x| x as f32).collect::<Vec<_>>(), b, &Device::Cpu)?;
-        let proj = Tensor::from_vec(proj.into_iter().map(|x| x as f32).collect::<Vec<_>>(), (b, cfg.bins as usize), &Device::Cpu)?;
+        let proj = Tensor::from_vec(
+            proj.into_iter().map(|x| x as f32).collect::<Vec<_>>(),
+            (b, cfg.bins as usize),
+            &Device::Cpu,
+        )?;
         let ce = (proj * logp)?.sum(1)?.neg()?;
         let v_loss = (ce * w)?.mean_all()?;
         let loss = (q_loss + v_loss)?;
@@ -467,7 +500,15 @@ pub fn train_critic(data: &TrainingSet, cfg: &CriticConfig, progress: &mut dyn F
 /// The DIVL value loss of one batch, as the trainer computes it: mean over rows of
 /// `|τ − 1[q − V < 0]| · (−Σ_i Π(q)_i log softmax(logits)_i)`, V = Σ softmax(logits)·centres.
 /// Exposed for the oracle test against the numpy reference.
-pub fn divl_loss(logits: &[f32], bins: u32, q: &[f64], v_min: f64, v_max: f64, sigma: f64, tau: f64) -> Result<f64, TrainError> {
+pub fn divl_loss(
+    logits: &[f32],
+    bins: u32,
+    q: &[f64],
+    v_min: f64,
+    v_max: f64,
+    sigma: f64,
+    tau: f64,
+) -> Result<f64, TrainError> {
     let n = bins as usize;
     let b = q.len();
     if logits.len() != b * n {

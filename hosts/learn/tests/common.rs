@@ -18,6 +18,10 @@ pub fn python() -> std::path::PathBuf {
         return p.into();
     }
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
-    assert!(p.exists(), "this test needs the venv's python ({}): run `cargo xtask setup` or set MULLIGAN_PYTHON", p.display());
+    assert!(
+        p.exists(),
+        "this test needs the venv's python ({}): run `cargo xtask setup` or set MULLIGAN_PYTHON",
+        p.display()
+    );
     p
 }

@@ -55,9 +55,17 @@ fn store(dir: &Path) -> Store {
 fn models(dir: &Path, act_dim: usize) -> (Vec<u8>, Vec<u8>) {
     let dims = Dims { obs_dim: O, act_dim, horizon: 4, exec_horizon: 2 };
     let norm = |n| Standardize { mean: vec![0.0; n], inv_std: vec![1.0; n] };
-    let actor = ActorNet::new(ActorShape { obs_dim: O, act_dim, horizon: 4, time_embed: 8, hidden: vec![16] }, norm(O), 1).unwrap();
-    let spec = ActorSpec { dims, scheduler: DdimConfig::default(), action_low: vec![-1.0; act_dim], action_high: vec![1.0; act_dim] };
-    let shape = CriticShape { obs_dim: O, act_dim, exec_horizon: 2, hidden: vec![16], bins: 11, v_min: 0.0, v_max: 1.0 };
+    let actor =
+        ActorNet::new(ActorShape { obs_dim: O, act_dim, horizon: 4, time_embed: 8, hidden: vec![16] }, norm(O), 1)
+            .unwrap();
+    let spec = ActorSpec {
+        dims,
+        scheduler: DdimConfig::default(),
+        action_low: vec![-1.0; act_dim],
+        action_high: vec![1.0; act_dim],
+    };
+    let shape =
+        CriticShape { obs_dim: O, act_dim, exec_horizon: 2, hidden: vec![16], bins: 11, v_min: 0.0, v_max: 1.0 };
     let critic = CriticNet::new(shape, norm(O), norm(2 * act_dim), 2).unwrap();
     let (a, c) = (export_actor(&actor, &spec).unwrap(), export_critic(&critic, &CriticSpec { dims }).unwrap());
     std::fs::write(dir.join("actor.onnx"), &a).unwrap();
@@ -81,7 +89,10 @@ fn copied_models_are_validated() {
     assert_eq!(out.actor.dims, Dims { obs_dim: O, act_dim: A, horizon: 4, exec_horizon: 2 });
     assert!(out.critic.is_some());
     let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&out.manifest_path).unwrap()).unwrap();
-    assert_eq!((m["format"].as_str(), m["round"].as_u64(), m["seed"].as_u64()), (Some("mulligan-train"), Some(1), Some(7)));
+    assert_eq!(
+        (m["format"].as_str(), m["round"].as_u64(), m["seed"].as_u64()),
+        (Some("mulligan-train"), Some(1), Some(7))
+    );
     assert_eq!((m["frames"].as_u64(), m["d_h_frames"].as_u64(), m["episodes"].as_u64()), (Some(15), Some(10), Some(3)));
     assert_eq!((m["observation_dim"].as_u64(), m["action_dim"].as_u64()), (Some(3), Some(2)));
     assert!(Path::new(m["data_manifest"].as_str().unwrap()).is_file());
@@ -99,7 +110,8 @@ fn copied_models_are_validated() {
     assert!(matches!(&err, ExternalError::Command { log_tail, .. } if log_tail.contains("training")), "{err}");
     let err = run_external(&store, &dir.path().join("r4"), &job("true".into())).unwrap_err();
     assert!(matches!(err, ExternalError::Missing { model: "actor", .. }), "{err}");
-    let err = run_external(&store, &dir.path().join("r5"), &job(format!("{} && echo junk > critic.onnx", cp(&good)))).unwrap_err();
+    let err = run_external(&store, &dir.path().join("r5"), &job(format!("{} && echo junk > critic.onnx", cp(&good))))
+        .unwrap_err();
     assert!(matches!(err, ExternalError::Onnx(_)), "{err}");
     // An actor-only round does not need a critic.
     let only = ExternalJob { critic: false, ..job(format!("cp '{}/actor.onnx' actor.onnx", good.display())) };
@@ -125,7 +137,9 @@ fn python_trainer_round_trip() {
     // The same trainer breaking one metadata field is refused, naming it.
     let broken = format!("{cmd} --break=mulligan.beta_schedule=cosine");
     match run_external(&store, &dir.path().join("r2"), &job(broken)).unwrap_err() {
-        ExternalError::Contract { model: "actor", source, .. } => assert_eq!(source.field, "metadata mulligan.beta_schedule"),
+        ExternalError::Contract { model: "actor", source, .. } => {
+            assert_eq!(source.field, "metadata mulligan.beta_schedule")
+        }
         other => panic!("{other}"),
     }
 }

@@ -129,7 +129,8 @@ fn actor_critic_and_best_of_n_learn_the_task() {
 
     // Actor alone vs best-of-16 with the critic, on the same states and seeds.
     let mut alone = Policy::new(mk_actor(), None, &PolicyConfig { samples: 1, inference_steps: 16 }).unwrap();
-    let mut bon = Policy::new(mk_actor(), Some(critic_session), &PolicyConfig { samples: 16, inference_steps: 16 }).unwrap();
+    let mut bon =
+        Policy::new(mk_actor(), Some(critic_session), &PolicyConfig { samples: 16, inference_steps: 16 }).unwrap();
     let offset = |s: &[f32; 2], exec: &[f32]| {
         let a = g(*s);
         let d0 = (f64::from(exec[0] - a[0]) + f64::from(exec[2] - a[0])) / 2.0;
@@ -174,14 +175,32 @@ fn training_is_reproducible_and_stops_on_nan() {
     let mut rng = Gaussian::new(5);
     let episodes: Vec<Episode> = (0..40).map(|_| episode(&mut rng, 0.25, true).0).collect();
     let data = TrainingSet::new(3, 2, episodes).unwrap();
-    let cfg = ActorConfig { horizon: 4, exec_horizon: 2, hidden: vec![16], time_embed: 8, steps: 20, batch: 32, seed: 9, ..Default::default() };
+    let cfg = ActorConfig {
+        horizon: 4,
+        exec_horizon: 2,
+        hidden: vec![16],
+        time_embed: 8,
+        steps: 20,
+        batch: 32,
+        seed: 9,
+        ..Default::default()
+    };
     let a = train_actor(&data, &cfg, &mut |_| {}).unwrap();
     let b = train_actor(&data, &cfg, &mut |_| {}).unwrap();
     assert_eq!(a.report.losses, b.report.losses);
     assert_eq!(export_actor(&a.net, &a.spec).unwrap(), export_actor(&b.net, &b.spec).unwrap());
     let c = train_actor(&data, &ActorConfig { seed: 10, ..cfg.clone() }, &mut |_| {}).unwrap();
     assert_ne!(a.report.losses, c.report.losses);
-    let ccfg = CriticConfig { horizon: 4, exec_horizon: 2, hidden: vec![16], bins: 11, steps: 20, batch: 32, seed: 3, ..Default::default() };
+    let ccfg = CriticConfig {
+        horizon: 4,
+        exec_horizon: 2,
+        hidden: vec![16],
+        bins: 11,
+        steps: 20,
+        batch: 32,
+        seed: 3,
+        ..Default::default()
+    };
     let x = train_critic(&data, &ccfg, &mut |_| {}).unwrap();
     let y = train_critic(&data, &ccfg, &mut |_| {}).unwrap();
     assert_eq!(x.report.losses, y.report.losses);

@@ -37,7 +37,15 @@ fn actor() -> (ActorNet, ActorSpec) {
 }
 
 fn critic() -> (CriticNet, CriticSpec) {
-    let shape = CriticShape { obs_dim: O, act_dim: A, exec_horizon: HE, hidden: vec![32, 32], bins: 21, v_min: 0.0, v_max: 1.0 };
+    let shape = CriticShape {
+        obs_dim: O,
+        act_dim: A,
+        exec_horizon: HE,
+        hidden: vec![32, 32],
+        bins: 21,
+        v_min: 0.0,
+        v_max: 1.0,
+    };
     let net = CriticNet::new(shape, norm(O, 2), norm(HE * A, 3), 12).unwrap();
     (net, CriticSpec { dims: Dims { obs_dim: O, act_dim: A, horizon: H, exec_horizon: HE } })
 }
@@ -94,7 +102,10 @@ fn critic_onnx_matches_candle() {
     let got = c.q(&obs, &a).unwrap();
     let dev = Device::Cpu;
     let want = net
-        .q_forward(&Tensor::from_slice(&obs, (b, O), &dev).unwrap(), &Tensor::from_slice(&a, (b, HE * A), &dev).unwrap())
+        .q_forward(
+            &Tensor::from_slice(&obs, (b, O), &dev).unwrap(),
+            &Tensor::from_slice(&a, (b, HE * A), &dev).unwrap(),
+        )
         .unwrap()
         .to_vec1::<f32>()
         .unwrap();
