@@ -416,9 +416,19 @@ pub fn train_critic(
     if cfg.target_interval == 0 {
         return Err(cfg_err("target_interval", "must be at least 1"));
     }
-    mulligan_core::targets::bin_centers(cfg.v_min, cfg.v_max, cfg.bins).map_err(|e| cfg_err("bins", e.to_string()))?;
+    mulligan_core::targets::bin_centers(cfg.v_min, cfg.v_max, cfg.bins).map_err(|e| {
+        let field = match e.field() {
+            "v_min" => "v_min",
+            "v_max" => "v_max",
+            _ => "bins",
+        };
+        cfg_err(field, e.reason().to_string())
+    })?;
     let schedule = LambdaSchedule::Linear { start: cfg.lambda_start, anneal_steps: cfg.lambda_anneal_steps };
-    schedule.at(0).map_err(|e| cfg_err("lambda_start", e.to_string()))?;
+    schedule.at(0).map_err(|e| {
+        let field = if e.field() == "schedule.anneal_steps" { "lambda_anneal_steps" } else { "lambda_start" };
+        cfg_err(field, e.reason().to_string())
+    })?;
     let (o, a, h) = (data.obs_dim(), data.act_dim(), cfg.exec_horizon);
     let samples = data.critic_samples(h);
     if samples.len == 0 {

@@ -211,6 +211,10 @@ fn training_is_reproducible_and_stops_on_nan() {
     // Bad settings are named.
     let err = train_critic(&data, &CriticConfig { tau: 0.4, ..ccfg.clone() }, &mut |_| {}).unwrap_err();
     assert!(err.to_string().contains("`tau`"), "{err}");
+    let err = train_critic(&data, &CriticConfig { v_max: -1.0, ..ccfg.clone() }, &mut |_| {}).unwrap_err();
+    assert!(err.to_string().contains("`v_max`"), "{err}");
+    let err = train_critic(&data, &CriticConfig { lambda_anneal_steps: 0, ..ccfg.clone() }, &mut |_| {}).unwrap_err();
+    assert!(err.to_string().contains("`lambda_anneal_steps`"), "{err}");
     let err = train_actor(&data, &ActorConfig { exec_horizon: 5, ..cfg }, &mut |_| {}).unwrap_err();
     assert!(err.to_string().contains("`exec_horizon`"), "{err}");
 }
