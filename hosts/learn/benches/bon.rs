@@ -1,0 +1,150 @@
+//! `cargo bench -p mulligan-learn --bench bon`: one best-of-N step (N = 32 chunks, 16 DDIM steps:
+//! 16 batched actor calls and one critic call) on one core with the reference actor and critic,
+//! against onnxruntime-python running the same two ONNX files with the same batches in
+//! `benches/bon_baseline.py` (same run); then the trainer's throughput at the reference sizes.
+//!
+//! Reference sizes: observation 32, action 7, H = 16, h = 8; actor MLP 256-256 with a 32-wide
+//! timestep embedding; critic MLPs 256-256 (rescaling, Q). Goal: ≤ 5 ms median, ≤ 10 ms p99,
+//! ≤ 1.1× the Python baseline. Needs the ONNX Runtime library (`MULLIGAN_ORT_DYLIB` or `.venv`)
+//! and the venv's python (`MULLIGAN_PYTHON` or `.venv/bin/python`).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use mulligan_learn::contract::Dims;
+use mulligan_learn::data::{Episode, TrainingSet};
+use mulligan_learn::ddim::{DdimConfig, DdimSchedule};
+use mulligan_learn::nn::{ActorNet, ActorShape, CriticNet, CriticShape, Standardize};
+use mulligan_learn::onnx::{export_actor, export_critic};
+use mulligan_learn::rng::Gaussian;
+use mulligan_learn::train::{ActorConfig, CriticConfig, train_actor, train_critic};
+use mulligan_learn::{Actor, ActorSpec, Critic, CriticSpec, Policy, PolicyConfig, Runtime, SessionOptions};
+
+const O: usize = 32;
+const A: usize = 7;
+const H: usize = 16;
+const HE: usize = 8;
+const N: usize = 32;
+const STEPS: usize = 16;
+const ITERS: usize = 400;
+
+type Error = Box<dyn std::error::Error>;
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+fn python() -> PathBuf {
+    std::env::var_os("MULLIGAN_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python"))
+}
+
+fn main() -> Result<(), Error> {
+    let dir = tempfile::tempdir()?;
+    let norm = |n| Standardize { mean: vec![0.0; n], inv_std: vec![1.0; n] };
+    let dims = Dims { obs_dim: O, act_dim: A, horizon: H, exec_horizon: HE };
+    let actor = ActorNet::new(
+        ActorShape { obs_dim: O, act_dim: A, horizon: H, time_embed: 32, hidden: vec![256, 256] },
+        norm(O),
+        1,
+    )?;
+    let aspec =
+        ActorSpec { dims, scheduler: DdimConfig::default(), action_low: vec![-1.0; A], action_high: vec![1.0; A] };
+    let cshape = CriticShape {
+        obs_dim: O,
+        act_dim: A,
+        exec_horizon: HE,
+        hidden: vec![256, 256],
+        bins: 51,
+        v_min: 0.0,
+        v_max: 1.0,
+    };
+    let critic = CriticNet::new(cshape, norm(O), norm(HE * A), 2)?;
+    let (apath, cpath) = (dir.path().join("actor.onnx"), dir.path().join("critic.onnx"));
+    std::fs::write(&apath, export_actor(&actor, &aspec)?)?;
+    std::fs::write(&cpath, export_critic(&critic, &CriticSpec { dims })?)?;
+
+    let rt = Runtime::from_env()?;
+    let opts = SessionOptions { intra_threads: 1 };
+    let mut policy = Policy::new(
+        Actor::load(&rt, &apath, &opts)?,
+        Some(Critic::load(&rt, &cpath, &opts)?),
+        &PolicyConfig { samples: N, inference_steps: STEPS },
+    )?;
+    let mut obs = vec![0f32; O];
+    Gaussian::new(3).fill(&mut obs);
+    for i in 0..30 {
+        policy.act(&obs, i)?;
+    }
+    let mut times = Vec::with_capacity(ITERS);
+    for i in 0..ITERS as u64 {
+        let t = Instant::now();
+        std::hint::black_box(policy.act(&obs, i)?);
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(f64::total_cmp);
+    let (med, p99) = (percentile(&times, 0.5), percentile(&times, 0.99));
+    println!("bon (rust, ort): N={N}, {STEPS} DDIM steps, 1 thread: median {med:.3} ms, p99 {p99:.3} ms");
+
+    // The same graphs, batches and DDIM update from onnxruntime-python.
+    let schedule = DdimSchedule::new(&aspec.scheduler, STEPS)?;
+    let coeffs: Vec<serde_json::Value> = schedule
+        .steps()
+        .iter()
+        .map(|c| {
+            serde_json::json!([
+                c.timestep,
+                c.sqrt_alpha,
+                c.sqrt_one_minus_alpha,
+                c.sqrt_alpha_prev,
+                c.sqrt_one_minus_alpha_prev
+            ])
+        })
+        .collect();
+    let job = serde_json::json!({"actor": apath, "critic": cpath, "n": N, "obs": obs, "obs_dim": O, "act_dim": A,
+        "horizon": H, "exec_horizon": HE, "steps": coeffs, "iters": ITERS, "warmup": 30});
+    let job_path = dir.path().join("job.json");
+    std::fs::write(&job_path, serde_json::to_vec(&job)?)?;
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/bon_baseline.py");
+    let out = Command::new(python()).arg(&script).arg(&job_path).output()?;
+    if !out.status.success() {
+        return Err(format!("baseline failed: {}", String::from_utf8_lossy(&out.stderr)).into());
+    }
+    let base: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+    let (bmed, bp99) = (base["median_ms"].as_f64().unwrap_or(f64::NAN), base["p99_ms"].as_f64().unwrap_or(f64::NAN));
+    println!("bon (python, onnxruntime {}): median {bmed:.3} ms, p99 {bp99:.3} ms", base["ort_version"]);
+    println!(
+        "ratio rust/python: median {:.3}x, p99 {:.3}x (goal <= 1.1x; goal median <= 5 ms, p99 <= 10 ms)",
+        med / bmed,
+        p99 / bp99
+    );
+
+    // Training throughput at the reference sizes (synthetic data, 64 episodes of 50 frames).
+    let mut g = Gaussian::new(4);
+    let episodes: Vec<Episode> = (0..64)
+        .map(|i| {
+            let t = 50;
+            let mut obs = vec![0f32; t * O];
+            let mut act = vec![0f32; t * A];
+            g.fill(&mut obs);
+            g.fill(&mut act);
+            let mut rewards = vec![0.0; t];
+            rewards[t - 1] = f64::from(i % 2 == 0);
+            Episode { obs, actions: act, rewards, terminated: i % 2 == 0, in_d_h: vec![i % 2 == 0; t] }
+        })
+        .collect();
+    let data = TrainingSet::new(O, A, episodes)?;
+    let acfg =
+        ActorConfig { horizon: H, exec_horizon: HE, steps: 30, batch: 256, report_every: 0, ..Default::default() };
+    let a = train_actor(&data, &acfg, &mut |_| {})?;
+    let ccfg =
+        CriticConfig { horizon: H, exec_horizon: HE, steps: 30, batch: 256, report_every: 0, ..Default::default() };
+    let c = train_critic(&data, &ccfg, &mut |_| {})?;
+    println!(
+        "training throughput (batch 256, 256-256 MLPs): actor {:.0} samples/s, critic {:.0} samples/s",
+        a.report.samples_per_sec, c.report.samples_per_sec
+    );
+    Ok(())
+}

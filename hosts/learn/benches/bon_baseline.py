@@ -1,0 +1,48 @@
+#!/usr/bin/env python3
+"""Baseline of benches/bon.rs: one best-of-N step with onnxruntime-python on the same ONNX files,
+batches and DDIM coefficients (one intra-op thread, ORT_ENABLE_ALL). Prints JSON timings."""
+
+import json
+import sys
+import time
+
+import numpy as np
+import onnxruntime as ort
+
+
+def main():
+    job = json.load(open(sys.argv[1]))
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    so.inter_op_num_threads = 1
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    actor = ort.InferenceSession(job["actor"], so, providers=["CPUExecutionProvider"])
+    critic = ort.InferenceSession(job["critic"], so, providers=["CPUExecutionProvider"])
+    n, h, a, hh = job["n"], job["horizon"], job["act_dim"], job["exec_horizon"]
+    obs = np.tile(np.asarray(job["obs"], dtype=np.float32), (n, 1))
+    steps = job["steps"]
+
+    def bon(seed):
+        x = np.random.default_rng(seed).standard_normal((n, h, a)).astype(np.float32)
+        for t, sa, s1a, sap, s1ap in steps:
+            ts = np.full(n, t, dtype=np.int64)
+            eps = actor.run(["noise"], {"obs": obs, "noisy_action": x, "timestep": ts})[0]
+            x0 = np.clip((x - np.float32(s1a) * eps) / np.float32(sa), -1.0, 1.0)
+            x = np.float32(sap) * x0 + np.float32(s1ap) * eps
+        q = critic.run(["q"], {"obs": obs, "action": np.ascontiguousarray(x[:, :hh])})[0]
+        return x[int(np.argmax(q))]
+
+    for i in range(job["warmup"]):
+        bon(i)
+    times = []
+    for i in range(job["iters"]):
+        t = time.perf_counter()
+        bon(i)
+        times.append((time.perf_counter() - t) * 1e3)
+    times.sort()
+    pick = lambda p: times[round((len(times) - 1) * p)]  # noqa: E731
+    print(json.dumps({"median_ms": pick(0.5), "p99_ms": pick(0.99), "ort_version": ort.__version__}))
+
+
+if __name__ == "__main__":
+    main()
