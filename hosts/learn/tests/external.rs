@@ -143,3 +143,31 @@ fn python_trainer_round_trip() {
         other => panic!("{other}"),
     }
 }
+
+#[test]
+fn training_set_from_the_store() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = store(dir.path());
+    let data = mulligan_learn::data::TrainingSet::from_store(&store).unwrap();
+    assert_eq!((data.obs_dim(), data.act_dim(), data.frames(), data.d_h_frames()), (O, A, 15, 10));
+    let eps = data.episodes();
+    assert_eq!(eps.len(), 3);
+    // Sparse reward at the last frame of a success, which terminates; the failure is truncated.
+    assert_eq!(eps[0].rewards, [0.0, 0.0, 0.0, 0.0, 1.0]);
+    assert!(eps[0].terminated && !eps[2].terminated);
+    assert_eq!(eps[2].rewards, [0.0; 5]);
+    assert!(eps[2].in_d_h.iter().all(|b| !b));
+    assert_eq!(&eps[1].obs[3..6], [1.0, 1.0, 0.5]);
+    // Chunks for the actor come from D_h only; the critic sees every frame.
+    assert_eq!(data.bc_samples(4).len, 10);
+    assert_eq!(data.critic_samples(2).len, 15);
+    let targets = mulligan_learn::train::lambda_targets(&data, &vec![0.5; 15], 0.9, 2, 0.0).unwrap();
+    // λ = 0: one chunk target. Episode 0, frame 4 (last chunk, terminal): r = 1.
+    assert!((targets[4] - 1.0).abs() < 1e-12);
+    // Frame 3: chunk 3..5 holds the reward at its second step: 0.9 · 1, then terminal.
+    assert!((targets[3] - 0.9).abs() < 1e-12);
+    // Frame 0: no reward in 0..2, bootstrap γ² V(s_2) = 0.81 · 0.5.
+    assert!((targets[0] - 0.405).abs() < 1e-12);
+    // The failure's last chunk is truncated: it bootstraps from V at the last frame.
+    assert!((targets[10 + 4] - 0.9 * 0.5).abs() < 1e-12);
+}
