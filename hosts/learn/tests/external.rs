@@ -161,7 +161,7 @@ fn training_set_from_the_store() {
     // Chunks for the actor come from D_h only; the critic sees every frame.
     assert_eq!(data.bc_samples(4).len, 10);
     assert_eq!(data.critic_samples(2).len, 15);
-    let targets = mulligan_learn::train::lambda_targets(&data, &vec![0.5; 15], 0.9, 2, 0.0).unwrap();
+    let targets = mulligan_learn::train::lambda_targets(&data, &[0.5; 15], 0.9, 2, 0.0).unwrap();
     // λ = 0: one chunk target. Episode 0, frame 4 (last chunk, terminal): r = 1.
     assert!((targets[4] - 1.0).abs() < 1e-12);
     // Frame 3: chunk 3..5 holds the reward at its second step: 0.9 · 1, then terminal.
