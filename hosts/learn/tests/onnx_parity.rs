@@ -200,6 +200,13 @@ fn actor_only_and_bad_inputs() {
         PolicyError::Contract(e) => assert_eq!(e.field, "metadata mulligan.role"),
         other => panic!("{other}"),
     }
+    // ONNX Runtime loads once per process: the same library again is fine, another is refused.
+    assert_eq!(mulligan_learn::Runtime::load(rt.path()).unwrap().path(), rt.path());
+    let other = std::env::current_exe().unwrap();
+    assert!(matches!(
+        mulligan_learn::Runtime::load(&other).unwrap_err(),
+        mulligan_learn::RuntimeError::AlreadyLoaded { .. }
+    ));
     // Not an ONNX file at all: ONNX Runtime's error, not a panic.
     assert!(matches!(Actor::from_bytes(&rt, b"not onnx", &opts, "junk").unwrap_err(), PolicyError::Runtime(_)));
 }
