@@ -138,13 +138,24 @@ fn main() -> Result<(), Error> {
     let data = TrainingSet::new(O, A, episodes)?;
     let acfg =
         ActorConfig { horizon: H, exec_horizon: HE, steps: 30, batch: 256, report_every: 0, ..Default::default() };
-    let a = train_actor(&data, &acfg, &mut |_| {})?;
     let ccfg =
         CriticConfig { horizon: H, exec_horizon: HE, steps: 30, batch: 256, report_every: 0, ..Default::default() };
-    let c = train_critic(&data, &ccfg, &mut |_| {})?;
-    println!(
-        "training throughput (batch 256, 256-256 MLPs): actor {:.0} samples/s, critic {:.0} samples/s",
-        a.report.samples_per_sec, c.report.samples_per_sec
-    );
+    // candle's CPU matmul uses RAYON_NUM_THREADS threads (default: every core); on a shared
+    // 2-core machine one thread can be much faster, so both are shown unless the variable is set.
+    let settings: &[Option<&str>] =
+        if std::env::var_os("RAYON_NUM_THREADS").is_some() { &[None] } else { &[None, Some("1")] };
+    for setting in settings {
+        if let Some(v) = setting {
+            // SAFETY: no other thread of this process reads or writes the environment now.
+            unsafe { std::env::set_var("RAYON_NUM_THREADS", v) };
+        }
+        let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "all cores".into());
+        let a = train_actor(&data, &acfg, &mut |_| {})?;
+        let c = train_critic(&data, &ccfg, &mut |_| {})?;
+        println!(
+            "training throughput (batch 256, 256-256 MLPs, candle threads: {threads}): actor {:.0} samples/s, critic {:.0} samples/s",
+            a.report.samples_per_sec, c.report.samples_per_sec
+        );
+    }
     Ok(())
 }

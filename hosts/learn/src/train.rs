@@ -21,6 +21,10 @@
 //!   `mulligan_core::targets::categorical_projection` of the current (detached) Q. For a
 //!   one-bin-wide σ → 0 and a fine support this is expectile regression of V onto Q.
 //!
+//! Threads: candle's CPU matmul uses `RAYON_NUM_THREADS` threads (default: every core). On a
+//! busy shared 2-core machine `RAYON_NUM_THREADS=1` was between 1.5× and 5× faster for the
+//! reference actor (`cargo bench -p mulligan-learn --bench bon` prints both).
+//!
 //! Every random choice (initialization, minibatches, timesteps, noise) comes from the seed. A
 //! non-finite loss stops training with [`TrainError::NonFinite`]. Progress (step, loss) goes to a
 //! callback every `report_every` steps.
