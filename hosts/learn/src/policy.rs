@@ -278,8 +278,7 @@ impl Policy {
 
     /// One decision for observation `obs` (`obs_dim` finite values) from noise seeded by `seed`.
     pub fn act(&mut self, obs: &[f32], seed: u64) -> Result<Decision, PolicyError> {
-        let spec = self.actor.spec.clone();
-        let d = spec.dims;
+        let d = self.actor.spec.dims;
         check_len("obs", obs.len(), d.obs_dim)?;
         if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
             return Err(PolicyError::Input { field: "obs", problem: format!("value {i} is {}", obs[i]) });
@@ -296,6 +295,7 @@ impl Policy {
         }
         // Normalized [-1, 1] → action units.
         let mut samples = self.x.clone();
+        let spec = &self.actor.spec;
         for step in samples.chunks_exact_mut(d.act_dim) {
             for ((v, &lo), &hi) in step.iter_mut().zip(&spec.action_low).zip(&spec.action_high) {
                 *v = lo + (*v + 1.0) * 0.5 * (hi - lo);
