@@ -6,11 +6,20 @@
 //!   (bad input, a constraint, an I/O error) leaves the database as it was.
 //! - Every row read back is validated (types, enum names, JSON, hashes, invariants); a bad row is
 //!   a [`StoreError::Corrupt`] naming its table, column and id, never a panic.
-//! - [`Store::open`] is for the campaign's single writer: it marks episodes left `in_flight` by a
-//!   crashed run as `aborted` ([`Store::mark_in_flight_aborted`]). Readers that may run while
-//!   the writer records use [`Store::open_read_only`]. Nothing stops two writers from opening
-//!   one campaign at once yet; do not.
+//! - [`Store::open`] is for the campaign's single writer: it takes an exclusive lock (`flock`)
+//!   on the lock file `<database>.lock` next to the database, held until the [`Store`] is
+//!   dropped (the OS releases it when the process dies, even by SIGKILL), so a second writer,
+//!   in this process or another, gets [`StoreError::Locked`] naming the database and the lock
+//!   file. It then marks episodes left `in_flight` by a crashed run as `aborted`
+//!   ([`Store::mark_in_flight_aborted`]). Readers that may run while the writer records use
+//!   [`Store::open_read_only`], which takes no lock.
+//! - An episode file created just before a crash, before its row existed, is found on the next
+//!   [`Store::open`] through the intent the recorder committed first, and moved (never
+//!   deleted) to `quarantine/` beside it, with a line in `quarantine/quarantine.log`; see
+//!   [`Store::quarantined_on_open`].
 
+use std::fs::{File, TryLockError};
+use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
@@ -64,6 +73,47 @@ pub enum StoreError {
         field: String,
         /// Why.
         reason: String,
+    },
+    /// Another writer holds the campaign's lock: a campaign has one writer at a time
+    /// ([`Store::open`]); readers use [`Store::open_read_only`], which takes no lock.
+    #[error(
+        "campaign store {path} is already open for writing by another process or handle (lock file {lock} is \
+         locked{holder}); a campaign has a single writer: close the other one, or open read-only to read"
+    )]
+    Locked {
+        /// The database file.
+        path: PathBuf,
+        /// The lock file.
+        lock: PathBuf,
+        /// `, held by pid N` when the lock file names its holder, else empty.
+        holder: String,
+    },
+    /// An orphaned episode file (see [`Store::quarantined_on_open`]) could not be moved to its
+    /// quarantine folder; the file and its intent row are left as they were.
+    #[error("campaign store {path}: cannot quarantine orphaned episode file {file} to {dest}: {op}: {source}")]
+    Quarantine {
+        /// The database file.
+        path: PathBuf,
+        /// The orphaned file.
+        file: PathBuf,
+        /// Where it was to go.
+        dest: PathBuf,
+        /// What the store was doing.
+        op: &'static str,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The lock file could not be created or locked.
+    #[error("campaign store {path}: lock file {lock}: {op}: {source}")]
+    Lock {
+        /// The database file.
+        path: PathBuf,
+        /// The lock file.
+        lock: PathBuf,
+        /// What the store was doing.
+        op: &'static str,
+        /// The OS error.
+        source: std::io::Error,
     },
     /// A referenced row does not exist.
     #[error("{table} has no row with id {id}")]
@@ -520,20 +570,79 @@ pub struct Store {
     conn: Connection,
     path: PathBuf,
     aborted_on_open: Vec<EpisodeId>,
+    quarantined_on_open: Vec<Quarantined>,
+    /// The writer's lock (`None` when read-only); released when dropped.
+    _lock: Option<File>,
+}
+
+/// An orphaned episode file that [`Store::open`] moved to quarantine
+/// (see [`Store::quarantined_on_open`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Quarantined {
+    /// Where it was.
+    pub file: PathBuf,
+    /// Where it is now.
+    pub moved_to: PathBuf,
+    /// Its size.
+    pub bytes: u64,
+}
+
+/// The lock file of the database at `path`: `<path>.lock`.
+pub fn lock_path(path: &Path) -> PathBuf {
+    let mut s = path.as_os_str().to_owned();
+    s.push(".lock");
+    PathBuf::from(s)
+}
+
+/// Takes the exclusive writer lock of the database at `path` (without waiting) and writes this
+/// process's id into the lock file (for the error message of the next writer).
+fn lock_writer(path: &Path) -> Result<File> {
+    let lock = lock_path(path);
+    let io = |op| {
+        let (path, lock) = (path.to_path_buf(), lock.clone());
+        move |source| StoreError::Lock { path, lock, op, source }
+    };
+    let mut file =
+        File::options().read(true).write(true).create(true).truncate(false).open(&lock).map_err(io("open"))?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(TryLockError::WouldBlock) => {
+            let mut text = String::new();
+            let holder = match file.read_to_string(&mut text) {
+                Ok(_) => match text.trim().strip_prefix("pid ").and_then(|p| p.parse::<u32>().ok()) {
+                    Some(pid) => format!(", held by pid {pid}"),
+                    None => String::new(),
+                },
+                Err(_) => String::new(),
+            };
+            return Err(StoreError::Locked { path: path.to_path_buf(), lock, holder });
+        }
+        Err(TryLockError::Error(e)) => return Err(io("lock")(e)),
+    }
+    file.set_len(0).map_err(io("truncate"))?;
+    file.seek(SeekFrom::Start(0)).map_err(io("seek"))?;
+    file.write_all(format!("pid {}\n", std::process::id()).as_bytes()).map_err(io("write"))?;
+    Ok(file)
 }
 
 impl Store {
     /// Opens the store at `path`, creating the file if it does not exist, applying pending
     /// migrations and marking episodes left `in_flight` as aborted (see
     /// [`Store::aborted_on_open`]). Use it from the campaign's single writer.
+    ///
+    /// Fails with [`StoreError::Locked`] if another writer (another process, or another `Store`
+    /// in this one) has the campaign open.
     pub fn open(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref().to_path_buf();
+        let lock = lock_writer(&path)?;
         let conn =
             Connection::open(&path).map_err(|source| StoreError::Sqlite { path: path.clone(), op: "open", source })?;
-        let mut store = Store { conn, path, aborted_on_open: Vec::new() };
+        let mut store =
+            Store { conn, path, aborted_on_open: Vec::new(), quarantined_on_open: Vec::new(), _lock: Some(lock) };
         store.configure()?;
         store.migrate()?;
         store.aborted_on_open = store.mark_in_flight_aborted("in flight when the store was reopened")?;
+        store.quarantined_on_open = store.quarantine_orphans()?;
         Ok(store)
     }
 
@@ -548,7 +657,7 @@ impl Store {
             op: "open read-only",
             source,
         })?;
-        let store = Store { conn, path, aborted_on_open: Vec::new() };
+        let store = Store { conn, path, aborted_on_open: Vec::new(), quarantined_on_open: Vec::new(), _lock: None };
         store.conn.busy_timeout(Duration::from_secs(5)).map_err(store.sql("set busy_timeout"))?;
         let found = store.schema_version()?;
         if found != i64::from(SCHEMA_VERSION) {
@@ -574,6 +683,95 @@ impl Store {
     /// The episodes [`Store::open`] found `in_flight` and marked aborted.
     pub fn aborted_on_open(&self) -> &[EpisodeId] {
         &self.aborted_on_open
+    }
+
+    /// The orphaned episode files [`Store::open`] found and moved to quarantine.
+    ///
+    /// The recorder commits an intent (table `file_intents`) before it creates an episode's
+    /// file, and deletes it in the transaction that inserts the episode row. A process that
+    /// stops in between (killed, power loss) leaves a file without a row: it holds at most the
+    /// MCAP header, no recorded data, but the store never deletes files it did not prove
+    /// empty of value. Instead [`Store::open`] moves it into the folder `quarantine/` next to
+    /// the file (same filesystem, so the move is an atomic rename; a name taken there gets a
+    /// `.1`, `.2`, … suffix), appends one line saying what and why to
+    /// `quarantine/quarantine.log`, and reports it here. Delete the folder when satisfied.
+    /// Intents whose file was never created, or whose episode row exists, are just cleared.
+    pub fn quarantined_on_open(&self) -> &[Quarantined] {
+        &self.quarantined_on_open
+    }
+
+    /// Commits the intent to create the episode file `path` (see
+    /// [`Store::quarantined_on_open`]); [`Store::begin_episode`] clears it.
+    pub(crate) fn register_file_intent(&mut self, path: &str) -> Result<()> {
+        check_nonempty("episode.mcap_path", path)?;
+        self.conn
+            .execute(
+                "INSERT OR REPLACE INTO file_intents (path, created_at_ms) VALUES (?1, ?2)",
+                params![path, now_ms()],
+            )
+            .map_err(self.sql("register file intent"))?;
+        Ok(())
+    }
+
+    /// Clears the intent for `path` (after the file was removed again).
+    pub(crate) fn clear_file_intent(&mut self, path: &str) -> Result<()> {
+        self.conn.execute("DELETE FROM file_intents WHERE path = ?1", [path]).map_err(self.sql("clear file intent"))?;
+        Ok(())
+    }
+
+    fn quarantine_orphans(&mut self) -> Result<Vec<Quarantined>> {
+        let intents: Vec<(String, bool)> = {
+            let mut stmt = self
+                .conn
+                .prepare(
+                    "SELECT f.path, EXISTS (SELECT 1 FROM episodes e WHERE e.mcap_path = f.path)
+                     FROM file_intents f ORDER BY f.path",
+                )
+                .map_err(self.sql("read file intents"))?;
+            let rows = stmt.query_map([], |r| Ok((r.get(0)?, r.get(1)?))).map_err(self.sql("read file intents"))?;
+            rows.collect::<rusqlite::Result<_>>().map_err(self.sql("read file intents"))?
+        };
+        let mut moved = Vec::new();
+        for (file, has_row) in intents {
+            let file_path = PathBuf::from(&file);
+            if !has_row && std::fs::symlink_metadata(&file_path).is_ok() {
+                moved.push(self.quarantine(&file_path)?);
+            }
+            self.clear_file_intent(&file)?;
+        }
+        Ok(moved)
+    }
+
+    fn quarantine(&self, file: &Path) -> Result<Quarantined> {
+        let dir = file.parent().unwrap_or(Path::new(".")).join("quarantine");
+        let name = file.file_name().map(|n| n.to_os_string()).unwrap_or_else(|| "orphan".into());
+        let err = |dest: &Path, op| {
+            let (path, file, dest) = (self.path.clone(), file.to_path_buf(), dest.to_path_buf());
+            move |source| StoreError::Quarantine { path, file, dest, op, source }
+        };
+        std::fs::create_dir_all(&dir).map_err(err(&dir, "create folder"))?;
+        let mut dest = dir.join(&name);
+        let mut k = 0;
+        while std::fs::symlink_metadata(&dest).is_ok() {
+            k += 1;
+            let mut n = name.clone();
+            n.push(format!(".{k}"));
+            dest = dir.join(n);
+        }
+        let bytes = std::fs::symlink_metadata(file).map(|m| m.len()).unwrap_or(0);
+        let log = dir.join("quarantine.log");
+        let line = format!(
+            "{} moved {} ({bytes} bytes) to {}: the recorder created it for an episode of {} whose row was never \
+             committed (the process stopped in between); it holds no committed episode\n",
+            now_ms(),
+            file.display(),
+            dest.display(),
+            self.path.display()
+        );
+        std::fs::rename(file, &dest).map_err(err(&dest, "move"))?;
+        let mut f = File::options().create(true).append(true).open(&log).map_err(err(&log, "open log"))?;
+        f.write_all(line.as_bytes()).and_then(|()| f.sync_all()).map_err(err(&log, "write log"))?;
+        Ok(Quarantined { file: file.to_path_buf(), moved_to: dest, bytes })
     }
 
     fn sql(&self, op: &'static str) -> impl FnOnce(rusqlite::Error) -> StoreError + '_ {
@@ -980,6 +1178,7 @@ impl Store {
         )
         .map_err(err("insert episode"))?;
         let id = tx.last_insert_rowid();
+        tx.execute("DELETE FROM file_intents WHERE path = ?1", [&e.mcap_path]).map_err(err("clear file intent"))?;
         tx.commit().map_err(err("commit episode"))?;
         Ok(EpisodeId(id))
     }

@@ -66,6 +66,16 @@ fn joint_state(k: u64) -> JointState {
     }
 }
 
+fn gripper_command(step: u64) -> JointState {
+    JointState {
+        header: Header { stamp: Time::from_nanos(step * STEP_NS), frame_id: String::new() },
+        name: vec!["gripper".into()],
+        position: vec![if step < 20 { 0.08 } else { 0.0 }],
+        velocity: vec![],
+        effort: vec![20.0],
+    }
+}
+
 /// Records the sample episode (a correction: steps 10..20 are human); returns what a reader
 /// must find, per topic, as (log_time, decoded value).
 fn record_sample(c: &mut Campaign, name: &str, options: &RecorderOptions) -> (Recorder, Expected) {
@@ -103,6 +113,26 @@ fn record_sample(c: &mut Campaign, name: &str, options: &RecorderOptions) -> (Re
             json!({"sec": (t / 1_000_000_000), "nanosec": (t % 1_000_000_000), "frame_id": "world",
                    "position": [step as f64, 0.5, -0.5], "orientation": [0.0, 0.0, 0.0, 1.0]}),
         );
+        // Commands: the end-effector target (every step) and the gripper (every other step).
+        let target = PoseStamped {
+            header: Header { stamp: Time::from_nanos(t), frame_id: "base".into() },
+            position: [0.25 + step as f64 * 1e-3, -0.125, 0.5],
+            orientation: [1.0, 0.0, 0.0, 0.0],
+        };
+        put(
+            &mut rec,
+            t,
+            Record::PoseCommand(target),
+            "/robot/command/ee_pose",
+            json!({"sec": (t / 1_000_000_000), "nanosec": (t % 1_000_000_000), "frame_id": "base",
+                   "position": [0.25 + step as f64 * 1e-3, -0.125, 0.5], "orientation": [1.0, 0.0, 0.0, 0.0]}),
+        );
+        if step % 2 == 0 {
+            let g = gripper_command(step);
+            let v = json!({"sec": g.header.stamp.sec, "nanosec": g.header.stamp.nanosec, "frame_id": "",
+                           "name": ["gripper"], "position": g.position, "velocity": [], "effort": [20.0]});
+            put(&mut rec, t, Record::GripperCommand(g), "/robot/command/gripper", v);
+        }
         let obs = vec![step as f64 / 4.0, -(step as f64), 3.0e10];
         put(
             &mut rec,
@@ -270,6 +300,20 @@ fn records_an_episode_that_the_rust_reader_decodes() {
     for (k, (_, _, _, data)) in got["/robot/joint_states"].iter().enumerate() {
         assert_eq!(data, &joint_state(k as u64).encode(Vec::new()));
     }
+    // So are those of the commands (the encoder's layout is tested byte by byte in `cdr`).
+    for (k, (_, _, _, data)) in got["/robot/command/gripper"].iter().enumerate() {
+        assert_eq!(data, &gripper_command(2 * k as u64).encode(Vec::new()));
+    }
+    assert_eq!(got["/robot/command/ee_pose"].len(), STEPS as usize);
+    for (step, (_, _, _, data)) in got["/robot/command/ee_pose"].iter().enumerate() {
+        let t = step as u64 * STEP_NS;
+        let target = PoseStamped {
+            header: Header { stamp: Time::from_nanos(t), frame_id: "base".into() },
+            position: [0.25 + step as f64 * 1e-3, -0.125, 0.5],
+            orientation: [1.0, 0.0, 0.0, 0.0],
+        };
+        assert_eq!(data, &target.encode(Vec::new()));
+    }
 }
 
 #[test]
@@ -354,6 +398,52 @@ fn a_failed_start_leaves_nothing_behind() {
     assert!(Recorder::start(&mut c.store, &e, "t", "v", &RecorderOptions::default()).is_err());
     assert_eq!(std::fs::read(&e.mcap_path).unwrap(), b"keep");
     assert!(c.store.episodes().unwrap().is_empty());
+    // No intent to create a file is left behind, so reopening quarantines nothing.
+    let intents: i64 = c.store.connection().query_row("SELECT count(*) FROM file_intents", [], |r| r.get(0)).unwrap();
+    assert_eq!(intents, 0);
+    let db = c.store.path().to_path_buf();
+    drop(c.store);
+    let store = Store::open(&db).unwrap();
+    assert!(store.quarantined_on_open().is_empty());
+    assert_eq!(std::fs::read(&e.mcap_path).unwrap(), b"keep");
+}
+
+/// A kill between creating the file and inserting the row (simulated: the hook panics there,
+/// and the row-less intent is what a SIGKILL leaves; `tests/crash.rs` does it with SIGKILL):
+/// the next open moves the file to quarantine, logs it and reports it; an intent whose file
+/// never got created is just cleared.
+#[test]
+fn an_orphaned_file_is_quarantined_on_open() {
+    let mut c = campaign();
+    fn stop(_: &Path) {
+        panic!("stopped after creating the file");
+    }
+    let e = new_episode(&c, "orphan");
+    let opts = RecorderOptions { on_file_created: Some(stop), ..Default::default() };
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let _ = Recorder::start(&mut c.store, &e, "t", "v", &opts);
+    }));
+    assert!(r.is_err());
+    assert!(Path::new(&e.mcap_path).exists());
+    // A second orphan with the same name in an earlier quarantine gets a suffix.
+    std::fs::create_dir_all(c.dir.path().join("quarantine")).unwrap();
+    std::fs::write(c.dir.path().join("quarantine/orphan.mcap"), b"older").unwrap();
+    let db = c.store.path().to_path_buf();
+    drop(c.store);
+    let store = Store::open(&db).unwrap();
+    let q = store.quarantined_on_open();
+    assert_eq!(q.len(), 1, "{q:?}");
+    assert_eq!(q[0].file, Path::new(&e.mcap_path));
+    assert_eq!(q[0].moved_to, c.dir.path().join("quarantine/orphan.mcap.1"));
+    assert!(!Path::new(&e.mcap_path).exists() && q[0].moved_to.exists());
+    assert_eq!(std::fs::read(c.dir.path().join("quarantine/orphan.mcap")).unwrap(), b"older");
+    let log = std::fs::read_to_string(c.dir.path().join("quarantine/quarantine.log")).unwrap();
+    assert_eq!(log.lines().count(), 1);
+    assert!(log.contains(&e.mcap_path) && log.contains("orphan.mcap.1"), "{log}");
+    assert!(store.episodes().unwrap().is_empty());
+    drop(store);
+    // Reported once: the intent is gone.
+    assert!(Store::open(&db).unwrap().quarantined_on_open().is_empty());
 }
 
 #[test]
