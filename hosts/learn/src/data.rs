@@ -108,47 +108,49 @@ impl TrainingSet {
 
     /// D_all of a campaign store, grouped by episode (finished episodes only).
     pub fn from_store(store: &Store) -> Result<Self, DataError> {
-        let mut episodes: Vec<Episode> = Vec::new();
-        let mut current: Option<mulligan_store::store::EpisodeId> = None;
+        let episodes = store.episodes().map_err(mulligan_store::dataset::DatasetError::from)?;
+        Self::from_episodes(store, &episodes)
+    }
+
+    /// The frames of `episodes` (finished ones; others contribute nothing), grouped by episode:
+    /// a campaign trains each arm on its own episodes and the shared demonstrations.
+    pub fn from_episodes(store: &Store, episodes: &[mulligan_store::store::Episode]) -> Result<Self, DataError> {
+        let mut out: Vec<Episode> = Vec::new();
         let mut dims: Option<(usize, usize)> = None;
-        for f in mulligan_store::dataset::d_all(store)? {
-            let f = f?;
-            let (od, ad) = *dims.get_or_insert((f.observation.len(), f.action.len()));
-            let at = || format!("episode {} step {}", f.episode.0, f.step);
-            if f.observation.len() != od {
-                return Err(invalid(
-                    format!("{}: observation", at()),
-                    format!("has {} values, earlier frames {od}", f.observation.len()),
-                ));
+        for ep in episodes {
+            let frames = mulligan_store::dataset::episode_frames(store, ep)?;
+            if frames.is_empty() {
+                continue;
             }
-            if f.action.len() != ad {
-                return Err(invalid(
-                    format!("{}: action", at()),
-                    format!("has {} values, earlier frames {ad}", f.action.len()),
-                ));
+            let mut e = Episode { obs: vec![], actions: vec![], rewards: vec![], terminated: false, in_d_h: vec![] };
+            for f in frames {
+                let (od, ad) = *dims.get_or_insert((f.observation.len(), f.action.len()));
+                let at = || format!("episode {} step {}", f.episode.0, f.step);
+                if f.observation.len() != od {
+                    return Err(invalid(
+                        format!("{}: observation", at()),
+                        format!("has {} values, earlier frames {od}", f.observation.len()),
+                    ));
+                }
+                if f.action.len() != ad {
+                    return Err(invalid(
+                        format!("{}: action", at()),
+                        format!("has {} values, earlier frames {ad}", f.action.len()),
+                    ));
+                }
+                e.obs.extend(f.observation.iter().map(|&v| v as f32));
+                e.actions.extend(f.action.iter().map(|&v| v as f32));
+                e.rewards.push(f.reward);
+                e.in_d_h.push(f.in_d_h);
+                e.terminated = f.terminated;
             }
-            if current != Some(f.episode) {
-                current = Some(f.episode);
-                episodes.push(Episode {
-                    obs: vec![],
-                    actions: vec![],
-                    rewards: vec![],
-                    terminated: false,
-                    in_d_h: vec![],
-                });
-            }
-            let Some(e) = episodes.last_mut() else { continue };
-            e.obs.extend(f.observation.iter().map(|&v| v as f32));
-            e.actions.extend(f.action.iter().map(|&v| v as f32));
-            e.rewards.push(f.reward);
-            e.in_d_h.push(f.in_d_h);
-            e.terminated = f.terminated;
+            out.push(e);
         }
         let (od, ad) = dims.unwrap_or((0, 0));
-        if episodes.is_empty() {
+        if out.is_empty() {
             return Err(invalid("store", "has no finished episode frames"));
         }
-        Self::new(od, ad, episodes)
+        Self::new(od, ad, out)
     }
 
     /// Observation size.

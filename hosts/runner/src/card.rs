@@ -363,13 +363,31 @@ pub fn render(
     dpi: f64,
     fonts: &std::sync::Arc<resvg::usvg::fontdb::Database>,
 ) -> Result<resvg::tiny_skia::Pixmap, String> {
+    rasterize(svg, dpi, 1.0, fonts)
+}
+
+/// Renders an SVG in pixel units (a report's plot) scaled by `zoom`.
+pub fn render_at(
+    svg: &str,
+    zoom: f32,
+    fonts: &std::sync::Arc<resvg::usvg::fontdb::Database>,
+) -> Result<resvg::tiny_skia::Pixmap, String> {
+    rasterize(svg, 96.0, zoom, fonts)
+}
+
+fn rasterize(
+    svg: &str,
+    dpi: f64,
+    zoom: f32,
+    fonts: &std::sync::Arc<resvg::usvg::fontdb::Database>,
+) -> Result<resvg::tiny_skia::Pixmap, String> {
     let options = resvg::usvg::Options { dpi: dpi as f32, fontdb: fonts.clone(), ..Default::default() };
-    let tree = resvg::usvg::Tree::from_str(svg, &options).map_err(|e| format!("parsing the card's SVG: {e}"))?;
-    // usvg has already turned the page's millimetres into pixels at `dpi`.
-    let size = tree.size().to_int_size();
+    let tree = resvg::usvg::Tree::from_str(svg, &options).map_err(|e| format!("parsing the SVG: {e}"))?;
+    // usvg has already turned physical units (the cards' millimetres) into pixels at `dpi`.
+    let size = tree.size().to_int_size().scale_by(zoom).ok_or_else(|| "the image is empty".to_string())?;
     let (w, h) = (size.width(), size.height());
     let mut pixmap = resvg::tiny_skia::Pixmap::new(w, h).ok_or_else(|| format!("cannot allocate a {w}x{h} image"))?;
-    resvg::render(&tree, resvg::tiny_skia::Transform::identity(), &mut pixmap.as_mut());
+    resvg::render(&tree, resvg::tiny_skia::Transform::from_scale(zoom, zoom), &mut pixmap.as_mut());
     Ok(pixmap)
 }
 

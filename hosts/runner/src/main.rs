@@ -9,6 +9,7 @@
 //! `mulligan tasks` lists the installed task plugins; `mulligan card` draws operator reset cards
 //! (SVG, PNG, and a PDF for a whole plan).
 
+mod campaign;
 mod card;
 mod tasks;
 
@@ -97,6 +98,9 @@ enum Command {
         #[arg(long)]
         blind: bool,
     },
+    /// Alg. 1 in simulation: create, run (resumable), inspect, report and verify a campaign.
+    #[command(subcommand)]
+    Campaign(CampaignCommand),
     /// Lists the installed task plugins with their reset spaces, stages and metrics.
     #[command(after_help = "Example:\n  mulligan tasks\n  mulligan tasks --json")]
     Tasks {
@@ -129,6 +133,62 @@ enum Command {
         #[arg(long, default_value_t = 150.0)]
         dpi: f64,
     },
+}
+
+#[derive(clap::Args)]
+struct CampaignArgs {
+    /// The campaign folder.
+    #[arg(long, value_name = "DIR", default_value = "campaign")]
+    dir: PathBuf,
+}
+
+#[derive(Subcommand)]
+enum CampaignCommand {
+    /// Creates a campaign folder from a configuration (default: the embedded small SQUARE-BROAD campaign).
+    #[command(
+        after_help = "Example:\n  mulligan campaign new --dir my-campaign --config campaign.toml\n  mulligan campaign new --dir demo            # the embedded defaults (printed by `campaign config`)"
+    )]
+    New {
+        #[command(flatten)]
+        at: CampaignArgs,
+        /// The configuration (TOML) [default: the embedded defaults].
+        #[arg(long, value_name = "PATH")]
+        config: Option<PathBuf>,
+    },
+    /// Runs the campaign, creating it first if the folder holds none; resumes where it stopped.
+    #[command(
+        after_help = "Example:\n  mulligan campaign run --dir demo\n  mulligan campaign run --dir demo --progress json 2> log.jsonl"
+    )]
+    Run {
+        #[command(flatten)]
+        at: CampaignArgs,
+        /// The configuration, for a new campaign [default: the embedded defaults].
+        #[arg(long, value_name = "PATH")]
+        config: Option<PathBuf>,
+        /// How progress is shown on standard error.
+        #[arg(long, value_enum, default_value = "bar")]
+        progress: campaign::progress::Mode,
+    },
+    /// Prints where the campaign stands: episodes per round, arm and purpose.
+    Status {
+        #[command(flatten)]
+        at: CampaignArgs,
+    },
+    /// Writes the report folder (index.html, SVG and PNG plots, summary.json).
+    Report {
+        #[command(flatten)]
+        at: CampaignArgs,
+        /// The report folder [default: DIR/report].
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+    },
+    /// Recomputes every stored plan from its stored inputs and compares them bit for bit.
+    Verify {
+        #[command(flatten)]
+        at: CampaignArgs,
+    },
+    /// Prints the embedded default configuration.
+    Config,
 }
 
 #[derive(Subcommand)]
@@ -355,6 +415,20 @@ fn run(cli: Cli) -> Result<(), Failure> {
     if let Some(result) = store_report(&cli.command) {
         return result;
     }
+    if let Command::Campaign(c) = cli.command {
+        use campaign::Action;
+        let (action, dir, config) = match c {
+            CampaignCommand::New { at, config } => (Action::New, at.dir, config),
+            CampaignCommand::Run { at, config, progress } => (Action::Run(progress), at.dir, config),
+            CampaignCommand::Status { at } => (Action::Status, at.dir, None),
+            CampaignCommand::Report { at, out } => (Action::Report(out), at.dir, None),
+            CampaignCommand::Verify { at } => (Action::Verify, at.dir, None),
+            CampaignCommand::Config => return print_text(campaign::config::DEFAULT),
+        };
+        let plugins = tasks::plugins_dir(cli.plugins)?;
+        let planner = component_path(cli.component)?;
+        return campaign::command(action, &dir, config.as_deref(), &plugins, &planner, cache_dir().as_deref());
+    }
     match cli.command {
         Command::Tasks { json } => return tasks::list(&tasks::plugins_dir(cli.plugins)?, json, cache_dir().as_deref()),
         Command::Card { task, state, plan, round, out, dpi } => {
@@ -396,7 +470,11 @@ fn run(cli: Cli) -> Result<(), Failure> {
         }
         Command::Stats(test) => stats(test, &mut backend),
         // Handled above.
-        Command::Episodes { .. } | Command::Show { .. } | Command::Tasks { .. } | Command::Card { .. } => Ok(()),
+        Command::Episodes { .. }
+        | Command::Show { .. }
+        | Command::Tasks { .. }
+        | Command::Card { .. }
+        | Command::Campaign(_) => Ok(()),
         Command::Targets(Targets::LambdaReturns { input }) => {
             let r: LambdaRequest = read_request(&input)?;
             print(&match &mut backend {

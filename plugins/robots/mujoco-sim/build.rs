@@ -7,7 +7,8 @@
 //! `.venv/mujoco-lib/libmujoco.so` to it, the folder `.cargo/config.toml` names as
 //! `MUJOCO_DYNAMIC_LINK_DIR` (an environment variable of the same name wins). The linked binary
 //! asks for the library's soname, `libmujoco.so.3.17.0`, so the rpath points at the wheel's
-//! folder (the link's target), not at the link.
+//! folder (the link's target), not at the link. The folder is also passed on (`links`
+//! metadata `lib_dir`) so a dependent's build script can set its binaries' rpath the same way.
 
 use std::path::{Path, PathBuf};
 
@@ -41,4 +42,7 @@ fn main() {
     println!("cargo::rerun-if-changed={}", link.display());
     println!("cargo::rustc-link-arg=-Wl,-rpath,{}", lib_dir.display());
     println!("cargo::rustc-link-search=native={}", dir.display());
+    // For the build scripts of crates that depend on this one (their binaries need the rpath
+    // too): `DEP_MULLIGAN_MUJOCO_LIB_DIR`.
+    println!("cargo::metadata=lib_dir={}", lib_dir.display());
 }

@@ -1,0 +1,136 @@
+//! `mulligan campaign new|run|status|report|verify`: Alg. 1 in simulation on a campaign folder
+//! (`campaign.toml`, `campaign.sqlite`, `episodes/*.mcap`, `models/*.onnx`, `report/`).
+
+pub mod config;
+pub mod progress;
+pub mod report;
+pub mod run;
+pub mod train;
+pub mod verify;
+
+use std::path::{Path, PathBuf};
+
+use mulligan_host::{Limits, PlannerHost};
+
+use crate::Failure;
+use config::Config;
+
+/// What `mulligan campaign` was asked to do.
+pub enum Action {
+    /// Create the campaign folder from a configuration.
+    New,
+    /// Create it if needed, then run or resume it.
+    Run(progress::Mode),
+    /// Print where it stands.
+    Status,
+    /// Write the report folder.
+    Report(Option<PathBuf>),
+    /// Recompute every stored plan and compare.
+    Verify,
+}
+
+fn read_config(path: Option<&Path>) -> Result<(Config, String), Failure> {
+    let text = match path {
+        None => config::DEFAULT.to_owned(),
+        Some(p) => {
+            std::fs::read_to_string(p).map_err(|e| Failure::Input(format!("cannot read {}: {e}", p.display())))?
+        }
+    };
+    let config = Config::parse(&text).map_err(|e| Failure::Input(format!("config: {e}")))?;
+    Ok((config, text))
+}
+
+/// Runs `action` on the campaign in `dir`.
+pub fn command(
+    action: Action,
+    dir: &Path,
+    config: Option<&Path>,
+    plugins: &Path,
+    planner: &Path,
+    cache: Option<&Path>,
+) -> Result<(), Failure> {
+    let exists = run::database(dir).exists();
+    match action {
+        Action::New => {
+            let (config, text) = read_config(config)?;
+            crate::tasks::load(plugins, &config.task, cache)?;
+            run::create(dir, &config, &text)?;
+            eprintln!(
+                "created campaign {:?} in {} (run it with `mulligan campaign run --dir {}`)",
+                config.name,
+                dir.display(),
+                dir.display()
+            );
+            Ok(())
+        }
+        Action::Run(mode) => {
+            if !exists {
+                let (config, text) = read_config(config)?;
+                crate::tasks::load(plugins, &config.task, cache)?;
+                run::create(dir, &config, &text)?;
+            } else if config.is_some() {
+                return Err(Failure::Input(format!(
+                    "config: {} already holds a campaign; its stored configuration is used (drop --config)",
+                    dir.display()
+                )));
+            }
+            let stored = stored_config(dir)?;
+            let task = crate::tasks::load(plugins, &stored.task, cache)?;
+            let planner_host =
+                PlannerHost::from_file(planner, cache, Limits::default()).map_err(|e| Failure::Other(e.to_string()))?;
+            let runtime =
+                mulligan_learn::Runtime::from_env().map_err(|e| Failure::Other(format!("ONNX Runtime: {e}")))?;
+            let mut campaign = run::Campaign::open(
+                dir,
+                &task,
+                planner_host.instantiate().map_err(|e| Failure::Other(e.to_string()))?,
+            )?;
+            let mut progress = progress::Progress::new(mode);
+            campaign.run(&runtime, &mut progress)?;
+            drop(campaign);
+            let out = dir.join("report");
+            report::write(dir, &out, plugins, cache)?;
+            eprintln!("campaign complete; the report is {}", out.join("index.html").display());
+            Ok(())
+        }
+        Action::Status => {
+            need(exists, dir)?;
+            crate::print_text(&report::status(dir)?)
+        }
+        Action::Report(out) => {
+            need(exists, dir)?;
+            let out = out.unwrap_or_else(|| dir.join("report"));
+            report::write(dir, &out, plugins, cache)?;
+            eprintln!("wrote {}", out.join("index.html").display());
+            Ok(())
+        }
+        Action::Verify => {
+            need(exists, dir)?;
+            let stored = stored_config(dir)?;
+            let task = crate::tasks::load(plugins, &stored.task, cache)?;
+            let planner_host =
+                PlannerHost::from_file(planner, cache, Limits::default()).map_err(|e| Failure::Other(e.to_string()))?;
+            let text = verify::verify(dir, &task, &planner_host)?;
+            crate::print_text(&text)
+        }
+    }
+}
+
+fn need(exists: bool, dir: &Path) -> Result<(), Failure> {
+    if exists {
+        Ok(())
+    } else {
+        Err(Failure::Input(format!("dir: no campaign in {} (create one with `mulligan campaign new`)", dir.display())))
+    }
+}
+
+/// The configuration stored with the campaign in `dir`.
+pub fn stored_config(dir: &Path) -> Result<Config, Failure> {
+    let store =
+        mulligan_store::store::Store::open_read_only(run::database(dir)).map_err(|e| Failure::Other(e.to_string()))?;
+    let campaign = store
+        .campaign()
+        .map_err(|e| Failure::Other(e.to_string()))?
+        .ok_or_else(|| Failure::Other("the store holds no campaign".into()))?;
+    serde_json::from_value(campaign.config).map_err(|e| Failure::Other(format!("the stored configuration: {e}")))
+}

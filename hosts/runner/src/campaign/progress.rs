@@ -1,0 +1,143 @@
+//! Progress of a running campaign on standard error: a line per round and phase with episode
+//! counts, success so far and an ETA (`bar`), nothing but errors (`quiet`), or one JSON object
+//! per event (`json`) for scripts.
+
+use std::io::Write;
+use std::time::Instant;
+
+use super::run::EpisodeReport;
+
+/// How progress is shown.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    /// A progress line per phase (redrawn in place on a terminal).
+    Bar,
+    /// Nothing but errors.
+    Quiet,
+    /// One JSON object per line.
+    Json,
+}
+
+/// The progress reporter.
+pub struct Progress {
+    mode: Mode,
+    round: u32,
+    phase: String,
+    total: usize,
+    done: usize,
+    successes: usize,
+    run: usize,
+    started: Instant,
+    tty: bool,
+}
+
+impl Progress {
+    /// A reporter in `mode`.
+    pub fn new(mode: Mode) -> Self {
+        use std::io::IsTerminal;
+        Progress {
+            mode,
+            round: 0,
+            phase: String::new(),
+            total: 0,
+            done: 0,
+            successes: 0,
+            run: 0,
+            started: Instant::now(),
+            tty: std::io::stderr().is_terminal(),
+        }
+    }
+
+    fn json(&self, value: serde_json::Value) {
+        let _ = writeln!(std::io::stderr().lock(), "{value}");
+    }
+
+    fn line(&self) {
+        let rate =
+            if self.run > 0 { format!("{:.0}%", 100.0 * self.successes as f64 / self.run as f64) } else { "-".into() };
+        let elapsed = self.started.elapsed().as_secs_f64();
+        let eta = if self.run > 0 && self.total > self.done {
+            format!("ETA {:.0} s", elapsed / self.run as f64 * (self.total - self.done) as f64)
+        } else {
+            String::new()
+        };
+        let text = format!(
+            "round {} · {:<28} {:>4}/{:<4} episodes · success {rate:>4} · {eta}",
+            self.round, self.phase, self.done, self.total
+        );
+        let mut err = std::io::stderr().lock();
+        if self.tty {
+            let _ = write!(err, "\r\x1b[2K{text}");
+        } else if self.done == self.total {
+            let _ = writeln!(err, "{text}");
+        }
+    }
+
+    /// A new phase of `round` with `total` episodes.
+    pub fn phase(&mut self, round: u32, phase: &str, total: usize) {
+        if self.tty && self.mode == Mode::Bar && !self.phase.is_empty() {
+            eprintln!();
+        }
+        (self.round, self.phase, self.total, self.done, self.successes, self.run) =
+            (round, phase.into(), total, 0, 0, 0);
+        self.started = Instant::now();
+        match self.mode {
+            Mode::Bar => self.line(),
+            Mode::Json => {
+                self.json(serde_json::json!({ "event": "phase", "round": round, "phase": phase, "episodes": total }))
+            }
+            Mode::Quiet => {}
+        }
+    }
+
+    /// An episode of the phase finished.
+    pub fn episode(&mut self, r: &EpisodeReport) {
+        self.done += 1;
+        self.run += 1;
+        self.successes += usize::from(r.success);
+        match self.mode {
+            Mode::Bar => self.line(),
+            Mode::Json => self.json(
+                serde_json::json!({ "event": "episode", "round": self.round, "phase": self.phase, "episode": r }),
+            ),
+            Mode::Quiet => {}
+        }
+    }
+
+    /// An episode of the phase was already done (a resumed campaign).
+    pub fn skip(&mut self) {
+        self.done += 1;
+        if self.mode == Mode::Bar {
+            self.line();
+        }
+    }
+
+    /// Training progress of `model`.
+    pub fn training(&mut self, model: &str, step: usize, steps: usize, loss: f64) {
+        match self.mode {
+            Mode::Bar if self.tty => {
+                let _ = write!(std::io::stderr().lock(), "\r\x1b[2Kround {} · {:<28} {model} step {step}/{steps} · loss {loss:.4}", self.round, self.phase);
+            }
+            Mode::Json if step == steps => self.json(serde_json::json!({ "event": "trained", "round": self.round, "phase": self.phase, "model": model, "steps": steps, "loss": loss })),
+            _ => {}
+        }
+    }
+
+    /// A remark worth a line.
+    pub fn note(&mut self, text: &str) {
+        match self.mode {
+            Mode::Bar => eprintln!("\n{text}"),
+            Mode::Json => self.json(serde_json::json!({ "event": "note", "text": text })),
+            Mode::Quiet => {}
+        }
+    }
+
+    /// The campaign is complete.
+    pub fn finish(&mut self) {
+        match self.mode {
+            Mode::Bar => eprintln!(),
+            Mode::Json => self.json(serde_json::json!({ "event": "finished" })),
+            Mode::Quiet => {}
+        }
+    }
+}

@@ -1,0 +1,485 @@
+//! The campaign's numbers: `status` (text), and the report folder (`index.html`, SVG + PNG
+//! plots, `summary.json`): success per round per arm with Wilson (z = 1) whiskers, failure rate
+//! on a log scale, paired per-state exact McNemar tests between each Mulligan arm and its
+//! uniform counterpart (per round and pooled), stage-wise success, failure and coverage maps
+//! over the first two reset dimensions, and the collection statistics (human-frame share,
+//! interventions, counterfactual demos, completion rate, throughput). Plots are SVG written
+//! here and rendered to PNG with resvg, like the reset cards.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use mulligan_core::episode::EpisodePurpose;
+use mulligan_core::stats;
+use mulligan_store::store::{Episode, EpisodeStatus, Store};
+use serde_json::{Value, json};
+
+use super::config::Method;
+use crate::Failure;
+
+fn other(e: impl std::fmt::Display) -> Failure {
+    Failure::Other(e.to_string())
+}
+
+/// Everything read from the store, by arm name and round index.
+struct Data {
+    name: String,
+    task: String,
+    rounds: u32,
+    arms: Vec<String>,
+    stages: Vec<String>,
+    dims: Vec<(String, f64, f64)>,
+    episodes: Vec<(u32, String, Episode)>,
+}
+
+fn load(dir: &Path, stages: Vec<String>, dims: Vec<(String, f64, f64)>) -> Result<Data, Failure> {
+    let store = Store::open_read_only(super::run::database(dir)).map_err(other)?;
+    let campaign = store.campaign().map_err(other)?.ok_or_else(|| other("no campaign"))?;
+    let arms_all = store.arms().map_err(other)?;
+    let rounds = store.rounds().map_err(other)?;
+    let mut episodes = Vec::new();
+    for e in store.episodes().map_err(other)? {
+        let round = rounds.iter().find(|r| r.id == e.round).map_or(0, |r| r.index);
+        let arm = arms_all.iter().find(|a| a.id == e.arm).map_or_else(String::new, |a| a.name.clone());
+        episodes.push((round, arm, e));
+    }
+    let arms: Vec<String> =
+        arms_all.iter().filter(|a| a.name != super::run::BASE_ARM).map(|a| a.name.clone()).collect();
+    Ok(Data {
+        name: campaign.name,
+        task: campaign.task,
+        rounds: rounds.iter().map(|r| r.index).max().unwrap_or(0),
+        arms,
+        stages,
+        dims,
+        episodes,
+    })
+}
+
+impl Data {
+    fn finished(&self, round: u32, arm: &str, purpose: EpisodePurpose) -> impl Iterator<Item = &Episode> {
+        self.episodes
+            .iter()
+            .filter(move |(r, a, e)| {
+                *r == round && a == arm && e.purpose == purpose && e.status == EpisodeStatus::Finished
+            })
+            .map(|(_, _, e)| e)
+    }
+
+    fn success(e: &Episode) -> bool {
+        e.finished.as_ref().is_some_and(|f| f.outcome.success)
+    }
+}
+
+/// `mulligan campaign status`: episodes per round, arm and purpose, and evaluation success.
+pub fn status(dir: &Path) -> Result<String, Failure> {
+    let config = super::stored_config(dir)?;
+    let d = load(dir, Vec::new(), Vec::new())?;
+    let mut s = format!("campaign {:?} · task {} · rounds {} of {}\n", d.name, d.task, d.rounds, config.rounds);
+    let count = |round: u32, arm: &str, purpose| d.finished(round, arm, purpose).count();
+    let base = count(0, super::run::BASE_ARM, EpisodePurpose::Demo);
+    s += &format!("round 0: {base}/{} demonstrations\n", config.budget);
+    for round in 1..=d.rounds {
+        for arm in &d.arms {
+            let evals: Vec<&Episode> = d.finished(round, arm, EpisodePurpose::Evaluation).collect();
+            let ok = evals.iter().filter(|e| Data::success(e)).count();
+            s += &format!(
+                "round {round}: {arm:<20} evaluation {:>3}/{} (success {:>3}/{:<3})  collection {:>3}/{}  counterfactual {}\n",
+                evals.len(),
+                config.evaluation,
+                ok,
+                evals.len(),
+                count(round, arm, EpisodePurpose::Collection),
+                config.budget,
+                count(round, arm, EpisodePurpose::Counterfactual),
+            );
+        }
+    }
+    let aborted = d.episodes.iter().filter(|(_, _, e)| e.status == EpisodeStatus::Aborted).count();
+    if aborted > 0 {
+        s += &format!("{aborted} episode(s) aborted (rerun on resume)\n");
+    }
+    Ok(s)
+}
+
+const COLOURS: [&str; 8] = ["#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02", "#a6761d", "#666666"];
+
+/// A line chart: x = rounds, one series per arm with (value, low, high); `log` = log10 y axis
+/// over [`floor`, 1].
+fn chart(
+    title: &str,
+    ylabel: &str,
+    rounds: u32,
+    series: &[(String, Vec<(u32, f64, f64, f64)>)],
+    log: bool,
+    floor: f64,
+) -> String {
+    let (w, h, l, r, t, b) = (720.0, 420.0, 70.0, 200.0, 40.0, 50.0);
+    let (pw, ph) = (w - l - r, h - t - b);
+    let x = |round: f64| l + if rounds <= 1 { pw / 2.0 } else { (round - 1.0) / f64::from(rounds - 1) * pw };
+    let y = |v: f64| {
+        let f = if log { (v.max(floor).log10() - floor.log10()) / -floor.log10() } else { v };
+        t + ph - f.clamp(0.0, 1.0) * ph
+    };
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"DejaVu Sans, Arial, sans-serif\">\n<rect width=\"{w}\" height=\"{h}\" fill=\"#ffffff\"/>\n"
+    );
+    let _ = writeln!(s, "<text x=\"{l}\" y=\"24\" font-size=\"15\" font-weight=\"bold\">{title}</text>");
+    let ticks: Vec<f64> = if log {
+        let mut v = Vec::new();
+        let mut p = 1.0;
+        while p >= floor * 0.999 {
+            v.push(p);
+            p /= 10.0;
+        }
+        v
+    } else {
+        (0..=5).map(|i| f64::from(i) / 5.0).collect()
+    };
+    for tv in ticks {
+        let yy = y(tv);
+        let _ = writeln!(s, "<line x1=\"{l}\" y1=\"{yy:.1}\" x2=\"{:.1}\" y2=\"{yy:.1}\" stroke=\"#dddddd\"/>", l + pw);
+        let label = if log { format!("{tv}") } else { format!("{:.0}%", tv * 100.0) };
+        let _ = writeln!(
+            s,
+            "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"11\" text-anchor=\"end\">{label}</text>",
+            l - 6.0,
+            yy + 4.0
+        );
+    }
+    for round in 1..=rounds {
+        let xx = x(f64::from(round));
+        let _ = writeln!(
+            s,
+            "<text x=\"{xx:.1}\" y=\"{:.1}\" font-size=\"11\" text-anchor=\"middle\">{round}</text>",
+            t + ph + 16.0
+        );
+    }
+    let _ = writeln!(
+        s,
+        "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"12\" text-anchor=\"middle\">round</text>",
+        l + pw / 2.0,
+        h - 10.0
+    );
+    let _ = writeln!(
+        s,
+        "<text x=\"16\" y=\"{:.1}\" font-size=\"12\" text-anchor=\"middle\" transform=\"rotate(-90 16 {:.1})\">{ylabel}</text>",
+        t + ph / 2.0,
+        t + ph / 2.0
+    );
+    let _ = writeln!(s, "<rect x=\"{l}\" y=\"{t}\" width=\"{pw}\" height=\"{ph}\" fill=\"none\" stroke=\"#444444\"/>");
+    for (i, (name, points)) in series.iter().enumerate() {
+        let c = COLOURS[i % COLOURS.len()];
+        let offset = (i as f64 - (series.len() as f64 - 1.0) / 2.0) * 5.0;
+        let path: Vec<String> =
+            points.iter().map(|&(r, v, _, _)| format!("{:.1},{:.1}", x(f64::from(r)) + offset, y(v))).collect();
+        let _ =
+            writeln!(s, "<polyline points=\"{}\" fill=\"none\" stroke=\"{c}\" stroke-width=\"2\"/>", path.join(" "));
+        for &(r, v, lo, hi) in points {
+            let xx = x(f64::from(r)) + offset;
+            let _ = writeln!(
+                s,
+                "<line x1=\"{xx:.1}\" y1=\"{:.1}\" x2=\"{xx:.1}\" y2=\"{:.1}\" stroke=\"{c}\" stroke-width=\"1.5\"/>",
+                y(lo),
+                y(hi)
+            );
+            let _ = writeln!(s, "<circle cx=\"{xx:.1}\" cy=\"{:.1}\" r=\"3.5\" fill=\"{c}\"/>", y(v));
+        }
+        let ly = t + 14.0 + i as f64 * 18.0;
+        let _ = writeln!(
+            s,
+            "<rect x=\"{:.1}\" y=\"{:.1}\" width=\"12\" height=\"12\" fill=\"{c}\"/><text x=\"{:.1}\" y=\"{:.1}\" font-size=\"12\">{name}</text>",
+            l + pw + 14.0,
+            ly - 10.0,
+            l + pw + 32.0,
+            ly
+        );
+    }
+    s += "</svg>\n";
+    s
+}
+
+/// A scatter of states over two dimensions, coloured by outcome (`Some(true)` success,
+/// `Some(false)` failure, `None` collected).
+fn scatter(
+    title: &str,
+    dx: &(String, f64, f64),
+    dy: &(String, f64, f64),
+    points: &[(f64, f64, Option<bool>)],
+) -> String {
+    let (w, h, m) = (360.0, 380.0, 50.0);
+    let (pw, ph) = (w - m - 20.0, h - m - 40.0);
+    let px = |v: f64| m + (v - dx.1) / (dx.2 - dx.1) * pw;
+    let py = |v: f64| 36.0 + ph - (v - dy.1) / (dy.2 - dy.1) * ph;
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"DejaVu Sans, Arial, sans-serif\">\n<rect width=\"{w}\" height=\"{h}\" fill=\"#ffffff\"/>\n"
+    );
+    let _ = writeln!(s, "<text x=\"{m}\" y=\"22\" font-size=\"13\" font-weight=\"bold\">{title}</text>");
+    let _ =
+        writeln!(s, "<rect x=\"{m}\" y=\"36\" width=\"{pw}\" height=\"{ph}\" fill=\"#fafafa\" stroke=\"#444444\"/>");
+    let _ = writeln!(
+        s,
+        "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"11\" text-anchor=\"middle\">{} [{}, {}]</text>",
+        m + pw / 2.0,
+        h - 8.0,
+        dx.0,
+        dx.1,
+        dx.2
+    );
+    let _ = writeln!(
+        s,
+        "<text x=\"14\" y=\"{:.1}\" font-size=\"11\" text-anchor=\"middle\" transform=\"rotate(-90 14 {:.1})\">{} [{}, {}]</text>",
+        36.0 + ph / 2.0,
+        36.0 + ph / 2.0,
+        dy.0,
+        dy.1,
+        dy.2
+    );
+    for &(a, b, ok) in points {
+        let (fill, r) = match ok {
+            Some(true) => ("#1b9e77", 3.5),
+            Some(false) => ("#d7301f", 4.0),
+            None => ("#3b6fb6", 3.0),
+        };
+        let _ = writeln!(
+            s,
+            "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"{r}\" fill=\"{fill}\" fill-opacity=\"0.75\"/>",
+            px(a),
+            py(b)
+        );
+    }
+    s += "</svg>\n";
+    s
+}
+
+fn wilson(k: usize, n: usize) -> (f64, f64, f64) {
+    if n == 0 {
+        return (f64::NAN, f64::NAN, f64::NAN);
+    }
+    let p = k as f64 / n as f64;
+    match stats::wilson(k as u64, n as u64, 1.0) {
+        Ok(i) => (p, i.low, i.high),
+        Err(_) => (p, p, p),
+    }
+}
+
+/// Writes the report folder `out` for the campaign in `dir`.
+pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Result<(), Failure> {
+    let config = super::stored_config(dir)?;
+    let info = crate::tasks::load(plugins, &config.task, cache)?.info().clone();
+    let stages: Vec<String> = info.stages.iter().map(|s| s.name.clone()).collect();
+    let dims: Vec<(String, f64, f64)> =
+        info.space.dimensions().iter().map(|d| (d.name.clone(), d.low, d.high)).collect();
+    let d = load(dir, stages, dims)?;
+    std::fs::create_dir_all(out).map_err(|e| other(format!("cannot create {}: {e}", out.display())))?;
+    let fonts = crate::card::fonts();
+    let mut html = String::new();
+    let mut summary = BTreeMap::<String, Value>::new();
+    let save = |name: &str, svg: &str| -> Result<(), Failure> {
+        std::fs::write(out.join(format!("{name}.svg")), svg).map_err(|e| other(format!("writing {name}.svg: {e}")))?;
+        let png = crate::card::render_at(svg, 1.5, &fonts).map_err(Failure::Other)?;
+        png.save_png(out.join(format!("{name}.png"))).map_err(|e| other(format!("writing {name}.png: {e}")))
+    };
+
+    // Success per round per arm (Wilson z = 1), and the failure rate on a log scale.
+    let mut success = Vec::new();
+    let mut failure = Vec::new();
+    let mut per_arm = BTreeMap::new();
+    for arm in &d.arms {
+        let mut pts = Vec::new();
+        let mut fpts = Vec::new();
+        let mut rows = Vec::new();
+        for round in 1..=d.rounds {
+            let evals: Vec<&Episode> = d.finished(round, arm, EpisodePurpose::Evaluation).collect();
+            let k = evals.iter().filter(|e| Data::success(e)).count();
+            let (p, lo, hi) = wilson(k, evals.len());
+            if !evals.is_empty() {
+                pts.push((round, p, lo, hi));
+                fpts.push((round, 1.0 - p, 1.0 - hi, 1.0 - lo));
+            }
+            // Stage-wise: the share of evaluation episodes that got past each stage.
+            let past: Vec<f64> = (0..d.stages.len())
+                .map(|s| {
+                    let passed = evals
+                        .iter()
+                        .filter(|e| {
+                            e.finished.as_ref().is_some_and(|f| {
+                                f.outcome.success
+                                    || f.outcome
+                                        .failed_stage
+                                        .as_ref()
+                                        .and_then(|n| d.stages.iter().position(|x| x == n))
+                                        .is_some_and(|i| i > s)
+                            })
+                        })
+                        .count();
+                    if evals.is_empty() { f64::NAN } else { passed as f64 / evals.len() as f64 }
+                })
+                .collect();
+            let coll: Vec<&Episode> = d.finished(round, arm, EpisodePurpose::Collection).collect();
+            let cf = d.finished(round, arm, EpisodePurpose::Counterfactual).count();
+            let (frames, human): (u64, u64) = coll
+                .iter()
+                .chain(d.finished(round, arm, EpisodePurpose::Counterfactual).collect::<Vec<_>>().iter())
+                .filter_map(|e| e.finished.as_ref())
+                .fold((0, 0), |(f, h), x| (f + x.outcome.frames, h + x.outcome.human_frames));
+            let completed = coll.iter().filter(|e| Data::success(e)).count();
+            let robot_s: f64 = coll.iter().filter_map(|e| e.finished.as_ref()).map(|f| f.outcome.duration_s).sum();
+            let interventions: u64 =
+                coll.iter().filter_map(|e| e.finished.as_ref()).map(|f| f.outcome.interventions).sum();
+            let fail_rate = 1.0 - p;
+            let human_share = if frames > 0 { human as f64 / frames as f64 } else { f64::NAN };
+            rows.push(json!({
+                "round": round,
+                "evaluation": { "episodes": evals.len(), "successes": k, "rate": p, "wilson_z1": [lo, hi], "past_stage": past },
+                "collection": {
+                    "episodes": coll.len(), "completed": completed, "completion_rate": if coll.is_empty() { f64::NAN } else { completed as f64 / coll.len() as f64 },
+                    "counterfactual_demos": cf, "interventions": interventions, "human_frame_share": human_share,
+                    "human_frame_share_per_failure_rate": if fail_rate > 0.0 { human_share / fail_rate } else { f64::NAN },
+                    "tasks_per_robot_minute": if robot_s > 0.0 { completed as f64 / (robot_s / 60.0) } else { f64::NAN },
+                },
+            }));
+        }
+        success.push((arm.clone(), pts));
+        failure.push((arm.clone(), fpts));
+        per_arm.insert(arm.clone(), Value::Array(rows));
+    }
+    save(
+        "success",
+        &chart("Evaluation success per round (Wilson z = 1)", "success rate", d.rounds, &success, false, 0.0),
+    )?;
+    let floor = 1.0 / (config.evaluation as f64 * 2.0);
+    save(
+        "failure",
+        &chart("Evaluation failure rate (log scale)", "failure rate", d.rounds, &failure, true, floor.min(0.1)),
+    )?;
+    summary.insert("arms".into(), Value::Object(per_arm.clone().into_iter().collect()));
+
+    // Paired per-state tests: each Mulligan arm against its uniform counterpart, on the same
+    // evaluation states (exact McNemar on the discordant pairs), per round and pooled.
+    let mut paired = Vec::new();
+    for (mull, uni) in [(Method::HgDaggerMulligan, Method::HgDagger), (Method::HilIdqlMulligan, Method::HilIdql)] {
+        let (a, b) = (mull.as_str(), uni.as_str());
+        if !d.arms.iter().any(|x| x == a) || !d.arms.iter().any(|x| x == b) {
+            continue;
+        }
+        let (mut pa, mut pb) = (0u64, 0u64);
+        for round in 1..=d.rounds {
+            let by_pick = |arm: &str| -> BTreeMap<i64, bool> {
+                d.finished(round, arm, EpisodePurpose::Evaluation)
+                    .filter_map(|e| Some((e.pick?.0, Data::success(e))))
+                    .collect()
+            };
+            let (ma, mb) = (by_pick(a), by_pick(b));
+            let (mut a_only, mut b_only, mut pairs) = (0u64, 0u64, 0u64);
+            for (pick, &sa) in &ma {
+                if let Some(&sb) = mb.get(pick) {
+                    pairs += 1;
+                    a_only += u64::from(sa && !sb);
+                    b_only += u64::from(sb && !sa);
+                }
+            }
+            pa += a_only;
+            pb += b_only;
+            let p = stats::mcnemar_exact(a_only, b_only).unwrap_or(f64::NAN);
+            paired.push(
+                json!({ "round": round, "a": a, "b": b, "pairs": pairs, "a_only": a_only, "b_only": b_only, "p": p }),
+            );
+        }
+        let p = stats::mcnemar_exact(pa, pb).unwrap_or(f64::NAN);
+        paired.push(json!({ "round": "pooled", "a": a, "b": b, "a_only": pa, "b_only": pb, "p": p }));
+    }
+    summary.insert("paired_mcnemar".into(), Value::Array(paired.clone()));
+
+    // Failure map (last round's evaluation) and coverage map (every collected state), per arm.
+    let (dx, dy) = (d.dims[0].clone(), d.dims.get(1).cloned().unwrap_or_else(|| d.dims[0].clone()));
+    let state = |e: &Episode| -> Option<(f64, f64)> {
+        let v: Vec<f64> = serde_json::from_value(e.initial_state.clone()).ok()?;
+        Some((v[0], *v.get(1).unwrap_or(&v[0])))
+    };
+    let mut maps = String::new();
+    for (i, arm) in d.arms.iter().enumerate() {
+        let evals: Vec<(f64, f64, Option<bool>)> = d
+            .finished(d.rounds, arm, EpisodePurpose::Evaluation)
+            .filter_map(|e| state(e).map(|(a, b)| (a, b, Some(Data::success(e)))))
+            .collect();
+        let collected: Vec<(f64, f64, Option<bool>)> = (1..=d.rounds)
+            .flat_map(|r| {
+                d.finished(r, arm, EpisodePurpose::Collection)
+                    .chain(d.finished(r, arm, EpisodePurpose::Counterfactual))
+                    .collect::<Vec<_>>()
+            })
+            .filter_map(|e| state(e).map(|(a, b)| (a, b, None)))
+            .collect();
+        save(
+            &format!("failure-map-{i}"),
+            &scatter(&format!("{arm}: round {} evaluation", d.rounds), &dx, &dy, &evals),
+        )?;
+        save(&format!("coverage-map-{i}"), &scatter(&format!("{arm}: collected states"), &dx, &dy, &collected))?;
+        let _ = write!(maps, "<div><img src=\"failure-map-{i}.svg\"><img src=\"coverage-map-{i}.svg\"></div>");
+    }
+
+    // The page.
+    let _ = write!(
+        html,
+        "<!doctype html><meta charset=\"utf-8\"><title>{0} · Mulligan report</title><style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}img{{margin:4px}}</style><h1>{0}</h1><p>Task <b>{1}</b> · {2} rounds · M = {3} episodes per arm per round · K = {4} evaluation states per round (fresh Sobol block, shared by every arm, blinded and interleaved) · seed {5} (one seed: no seed-level intervals)</p>",
+        d.name, d.task, d.rounds, config.budget, config.evaluation, config.seed
+    );
+    html += "<h2>Evaluation</h2><img src=\"success.svg\"><img src=\"failure.svg\"><table><tr><th>arm</th><th>round</th><th>success</th><th>Wilson z=1</th>";
+    for s in &d.stages {
+        let _ = write!(html, "<th>past {s}</th>");
+    }
+    html += "<th>collected</th><th>completed</th><th>CF demos</th><th>interventions</th><th>human-frame share</th><th>÷ failure rate</th><th>tasks / robot-min</th></tr>";
+    let f = |v: &Value| v.as_f64().map_or("–".to_string(), |x| if x.is_nan() { "–".into() } else { format!("{x:.2}") });
+    for (arm, rows) in &per_arm {
+        for row in rows.as_array().into_iter().flatten() {
+            let e = &row["evaluation"];
+            let c = &row["collection"];
+            let _ = write!(
+                html,
+                "<tr><td>{arm}</td><td>{}</td><td>{}/{} ({})</td><td>[{}, {}]</td>",
+                row["round"],
+                e["successes"],
+                e["episodes"],
+                f(&e["rate"]),
+                f(&e["wilson_z1"][0]),
+                f(&e["wilson_z1"][1])
+            );
+            for v in e["past_stage"].as_array().into_iter().flatten() {
+                let _ = write!(html, "<td>{}</td>", f(v));
+            }
+            let _ = write!(
+                html,
+                "<td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                c["episodes"],
+                c["completed"],
+                c["counterfactual_demos"],
+                c["interventions"],
+                f(&c["human_frame_share"]),
+                f(&c["human_frame_share_per_failure_rate"]),
+                f(&c["tasks_per_robot_minute"])
+            );
+        }
+    }
+    html += "</table><h2>Paired per-state tests (exact McNemar, same evaluation states)</h2><table><tr><th>round</th><th>A</th><th>B</th><th>A only</th><th>B only</th><th>p</th></tr>";
+    for p in &paired {
+        let _ = write!(
+            html,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            p["round"],
+            p["a"].as_str().unwrap_or(""),
+            p["b"].as_str().unwrap_or(""),
+            p["a_only"],
+            p["b_only"],
+            f(&p["p"])
+        );
+    }
+    html += "</table><h2>Failure and coverage maps</h2><p>First two reset dimensions; green = success, red = failure, blue = collected initial state.</p>";
+    html += &maps;
+    std::fs::write(out.join("index.html"), html).map_err(|e| other(format!("writing index.html: {e}")))?;
+    let summary = json!({ "campaign": d.name, "task": d.task, "rounds": d.rounds, "seed": config.seed, "budget": config.budget, "evaluation": config.evaluation, "results": summary });
+    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary).map_err(other)?)
+        .map_err(|e| other(format!("writing summary.json: {e}")))?;
+    Ok(())
+}

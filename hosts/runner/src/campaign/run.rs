@@ -1,0 +1,729 @@
+//! Alg. 1 end to end, resumable: round 0's demonstrations at scrambled-Sobol states shared by
+//! every arm, then per round: train each arm (actor by BC on its D_h, critic by IQL on its
+//! D_all), evaluate every arm on one fresh Sobol block (shared, never reused, run as one
+//! shuffled interleaved list under blinded labels, no interventions), analyze (Alg. 2 for the
+//! Mulligan arms, i.i.d. uniform states for the others) and collect (the simulated operator
+//! supervises; Mulligan arms record counterfactual demonstrations when asked, keeping the
+//! budget).
+//!
+//! Everything the campaign decides is derived from the campaign seed and stored before it is
+//! acted on: plans with their planner inputs, evaluation blocks with their blinding keys, model
+//! versions with their files' sha256. `run` therefore continues wherever it stopped: a pick
+//! without a finished episode is run again (an episode in flight when the process died is
+//! marked aborted by the store and rerun from its initial state), and a round's models are
+//! retrained only if they are missing.
+
+use std::path::{Path, PathBuf};
+
+use mulligan_core::episode::{EpisodePurpose, FrameSource};
+use mulligan_core::rng::SplitMix64;
+use mulligan_core::select::{Outcome, Pick as CorePick, PickReason, SelectConfig};
+use mulligan_core::sobol::Purpose;
+use mulligan_core::task::{EventKind, StageEvent, TaskInfo};
+use mulligan_host::{Planner, TaskHost};
+use mulligan_learn::{Actor, Critic, Policy, PolicyConfig, Runtime, SessionOptions};
+use mulligan_mujoco_sim::{SimConfig, SimRobot};
+use mulligan_robot::{Action, OperatorEvent, Robot};
+use mulligan_store::recorder::{Outcome as RecOutcome, Record, Recorder, RecorderOptions, StageEventKind};
+use mulligan_store::store::{
+    ArmId, BlockId, Episode, EpisodeStatus, NewEpisode, NewPick, NewPlan, PickId, Plan, RoundId, Store,
+};
+use serde_json::json;
+
+use super::config::{Config, Method};
+use super::progress::Progress;
+use crate::Failure;
+
+/// The pseudo-arm that owns round 0's demonstrations (every arm's data includes them).
+pub const BASE_ARM: &str = "base";
+
+fn other(e: impl std::fmt::Display) -> Failure {
+    Failure::Other(e.to_string())
+}
+
+/// A campaign opened for running.
+pub struct Campaign<'h> {
+    pub(crate) dir: PathBuf,
+    pub(crate) store: Store,
+    pub(crate) config: Config,
+    pub(crate) info: TaskInfo,
+    pub(crate) task: mulligan_host::TaskPlugin<'h>,
+    pub(crate) planner: Planner<'h>,
+    pub(crate) base: ArmId,
+    pub(crate) arms: Vec<(ArmId, Method)>,
+}
+
+/// The database of a campaign folder.
+pub fn database(dir: &Path) -> PathBuf {
+    dir.join("campaign.sqlite")
+}
+
+/// Creates a campaign in `dir` (which must not hold one) from `config`.
+pub fn create(dir: &Path, config: &Config, text: &str) -> Result<(), Failure> {
+    let db = database(dir);
+    if db.exists() {
+        return Err(Failure::Input(format!(
+            "dir: {} already holds a campaign (use `mulligan campaign run`)",
+            dir.display()
+        )));
+    }
+    std::fs::create_dir_all(dir.join("episodes"))
+        .map_err(|e| other(format!("cannot create {}: {e}", dir.display())))?;
+    std::fs::create_dir_all(dir.join("models")).map_err(|e| other(format!("cannot create {}: {e}", dir.display())))?;
+    std::fs::write(dir.join("campaign.toml"), text).map_err(|e| other(format!("cannot write campaign.toml: {e}")))?;
+    let mut store = Store::open(&db).map_err(other)?;
+    let value = serde_json::to_value(config).map_err(other)?;
+    store.init_campaign(&config.name, &config.task, &value).map_err(other)?;
+    store.add_arm(BASE_ARM, "base-demos", &json!({})).map_err(other)?;
+    for arm in &config.arms {
+        store.add_arm(arm, arm, &json!({})).map_err(other)?;
+    }
+    Ok(())
+}
+
+impl<'h> Campaign<'h> {
+    /// Opens the campaign in `dir` (the store marks an episode left in flight as aborted).
+    pub fn open(dir: &Path, task_host: &'h TaskHost, planner: Planner<'h>) -> Result<Self, Failure> {
+        let store = Store::open(database(dir)).map_err(other)?;
+        let campaign = store
+            .campaign()
+            .map_err(other)?
+            .ok_or_else(|| Failure::Input(format!("dir: {} holds no campaign", dir.display())))?;
+        let config: Config =
+            serde_json::from_value(campaign.config).map_err(|e| other(format!("the stored configuration: {e}")))?;
+        config.check().map_err(|e| other(format!("the stored configuration: {e}")))?;
+        let info = task_host.info().clone();
+        if info.id != config.task {
+            return Err(other(format!("the campaign runs {:?}, the plugin loaded is {:?}", config.task, info.id)));
+        }
+        let mut base = None;
+        let mut arms = Vec::new();
+        for arm in store.arms().map_err(other)? {
+            if arm.name == BASE_ARM {
+                base = Some(arm.id);
+            } else if let Some(m) = Method::parse(&arm.method) {
+                arms.push((arm.id, m));
+            }
+        }
+        let base = base.ok_or_else(|| other("the store has no base arm"))?;
+        let task = task_host.instantiate().map_err(other)?;
+        Ok(Self { dir: dir.to_path_buf(), store, config, info, task, planner, base, arms })
+    }
+
+    fn round(&mut self, index: u32) -> Result<RoundId, Failure> {
+        if let Some(r) = self.store.rounds().map_err(other)?.into_iter().find(|r| r.index == index) {
+            return Ok(r.id);
+        }
+        let note = if index == 0 { "base demonstrations" } else { "train, evaluate, analyze, collect" };
+        self.store.add_round(index, note).map_err(other)
+    }
+
+    fn seed(&mut self, purpose: Purpose, round: u32) -> Result<u32, Failure> {
+        self.planner.derive_seed(self.config.seed, purpose, round).map_err(other)
+    }
+
+    /// The newest plan of `round` for `arm` (`None` = shared) and `purpose`.
+    fn find_plan(&self, round: RoundId, arm: Option<ArmId>, purpose: EpisodePurpose) -> Result<Option<Plan>, Failure> {
+        Ok(self
+            .store
+            .plans(round)
+            .map_err(other)?
+            .into_iter()
+            .filter(|p| p.arm == arm && p.purpose == purpose)
+            .max_by_key(|p| p.id.0))
+    }
+
+    fn states_of(plan: &Plan) -> Result<Vec<Vec<f64>>, Failure> {
+        plan.picks
+            .iter()
+            .map(|p| {
+                serde_json::from_value(p.pick.initial_state.clone())
+                    .map_err(|e| other(format!("plan {}: {e}", plan.id.0)))
+            })
+            .collect()
+    }
+
+    fn sobol_plan(
+        &mut self,
+        round: RoundId,
+        arm: Option<ArmId>,
+        purpose: EpisodePurpose,
+        seed: u32,
+        count: u32,
+    ) -> Result<Plan, Failure> {
+        if let Some(p) = self.find_plan(round, arm, purpose)? {
+            return Ok(p);
+        }
+        let states = self.planner.sobol(&self.info.space, seed, 0, count).map_err(other)?;
+        let picks = states
+            .into_iter()
+            .enumerate()
+            .map(|(i, s)| NewPick {
+                reason: "sobol".into(),
+                candidate_index: Some(i as u64),
+                evaluation_index: None,
+                initial_state: json!(s),
+            })
+            .collect();
+        let inputs = json!({ "function": "sobol", "space": self.info.space, "seed": seed, "skip": 0, "count": count });
+        let id = self.store.add_plan(&NewPlan { round, arm, purpose, inputs, picks }).map_err(other)?.0;
+        self.store.plan(id).map_err(other)
+    }
+
+    /// The finished episodes of `arm` (and, for every arm, the base demonstrations).
+    fn data_episodes(&self, arm: ArmId, before_round: u32) -> Result<Vec<Episode>, Failure> {
+        let rounds: Vec<(RoundId, u32)> =
+            self.store.rounds().map_err(other)?.into_iter().map(|r| (r.id, r.index)).collect();
+        let index = |r: RoundId| rounds.iter().find(|(id, _)| *id == r).map_or(u32::MAX, |(_, i)| *i);
+        Ok(self
+            .store
+            .episodes()
+            .map_err(other)?
+            .into_iter()
+            .filter(|e| {
+                e.status == EpisodeStatus::Finished
+                    && (e.arm == arm || e.arm == self.base)
+                    && index(e.round) < before_round
+            })
+            .collect())
+    }
+
+    /// Runs (or resumes) the whole campaign.
+    pub fn run(&mut self, runtime: &Runtime, progress: &mut Progress) -> Result<(), Failure> {
+        let m = self.config.budget;
+        let r0 = self.round(0)?;
+        let seed = self.seed(Purpose::BaseDemos, 0)?;
+        let base_plan = self.sobol_plan(r0, Some(self.base), EpisodePurpose::Demo, seed, m)?;
+        progress.phase(0, "demonstrations", base_plan.picks.len());
+        let base = self.base;
+        for (pick, state) in base_plan.picks.iter().zip(Self::states_of(&base_plan)?) {
+            if !self.done(pick.id, EpisodePurpose::Demo)? {
+                let r = self.episode(r0, 0, base, EpisodePurpose::Demo, Some(pick.id), None, &state, None)?;
+                progress.episode(&r);
+            } else {
+                progress.skip();
+            }
+        }
+        for round in 1..=self.config.rounds {
+            let rid = self.round(round)?;
+            let mut policies = Vec::new();
+            for (arm, method) in self.arms.clone() {
+                progress.phase(round, &format!("train {}", method.as_str()), 0);
+                policies.push(self.policy(runtime, rid, round, arm, method, progress)?);
+            }
+            self.evaluate(rid, round, &mut policies, progress)?;
+            for (i, (arm, method)) in self.arms.clone().into_iter().enumerate() {
+                let plan = self.collection_plan(rid, round, arm, method)?;
+                self.collect(rid, round, arm, method, &plan, &mut policies[i], progress)?;
+            }
+        }
+        progress.finish();
+        Ok(())
+    }
+
+    /// Whether `pick` has a finished episode run for `purpose`.
+    fn done(&self, pick: PickId, purpose: EpisodePurpose) -> Result<bool, Failure> {
+        Ok(self
+            .store
+            .episodes()
+            .map_err(other)?
+            .iter()
+            .any(|e| e.pick == Some(pick) && e.purpose == purpose && e.status == EpisodeStatus::Finished))
+    }
+
+    fn evaluate(
+        &mut self,
+        rid: RoundId,
+        round: u32,
+        policies: &mut [Policy],
+        progress: &mut Progress,
+    ) -> Result<(), Failure> {
+        let seed = self.seed(Purpose::Evaluation, round)?;
+        let plan = self.sobol_plan(rid, None, EpisodePurpose::Evaluation, seed, self.config.evaluation)?;
+        let states = Self::states_of(&plan)?;
+        // The blinding keys: a seeded permutation of letters over the arms.
+        let block = match self.store.evaluation_blocks(rid).map_err(other)?.into_iter().next() {
+            Some(b) => b.id,
+            None => {
+                let mut rng = SplitMix64::new(u64::from(seed) ^ 0xb11d);
+                let mut labels: Vec<String> =
+                    (0..self.arms.len()).map(|i| format!("method-{}", (b'A' + i as u8) as char)).collect();
+                shuffle(&mut labels, &mut rng);
+                let keys: Vec<(ArmId, &str)> =
+                    self.arms.iter().zip(&labels).map(|((a, _), l)| (*a, l.as_str())).collect();
+                self.store.add_evaluation_block(rid, Some(plan.id), 0, &keys).map_err(other)?
+            }
+        };
+        // One shuffled, interleaved list over every arm and state.
+        let mut order: Vec<(usize, usize)> =
+            (0..self.arms.len()).flat_map(|a| (0..states.len()).map(move |k| (a, k))).collect();
+        shuffle(&mut order, &mut SplitMix64::new(u64::from(seed) ^ 0x0de7));
+        progress.phase(round, "evaluate", order.len());
+        for (a, k) in order {
+            let (arm, _) = self.arms[a];
+            let pick = plan.picks[k].id;
+            let finished = self
+                .store
+                .episodes()
+                .map_err(other)?
+                .iter()
+                .any(|e| e.pick == Some(pick) && e.arm == arm && e.status == EpisodeStatus::Finished);
+            if finished {
+                progress.skip();
+                continue;
+            }
+            let r = self.episode(
+                rid,
+                round,
+                arm,
+                EpisodePurpose::Evaluation,
+                Some(pick),
+                Some(block),
+                &states[k],
+                Some(&mut policies[a]),
+            )?;
+            progress.episode(&r);
+        }
+        Ok(())
+    }
+
+    /// This round's evaluation outcomes of `arm`, and earlier rounds' (the hardness history).
+    fn evaluation_outcomes(&self, arm: ArmId, round: u32) -> Result<(Vec<Outcome>, Vec<Outcome>), Failure> {
+        let rounds: Vec<(RoundId, u32)> =
+            self.store.rounds().map_err(other)?.into_iter().map(|r| (r.id, r.index)).collect();
+        let (mut now, mut before) = (Vec::new(), Vec::new());
+        for e in self.store.episodes().map_err(other)? {
+            if e.arm != arm || e.purpose != EpisodePurpose::Evaluation || e.status != EpisodeStatus::Finished {
+                continue;
+            }
+            let Some(fin) = &e.finished else { continue };
+            let state: Vec<f64> = serde_json::from_value(e.initial_state.clone()).map_err(other)?;
+            let failed_stage = fin
+                .outcome
+                .failed_stage
+                .as_ref()
+                .and_then(|s| self.info.stages.iter().position(|st| &st.name == s))
+                .map(|i| i as u32);
+            let o = Outcome { state, success: fin.outcome.success, failed_stage };
+            match rounds.iter().find(|(id, _)| *id == e.round).map(|(_, i)| *i) {
+                Some(i) if i == round => now.push(o),
+                Some(i) if i < round => before.push(o),
+                _ => {}
+            }
+        }
+        Ok((now, before))
+    }
+
+    fn collection_plan(&mut self, rid: RoundId, round: u32, arm: ArmId, method: Method) -> Result<Plan, Failure> {
+        if let Some(p) = self.find_plan(rid, Some(arm), EpisodePurpose::Collection)? {
+            return Ok(p);
+        }
+        let m = self.config.budget;
+        let arm_index = self.arms.iter().position(|(a, _)| *a == arm).unwrap_or(0) as u64;
+        let (picks, inputs) = if method.mulligan() {
+            let collected: Vec<Vec<f64>> = self
+                .data_episodes(arm, round)?
+                .iter()
+                .filter(|e| e.purpose != EpisodePurpose::Evaluation)
+                .map(|e| serde_json::from_value(e.initial_state.clone()).map_err(other))
+                .collect::<Result<_, _>>()?;
+            let (evaluation, history) = self.evaluation_outcomes(arm, round)?;
+            let config = SelectConfig {
+                budget: m,
+                promotion_cap: self.config.promotion_cap,
+                candidates: self.config.candidates,
+                seed: self.seed(Purpose::Candidates, round)?,
+                hardness_bias: self.config.hardness_bias,
+                ..SelectConfig::default()
+            };
+            let plan = self
+                .planner
+                .select_initial_states(&self.info.space, &collected, &evaluation, &history, &config)
+                .map_err(other)?;
+            let inputs = json!({
+                "function": "select_initial_states",
+                "space": self.info.space, "collected": collected, "evaluation": evaluation, "history": history, "config": config,
+            });
+            let picks = plan
+                .into_iter()
+                .map(|p| NewPick {
+                    reason: p.reason.as_str().into(),
+                    candidate_index: p.candidate_index.map(u64::from),
+                    evaluation_index: p.evaluation_index.map(u64::from),
+                    initial_state: json!(p.state),
+                })
+                .collect();
+            (picks, inputs)
+        } else {
+            let seed = u64::from(self.seed(Purpose::Uniform, round)?) ^ (arm_index << 32);
+            let states = uniform_states(&self.info, seed, m);
+            let inputs = json!({ "function": "uniform", "space": self.info.space, "seed": seed, "count": m });
+            let picks = states
+                .into_iter()
+                .map(|s| NewPick {
+                    reason: "uniform".into(),
+                    candidate_index: None,
+                    evaluation_index: None,
+                    initial_state: json!(s),
+                })
+                .collect();
+            (picks, inputs)
+        };
+        let id = self
+            .store
+            .add_plan(&NewPlan { round: rid, arm: Some(arm), purpose: EpisodePurpose::Collection, inputs, picks })
+            .map_err(other)?
+            .0;
+        self.store.plan(id).map_err(other)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn collect(
+        &mut self,
+        rid: RoundId,
+        round: u32,
+        arm: ArmId,
+        method: Method,
+        plan: &Plan,
+        policy: &mut Policy,
+        progress: &mut Progress,
+    ) -> Result<(), Failure> {
+        // The plan as run: each counterfactual demonstration recorded so far is inserted after
+        // its pick and the last coverage-fill pick still to run is dropped (the budget holds).
+        let mut picks: Vec<(PickId, CorePick)> = plan
+            .picks
+            .iter()
+            .map(|p| -> Result<_, Failure> {
+                Ok((
+                    p.id,
+                    CorePick {
+                        state: serde_json::from_value(p.pick.initial_state.clone()).map_err(other)?,
+                        // Uniform picks have no Alg. 2 reason; they are never dropped for a CF demonstration.
+                        reason: PickReason::parse(&p.pick.reason).unwrap_or(PickReason::PromotedFailure),
+                        evaluation_index: p.pick.evaluation_index.map(|i| i as u32),
+                        candidate_index: p.pick.candidate_index.map(|i| i as u32),
+                    },
+                ))
+            })
+            .collect::<Result<_, _>>()?;
+        progress.phase(round, &format!("collect {}", method.as_str()), picks.len());
+        let mut i = 0;
+        while i < picks.len() {
+            let (pick, ref p) = picks[i].clone();
+            let purpose = if p.reason == PickReason::Counterfactual {
+                EpisodePurpose::Counterfactual
+            } else {
+                EpisodePurpose::Collection
+            };
+            let episodes = self.store.episodes().map_err(other)?;
+            let mine = |purpose| episodes.iter().filter(move |e| e.pick == Some(pick) && e.purpose == purpose);
+            let wants_cf = if mine(purpose).any(|e| e.status == EpisodeStatus::Finished) {
+                progress.skip();
+                // A CF demonstration recorded (or begun) earlier for this pick means one was asked for.
+                purpose == EpisodePurpose::Collection && mine(EpisodePurpose::Counterfactual).next().is_some()
+            } else {
+                let r = self.episode(rid, round, arm, purpose, Some(pick), None, &p.state, Some(policy))?;
+                progress.episode(&r);
+                purpose == EpisodePurpose::Collection && r.counterfactual_requested
+            };
+            if wants_cf && method.mulligan() {
+                let core: Vec<CorePick> = picks.iter().map(|(_, p)| p.clone()).collect();
+                match self.planner.replace_with_counterfactual(&core, i as u32) {
+                    Ok(next) => {
+                        // The pick ids stay with their picks; the CF pick runs under its source's id.
+                        let mut ids: Vec<PickId> = picks.iter().map(|(id, _)| *id).collect();
+                        let dropped =
+                            (i + 1..picks.len()).rev().find(|&j| picks[j].1.reason == PickReason::CoverageFill);
+                        if let Some(j) = dropped {
+                            ids.remove(j);
+                        }
+                        ids.insert(i + 1, pick);
+                        picks = ids.into_iter().zip(next).collect();
+                    }
+                    Err(e) => progress.note(&format!("no counterfactual demonstration for pick {}: {e}", pick.0)),
+                }
+            }
+            i += 1;
+        }
+        Ok(())
+    }
+
+    fn policy(
+        &mut self,
+        runtime: &Runtime,
+        rid: RoundId,
+        round: u32,
+        arm: ArmId,
+        method: Method,
+        progress: &mut Progress,
+    ) -> Result<Policy, Failure> {
+        let dir = self.dir.join("models");
+        let stem = format!("r{round}-{}", method.as_str().replace('+', "-"));
+        let (actor_path, critic_path) =
+            (dir.join(format!("{stem}-actor.onnx")), dir.join(format!("{stem}-critic.onnx")));
+        let need_critic = method.critic();
+        // One model version per arm and round: the actor, and the critic for critic arms; its
+        // sha256 covers both files.
+        let files: Vec<&PathBuf> = if need_critic { vec![&actor_path, &critic_path] } else { vec![&actor_path] };
+        let fingerprint = |files: &[&PathBuf]| -> Option<String> {
+            let mut hashes = String::new();
+            for f in files {
+                hashes += &mulligan_store::store::sha256_hex(&std::fs::read(f).ok()?);
+            }
+            Some(mulligan_store::store::sha256_hex(hashes.as_bytes()))
+        };
+        let stored = self.store.model_versions(rid).map_err(other)?.into_iter().find(|v| v.arm == arm);
+        let current = stored.as_ref().is_some_and(|v| fingerprint(&files).is_some_and(|f| f == v.sha256));
+        if !current {
+            let episodes = self.data_episodes(arm, round)?;
+            let set = super::train::training_set(&self.store, &episodes)?;
+            let seed = self.config.seed ^ (u64::from(round) << 16) ^ arm.0 as u64;
+            write_model(&actor_path, &super::train::actor(&set, &self.config, seed, progress)?)?;
+            if need_critic {
+                write_model(&critic_path, &super::train::critic(&set, &self.config, seed, progress)?)?;
+            }
+            let sha = fingerprint(&files).ok_or_else(|| other("cannot read back the models just written"))?;
+            match stored {
+                // Training is deterministic: files that were lost or damaged come back the same.
+                Some(v) if v.sha256 != sha => {
+                    return Err(other(format!(
+                        "the retrained models of round {round}, arm {} differ from the ones recorded ({})",
+                        method.as_str(),
+                        v.path
+                    )));
+                }
+                Some(_) => {}
+                None => {
+                    let name = if need_critic { "actor+critic" } else { "actor" };
+                    self.store
+                        .add_model_version(rid, arm, name, &dir.join(&stem).to_string_lossy(), &sha)
+                        .map_err(other)?;
+                }
+            }
+        }
+        let options = SessionOptions::default();
+        let actor = Actor::load(runtime, &actor_path, &options).map_err(other)?;
+        let rerank = need_critic && round >= self.config.policy.rerank_from_round;
+        let critic = if rerank { Some(Critic::load(runtime, &critic_path, &options).map_err(other)?) } else { None };
+        let samples = if rerank { self.config.policy.best_of_n } else { 1 };
+        Policy::new(actor, critic, &PolicyConfig { samples, inference_steps: self.config.policy.ddim_steps })
+            .map_err(other)
+    }
+
+    /// Runs one episode and records it.
+    #[allow(clippy::too_many_arguments)]
+    fn episode(
+        &mut self,
+        rid: RoundId,
+        round: u32,
+        arm: ArmId,
+        purpose: EpisodePurpose,
+        pick: Option<PickId>,
+        block: Option<BlockId>,
+        state: &[f64],
+        mut policy: Option<&mut Policy>,
+    ) -> Result<EpisodeReport, Failure> {
+        let placement = self.task.place(state).map_err(other)?;
+        let sequence = self.store.episodes().map_err(other)?.len() + 1;
+        let path = self.dir.join("episodes").join(format!("{sequence:05}-r{round}-{}.mcap", purpose.as_str()));
+        // The operator's variation and the policy's noise: derived from the campaign seed and
+        // what the episode is, not from how many episodes ran before (so a resumed campaign
+        // reruns an episode exactly).
+        let episode_seed = mulligan_core::rng::mix64(
+            self.config.seed
+                ^ mulligan_core::rng::mix64(
+                    (u64::from(round) << 40)
+                        ^ ((arm.0 as u64) << 20)
+                        ^ pick.map_or(0, |p| p.0 as u64)
+                        ^ ((purpose as u64) << 60),
+                ),
+        );
+        let mut robot =
+            SimRobot::new(SimConfig { seed: episode_seed, horizon: self.config.horizon_steps, ..SimConfig::default() });
+        let mut obs = robot.reset(&placement, purpose).map_err(other)?;
+        let new = NewEpisode {
+            round: rid,
+            arm,
+            purpose,
+            pick,
+            block,
+            initial_state: json!(state),
+            mcap_path: path.to_string_lossy().into_owned(),
+        };
+        let mut rec =
+            Recorder::start(&mut self.store, &new, &self.info.id, &self.info.version, &RecorderOptions::default())
+                .map_err(other)?;
+        let started = std::time::Instant::now();
+        let mut events: Vec<StageEvent> = Vec::new();
+        let mut cf = false;
+        let mut step_index = 0u64;
+        let ns = |t: f64| (t.max(0.0) * 1e9) as u64;
+        let result = (|| -> Result<(), Failure> {
+            loop {
+                rec.record(ns(obs.time), Record::Observation { step: step_index, values: obs.values.clone() })
+                    .map_err(other)?;
+                let steps = match (robot.controller(), policy.as_deref_mut()) {
+                    (FrameSource::Policy, Some(policy)) => {
+                        let o: Vec<f32> = obs.values.iter().map(|&v| v as f32).collect();
+                        let decision = policy.act(&o, episode_seed ^ step_index).map_err(other)?;
+                        let dim = Action::DIM;
+                        let actions: Vec<Action> = decision
+                            .executed
+                            .chunks_exact(dim)
+                            .map(|a| {
+                                Action::from_slice(
+                                    &a.iter().map(|&v| f64::from(v).clamp(-1.0, 1.0)).collect::<Vec<_>>(),
+                                )
+                            })
+                            .collect::<Result<_, _>>()
+                            .map_err(other)?;
+                        let chunk: Vec<Vec<f64>> = decision
+                            .chunk
+                            .chunks_exact(dim)
+                            .map(|a| a.iter().map(|&v| f64::from(v)).collect())
+                            .collect();
+                        let bon_scores = decision.q.iter().map(|&q| f64::from(q)).collect();
+                        rec.record(
+                            ns(obs.time),
+                            Record::ActionChunk { step: step_index, chunk, bon_scores, chosen: decision.index as u32 },
+                        )
+                        .map_err(other)?;
+                        robot.execute(&actions).map_err(other)?
+                    }
+                    _ => vec![robot.step(None).map_err(other)?],
+                };
+                let mut done = false;
+                for (j, s) in steps.iter().enumerate() {
+                    if j > 0 {
+                        rec.record(ns(obs.time), Record::Observation { step: s.index, values: obs.values.clone() })
+                            .map_err(other)?;
+                    }
+                    rec.record(
+                        ns(s.observation.time),
+                        Record::Action { step: s.index, source: s.source, values: s.action.to_array().to_vec() },
+                    )
+                    .map_err(other)?;
+                    for e in &s.events {
+                        let stage = self
+                            .info
+                            .stages
+                            .get(e.stage as usize)
+                            .map_or_else(|| e.stage.to_string(), |st| st.name.clone());
+                        let event =
+                            if e.kind == EventKind::Reached { StageEventKind::Complete } else { StageEventKind::Fail };
+                        rec.record(ns(e.time), Record::Stage { step: s.index, stage, event }).map_err(other)?;
+                        events.push(*e);
+                    }
+                    for op in robot.take_operator_events() {
+                        match op {
+                            OperatorEvent::InterventionStart { step, time } => {
+                                rec.record(ns(time), Record::Intervention { step, start: true })
+                            }
+                            OperatorEvent::InterventionEnd { step, time } => {
+                                rec.record(ns(time), Record::Intervention { step, start: false })
+                            }
+                            OperatorEvent::CounterfactualRequested { time } => {
+                                cf = true;
+                                rec.record(
+                                    ns(time),
+                                    Record::Counterfactual { step: s.index, note: "requested by the operator".into() },
+                                )
+                            }
+                            OperatorEvent::Outcome(_) => Ok(()),
+                        }
+                        .map_err(other)?;
+                    }
+                    obs = s.observation.clone();
+                    step_index = s.index + 1;
+                    done |= s.done;
+                }
+                if done {
+                    return Ok(());
+                }
+            }
+        })();
+        if let Err(e) = result {
+            let _ = rec.abort(
+                &mut self.store,
+                &format!(
+                    "{}",
+                    match &e {
+                        Failure::Input(m) | Failure::Other(m) => m,
+                    }
+                ),
+            );
+            return Err(e);
+        }
+        let outcome = self.task.outcome(&events).map_err(other)?;
+        let failed_stage = outcome.failed_stage.and_then(|s| self.info.stages.get(s as usize)).map(|s| s.name.clone());
+        let recording = rec
+            .finish(
+                &mut self.store,
+                &RecOutcome {
+                    success: outcome.success,
+                    failed_stage: failed_stage.clone(),
+                    score: Some(outcome.score),
+                    duration_s: obs.time,
+                },
+            )
+            .map_err(other)?;
+        Ok(EpisodeReport {
+            purpose,
+            success: outcome.success,
+            failed_stage,
+            frames: recording.frames,
+            human_frames: recording.human_frames,
+            interventions: recording.interventions,
+            counterfactual_requested: cf,
+            wall_s: started.elapsed().as_secs_f64(),
+        })
+    }
+}
+
+/// What one episode did, for progress and logs.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct EpisodeReport {
+    /// What it was run for.
+    #[serde(serialize_with = "purpose_name")]
+    pub purpose: EpisodePurpose,
+    /// Whether the task was completed.
+    pub success: bool,
+    /// The stage it failed at.
+    pub failed_stage: Option<String>,
+    /// Frames.
+    pub frames: u64,
+    /// Human frames.
+    pub human_frames: u64,
+    /// Take-overs.
+    pub interventions: u64,
+    /// The operator asked for a counterfactual demonstration.
+    pub counterfactual_requested: bool,
+    /// Wall-clock seconds.
+    pub wall_s: f64,
+}
+
+fn purpose_name<S: serde::Serializer>(p: &EpisodePurpose, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(p.as_str())
+}
+
+fn write_model(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
+    let tmp = path.with_extension("onnx.tmp");
+    std::fs::write(&tmp, bytes).map_err(|e| other(format!("cannot write {}: {e}", tmp.display())))?;
+    std::fs::rename(&tmp, path).map_err(|e| other(format!("cannot write {}: {e}", path.display())))
+}
+
+/// Fisher–Yates with the core's seeded generator.
+pub fn shuffle<T>(items: &mut [T], rng: &mut SplitMix64) {
+    for i in (1..items.len()).rev() {
+        let j = rng.below(i as u64 + 1) as usize;
+        items.swap(i, j);
+    }
+}
+
+/// `count` i.i.d. uniform states of the task's space from `seed`.
+pub fn uniform_states(info: &TaskInfo, seed: u64, count: u32) -> Vec<Vec<f64>> {
+    let mut rng = SplitMix64::new(seed);
+    (0..count)
+        .map(|_| info.space.dimensions().iter().map(|d| d.low + rng.next_f64() * (d.high - d.low)).collect())
+        .collect()
+}

@@ -1,0 +1,150 @@
+//! `mulligan campaign` end to end on a tiny configuration: it runs to completion, `status`,
+//! `verify` and `report` work on the result, and a campaign killed in the middle and resumed
+//! ends with exactly the same plans and evaluation outcomes as one run straight through.
+//! Needs the built components and plugins, ONNX Runtime (`cargo xtask test` passes
+//! `MULLIGAN_ORT_DYLIB`) and the MuJoCo library (`cargo xtask setup`).
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn built(var: &str, folder: &str) -> PathBuf {
+    std::env::var_os(var)
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target").join(folder))
+}
+
+fn command(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_mulligan"));
+    c.args(args)
+        .env("MULLIGAN_PLUGINS", built("MULLIGAN_PLUGINS", "plugins"))
+        .env("MULLIGAN_PLANNER_WASM", built("MULLIGAN_COMPONENTS", "components").join("planner.wasm"))
+        .env("XDG_CACHE_HOME", std::env::temp_dir().join("mulligan-campaign-test-cache"));
+    c
+}
+
+fn ok(out: Output) -> String {
+    assert!(out.status.success(), "failed ({}): {}", out.status, String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+const TINY: &str = r#"
+name = "tiny"
+task = "square-broad"
+robot = "mujoco-sim"
+seed = 3
+arms = ["hg-dagger", "hg-dagger+mulligan", "hil-idql+mulligan"]
+rounds = 2
+budget = 3
+evaluation = 4
+promotion_cap = 2
+candidates = 256
+hardness_bias = 0.0
+horizon_steps = 120
+
+[policy]
+best_of_n = 4
+rerank_from_round = 2
+horizon = 8
+exec_horizon = 4
+ddim_steps = 4
+
+[train]
+actor_steps = 60
+critic_steps = 60
+batch = 64
+hidden = [32, 32]
+"#;
+
+fn config(dir: &Path) -> PathBuf {
+    let path = dir.join("tiny.toml");
+    std::fs::write(&path, TINY).unwrap();
+    path
+}
+
+/// The evaluation outcomes and plans, without ids, times or file names.
+fn fingerprint(dir: &Path) -> String {
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report/summary.json")).unwrap()).unwrap();
+    let verify = ok(command(&["campaign", "verify", "--dir", dir.to_str().unwrap()]).output().unwrap());
+    let plans: Vec<String> =
+        verify.lines().map(|l| l.split_whitespace().skip(2).collect::<Vec<_>>().join(" ")).collect();
+    format!("{}\n{}", summary["results"], plans.join("\n"))
+}
+
+#[test]
+fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = config(tmp.path());
+    let straight = tmp.path().join("straight");
+    let s = straight.to_str().unwrap();
+    ok(command(&["campaign", "run", "--dir", s, "--config", cfg.to_str().unwrap(), "--progress", "quiet"])
+        .output()
+        .unwrap());
+    let status = ok(command(&["campaign", "status", "--dir", s]).output().unwrap());
+    assert!(status.contains("round 0: 3/3 demonstrations"), "{status}");
+    assert!(status.contains("round 2: hil-idql+mulligan") && status.contains("evaluation   4/4"), "{status}");
+    let verify = ok(command(&["campaign", "verify", "--dir", s]).output().unwrap());
+    assert!(verify.contains("plans recomputed bit for bit") && !verify.contains("DIFFERENT"), "{verify}");
+    assert!(verify.contains("select_initial_states") || verify.contains("collection"), "{verify}");
+    for f in [
+        "index.html",
+        "summary.json",
+        "success.svg",
+        "success.png",
+        "failure.svg",
+        "failure-map-0.png",
+        "coverage-map-2.svg",
+    ] {
+        assert!(straight.join("report").join(f).exists(), "report/{f} missing");
+    }
+    let html = std::fs::read_to_string(straight.join("report/index.html")).unwrap();
+    assert!(html.contains("Paired per-state tests") && html.contains("hg-dagger+mulligan"));
+
+    // Killed after a few episodes (SIGKILL, mid-campaign), then resumed.
+    let resumed = tmp.path().join("resumed");
+    let r = resumed.to_str().unwrap();
+    let mut child = command(&["campaign", "run", "--dir", r, "--config", cfg.to_str().unwrap(), "--progress", "json"])
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut episodes = 0;
+    for line in BufReader::new(child.stderr.take().unwrap()).lines() {
+        if line.unwrap().contains("\"event\":\"episode\"") {
+            episodes += 1;
+            if episodes == 9 {
+                break;
+            }
+        }
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert_eq!(episodes, 9, "the campaign ended before it could be killed");
+    let status = ok(command(&["campaign", "status", "--dir", r]).output().unwrap());
+    assert!(!status.contains("round 2:"), "killed too late: {status}");
+    ok(command(&["campaign", "run", "--dir", r, "--progress", "quiet"]).output().unwrap());
+    assert_eq!(fingerprint(&resumed), fingerprint(&straight), "a resumed campaign must end where a straight one does");
+}
+
+#[test]
+fn bad_configurations_exit_2_naming_the_field() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("c");
+    for (from, to, field) in [
+        ("rounds = 2", "rounds = 0", "rounds"),
+        ("\"hg-dagger\",", "\"dagger\",", "arms[0]"),
+        ("best_of_n = 4", "best_of_n = -1", "best_of_n"),
+        ("task = \"square-broad\"", "task = \"no-such-task\"", "task"),
+    ] {
+        let path = tmp.path().join("bad.toml");
+        std::fs::write(&path, TINY.replace(from, to)).unwrap();
+        let out = command(&["campaign", "new", "--dir", dir.to_str().unwrap(), "--config", path.to_str().unwrap()])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{field}: {err}");
+        assert!(err.contains(field) && err.lines().count() == 1, "{field}: {err}");
+        assert!(!dir.join("campaign.sqlite").exists());
+    }
+}
