@@ -103,7 +103,12 @@ fn main() -> Result<(), Error> {
             ])
         })
         .collect();
+    // A cross-check that both sides compute the same step: seed 0's noise, decision and chunk.
+    let check = policy.act(&obs, 0)?;
+    let mut noise = vec![0f32; N * H * A];
+    Gaussian::new(0).fill(&mut noise);
     let job = serde_json::json!({"actor": apath, "critic": cpath, "n": N, "obs": obs, "obs_dim": O, "act_dim": A,
+        "check_noise": noise,
         "horizon": H, "exec_horizon": HE, "steps": coeffs, "iters": ITERS, "warmup": 30});
     let job_path = dir.path().join("job.json");
     std::fs::write(&job_path, serde_json::to_vec(&job)?)?;
@@ -115,6 +120,15 @@ fn main() -> Result<(), Error> {
     let base: serde_json::Value = serde_json::from_slice(&out.stdout)?;
     let (bmed, bp99) = (base["median_ms"].as_f64().unwrap_or(f64::NAN), base["p99_ms"].as_f64().unwrap_or(f64::NAN));
     println!("bon (python, onnxruntime {}): median {bmed:.3} ms, p99 {bp99:.3} ms", base["ort_version"]);
+    let py_chunk: Vec<f64> =
+        base["check_chunk"].as_array().map(|v| v.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default();
+    let diff = check.chunk.iter().zip(&py_chunk).map(|(a, b)| (f64::from(*a) - b).abs()).fold(0.0, f64::max);
+    println!(
+        "same computation: chosen sample {} (rust) vs {} (python), max |chunk difference| {diff:.2e} over {} values",
+        check.index,
+        base["check_index"],
+        py_chunk.len()
+    );
     println!(
         "ratio rust/python: median {:.3}x, p99 {:.3}x (goal <= 1.1x; goal median <= 5 ms, p99 <= 10 ms)",
         med / bmed,

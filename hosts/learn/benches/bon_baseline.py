@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Baseline of benches/bon.rs: one best-of-N step with onnxruntime-python on the same ONNX files,
-batches and DDIM coefficients (one intra-op thread, ORT_ENABLE_ALL). Prints JSON timings."""
+batches and DDIM coefficients (one intra-op thread, ORT_ENABLE_ALL). Prints JSON timings and, for
+the Rust side's seed-0 noise, the chosen sample and chunk (the bench compares them)."""
 
 import json
 import sys
@@ -22,15 +23,16 @@ def main():
     obs = np.tile(np.asarray(job["obs"], dtype=np.float32), (n, 1))
     steps = job["steps"]
 
-    def bon(seed):
-        x = np.random.default_rng(seed).standard_normal((n, h, a)).astype(np.float32)
+    def bon(seed, noise=None):
+        x = np.random.default_rng(seed).standard_normal((n, h, a)).astype(np.float32) if noise is None else noise
         for t, sa, s1a, sap, s1ap in steps:
             ts = np.full(n, t, dtype=np.int64)
             eps = actor.run(["noise"], {"obs": obs, "noisy_action": x, "timestep": ts})[0]
             x0 = np.clip((x - np.float32(s1a) * eps) / np.float32(sa), -1.0, 1.0)
             x = np.float32(sap) * x0 + np.float32(s1ap) * eps
         q = critic.run(["q"], {"obs": obs, "action": np.ascontiguousarray(x[:, :hh])})[0]
-        return x[int(np.argmax(q))]
+        best = int(np.argmax(q))
+        return best, x[best]
 
     for i in range(job["warmup"]):
         bon(i)
@@ -41,7 +43,11 @@ def main():
         times.append((time.perf_counter() - t) * 1e3)
     times.sort()
     pick = lambda p: times[round((len(times) - 1) * p)]  # noqa: E731
-    print(json.dumps({"median_ms": pick(0.5), "p99_ms": pick(0.99), "ort_version": ort.__version__}))
+    # Seed 0's noise from the Rust side: the same decision is expected (action bounds are [-1, 1],
+    # so the normalized chunk is the chunk).
+    best, chunk = bon(0, np.asarray(job["check_noise"], dtype=np.float32).reshape(n, h, a))
+    print(json.dumps({"median_ms": pick(0.5), "p99_ms": pick(0.99), "ort_version": ort.__version__,
+                      "check_index": best, "check_chunk": chunk.ravel().tolist()}))
 
 
 if __name__ == "__main__":
