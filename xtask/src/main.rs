@@ -11,6 +11,9 @@
 //!   release mode: the planner into `target/components/planner.wasm`, each task plugin into
 //!   `target/plugins/ID/ID.wasm` with its manifest `plugin.toml` (id, version, WIT package,
 //!   sha256).
+//! - `cargo xtask campaign [ARGS]` — `setup`, `build-components`, then the main job: `mulligan
+//!   campaign run --dir target/campaign ARGS` (a small simulated SQUARE-BROAD campaign on the
+//!   embedded defaults; rerun it to resume, delete the folder to start over).
 //! - `cargo xtask test` — `setup`, `build-components`, the bare-target (`no_std`) build of the
 //!   core, every test of the workspace (with `MULLIGAN_COMPONENTS` naming the components'
 //!   folder, `MULLIGAN_PLANNER_WASM` the planner, `MULLIGAN_PLUGINS` the task plugins' folder and
@@ -63,9 +66,10 @@ fn main() -> ExitCode {
         Some("setup") => setup(),
         Some("build-components") => setup_rust().and_then(|()| build_components()).map(|_| ()),
         Some("test") => setup().and_then(|()| test()),
+        Some("campaign") => setup().and_then(|()| campaign(&args[1..])),
         Some("help") | None => {
             println!(
-                "usage: cargo xtask <command>\n  setup             install the Rust targets and the Python test venv (.venv)\n  build-components  build the WebAssembly components into target/components/\n  test              setup, build-components, then the whole test suite"
+                "usage: cargo xtask <command>\n  setup             install the Rust targets and the Python test venv (.venv)\n  build-components  build the WebAssembly components into target/components/\n  test              setup, build-components, then the whole test suite\n  campaign [ARGS]   setup, build-components, then `mulligan campaign run --dir target/campaign ARGS`\n                    (the embedded small SQUARE-BROAD campaign unless ARGS say otherwise)"
             );
             Ok(())
         }
@@ -259,6 +263,23 @@ fn ort_dylib() -> Result<PathBuf, String> {
         ));
     }
     Ok(PathBuf::from(path))
+}
+
+/// The main job: a simulated campaign on the embedded defaults (or `args`), run by the
+/// `mulligan` binary with the components, plugins and ONNX Runtime this checkout built.
+fn campaign(args: &[String]) -> Result<(), String> {
+    let components = build_components()?;
+    let mut mulligan = cargo();
+    mulligan.args(["run", "--locked", "-p", "mulligan-runner", "--", "campaign", "run"]);
+    if !args.iter().any(|a| a == "--dir") {
+        mulligan.arg("--dir").arg(target_dir().join("campaign"));
+    }
+    mulligan
+        .args(args)
+        .env("MULLIGAN_PLANNER_WASM", components.join("planner.wasm"))
+        .env("MULLIGAN_PLUGINS", target_dir().join("plugins"))
+        .env("MULLIGAN_ORT_DYLIB", ort_dylib()?);
+    run(&mut mulligan)
 }
 
 /// The version of a workspace package (they all share the workspace's version).

@@ -57,6 +57,20 @@ pub(crate) fn new_store(engine: &Engine, limits: &Limits, name: &str) -> Result<
     Ok(store)
 }
 
+/// A fresh instance: a new store with the limits, instantiated by `instantiate` (the bindings'
+/// `Pre::instantiate`); a failure names the component.
+pub(crate) fn fresh<B>(
+    engine: &Engine,
+    limits: &Limits,
+    name: &str,
+    instantiate: impl FnOnce(&mut Store<StoreLimits>) -> wasmtime::Result<B>,
+) -> Result<Sandbox<B>, HostError> {
+    let mut store = new_store(engine, limits, name)?;
+    let bindings = instantiate(&mut store)
+        .map_err(|e| HostError::Load { component: name.into(), message: format!("instantiating: {e:#}") })?;
+    Ok(Sandbox::new(store, bindings))
+}
+
 /// Compiles `bytes`, or loads the artifact compiled earlier by an engine with the same
 /// configuration. The key is the component's sha256 and the engine's compatibility hash.
 fn cached_component(engine: &Engine, bytes: &[u8], dir: &Path, name: &str) -> Result<Component, HostError> {

@@ -156,12 +156,7 @@ impl TaskHost {
     }
 
     fn fresh(&self) -> Result<Sandbox<bindings::TaskPlugin>, HostError> {
-        let mut store = runtime::new_store(&self.engine, &self.limits, &self.name)?;
-        let bindings = self
-            .pre
-            .instantiate(&mut store)
-            .map_err(|e| HostError::Load { component: self.name.clone(), message: format!("instantiating: {e:#}") })?;
-        Ok(Sandbox::new(store, bindings))
+        runtime::fresh(&self.engine, &self.limits, &self.name, |store| self.pre.instantiate(store))
     }
 }
 

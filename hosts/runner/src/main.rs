@@ -345,18 +345,32 @@ fn read_stdin() -> Result<String, Failure> {
 
 /// The planner component to load: `--component`, `$MULLIGAN_PLANNER_WASM`, or the build's own.
 fn component_path(flag: Option<PathBuf>) -> Result<PathBuf, Failure> {
-    if let Some(p) = flag.or_else(|| std::env::var_os("MULLIGAN_PLANNER_WASM").map(PathBuf::from)) {
+    built_artifact(
+        flag,
+        "MULLIGAN_PLANNER_WASM",
+        "components/planner.wasm",
+        "the planner component",
+        "build it with `cargo xtask build-components`, pass --component PATH or set MULLIGAN_PLANNER_WASM (or use --native)",
+    )
+}
+
+/// Something `cargo xtask build-components` builds: the `flag`, else `$VAR`, else `relative` in
+/// the target folder this binary was built in, or next to it.
+pub(crate) fn built_artifact(
+    flag: Option<PathBuf>,
+    var: &str,
+    relative: &str,
+    what: &str,
+    hint: &str,
+) -> Result<PathBuf, Failure> {
+    if let Some(p) = flag.or_else(|| std::env::var_os(var).map(PathBuf::from)) {
         return Ok(p);
     }
     let exe = std::env::current_exe().map_err(|e| Failure::Other(format!("cannot locate this binary: {e}")))?;
     let dir = exe.parent().unwrap_or(Path::new("."));
-    let candidates = [dir.join("components/planner.wasm"), dir.join("../components/planner.wasm")];
+    let candidates = [dir.join(relative), dir.join("..").join(relative)];
     candidates.iter().find(|p| p.exists()).cloned().ok_or_else(|| {
-        Failure::Other(format!(
-            "the planner component is not in {} or {}: build it with `cargo xtask build-components`, pass --component PATH or set MULLIGAN_PLANNER_WASM (or use --native)",
-            candidates[0].display(),
-            candidates[1].display()
-        ))
+        Failure::Other(format!("{what} is not in {} or {}: {hint}", candidates[0].display(), candidates[1].display()))
     })
 }
 

@@ -13,19 +13,13 @@ use crate::card::{self, Card};
 /// The plugins folder: `--plugins`, `$MULLIGAN_PLUGINS`, or `plugins/` in the target folder
 /// this binary was built in (where `cargo xtask build-components` installs them) or next to it.
 pub fn plugins_dir(flag: Option<PathBuf>) -> Result<PathBuf, Failure> {
-    if let Some(p) = flag.or_else(|| std::env::var_os("MULLIGAN_PLUGINS").map(PathBuf::from)) {
-        return Ok(p);
-    }
-    let exe = std::env::current_exe().map_err(|e| Failure::Other(format!("cannot locate this binary: {e}")))?;
-    let dir = exe.parent().unwrap_or(Path::new("."));
-    let candidates = [dir.join("plugins"), dir.join("../plugins")];
-    candidates.iter().find(|p| p.is_dir()).cloned().ok_or_else(|| {
-        Failure::Other(format!(
-            "no task plugins in {} or {}: build them with `cargo xtask build-components`, or pass --plugins DIR (or set MULLIGAN_PLUGINS)",
-            candidates[0].display(),
-            candidates[1].display()
-        ))
-    })
+    crate::built_artifact(
+        flag,
+        "MULLIGAN_PLUGINS",
+        "plugins",
+        "the task plugins folder",
+        "build the plugins with `cargo xtask build-components`, or pass --plugins DIR (or set MULLIGAN_PLUGINS)",
+    )
 }
 
 /// Loads the plugin `id` from `plugins`; an unknown id lists the installed ones.

@@ -133,12 +133,34 @@ fn bad(field: &str, problem: impl Into<String>) -> ConfigError {
     ConfigError { field: field.into(), problem: problem.into() }
 }
 
+/// The dotted key (`policy.best_of_n`) of the `key = value` line holding byte `at` of `text`.
+fn key_at(text: &str, at: usize) -> Option<String> {
+    let before = text.get(..at)?;
+    let start = before.rfind('\n').map_or(0, |i| i + 1);
+    let line = text[start..].lines().next()?;
+    let key = line.split('=').next()?.trim();
+    if key.is_empty() || key.starts_with('[') || !line.contains('=') {
+        return None;
+    }
+    let section = before[..start]
+        .lines()
+        .rev()
+        .find_map(|l| l.trim().strip_prefix('[').and_then(|l| l.split(']').next()).map(str::trim).map(str::to_owned));
+    Some(match section {
+        Some(s) => format!("{s}.{key}"),
+        None => key.to_owned(),
+    })
+}
+
 impl Config {
     /// Parses and checks a TOML configuration.
     pub fn parse(text: &str) -> Result<Config, ConfigError> {
         let config: Config = toml::from_str(text).map_err(|e| {
-            let field = e.message().split('`').nth(1).unwrap_or("config").to_owned();
-            bad(&field, e.message().trim().to_owned())
+            let field = e.span().and_then(|span| key_at(text, span.start)).unwrap_or_else(|| {
+                // Missing or unknown fields are named in the message (`name`).
+                e.message().split('`').nth(1).unwrap_or("config").to_owned()
+            });
+            bad(&field, e.message().trim().replace('\n', " "))
         })?;
         config.check()?;
         Ok(config)
@@ -222,5 +244,7 @@ mod tests {
         assert_eq!(with("best_of_n = ", "best_of_n = 0 #"), "policy.best_of_n");
         assert_eq!(with("robot = \"mujoco-sim\"", "robot = \"franka\""), "robot");
         assert_eq!(with("seed = ", "sed = 1\nseed = "), "sed");
+        assert_eq!(with("best_of_n = 8", "best_of_n = -1"), "policy.best_of_n");
+        assert_eq!(with("hidden = [128, 128]", "hidden = \"wide\""), "train.hidden");
     }
 }
