@@ -5,9 +5,14 @@
 //! fields in order, each primitive aligned to its size (4 or 8 bytes) relative to the first byte
 //! *after* the header. A string is a `u32` length that counts a trailing NUL, its bytes and the
 //! NUL; a sequence is a `u32` element count followed by the elements.
+//!
+//! The message structs also derive serde's `Serialize` / `Deserialize` in the field order and
+//! shapes of their ROS 2 definitions (fixed arrays as tuples, `uint8[]` as bytes), so a CDR
+//! serde codec (RustDDS's, in the ROS 2 robot plugin) puts the same bytes on the wire as
+//! these encoders; the plugin's tests check the two agree.
 
 /// `builtin_interfaces/Time`: seconds and nanoseconds.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Time {
     /// Seconds (ROS 2 uses a signed 32-bit count).
     pub sec: i32,
@@ -24,7 +29,7 @@ impl Time {
 }
 
 /// `std_msgs/Header`.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Header {
     /// Acquisition time.
     pub stamp: Time,
@@ -33,7 +38,7 @@ pub struct Header {
 }
 
 /// `sensor_msgs/JointState`.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct JointState {
     /// Header.
     pub header: Header,
@@ -48,7 +53,7 @@ pub struct JointState {
 }
 
 /// `geometry_msgs/PoseStamped` (position x, y, z; orientation quaternion x, y, z, w).
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PoseStamped {
     /// Header.
     pub header: Header,
@@ -59,7 +64,7 @@ pub struct PoseStamped {
 }
 
 /// `sensor_msgs/Image`: an uncompressed camera frame.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Image {
     /// Header.
     pub header: Header,
@@ -74,18 +79,61 @@ pub struct Image {
     /// Bytes per row.
     pub step: u32,
     /// Pixels, `step * height` bytes.
+    #[serde(with = "bytes")]
     pub data: Vec<u8>,
 }
 
 /// `sensor_msgs/CompressedImage`: a compressed camera frame.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CompressedImage {
     /// Header.
     pub header: Header,
     /// `jpeg` or `png` (ROS 2 convention).
     pub format: String,
     /// The compressed bytes.
+    #[serde(with = "bytes")]
     pub data: Vec<u8>,
+}
+
+/// `uint8[]` through serde as one byte string (length + bytes in CDR) rather than a sequence of
+/// single `u8` elements: same wire bytes, one copy instead of a call per pixel.
+mod bytes {
+    use serde::de::{Deserializer, SeqAccess, Visitor};
+    use serde::ser::Serializer;
+
+    pub fn serialize<S: Serializer>(v: &[u8], s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_bytes(v)
+    }
+
+    struct BytesVisitor;
+
+    impl<'de> Visitor<'de> for BytesVisitor {
+        type Value = Vec<u8>;
+
+        fn expecting(&self, f: &mut core::fmt::Formatter) -> core::fmt::Result {
+            f.write_str("a byte sequence")
+        }
+
+        fn visit_bytes<E: serde::de::Error>(self, v: &[u8]) -> Result<Vec<u8>, E> {
+            Ok(v.to_vec())
+        }
+
+        fn visit_byte_buf<E: serde::de::Error>(self, v: Vec<u8>) -> Result<Vec<u8>, E> {
+            Ok(v)
+        }
+
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<u8>, A::Error> {
+            let mut out = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(1 << 20));
+            while let Some(b) = seq.next_element()? {
+                out.push(b);
+            }
+            Ok(out)
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<u8>, D::Error> {
+        d.deserialize_byte_buf(BytesVisitor)
+    }
 }
 
 /// The schema name and `ros2msg` text of `sensor_msgs/msg/Image`.

@@ -1,0 +1,884 @@
+//! [`FrankaRos2`]: the [`Robot`] trait over ROS 2.
+//!
+//! A reader thread owns the subscriptions (registered with a mio `Poll`), validates every
+//! message ([`crate::msg`]), and keeps the latest robot state, tracked object poses, SpaceMouse
+//! input and operator events in shared state; robot-state and camera messages are also queued for
+//! the recorder ([`FrankaRos2::take_records`]). It is also the **watchdog**: while an episode
+//! runs, no valid robot state (EE pose or joint state) for longer than
+//! [`FrankaConfig::state_timeout`] makes it command a stop at once — the last measured pose as
+//! the target, and `stop REASON` on the status topic — and the next [`Robot::step`] returns
+//! [`RobotError::SafetyStop`], so the runner marks the episode aborted and keeps what it
+//! recorded.
+//!
+//! A step: decide who acts (HIL-SERL style: any SpaceMouse input — a twist component above the
+//! deadband, or a button held — seen within [`FrankaConfig::operator_hold`] means the operator;
+//! demos and counterfactuals are the operator's throughout), turn the action (the operator's from
+//! the twist and buttons, else the policy's, validated) into an absolute target (the previous
+//! target composed with the delta, clamped to the workspace box), publish the gripper command and
+//! the target, wait for the control tick, and report the observation then and the operator
+//! events that arrived.
+//!
+//! **Observation layout**: `ee.{x,y,z}`, `ee.{qw,qx,qy,qz}` (table frame), `gripper.width`,
+//! `gripper.command`, then `NAME.{x,y,z,qw,qx,qy,qz}` per tracked object — the MuJoCo sim's
+//! layout when the tracked objects are the placement's.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use mulligan_core::task::{Placement, StageEvent, TaskOutcome};
+use mulligan_robot::{
+    Action, EpisodePurpose, FrameSource, MAX_DELTA_POS, MAX_DELTA_ROT, Observation, OperatorEvent, Robot, RobotError,
+    Step,
+};
+use mulligan_store::Record;
+use mulligan_store::recorder::Camera;
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::{Publisher, Subscription};
+use serde::de::DeserializeOwned;
+
+use crate::config::FrankaConfig;
+use crate::events::{OperatorText, ResetRequest};
+use crate::geom;
+use crate::msg::{
+    self, CompressedImage, Header, Image, JointState, Joy, PoseStamped, Rejected, StringMsg, Twist, types,
+};
+use crate::transport::{Transport, TransportError};
+
+/// How many recent rejections [`FrankaRos2::rejections`] keeps.
+const RECENT_REJECTIONS: usize = 32;
+
+/// Rejected messages so far.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Rejections {
+    /// How many.
+    pub count: u64,
+    /// The most recent ones, oldest first.
+    pub recent: Vec<Rejected>,
+}
+
+/// Timing of the last command, for the benchmark.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CommandTiming {
+    /// `header.stamp` of the robot state the observation that preceded the command came from.
+    pub state_stamp: msg::Time,
+    /// `header.stamp` of the published target.
+    pub command_stamp: msg::Time,
+}
+
+#[derive(Default)]
+struct Shared {
+    ee: Option<PoseStamped>,
+    joints: Option<JointState>,
+    gripper_width: Option<f64>,
+    objects: Vec<Option<PoseStamped>>,
+    last_state: Option<Instant>,
+    twist: Twist,
+    twist_active: Option<Instant>,
+    buttons: Vec<i32>,
+    joy_active: Option<Instant>,
+    texts: VecDeque<OperatorText>,
+    records: VecDeque<(Instant, Record)>,
+    dropped_records: u64,
+    rejections: Rejections,
+    watchdog: bool,
+    safety_stop: Option<String>,
+}
+
+struct Commands {
+    target: Publisher<PoseStamped>,
+    gripper: Publisher<JointState>,
+    reset: Publisher<StringMsg>,
+    status: Publisher<StringMsg>,
+}
+
+struct Inner {
+    shared: Mutex<Shared>,
+    changed: Condvar,
+    commands: Mutex<Commands>,
+    config: FrankaConfig,
+}
+
+impl Inner {
+    fn lock(&self) -> MutexGuard<'_, Shared> {
+        self.shared.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    fn reject(&self, r: Rejected) {
+        log::warn!("rejected: {r}");
+        let mut s = self.lock();
+        s.rejections.count += 1;
+        if s.rejections.recent.len() == RECENT_REJECTIONS {
+            s.rejections.recent.remove(0);
+        }
+        s.rejections.recent.push(r);
+    }
+
+    fn record(&self, s: &mut Shared, at: Instant, r: Record) {
+        if s.records.len() >= self.config.record_queue.max(1) {
+            s.records.pop_front();
+            s.dropped_records += 1;
+        }
+        s.records.push_back((at, r));
+    }
+
+    /// Commands a stop: the last measured pose as the target, `stop REASON` on the status topic.
+    fn command_stop(&self, hold: Option<PoseStamped>, reason: &str) {
+        let cmd = self.commands.lock().unwrap_or_else(PoisonError::into_inner);
+        if let Some(mut p) = hold {
+            p.header.stamp = msg::now_stamp();
+            if let Err(e) = cmd.target.publish(p) {
+                log::error!("could not publish the stop target: {e:?}");
+            }
+        }
+        if let Err(e) = cmd.status.publish(StringMsg { data: format!("stop {reason}") }) {
+            log::error!("could not publish the stop status: {e:?}");
+        }
+    }
+}
+
+struct Episode {
+    purpose: EpisodePurpose,
+    start: Instant,
+    step: u64,
+    target_pos: [f64; 3],
+    target_quat: [f64; 4],
+    gripper: f64,
+    source: FrameSource,
+    done: bool,
+    next_tick: Instant,
+    overruns: u64,
+}
+
+/// The Franka over ROS 2.
+pub struct FrankaRos2 {
+    inner: Arc<Inner>,
+    layout: Vec<String>,
+    episode: Option<Episode>,
+    episodes: u64,
+    operator_events: Vec<OperatorEvent>,
+    last_timing: Option<CommandTiming>,
+    observed_stamp: msg::Time,
+    running: Arc<AtomicBool>,
+    reader: Option<JoinHandle<()>>,
+    transport: Option<Transport>,
+}
+
+struct Subs {
+    joints: Subscription<JointState>,
+    ee: Subscription<PoseStamped>,
+    gripper: Subscription<JointState>,
+    twist: Subscription<Twist>,
+    joy: Subscription<Joy>,
+    events: Subscription<StringMsg>,
+    objects: Vec<Subscription<PoseStamped>>,
+    raw: Vec<(usize, Subscription<Image>)>,
+    compressed: Vec<(usize, Subscription<CompressedImage>)>,
+}
+
+/// Errors of [`FrankaRos2::new`].
+#[derive(Debug, thiserror::Error)]
+pub enum FrankaError {
+    /// ROS 2 could not be set up.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// A setting is invalid.
+    #[error("config: {0}")]
+    Config(String),
+}
+
+/// Drains one subscription, handing valid messages to `f` and rejecting the rest.
+fn drain<M: DeserializeOwned + 'static>(
+    sub: &Subscription<M>,
+    topic: &str,
+    inner: &Inner,
+    mut f: impl FnMut(M) -> Result<(), Rejected>,
+) {
+    // Bounded, so a flood on one topic cannot starve the watchdog.
+    for _ in 0..4096 {
+        match sub.take() {
+            Ok(Some((m, _info))) => {
+                if let Err(r) = f(m) {
+                    inner.reject(r);
+                }
+            }
+            Ok(None) => return,
+            Err(e) => inner.reject(Rejected::Decode { topic: topic.to_owned(), reason: format!("{e:?}") }),
+        }
+    }
+}
+
+fn active_twist(t: &Twist, deadband: f64) -> bool {
+    t.linear.to_array().iter().chain(&t.angular.to_array()).any(|v| v.abs() > deadband)
+}
+
+fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
+    let c = inner.config.clone();
+    let t = &c.topics;
+    let mut poll = match Poll::new() {
+        Ok(p) => p,
+        Err(e) => {
+            log::error!("mio poll: {e}");
+            return;
+        }
+    };
+    let reg = poll.registry();
+    let mut n = 0;
+    let mut register = |s: &mut dyn ros2_client::dds::rustdds::mio1::event::Source| {
+        if let Err(e) = reg.register(s, Token(n), Interest::READABLE) {
+            log::error!("mio register: {e}");
+        }
+        n += 1;
+    };
+    register(&mut subs.joints);
+    register(&mut subs.ee);
+    register(&mut subs.gripper);
+    register(&mut subs.twist);
+    register(&mut subs.joy);
+    register(&mut subs.events);
+    for s in &mut subs.objects {
+        register(s);
+    }
+    for (_, s) in &mut subs.raw {
+        register(s);
+    }
+    for (_, s) in &mut subs.compressed {
+        register(s);
+    }
+    let mut events = Events::with_capacity(64);
+    let tick = (c.state_timeout / 4).clamp(Duration::from_millis(1), Duration::from_millis(10));
+    let limits = c.limits;
+    while running.load(Ordering::Relaxed) {
+        if let Err(e) = poll.poll(&mut events, Some(tick))
+            && e.kind() != std::io::ErrorKind::Interrupted
+        {
+            log::error!("mio poll: {e}");
+            std::thread::sleep(tick);
+        }
+        // Every subscription is drained on every wake-up (cheap when empty), so a readiness
+        // edge missed between two polls costs at most one tick.
+        drain(&subs.ee, &t.ee_pose, &inner, |m| {
+            msg::validate_pose(&t.ee_pose, &m, &limits)?;
+            let now = Instant::now();
+            let mut s = inner.lock();
+            s.last_state = Some(now);
+            s.ee = Some(m.clone());
+            inner.record(&mut s, now, Record::Pose(m));
+            inner.changed.notify_all();
+            Ok(())
+        });
+        drain(&subs.joints, &t.joint_states, &inner, |m| {
+            msg::validate_joint_state(&t.joint_states, &m, &limits)?;
+            let now = Instant::now();
+            let mut s = inner.lock();
+            s.last_state = Some(now);
+            s.joints = Some(m.clone());
+            inner.record(&mut s, now, Record::JointState(m));
+            inner.changed.notify_all();
+            Ok(())
+        });
+        drain(&subs.gripper, &t.gripper_state, &inner, |m| {
+            msg::validate_joint_state(&t.gripper_state, &m, &limits)?;
+            let width: f64 = m.position.iter().sum();
+            if !(0.0..=0.2).contains(&width) {
+                return Err(Rejected::field(&t.gripper_state, "position", format!("width {width} m outside [0, 0.2]")));
+            }
+            inner.lock().gripper_width = Some(width);
+            Ok(())
+        });
+        drain(&subs.twist, &t.spacemouse_twist, &inner, |m| {
+            msg::validate_twist(&t.spacemouse_twist, &m, &limits)?;
+            let mut s = inner.lock();
+            s.twist_active = active_twist(&m, c.deadband).then(Instant::now);
+            s.twist = m;
+            Ok(())
+        });
+        drain(&subs.joy, &t.spacemouse_joy, &inner, |m| {
+            msg::validate_joy(&t.spacemouse_joy, &m)?;
+            let mut s = inner.lock();
+            s.joy_active = m.buttons.iter().any(|&b| b == 1).then(Instant::now);
+            s.buttons = m.buttons;
+            Ok(())
+        });
+        drain(&subs.events, &t.operator_events, &inner, |m| {
+            let e = OperatorText::parse(&m.data).map_err(|r| Rejected::field(&t.operator_events, "data", r))?;
+            let mut s = inner.lock();
+            s.texts.push_back(e);
+            inner.changed.notify_all();
+            Ok(())
+        });
+        for (i, sub) in subs.objects.iter().enumerate() {
+            let topic = &t.objects[i].topic;
+            drain(sub, topic, &inner, |m| {
+                msg::validate_pose(topic, &m, &limits)?;
+                let mut s = inner.lock();
+                if let Some(slot) = s.objects.get_mut(i) {
+                    *slot = Some(m);
+                }
+                inner.changed.notify_all();
+                Ok(())
+            });
+        }
+        for (camera, sub) in &subs.raw {
+            let topic = &t.cameras[*camera].topic;
+            drain(sub, topic, &inner, |m| {
+                msg::validate_image(topic, &m)?;
+                let mut s = inner.lock();
+                inner.record(&mut s, Instant::now(), Record::Image { camera: *camera, image: m });
+                Ok(())
+            });
+        }
+        for (camera, sub) in &subs.compressed {
+            let topic = &t.cameras[*camera].topic;
+            drain(sub, topic, &inner, |m| {
+                msg::validate_compressed_image(topic, &m)?;
+                let mut s = inner.lock();
+                inner.record(&mut s, Instant::now(), Record::CompressedImage { camera: *camera, image: m });
+                Ok(())
+            });
+        }
+        // The watchdog.
+        let stop = {
+            let mut s = inner.lock();
+            let stale = s.last_state.is_none_or(|at| at.elapsed() > c.state_timeout);
+            if s.watchdog && s.safety_stop.is_none() && stale {
+                let age = s
+                    .last_state
+                    .map_or("never".to_owned(), |at| format!("{:.0} ms ago", at.elapsed().as_secs_f64() * 1e3));
+                let reason = format!("no robot state for longer than {} ms (last {age})", c.state_timeout.as_millis());
+                s.safety_stop = Some(reason.clone());
+                s.watchdog = false;
+                inner.changed.notify_all();
+                Some((s.ee.clone(), reason))
+            } else {
+                None
+            }
+        };
+        if let Some((hold, reason)) = stop {
+            log::error!("safety stop: {reason}");
+            inner.command_stop(hold, &reason);
+        }
+    }
+}
+
+impl FrankaRos2 {
+    /// Joins the DDS domain, subscribes and advertises every topic of `config`, and starts the
+    /// reader thread. Nothing is commanded until [`Robot::reset`].
+    pub fn new(config: FrankaConfig) -> Result<Self, FrankaError> {
+        if config.control_period.is_zero() || config.state_timeout.is_zero() {
+            return Err(FrankaError::Config("control_period and state_timeout must be positive".into()));
+        }
+        for cam in &config.topics.cameras {
+            if cam.name.is_empty() || !cam.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+                return Err(FrankaError::Config(format!("camera name {:?} is not [A-Za-z0-9_]+", cam.name)));
+            }
+        }
+        let mut tr = Transport::new(&config.dds)?;
+        let t = &config.topics;
+        let q = config.qos;
+        let subs = Subs {
+            joints: tr.subscription(&t.joint_states, types::JOINT_STATE, q.state.profile())?,
+            ee: tr.subscription(&t.ee_pose, types::POSE_STAMPED, q.state.profile())?,
+            gripper: tr.subscription(&t.gripper_state, types::JOINT_STATE, q.state.profile())?,
+            twist: tr.subscription(&t.spacemouse_twist, types::TWIST, q.teleop.profile())?,
+            joy: tr.subscription(&t.spacemouse_joy, types::JOY, q.teleop.profile())?,
+            events: tr.subscription(&t.operator_events, types::STRING, q.events.profile())?,
+            objects: t
+                .objects
+                .iter()
+                .map(|o| tr.subscription(&o.topic, types::POSE_STAMPED, q.state.profile()))
+                .collect::<Result<_, _>>()?,
+            raw: Vec::new(),
+            compressed: Vec::new(),
+        };
+        let mut subs = subs;
+        for (i, cam) in t.cameras.iter().enumerate() {
+            if cam.compressed {
+                subs.compressed.push((i, tr.subscription(&cam.topic, types::COMPRESSED_IMAGE, q.state.profile())?));
+            } else {
+                subs.raw.push((i, tr.subscription(&cam.topic, types::IMAGE, q.state.profile())?));
+            }
+        }
+        let commands = Commands {
+            target: tr.publisher(&t.ee_target, types::POSE_STAMPED, q.command.profile())?,
+            gripper: tr.publisher(&t.gripper_command, types::JOINT_STATE, q.command.profile())?,
+            reset: tr.publisher(&t.reset_request, types::STRING, q.events.profile())?,
+            status: tr.publisher(&t.status, types::STRING, q.events.profile())?,
+        };
+        let mut layout: Vec<String> =
+            ["ee.x", "ee.y", "ee.z", "ee.qw", "ee.qx", "ee.qy", "ee.qz", "gripper.width", "gripper.command"]
+                .iter()
+                .map(|s| (*s).to_owned())
+                .collect();
+        for o in &t.objects {
+            for f in ["x", "y", "z", "qw", "qx", "qy", "qz"] {
+                layout.push(format!("{}.{f}", o.name));
+            }
+        }
+        let shared = Shared { objects: vec![None; t.objects.len()], ..Shared::default() };
+        let inner = Arc::new(Inner {
+            shared: Mutex::new(shared),
+            changed: Condvar::new(),
+            commands: Mutex::new(commands),
+            config: config.clone(),
+        });
+        let running = Arc::new(AtomicBool::new(true));
+        let reader = {
+            let (inner, running) = (inner.clone(), running.clone());
+            std::thread::Builder::new()
+                .name("franka-ros2-reader".into())
+                .spawn(move || read_loop(inner, subs, running))
+                .map_err(|e| FrankaError::Config(format!("reader thread: {e}")))?
+        };
+        Ok(FrankaRos2 {
+            inner,
+            layout,
+            episode: None,
+            episodes: 0,
+            operator_events: Vec::new(),
+            last_timing: None,
+            observed_stamp: msg::Time::default(),
+            running,
+            reader: Some(reader),
+            transport: Some(tr),
+        })
+    }
+
+    /// The cameras as the recorder declares them ([`mulligan_store::RecorderOptions::cameras`]);
+    /// [`Record::Image`] / [`Record::CompressedImage`] from [`FrankaRos2::take_records`] index
+    /// into this list.
+    pub fn recorder_cameras(&self) -> Vec<Camera> {
+        let t = &self.inner.config.topics;
+        t.cameras.iter().map(|c| Camera { name: c.name.clone(), compressed: c.compressed }).collect()
+    }
+
+    /// Robot state (`JointState`, `Pose`), camera frames and the commands sent, with their log
+    /// time in nanoseconds since the episode started, in arrival order — to pass to
+    /// [`mulligan_store::Recorder::record`].
+    pub fn take_records(&mut self) -> Vec<(u64, Record)> {
+        let start = self.episode.as_ref().map(|e| e.start);
+        let mut s = self.inner.lock();
+        s.records
+            .drain(..)
+            .map(|(at, r)| {
+                let ns = start.map_or(0, |st| at.saturating_duration_since(st).as_nanos() as u64);
+                (ns, r)
+            })
+            .collect()
+    }
+
+    /// Messages dropped from the record queue because nobody took them
+    /// ([`FrankaConfig::record_queue`]).
+    pub fn dropped_records(&self) -> u64 {
+        self.inner.lock().dropped_records
+    }
+
+    /// Messages rejected so far (undecodable or out of range), and the most recent ones.
+    pub fn rejections(&self) -> Rejections {
+        self.inner.lock().rejections.clone()
+    }
+
+    /// Why the robot was stopped for safety in this episode, if it was.
+    pub fn safety_stop(&self) -> Option<String> {
+        self.inner.lock().safety_stop.clone()
+    }
+
+    /// Timing of the last command (benchmark).
+    pub fn last_timing(&self) -> Option<CommandTiming> {
+        self.last_timing
+    }
+
+    /// Steps whose tick had already passed when they finished (the loop fell behind).
+    pub fn overruns(&self) -> u64 {
+        self.episode.as_ref().map_or(0, |e| e.overruns)
+    }
+
+    fn snapshot(&self) -> Shared {
+        snapshot_of(&self.inner.lock())
+    }
+
+    /// Waits until `f` holds on the shared state, or `timeout`.
+    fn wait_for(&self, timeout: Duration, mut f: impl FnMut(&mut Shared) -> bool) -> bool {
+        let deadline = Instant::now() + timeout;
+        let mut s = self.inner.lock();
+        loop {
+            if f(&mut s) {
+                return true;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return false;
+            }
+            let wait = (deadline - now).min(Duration::from_millis(20));
+            s = self.inner.changed.wait_timeout(s, wait).unwrap_or_else(PoisonError::into_inner).0;
+        }
+    }
+
+    fn table_pos(&self, base: [f64; 3]) -> [f64; 3] {
+        let o = self.inner.config.table_in_base;
+        [base[0] - o[0], base[1] - o[1], base[2] - o[2]]
+    }
+
+    fn observation_from(&mut self, s: &Shared, time: f64, gripper_cmd: f64) -> Result<Observation, RobotError> {
+        let ee = s.ee.as_ref().ok_or(RobotError::Backend("no end-effector pose received yet".into()))?;
+        self.observed_stamp = ee.header.stamp;
+        let mut values = Vec::with_capacity(self.layout.len());
+        values.extend(self.table_pos(ee.position));
+        values.extend(geom::from_ros(ee.orientation));
+        let c = &self.inner.config;
+        values.push(s.gripper_width.unwrap_or(c.gripper_open_width * (1.0 - gripper_cmd) / 2.0));
+        values.push(gripper_cmd);
+        for (i, o) in s.objects.iter().enumerate() {
+            let o = o.as_ref().ok_or_else(|| {
+                RobotError::Backend(format!("no pose of object {:?} received yet", c.topics.objects[i].name))
+            })?;
+            values.extend(self.table_pos(o.position));
+            values.extend(geom::from_ros(o.orientation));
+        }
+        Ok(Observation { time, values })
+    }
+
+    fn abort_for_safety(&mut self, reason: String) -> RobotError {
+        if let Some(ep) = &mut self.episode {
+            ep.done = true;
+        }
+        RobotError::SafetyStop(reason)
+    }
+
+    fn operator_action(&self, s: &Shared, gripper: f64) -> Action {
+        let c = &self.inner.config;
+        let fresh = |at: Option<Instant>| at.is_some_and(|t| t.elapsed() <= c.operator_hold);
+        let (lin, ang) = if fresh(s.twist_active) {
+            (s.twist.linear.to_array(), s.twist.angular.to_array())
+        } else {
+            ([0.0; 3], [0.0; 3])
+        };
+        let g = if fresh(s.joy_active) {
+            match (s.buttons.first() == Some(&1), s.buttons.get(1) == Some(&1)) {
+                (true, false) => 1.0,
+                (false, true) => -1.0,
+                _ => gripper,
+            }
+        } else {
+            gripper
+        };
+        Action {
+            delta_pos: lin.map(|v| (v * c.linear_scale).clamp(-MAX_DELTA_POS, MAX_DELTA_POS)),
+            delta_rot: ang.map(|v| (v * c.angular_scale).clamp(-MAX_DELTA_ROT, MAX_DELTA_ROT)),
+            gripper: g,
+        }
+    }
+}
+
+/// The parts of the shared state an observation reads.
+fn snapshot_of(s: &Shared) -> Shared {
+    Shared { ee: s.ee.clone(), gripper_width: s.gripper_width, objects: s.objects.clone(), ..Shared::default() }
+}
+
+fn purpose_is_teleop(p: EpisodePurpose) -> bool {
+    matches!(p, EpisodePurpose::Demo | EpisodePurpose::Counterfactual)
+}
+
+impl Robot for FrankaRos2 {
+    fn observation_layout(&self) -> &[String] {
+        &self.layout
+    }
+
+    fn control_period(&self) -> f64 {
+        self.inner.config.control_period.as_secs_f64()
+    }
+
+    fn reset(&mut self, placement: &Placement, purpose: EpisodePurpose) -> Result<Observation, RobotError> {
+        if self.episode.as_ref().is_some_and(|e| !e.done) {
+            self.stop()?;
+        }
+        self.episodes += 1;
+        let episode = self.episodes;
+        self.operator_events.clear();
+        self.last_timing = None;
+        {
+            let mut s = self.inner.lock();
+            s.texts.clear();
+            s.records.clear();
+            s.safety_stop = None;
+            s.watchdog = false;
+            s.twist_active = None;
+            s.joy_active = None;
+        }
+        let request = serde_json::to_string(&ResetRequest {
+            episode,
+            purpose: purpose.as_str().to_owned(),
+            placement: placement.clone(),
+        })
+        .map_err(|e| RobotError::InvalidPlacement(format!("cannot encode the placement: {e}")))?;
+        let c = self.inner.config.clone();
+        let deadline = Instant::now() + c.reset_timeout;
+        // The request is repeated until confirmed: a subscriber that matched late still gets it.
+        let mut confirmed = false;
+        while !confirmed && Instant::now() < deadline {
+            {
+                let cmd = self.inner.commands.lock().unwrap_or_else(PoisonError::into_inner);
+                cmd.reset
+                    .publish(StringMsg { data: request.clone() })
+                    .map_err(|e| RobotError::Backend(format!("reset request: {e:?}")))?;
+            }
+            let wait = (deadline - Instant::now()).min(Duration::from_millis(500));
+            confirmed = self.wait_for(wait, |s| {
+                let mut found = false;
+                s.texts.retain(|t| {
+                    if *t == OperatorText::ResetConfirmed(episode) {
+                        found = true;
+                    }
+                    false
+                });
+                found
+            });
+        }
+        if !confirmed {
+            return Err(RobotError::Backend(format!(
+                "reset {episode} not confirmed within {:.1} s (is the operator UI or the simulated Franka node on {}?)",
+                c.reset_timeout.as_secs_f64(),
+                c.topics.reset_request
+            )));
+        }
+        let fresh = self.wait_for(c.reset_timeout.min(Duration::from_secs(10)), |s| {
+            s.last_state.is_some_and(|t| t.elapsed() <= c.state_timeout)
+                && s.ee.is_some()
+                && s.objects.iter().all(Option::is_some)
+        });
+        if !fresh {
+            return Err(RobotError::Backend("no fresh robot state (and object poses) after the reset".into()));
+        }
+        let now = Instant::now();
+        let snapshot = self.snapshot();
+        let ee = snapshot.ee.clone().ok_or(RobotError::Backend("no end-effector pose".into()))?;
+        let obs = self.observation_from(&snapshot, 0.0, -1.0)?;
+        let (target_pos, target_quat) = (self.table_pos(ee.position), geom::from_ros(ee.orientation));
+        {
+            let mut s = self.inner.lock();
+            s.texts.clear();
+            s.records.clear();
+            s.watchdog = true;
+        }
+        self.episode = Some(Episode {
+            purpose,
+            start: now,
+            step: 0,
+            target_pos,
+            target_quat,
+            gripper: -1.0,
+            source: if purpose_is_teleop(purpose) { FrameSource::Human } else { FrameSource::Policy },
+            done: false,
+            next_tick: now + c.control_period,
+            overruns: 0,
+        });
+        Ok(obs)
+    }
+
+    fn observe(&self) -> Result<Observation, RobotError> {
+        let ep = self.episode.as_ref().ok_or(RobotError::NotRunning("no episode has been reset"))?;
+        let s = self.inner.lock();
+        let ee = s.ee.as_ref().ok_or(RobotError::Backend("no end-effector pose received yet".into()))?;
+        let mut values = Vec::with_capacity(self.layout.len());
+        values.extend(self.table_pos(ee.position));
+        values.extend(geom::from_ros(ee.orientation));
+        values.push(s.gripper_width.unwrap_or(self.inner.config.gripper_open_width * (1.0 - ep.gripper) / 2.0));
+        values.push(ep.gripper);
+        for o in &s.objects {
+            let o = o.as_ref().ok_or(RobotError::Backend("an object pose is missing".into()))?;
+            values.extend(self.table_pos(o.position));
+            values.extend(geom::from_ros(o.orientation));
+        }
+        Ok(Observation { time: ep.start.elapsed().as_secs_f64(), values })
+    }
+
+    fn controller(&self) -> FrameSource {
+        let Some(ep) = &self.episode else { return FrameSource::Policy };
+        if purpose_is_teleop(ep.purpose) {
+            return FrameSource::Human;
+        }
+        let hold = self.inner.config.operator_hold;
+        let s = self.inner.lock();
+        let fresh = |at: Option<Instant>| at.is_some_and(|t| t.elapsed() <= hold);
+        if fresh(s.twist_active) || fresh(s.joy_active) { FrameSource::Human } else { FrameSource::Policy }
+    }
+
+    fn step(&mut self, policy: Option<&Action>) -> Result<Step, RobotError> {
+        let c = self.inner.config.clone();
+        let (done, purpose, start, index) = match &self.episode {
+            Some(e) => (e.done, e.purpose, e.start, e.step),
+            None => return Err(RobotError::NotRunning("no episode has been reset")),
+        };
+        if done {
+            return Err(RobotError::NotRunning("the episode is over; reset first"));
+        }
+        if let Some(reason) = self.safety_stop() {
+            return Err(self.abort_for_safety(reason));
+        }
+        let source = self.controller();
+        let (action, state_ok) = {
+            let s = self.inner.lock();
+            let state_ok = s.last_state.is_some_and(|t| t.elapsed() <= c.state_timeout);
+            let gripper = self.episode.as_ref().map_or(-1.0, |e| e.gripper);
+            let action = match source {
+                FrameSource::Human => self.operator_action(&s, gripper),
+                FrameSource::Policy => match policy {
+                    Some(a) => {
+                        a.validate()?;
+                        *a
+                    }
+                    None => return Err(RobotError::NoPolicyAction { step: index }),
+                },
+            };
+            (action, state_ok)
+        };
+        if !state_ok {
+            let reason = format!("no robot state for longer than {} ms", c.state_timeout.as_millis());
+            let hold = self.inner.lock().ee.clone();
+            self.inner.command_stop(hold, &reason);
+            self.inner.lock().safety_stop = Some(reason.clone());
+            return Err(self.abort_for_safety(reason));
+        }
+        let ep = self.episode.as_mut().ok_or(RobotError::NotRunning("no episode"))?;
+        let ws = c.limits.workspace;
+        let o = c.table_in_base;
+        for i in 0..3 {
+            // The box is in the base frame; the target is kept in the table frame.
+            ep.target_pos[i] = (ep.target_pos[i] + action.delta_pos[i]).clamp(ws[i][0] - o[i], ws[i][1] - o[i]);
+        }
+        ep.target_quat = geom::normalize(geom::mul(geom::axis_angle(action.delta_rot), ep.target_quat));
+        ep.gripper = action.gripper;
+        let stamp = msg::now_stamp();
+        let header = Header { stamp, frame_id: c.base_frame.clone() };
+        let target = PoseStamped {
+            header: header.clone(),
+            position: [ep.target_pos[0] + o[0], ep.target_pos[1] + o[1], ep.target_pos[2] + o[2]],
+            orientation: geom::to_ros(ep.target_quat),
+        };
+        let width = c.gripper_open_width * (1.0 - ep.gripper) / 2.0;
+        let gripper = JointState {
+            header,
+            name: vec!["gripper".into()],
+            position: vec![width],
+            velocity: Vec::new(),
+            effort: vec![c.gripper_force],
+        };
+        // Never publish what would be rejected on the way in.
+        msg::validate_pose(&c.topics.ee_target, &target, &c.limits)
+            .map_err(|r| RobotError::InvalidAction(r.to_string()))?;
+        {
+            let cmd = self.inner.commands.lock().unwrap_or_else(PoisonError::into_inner);
+            cmd.gripper.publish(gripper.clone()).map_err(|e| RobotError::Backend(format!("gripper command: {e:?}")))?;
+            cmd.target.publish(target.clone()).map_err(|e| RobotError::Backend(format!("target: {e:?}")))?;
+        }
+        self.last_timing = Some(CommandTiming { state_stamp: self.observed_stamp, command_stamp: stamp });
+        let sent = Instant::now();
+        {
+            let mut s = self.inner.lock();
+            self.inner.record(&mut s, sent, Record::GripperCommand(gripper));
+            self.inner.record(&mut s, sent, Record::PoseCommand(target));
+        }
+        let time_of = |at: Instant| at.saturating_duration_since(start).as_secs_f64();
+        if !purpose_is_teleop(purpose) && source != ep.source {
+            let time = time_of(sent);
+            self.operator_events.push(match source {
+                FrameSource::Human => OperatorEvent::InterventionStart { time, step: index },
+                FrameSource::Policy => OperatorEvent::InterventionEnd { time, step: index },
+            });
+        }
+        ep.source = source;
+        ep.step += 1;
+        // Wait for the control tick.
+        let now = Instant::now();
+        if ep.next_tick > now {
+            std::thread::sleep(ep.next_tick - now);
+            ep.next_tick += c.control_period;
+        } else {
+            ep.overruns += 1;
+            ep.next_tick = now + c.control_period;
+        }
+        let gripper_cmd = ep.gripper;
+        let time = time_of(Instant::now());
+        let (texts, snapshot, stop) = {
+            let mut s = self.inner.lock();
+            let texts: Vec<OperatorText> = s.texts.drain(..).collect();
+            (texts, snapshot_of(&s), s.safety_stop.clone())
+        };
+        if let Some(reason) = stop {
+            return Err(self.abort_for_safety(reason));
+        }
+        let mut events = Vec::new();
+        let mut done = false;
+        for t in texts {
+            match t {
+                OperatorText::Stage(stage, kind) => events.push(StageEvent { stage, kind, time }),
+                OperatorText::Success => {
+                    done = true;
+                    self.operator_events.push(OperatorEvent::Outcome(TaskOutcome {
+                        success: true,
+                        failed_stage: None,
+                        score: 1.0,
+                    }));
+                }
+                OperatorText::Failure(stage) => {
+                    done = true;
+                    self.operator_events.push(OperatorEvent::Outcome(TaskOutcome {
+                        success: false,
+                        failed_stage: Some(stage),
+                        score: 0.0,
+                    }));
+                }
+                OperatorText::Counterfactual => {
+                    self.operator_events.push(OperatorEvent::CounterfactualRequested { time })
+                }
+                OperatorText::ResetConfirmed(_) => {}
+            }
+        }
+        let observation = self.observation_from(&snapshot, time, gripper_cmd)?;
+        if done {
+            if let Some(ep) = &mut self.episode {
+                ep.done = true;
+            }
+            self.inner.lock().watchdog = false;
+        }
+        Ok(Step { index, source, action, observation, events, done })
+    }
+
+    fn take_operator_events(&mut self) -> Vec<OperatorEvent> {
+        std::mem::take(&mut self.operator_events)
+    }
+
+    /// Holds the last target (gripper unchanged) and ends the episode. No outcome is invented:
+    /// on the real robot the outcome is the operator's (an `Outcome` event, when one came).
+    fn stop(&mut self) -> Result<(), RobotError> {
+        let Some(ep) = &mut self.episode else { return Ok(()) };
+        if ep.done {
+            return Ok(());
+        }
+        ep.done = true;
+        let c = &self.inner.config;
+        let o = c.table_in_base;
+        let hold = PoseStamped {
+            header: Header { stamp: msg::now_stamp(), frame_id: c.base_frame.clone() },
+            position: [ep.target_pos[0] + o[0], ep.target_pos[1] + o[1], ep.target_pos[2] + o[2]],
+            orientation: geom::to_ros(ep.target_quat),
+        };
+        self.inner.lock().watchdog = false;
+        let cmd = self.inner.commands.lock().unwrap_or_else(PoisonError::into_inner);
+        cmd.target.publish(hold).map_err(|e| RobotError::Backend(format!("hold target: {e:?}")))?;
+        Ok(())
+    }
+}
+
+impl Drop for FrankaRos2 {
+    fn drop(&mut self) {
+        let _ = self.stop();
+        self.running.store(false, Ordering::Relaxed);
+        if let Some(h) = self.reader.take() {
+            let _ = h.join();
+        }
+        drop(self.transport.take());
+    }
+}

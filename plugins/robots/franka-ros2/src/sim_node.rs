@@ -1,0 +1,1 @@
+//! The simulated Franka node (next commit).

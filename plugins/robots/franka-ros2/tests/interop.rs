@@ -1,0 +1,249 @@
+//! Interop with a DDS implementation nobody here wrote: the PyPI `cyclonedds` package plays the
+//! robot, the SpaceMouse and the operator (`tests/python/franka_peer.py`) and reads the
+//! commands the plugin publishes; also the safety checks (malformed messages, lost state).
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::{Peer, domain, in_netns};
+use mulligan_core::task::{EventKind, PlacedObject, Placement, Pose};
+use mulligan_franka_ros2::config::CameraTopic;
+use mulligan_franka_ros2::{DdsConfig, FrankaConfig, FrankaRos2};
+use mulligan_robot::{Action, EpisodePurpose, FrameSource, OperatorEvent, Robot, RobotError};
+use mulligan_store::Record;
+
+fn placement() -> Placement {
+    Placement {
+        objects: vec![PlacedObject {
+            name: "nut".into(),
+            kind: "square-nut".into(),
+            pose: Pose { x: 0.0, y: 0.1, z: 0.0, yaw: 0.3 },
+            height: 0.01,
+            outlines: Vec::new(),
+        }],
+    }
+}
+
+fn config(domain_id: u16) -> FrankaConfig {
+    let mut c = FrankaConfig::new(DdsConfig::loopback(domain_id));
+    c.control_period = Duration::from_millis(50);
+    c.reset_timeout = Duration::from_secs(30);
+    c.topics.cameras =
+        vec![CameraTopic { name: "wrist".into(), topic: "/camera/wrist/image_raw".into(), compressed: false }];
+    c
+}
+
+fn peer(domain_id: u16, scenario: &str) -> Peer {
+    let args = ["--domain", &domain_id.to_string(), "--scenario", scenario, "--seconds", "60"].map(String::from);
+    Peer::python("franka_peer.py", &args)
+}
+
+const DX: f64 = 0.01;
+
+#[test]
+fn cyclonedds_robot_spacemouse_and_operator_drive_the_plugin() {
+    if in_netns("cyclonedds_robot_spacemouse_and_operator_drive_the_plugin") {
+        return;
+    }
+    let d = domain(1);
+    let mut py = peer(d, "interop");
+    let mut robot = FrankaRos2::new(config(d)).expect("plugin");
+    let t0 = Instant::now();
+    let obs = robot.reset(&placement(), EpisodePurpose::Collection).expect("reset");
+    eprintln!("reset after {:?}", t0.elapsed());
+    py.wait_for(Duration::from_secs(5), "the reset request", |v| v["topic"] == "reset" && v["purpose"] == "collection");
+    assert_eq!(robot.observation_layout().len(), 9);
+    assert_eq!(&obs.values[..3], &[0.45, 0.0, 0.30], "the peer's EE pose");
+    assert_eq!(obs.values[7], 0.08, "gripper width from the finger joints");
+    let policy = Action { delta_pos: [DX, 0.0, 0.0], delta_rot: [0.0; 3], gripper: -1.0 };
+    let mut steps = Vec::new();
+    let mut events = Vec::new();
+    while steps.len() < 80 {
+        let step = robot.step(Some(&policy)).expect("step");
+        events.extend(robot.take_operator_events());
+        let done = step.done;
+        steps.push(step);
+        if done {
+            break;
+        }
+    }
+    let last = steps.last().expect("steps");
+    assert!(last.done, "the peer's `failure 1` ended the episode after {} steps", steps.len());
+    let sources: Vec<FrameSource> = steps.iter().map(|s| s.source).collect();
+    let first_human = sources.iter().position(|s| *s == FrameSource::Human).expect("the SpaceMouse took over");
+    let back = first_human + sources[first_human..].iter().position(|s| *s == FrameSource::Policy).expect("hand back");
+    assert!(first_human >= 5, "policy first: {sources:?}");
+    for s in &steps[first_human..back] {
+        // 0.5 full scale × 0.025 m; left button = close.
+        assert_eq!(s.action.delta_pos, [0.5 * 0.025, 0.0, 0.0], "the operator's action at step {}", s.index);
+        assert_eq!(s.action.gripper, 1.0);
+    }
+    for s in steps[..first_human].iter().chain(&steps[back..]) {
+        assert_eq!(s.action, policy);
+    }
+    assert!(
+        matches!(events[0], OperatorEvent::InterventionStart { step, .. } if step == first_human as u64),
+        "{events:?}"
+    );
+    assert!(matches!(events[1], OperatorEvent::InterventionEnd { step, .. } if step == back as u64), "{events:?}");
+    assert!(events.iter().any(|e| matches!(e, OperatorEvent::CounterfactualRequested { .. })), "{events:?}");
+    assert!(
+        events.iter().any(|e| matches!(e, OperatorEvent::Outcome(o) if !o.success && o.failed_stage == Some(1))),
+        "{events:?}"
+    );
+    let stage: Vec<_> = steps.iter().flat_map(|s| s.events.iter()).collect();
+    assert_eq!(stage.len(), 1);
+    assert_eq!((stage[0].stage, stage[0].kind), (0, EventKind::Reached));
+
+    // The peer read every command, in order: x grows by each executed delta.
+    let n = steps.len();
+    let target = py.wait_for(Duration::from_secs(5), "the last target", |v| v["topic"] == "target" && v["n"] == n);
+    let want_x = 0.45 + steps.iter().map(|s| s.action.delta_pos[0]).sum::<f64>();
+    let got_x = target["pos"][0].as_f64().expect("x");
+    assert!((got_x - want_x).abs() < 1e-12, "target x {got_x} vs {want_x}");
+    assert_eq!(target["frame"], "fr3_link0");
+    let grippers = py.topic("gripper");
+    assert!(grippers.len() >= n);
+    assert!(grippers.iter().any(|g| g["position"][0] == 0.0), "closed while the button was held");
+    assert_eq!(grippers[0]["position"][0], 0.08);
+
+    // Robot state and the camera reached the record queue.
+    let records = robot.take_records();
+    assert!(records.iter().filter(|(_, r)| matches!(r, Record::Pose(_))).count() > 20);
+    assert!(records.iter().filter(|(_, r)| matches!(r, Record::JointState(_))).count() > 20);
+    assert!(records.iter().any(|(_, r)| matches!(r, Record::Image { camera: 0, image } if image.width == 4)));
+    assert!(records.iter().filter(|(_, r)| matches!(r, Record::PoseCommand(_))).count() == n);
+    assert_eq!(robot.recorder_cameras()[0].topic(), "/camera/wrist/image_raw");
+    assert_eq!(robot.rejections().count, 0, "{:?}", robot.rejections());
+    assert!(matches!(robot.step(Some(&policy)), Err(RobotError::NotRunning(_))));
+    drop(robot);
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(py.running(), "the peer survived the plugin leaving: {}", py.stderr());
+}
+
+#[test]
+fn malformed_and_out_of_range_messages_are_rejected_and_never_executed() {
+    if in_netns("malformed_and_out_of_range_messages_are_rejected_and_never_executed") {
+        return;
+    }
+    let d = domain(2);
+    let mut py = peer(d, "malformed");
+    let mut robot = FrankaRos2::new(config(d)).expect("plugin");
+    robot.reset(&placement(), EpisodePurpose::Collection).expect("reset");
+    let policy = Action { delta_pos: [0.0, 0.0, DX], delta_rot: [0.0; 3], gripper: -1.0 };
+    let mut steps = Vec::new();
+    while steps.len() < 60 {
+        let step = robot.step(Some(&policy)).expect("step");
+        let done = step.done;
+        steps.push(step);
+        if done {
+            break;
+        }
+    }
+    py.wait_for(Duration::from_secs(5), "the burst", |v| v["topic"] == "sent_malformed");
+    assert!(steps.last().is_some_and(|s| s.done), "`success` still ended the episode");
+    // The huge twist never gave the operator control; no observation took the NaN pose.
+    assert!(steps.iter().all(|s| s.source == FrameSource::Policy && s.action == policy));
+    assert!(steps.iter().all(|s| s.observation.values.iter().all(|v| v.is_finite())));
+    assert!(steps.iter().all(|s| s.observation.values[3..7] != [0.0; 4]));
+    let r = robot.rejections();
+    let text: Vec<String> = r.recent.iter().map(|e| e.to_string()).collect();
+    eprintln!("rejections: {text:#?}");
+    let has = |needle: &str| text.iter().any(|t| t.contains(needle));
+    assert!(has("current_pose: field `pose.position.x`: not finite"), "{text:?}");
+    assert!(has("current_pose: field `pose.orientation`: norm 0"), "{text:?}");
+    assert!(has("/joint_states: field `name`: 3 names for 7 positions"), "{text:?}");
+    assert!(has("/spacenav/twist: field `linear[0]`: 1000000 exceeds"), "{text:?}");
+    assert!(has("current_pose: undecodable message"), "{text:?}");
+    assert!(has("/mulligan/operator/events: field `data`: unknown operator event"), "{text:?}");
+    assert_eq!(r.count, 6, "{text:?}");
+    // Every target the peer read is finite and follows the policy.
+    let targets = py.topic("target");
+    assert!(targets.len() >= steps.len() - 1);
+    for (k, t) in targets.iter().enumerate() {
+        let z = t["pos"][2].as_f64().expect("z is a finite number");
+        assert!((z - (0.30 + (k + 1) as f64 * DX)).abs() < 1e-9, "target {k}: {t}");
+    }
+}
+
+#[test]
+fn lost_robot_state_stops_the_robot_and_aborts_the_episode() {
+    if in_netns("lost_robot_state_stops_the_robot_and_aborts_the_episode") {
+        return;
+    }
+    let d = domain(3);
+    let mut py = peer(d, "silent");
+    let mut robot = FrankaRos2::new(config(d)).expect("plugin");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut store = mulligan_store::Store::open(dir.path().join("c.sqlite")).expect("store");
+    let arm = store.add_arm("ours", "mulligan", &serde_json::json!({})).expect("arm");
+    let round = store.add_round(0, "r").expect("round");
+    let path = dir.path().join("e.mcap");
+    let e = mulligan_store::store::NewEpisode {
+        round,
+        arm,
+        purpose: EpisodePurpose::Collection,
+        pick: None,
+        block: None,
+        initial_state: serde_json::json!({}),
+        mcap_path: path.to_string_lossy().into_owned(),
+    };
+    let opts = mulligan_store::RecorderOptions { cameras: robot.recorder_cameras(), ..Default::default() };
+    let mut rec = mulligan_store::Recorder::start(&mut store, &e, "square-narrow", "0.1.0", &opts).expect("recorder");
+    robot.reset(&placement(), EpisodePurpose::Evaluation).expect("reset");
+    let policy = Action { delta_pos: [0.0, DX, 0.0], delta_rot: [0.0; 3], gripper: -1.0 };
+    let mut frames = 0;
+    let err = loop {
+        match robot.step(Some(&policy)) {
+            Ok(step) => {
+                rec.record(
+                    step.index * 50_000_000,
+                    Record::Action { step: step.index, source: step.source, values: step.action.to_array().to_vec() },
+                )
+                .expect("record");
+                frames += 1;
+                assert!(frames < 60, "no safety stop");
+            }
+            Err(e) => break e,
+        }
+        for (t, r) in robot.take_records() {
+            rec.record(t, r).expect("record");
+        }
+    };
+    let silenced = py.wait_for(Duration::from_secs(1), "silence", |v| v["topic"] == "silenced");
+    assert!(silenced.is_object());
+    let RobotError::SafetyStop(reason) = err else { panic!("expected a safety stop, got {err}") };
+    assert!(reason.contains("no robot state for longer than 100 ms"), "{reason}");
+    assert_eq!(robot.safety_stop().as_deref(), Some(reason.as_str()));
+    // The stop was commanded: the status and a hold target at the last measured pose.
+    let status = py.wait_for(Duration::from_secs(5), "the stop status", |v| v["topic"] == "status");
+    assert!(status["data"].as_str().is_some_and(|s| s.starts_with("stop no robot state")), "{status}");
+    let hold = py.topic("target").last().cloned().expect("targets");
+    assert_eq!(hold["pos"], serde_json::json!([0.45, 0.0, 0.30]), "hold at the measured pose");
+    assert!(matches!(robot.step(Some(&policy)), Err(RobotError::NotRunning(_))), "the episode is over");
+    // The runner marks the episode aborted; what was recorded stays readable.
+    for (t, r) in robot.take_records() {
+        rec.record(t, r).expect("record");
+    }
+    let id = rec.episode();
+    rec.abort(&mut store, &reason).expect("abort");
+    let ep = store.episode(id).expect("episode");
+    assert_eq!(ep.status, mulligan_store::store::EpisodeStatus::Aborted);
+    let bytes = std::fs::read(&path).expect("mcap");
+    let summary = mcap::Summary::read(&bytes).expect("mcap summary").expect("a summary");
+    let count = |topic: &str| {
+        let stats = summary.stats.as_ref().expect("stats");
+        summary
+            .channels
+            .values()
+            .filter(|c| c.topic == topic)
+            .map(|c| stats.channel_message_counts.get(&c.id).copied().unwrap_or(0))
+            .sum::<u64>()
+    };
+    assert_eq!(count("/mulligan/action"), frames);
+    assert!(count("/robot/ee_pose") > 20, "robot state kept");
+    // Every command sent is recorded, including that of the step the stop cut short.
+    let commands = count("/robot/command/ee_pose");
+    assert!(commands == frames || commands == frames + 1, "{commands} commands for {frames} frames");
+}
