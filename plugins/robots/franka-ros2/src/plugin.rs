@@ -13,8 +13,8 @@
 //! A step: decide who acts (HIL-SERL style: any SpaceMouse input — a twist component above the
 //! deadband, or a button held — seen within [`FrankaConfig::operator_hold`] means the operator;
 //! demos and counterfactuals are the operator's throughout), turn the action (the operator's from
-//! the twist and buttons, else the policy's, validated) into an absolute target (the previous
-//! target composed with the delta, clamped to the workspace box), publish the gripper command and
+//! the twist and buttons, else the policy's, validated) into an absolute target (the measured
+//! pose moved by the delta, clamped to the workspace box), publish the gripper command and
 //! the target, wait for the control tick, and report the observation then and the operator
 //! events that arrived.
 //!
@@ -718,7 +718,7 @@ impl Robot for FrankaRos2 {
             return Err(self.abort_for_safety(reason));
         }
         let source = self.controller();
-        let (action, state_ok) = {
+        let (action, state_ok, measured) = {
             let s = self.inner.lock();
             let state_ok = s.last_state.is_some_and(|t| t.elapsed() <= c.state_timeout);
             let gripper = self.episode.as_ref().map_or(-1.0, |e| e.gripper);
@@ -732,7 +732,7 @@ impl Robot for FrankaRos2 {
                     None => return Err(RobotError::NoPolicyAction { step: index }),
                 },
             };
-            (action, state_ok)
+            (action, state_ok, s.ee.clone())
         };
         if !state_ok {
             let reason = format!("no robot state for longer than {} ms", c.state_timeout.as_millis());
@@ -741,14 +741,18 @@ impl Robot for FrankaRos2 {
             self.inner.lock().safety_stop = Some(reason.clone());
             return Err(self.abort_for_safety(reason));
         }
+        let measured = measured.ok_or(RobotError::Backend("no end-effector pose".into()))?;
+        let measured_pos = self.table_pos(measured.position);
         let ep = self.episode.as_mut().ok_or(RobotError::NotRunning("no episode"))?;
         let ws = c.limits.workspace;
         let o = c.table_in_base;
+        // The target is the measured pose moved by the delta (as HIL-SERL does: no wind-up when
+        // the arm is blocked), clamped to the workspace box (base frame; kept in the table frame).
         for i in 0..3 {
-            // The box is in the base frame; the target is kept in the table frame.
-            ep.target_pos[i] = (ep.target_pos[i] + action.delta_pos[i]).clamp(ws[i][0] - o[i], ws[i][1] - o[i]);
+            ep.target_pos[i] = (measured_pos[i] + action.delta_pos[i]).clamp(ws[i][0] - o[i], ws[i][1] - o[i]);
         }
-        ep.target_quat = geom::normalize(geom::mul(geom::axis_angle(action.delta_rot), ep.target_quat));
+        let measured_quat = geom::from_ros(measured.orientation);
+        ep.target_quat = geom::normalize(geom::mul(geom::axis_angle(action.delta_rot), measured_quat));
         ep.gripper = action.gripper;
         let stamp = msg::now_stamp();
         let header = Header { stamp, frame_id: c.base_frame.clone() };

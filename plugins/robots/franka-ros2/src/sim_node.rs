@@ -1,1 +1,316 @@
-//! The simulated Franka node (next commit).
+//! The simulated Franka node: the MuJoCo scene of `mulligan-mujoco-sim` and its simulated
+//! operator behind the same ROS 2 topics as the robot, so [`crate::FrankaRos2`] drives it exactly
+//! as it drives the lab's Franka (the `mulligan-sim-franka` binary runs it as its own process).
+//!
+//! - **Reset**: a reset request builds the placement's scene and answers `reset_confirmed N`
+//!   (a repeated request for the same episode is only confirmed again).
+//! - **Robot**: each end-effector target received advances the physics by one control period
+//!   (the delta from the sim's mocap target to the commanded pose, with the last gripper command:
+//!   width → −1 open … +1 closed); the EE pose (grip site, table frame = base frame here), the
+//!   finger joints and the objects' poses (`/mocap/NAME/pose`, as a motion-capture system would
+//!   publish them) go out after every step and at [`SimNodeConfig::state_rate`] in between.
+//! - **Stages and outcome** come from the physics (`mulligan_mujoco_sim::Stages`) as operator
+//!   events: `stage N reached|lost`, then `success` or `failure N` when the episode ends (insert
+//!   reached, or the horizon), `counterfactual` before it when the gate asks for one.
+//! - **The simulated operator** (the seeded scripted expert and HG-DAgger gate of mujoco-sim) acts
+//!   through the SpaceMouse topics: while it is in control (demos, counterfactuals, and collection
+//!   episodes once the gate takes over) it publishes the expert's action as a `Twist` (scaled by
+//!   the plugin's [`crate::FrankaConfig::linear_scale`] / `angular_scale`) and a `Joy` with the
+//!   gripper button held (left = close, right = open); on hand-back a zero twist and no buttons.
+//!   Evaluation episodes are hands-off.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use mulligan_core::rng::mix64;
+use mulligan_mujoco_sim::expert::{Expert, Style};
+use mulligan_mujoco_sim::operator::Gate;
+use mulligan_mujoco_sim::scene::{ObjectRole, SceneSpec};
+use mulligan_mujoco_sim::sim::Sim;
+use mulligan_mujoco_sim::{SimConfig, Stages};
+use mulligan_robot::{Action, EpisodePurpose, FrameSource, MAX_DELTA_POS, MAX_DELTA_ROT};
+use ros2_client::Publisher;
+
+use crate::config::{DdsConfig, QosConfig, Topics};
+use crate::events::{OperatorText, ResetRequest};
+use crate::geom;
+use crate::msg::{self, Header, JointState, Joy, PoseStamped, StringMsg, Twist, Vector3, types};
+use crate::transport::{Transport, TransportError};
+
+/// The node's settings.
+#[derive(Clone, Debug)]
+pub struct SimNodeConfig {
+    /// The DDS participant.
+    pub dds: DdsConfig,
+    /// Topic names (the plugin's).
+    pub topics: Topics,
+    /// QoS (the plugin's).
+    pub qos: QosConfig,
+    /// The simulator's seed, horizon and gate.
+    pub sim: SimConfig,
+    /// Robot-state messages per second between steps.
+    pub state_rate: f64,
+    /// The plugin's twist scales (m and rad per step at full scale).
+    pub linear_scale: f64,
+    /// See `linear_scale`.
+    pub angular_scale: f64,
+    /// The gripper's fully open width (m).
+    pub gripper_open_width: f64,
+    /// Frame of the published poses.
+    pub frame_id: String,
+}
+
+impl SimNodeConfig {
+    /// Defaults matching [`crate::FrankaConfig::new`].
+    pub fn new(dds: DdsConfig) -> Self {
+        let plugin = crate::FrankaConfig::new(dds.clone());
+        SimNodeConfig {
+            dds: DdsConfig { node_name: "mulligan_sim_franka".into(), ..dds },
+            topics: plugin.topics,
+            qos: plugin.qos,
+            sim: SimConfig::default(),
+            state_rate: 250.0,
+            linear_scale: plugin.linear_scale,
+            angular_scale: plugin.angular_scale,
+            gripper_open_width: plugin.gripper_open_width,
+            frame_id: plugin.base_frame,
+        }
+    }
+}
+
+/// The object-pose topic of object `name`.
+pub fn object_topic(name: &str) -> String {
+    format!("/mocap/{name}/pose")
+}
+
+/// Errors of the node.
+#[derive(Debug, thiserror::Error)]
+pub enum SimNodeError {
+    /// ROS 2 failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// The scene failed.
+    #[error("simulation: {0}")]
+    Sim(String),
+}
+
+struct Scene {
+    sim: Sim,
+    roles: Vec<(String, ObjectRole)>,
+    purpose: EpisodePurpose,
+    episode: u64,
+    step: u64,
+    stages: Stages,
+    expert: Expert,
+    gate: Gate,
+    done: bool,
+    operator_was_active: bool,
+}
+
+struct Pubs {
+    ee: Publisher<PoseStamped>,
+    joints: Publisher<JointState>,
+    gripper: Publisher<JointState>,
+    objects: Vec<(String, Publisher<PoseStamped>)>,
+    events: Publisher<StringMsg>,
+    twist: Publisher<Twist>,
+    joy: Publisher<Joy>,
+}
+
+fn warn_on<E: std::fmt::Debug>(what: &str, r: Result<(), E>) {
+    if let Err(e) = r {
+        log::warn!("sim node: publishing {what}: {e:?}");
+    }
+}
+
+impl Pubs {
+    fn event(&self, e: OperatorText) {
+        warn_on("an event", self.events.publish(StringMsg { data: e.to_text() }));
+    }
+
+    fn state(&self, scene: &Scene, frame: &str) {
+        let h = Header { stamp: msg::now_stamp(), frame_id: frame.to_owned() };
+        let s = &scene.sim;
+        let pose = PoseStamped { header: h.clone(), position: s.ee_pos(), orientation: geom::to_ros(s.ee_quat()) };
+        warn_on("the EE pose", self.ee.publish(pose));
+        let w = s.width();
+        let fingers = JointState {
+            header: h.clone(),
+            name: vec!["finger_l".into(), "finger_r".into()],
+            position: vec![w / 2.0, w / 2.0],
+            velocity: Vec::new(),
+            effort: Vec::new(),
+        };
+        warn_on("the joints", self.joints.publish(fingers.clone()));
+        warn_on("the gripper state", self.gripper.publish(fingers));
+        let mut values = Vec::new();
+        let roles: Vec<ObjectRole> = scene.roles.iter().map(|(_, r)| *r).collect();
+        s.observe_into(&mut values, &roles);
+        for (i, (name, publisher)) in self.objects.iter().enumerate() {
+            if let Some(v) = values.get(9 + 7 * i..16 + 7 * i)
+                && scene.roles.get(i).is_some_and(|(n, _)| n == name)
+            {
+                let p = PoseStamped {
+                    header: h.clone(),
+                    position: [v[0], v[1], v[2]],
+                    orientation: geom::to_ros([v[3], v[4], v[5], v[6]]),
+                };
+                warn_on("an object pose", publisher.publish(p));
+            }
+        }
+    }
+}
+
+/// Runs the node until `stop` is set.
+pub fn run(config: &SimNodeConfig, stop: &AtomicBool) -> Result<(), SimNodeError> {
+    let mut tr = Transport::new(&config.dds)?;
+    let t = &config.topics;
+    let q = config.qos;
+    let targets = tr.subscription::<PoseStamped>(&t.ee_target, types::POSE_STAMPED, q.command.profile())?;
+    let grippers = tr.subscription::<JointState>(&t.gripper_command, types::JOINT_STATE, q.command.profile())?;
+    let resets = tr.subscription::<StringMsg>(&t.reset_request, types::STRING, q.events.profile())?;
+    let objects = t
+        .objects
+        .iter()
+        .map(|o| Ok((o.name.clone(), tr.publisher(&o.topic, types::POSE_STAMPED, q.state.profile())?)))
+        .collect::<Result<Vec<_>, TransportError>>()?;
+    let pubs = Pubs {
+        ee: tr.publisher(&t.ee_pose, types::POSE_STAMPED, q.state.profile())?,
+        joints: tr.publisher(&t.joint_states, types::JOINT_STATE, q.state.profile())?,
+        gripper: tr.publisher(&t.gripper_state, types::JOINT_STATE, q.state.profile())?,
+        objects,
+        events: tr.publisher(&t.operator_events, types::STRING, q.events.profile())?,
+        twist: tr.publisher(&t.spacemouse_twist, types::TWIST, q.teleop.profile())?,
+        joy: tr.publisher(&t.spacemouse_joy, types::JOY, q.teleop.profile())?,
+    };
+    let limits = msg::Limits::default();
+    let mut scene: Option<Scene> = None;
+    let mut gripper = -1.0;
+    let period = Duration::from_secs_f64(1.0 / config.state_rate.max(1.0));
+    let mut next_state = Instant::now();
+    while !stop.load(Ordering::Relaxed) {
+        while let Ok(Some((m, _))) = resets.take() {
+            let req: ResetRequest = match serde_json::from_str(&m.data) {
+                Ok(r) => r,
+                Err(e) => {
+                    log::warn!("sim node: bad reset request: {e}");
+                    continue;
+                }
+            };
+            if scene.as_ref().is_none_or(|s| s.episode != req.episode) {
+                let purpose = req.purpose().map_err(SimNodeError::Sim)?;
+                let spec = SceneSpec::from_placement(&req.placement).map_err(|e| SimNodeError::Sim(e.to_string()))?;
+                let sim = Sim::new(&spec).map_err(|e| SimNodeError::Sim(e.to_string()))?;
+                let seed = mix64(config.sim.seed ^ mix64(req.episode));
+                gripper = -1.0;
+                scene = Some(Scene {
+                    sim,
+                    roles: spec.names.clone(),
+                    purpose,
+                    episode: req.episode,
+                    step: 0,
+                    stages: Stages::default(),
+                    expert: Expert::new(Style::sample(seed)),
+                    gate: Gate::new(config.sim.gate, [spec.nut.x, spec.nut.y]),
+                    done: false,
+                    operator_was_active: false,
+                });
+            }
+            if let Some(s) = &mut scene {
+                pubs.state(s, &config.frame_id);
+                pubs.event(OperatorText::ResetConfirmed(req.episode));
+                operate(config, &pubs, s);
+            }
+        }
+        while let Ok(Some((m, _))) = grippers.take() {
+            if msg::validate_joint_state(&t.gripper_command, &m, &limits).is_ok()
+                && let Some(&w) = m.position.first()
+            {
+                gripper = (1.0 - 2.0 * w / config.gripper_open_width).clamp(-1.0, 1.0);
+            }
+        }
+        while let Ok(Some((m, _))) = targets.take() {
+            let Some(s) = &mut scene else { continue };
+            if s.done || msg::validate_pose(&t.ee_target, &m, &limits).is_err() {
+                continue;
+            }
+            let (tp, tq) = s.sim.target();
+            let cmd_q = geom::normalize(geom::from_ros(m.orientation));
+            let action = Action {
+                delta_pos: [0, 1, 2].map(|i| (m.position[i] - tp[i]).clamp(-MAX_DELTA_POS, MAX_DELTA_POS)),
+                delta_rot: geom::log(geom::mul(cmd_q, geom::conj(tq))).map(|v| v.clamp(-MAX_DELTA_ROT, MAX_DELTA_ROT)),
+                gripper,
+            };
+            s.sim.apply(&action).map_err(|e| SimNodeError::Sim(e.to_string()))?;
+            s.step += 1;
+            let time = s.step as f64 * 0.05;
+            let after = s.sim.world();
+            let mut events = Vec::new();
+            let dropped = s.stages.update(&after, time, &mut events);
+            for e in &events {
+                pubs.event(OperatorText::Stage(e.stage, e.kind));
+            }
+            let progress = s.stages.progress();
+            s.done = progress == 2 || s.step >= config.sim.horizon;
+            if s.purpose == EpisodePurpose::Collection && !s.done {
+                s.gate.decide(&after, progress, dropped);
+            }
+            pubs.state(s, &config.frame_id);
+            if s.done {
+                if s.purpose == EpisodePurpose::Collection && s.gate.counterfactual_due() {
+                    pubs.event(OperatorText::Counterfactual);
+                }
+                pubs.event(if progress == 2 { OperatorText::Success } else { OperatorText::Failure(progress) });
+            }
+            operate(config, &pubs, s);
+        }
+        if Instant::now() >= next_state {
+            if let Some(s) = &scene {
+                pubs.state(s, &config.frame_id);
+            }
+            next_state += period;
+            if next_state < Instant::now() {
+                next_state = Instant::now() + period;
+            }
+        }
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    drop(tr);
+    Ok(())
+}
+
+/// The simulated operator's SpaceMouse: the expert's action while it is in control.
+fn operate(config: &SimNodeConfig, pubs: &Pubs, s: &mut Scene) {
+    let in_control = !s.done
+        && match s.purpose {
+            EpisodePurpose::Demo | EpisodePurpose::Counterfactual => true,
+            EpisodePurpose::Collection => s.gate.controller() == FrameSource::Human,
+            EpisodePurpose::Evaluation => false,
+        };
+    let header = Header { stamp: msg::now_stamp(), frame_id: String::new() };
+    if in_control {
+        let a = s.expert.act(&s.sim.world());
+        let lin = a.delta_pos.map(|v| v / config.linear_scale);
+        let ang = a.delta_rot.map(|v| v / config.angular_scale);
+        warn_on(
+            "the twist",
+            pubs.twist.publish(Twist { linear: Vector3::from_array(lin), angular: Vector3::from_array(ang) }),
+        );
+        let buttons = if a.gripper > 0.0 { vec![1, 0] } else { vec![0, 1] };
+        let axes = lin.iter().chain(&ang).map(|v| v.clamp(-1.0, 1.0) as f32).collect();
+        warn_on("the joy", pubs.joy.publish(Joy { header, axes, buttons }));
+        s.operator_was_active = true;
+    } else if s.operator_was_active {
+        warn_on("the twist", pubs.twist.publish(Twist::default()));
+        warn_on("the joy", pubs.joy.publish(Joy { header, axes: vec![0.0; 6], buttons: vec![0, 0] }));
+        s.operator_was_active = false;
+    }
+}
+
+/// Runs the node on a thread (tests, benches); it stops when the returned flag is set.
+pub fn spawn(config: SimNodeConfig) -> (Arc<AtomicBool>, std::thread::JoinHandle<Result<(), SimNodeError>>) {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    (stop, std::thread::spawn(move || run(&config, &flag)))
+}

@@ -96,10 +96,10 @@ fn cyclonedds_robot_spacemouse_and_operator_drive_the_plugin() {
     assert_eq!(stage.len(), 1);
     assert_eq!((stage[0].stage, stage[0].kind), (0, EventKind::Reached));
 
-    // The peer read every command, in order: x grows by each executed delta.
+    // The peer read every command: the (static) measured pose moved by the executed delta.
     let n = steps.len();
     let target = py.wait_for(Duration::from_secs(5), "the last target", |v| v["topic"] == "target" && v["n"] == n);
-    let want_x = 0.45 + steps.iter().map(|s| s.action.delta_pos[0]).sum::<f64>();
+    let want_x = 0.45 + last.action.delta_pos[0];
     let got_x = target["pos"][0].as_f64().expect("x");
     assert!((got_x - want_x).abs() < 1e-12, "target x {got_x} vs {want_x}");
     assert_eq!(target["frame"], "fr3_link0");
@@ -163,7 +163,7 @@ fn malformed_and_out_of_range_messages_are_rejected_and_never_executed() {
     assert!(targets.len() >= steps.len() - 1);
     for (k, t) in targets.iter().enumerate() {
         let z = t["pos"][2].as_f64().expect("z is a finite number");
-        assert!((z - (0.30 + (k + 1) as f64 * DX)).abs() < 1e-9, "target {k}: {t}");
+        assert!((z - (0.30 + DX)).abs() < 1e-9, "target {k}: {t}");
     }
 }
 

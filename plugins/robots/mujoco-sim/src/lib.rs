@@ -55,21 +55,22 @@ impl Default for SimConfig {
     }
 }
 
-/// Tracks the two stages from the physics and turns changes into events.
+/// Tracks the two stages from the physics and turns changes into events (public for the
+/// simulated Franka node of `mulligan-franka-ros2`, which runs the same scene over ROS 2).
 #[derive(Clone, Debug, Default)]
-struct Stages {
+pub struct Stages {
     grasp: bool,
     insert: bool,
 }
 
 impl Stages {
     /// Leading stages held.
-    fn progress(&self) -> u32 {
+    pub fn progress(&self) -> u32 {
         if self.grasp && self.insert { 2 } else { u32::from(self.grasp) }
     }
 
     /// Updates from the state; returns the events and whether the grasp was lost.
-    fn update(&mut self, w: &WorldState, time: f64, out: &mut Vec<StageEvent>) -> bool {
+    pub fn update(&mut self, w: &WorldState, time: f64, out: &mut Vec<StageEvent>) -> bool {
         let mut dropped = false;
         if !self.grasp && w.grasped() {
             self.grasp = true;

@@ -191,6 +191,11 @@ impl Sim {
         Ok(())
     }
 
+    /// The mocap target: grip-site position (m) and hand orientation (w, x, y, z).
+    pub fn target(&self) -> ([f64; 3], [f64; 4]) {
+        (self.target_pos, self.target_quat)
+    }
+
     /// Grip site position (m).
     pub fn ee_pos(&self) -> [f64; 3] {
         self.data.site_xpos()[self.grip_site]

@@ -1,1 +1,70 @@
-fn main() {}
+//! `mulligan-sim-franka`: the simulated Franka node (MuJoCo scene + simulated operator behind
+//! the plugin's ROS 2 topics) as its own process.
+//!
+//! usage: mulligan-sim-franka --domain N [--loopback] [--seed S] [--horizon STEPS]
+//!        [--objects nut,peg] [--seconds T]
+//!
+//! `--objects` names the placement's objects whose poses it publishes on `/mocap/NAME/pose`;
+//! `--seconds` ends it after T seconds (default: run until killed).
+
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use mulligan_franka_ros2::DdsConfig;
+use mulligan_franka_ros2::config::ObjectTopic;
+use mulligan_franka_ros2::sim_node::{SimNodeConfig, object_topic, run};
+
+fn parse() -> Result<(SimNodeConfig, Option<f64>), String> {
+    let mut args = std::env::args().skip(1);
+    let (mut domain, mut loopback, mut seed, mut horizon, mut objects, mut seconds) =
+        (None, false, 0u64, None, Vec::new(), None);
+    while let Some(a) = args.next() {
+        let mut value = |name: &str| args.next().ok_or_else(|| format!("{name} needs a value"));
+        match a.as_str() {
+            "--domain" => domain = Some(value("--domain")?.parse::<u16>().map_err(|e| format!("--domain: {e}"))?),
+            "--loopback" => loopback = true,
+            "--seed" => seed = value("--seed")?.parse().map_err(|e| format!("--seed: {e}"))?,
+            "--horizon" => horizon = Some(value("--horizon")?.parse().map_err(|e| format!("--horizon: {e}"))?),
+            "--objects" => objects = value("--objects")?.split(',').map(str::to_owned).collect(),
+            "--seconds" => seconds = Some(value("--seconds")?.parse().map_err(|e| format!("--seconds: {e}"))?),
+            other => return Err(format!("unknown argument {other:?}")),
+        }
+    }
+    let domain = domain.ok_or("--domain is required")?;
+    let dds = if loopback { DdsConfig::loopback(domain) } else { DdsConfig::new(domain) };
+    let mut c = SimNodeConfig::new(dds);
+    c.sim.seed = seed;
+    if let Some(h) = horizon {
+        c.sim.horizon = h;
+    }
+    c.topics.objects = objects.iter().map(|n| ObjectTopic { name: n.clone(), topic: object_topic(n) }).collect();
+    Ok((c, seconds))
+}
+
+fn main() -> ExitCode {
+    let (config, seconds) = match parse() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("mulligan-sim-franka: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    if let Some(s) = seconds {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_secs_f64(s));
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        });
+    }
+    println!("{{\"topic\": \"ready\"}}");
+    match run(&config, &stop) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("mulligan-sim-franka: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
