@@ -48,9 +48,12 @@ const TASK_WIT: &str = "mulligan:task@0.1.0";
 
 /// The Python test venv, the requirements installed into it, and the stamp of what was installed.
 const VENV: &str = ".venv";
-const REQUIREMENTS: &[&str] =
-    &["tests/python/requirements.txt", "hosts/python/requirements.txt", "plugins/robots/mujoco-sim/requirements.txt",
-      "plugins/robots/franka-ros2/requirements.txt"];
+const REQUIREMENTS: &[&str] = &[
+    "tests/python/requirements.txt",
+    "hosts/python/requirements.txt",
+    "plugins/robots/mujoco-sim/requirements.txt",
+    "plugins/robots/franka-ros2/requirements.txt",
+];
 const PYTHON_HOST: &str = "hosts/python";
 const STAMP: &str = "mulligan-requirements.stamp";
 

@@ -298,7 +298,7 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
         drain(&subs.joy, &t.spacemouse_joy, &inner, |m| {
             msg::validate_joy(&t.spacemouse_joy, &m)?;
             let mut s = inner.lock();
-            s.joy_active = m.buttons.iter().any(|&b| b == 1).then(Instant::now);
+            s.joy_active = m.buttons.contains(&1).then(Instant::now);
             s.buttons = m.buttons;
             Ok(())
         });
