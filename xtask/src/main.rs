@@ -56,6 +56,7 @@ const REQUIREMENTS: &[&str] = &[
     "hosts/python/requirements.txt",
     "plugins/robots/mujoco-sim/requirements.txt",
     "hosts/learn/requirements.txt",
+    "plugins/robots/franka-ros2/requirements.txt",
 ];
 const PYTHON_HOST: &str = "hosts/python";
 const STAMP: &str = "mulligan-requirements.stamp";
