@@ -153,6 +153,17 @@ impl TrainingSet {
         Self::new(od, ad, out)
     }
 
+    /// The same set with the actor's frames chosen per episode instead of D_h: every frame of
+    /// the episodes `keep` accepts, none of the others (self-imitation keeps every episode,
+    /// filtered BC the successful ones, `Episode::terminated`). The critic's data is unchanged.
+    pub fn imitate_whole_episodes(mut self, keep: impl Fn(&Episode) -> bool) -> Self {
+        for e in &mut self.episodes {
+            let k = keep(e);
+            e.in_d_h.iter_mut().for_each(|b| *b = k);
+        }
+        self
+    }
+
     /// Observation size.
     pub fn obs_dim(&self) -> usize {
         self.obs_dim
@@ -252,6 +263,19 @@ mod tests {
         let c = set.critic_samples(2);
         assert_eq!(c.len, 5);
         assert_eq!(&c.actions[6..], [13.0, 14.0, 14.0, 14.0]);
+    }
+
+    #[test]
+    fn whole_episodes_replace_d_h_for_the_actor_only() {
+        let mut won = ep(3, &[false, true, true]);
+        won.terminated = true;
+        let set = TrainingSet::new(1, 1, vec![won, ep(2, &[false, false])]).unwrap();
+        let successes = set.clone().imitate_whole_episodes(|e| e.terminated);
+        assert_eq!(successes.d_h_frames(), 3);
+        assert_eq!(successes.bc_samples(1).obs, [0.0, 1.0, 2.0]);
+        let everything = set.clone().imitate_whole_episodes(|_| true);
+        assert_eq!(everything.d_h_frames(), 5);
+        assert_eq!(everything.critic_samples(1), set.critic_samples(1));
     }
 
     #[test]

@@ -154,6 +154,9 @@ enum CampaignCommand {
         /// The configuration (TOML) [default: the embedded defaults].
         #[arg(long, value_name = "PATH")]
         config: Option<PathBuf>,
+        /// Replaces the configuration's seed (for runs of one configuration at several seeds).
+        #[arg(long)]
+        seed: Option<u64>,
     },
     /// Runs the campaign, creating it first if the folder holds none; resumes where it stopped.
     #[command(
@@ -165,6 +168,9 @@ enum CampaignCommand {
         /// The configuration, for a new campaign [default: the embedded defaults].
         #[arg(long, value_name = "PATH")]
         config: Option<PathBuf>,
+        /// Replaces the configuration's seed, for a new campaign.
+        #[arg(long)]
+        seed: Option<u64>,
         /// How progress is shown on standard error.
         #[arg(long, value_enum, default_value = "bar")]
         progress: campaign::progress::Mode,
@@ -186,6 +192,19 @@ enum CampaignCommand {
     Verify {
         #[command(flatten)]
         at: CampaignArgs,
+    },
+    /// One report over campaigns of the same configuration at different seeds: seed-level
+    /// Student-t 95% intervals and paired tests pooled over seeds.
+    #[command(
+        after_help = "Example:\n  for s in 1 2 3 4 5; do mulligan campaign run --dir runs/seed-$s --config c.toml --seed $s; done\n  mulligan campaign compare --out runs/report runs/seed-*"
+    )]
+    Compare {
+        /// The report folder (index.html, success.svg/png, compare.json).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// The campaign folders (each with its report/summary.json).
+        #[arg(required = true, num_args = 2.., value_name = "DIR")]
+        dirs: Vec<PathBuf>,
     },
     /// Prints the embedded default configuration.
     Config,
@@ -300,6 +319,7 @@ struct PValue {
 }
 
 /// Why the command failed: bad input (exit 2) or anything else (exit 1).
+#[derive(Debug)]
 pub(crate) enum Failure {
     Input(String),
     Other(String),
@@ -431,17 +451,22 @@ fn run(cli: Cli) -> Result<(), Failure> {
     }
     if let Command::Campaign(c) = cli.command {
         use campaign::Action;
-        let (action, dir, config) = match c {
-            CampaignCommand::New { at, config } => (Action::New, at.dir, config),
-            CampaignCommand::Run { at, config, progress } => (Action::Run(progress), at.dir, config),
-            CampaignCommand::Status { at } => (Action::Status, at.dir, None),
-            CampaignCommand::Report { at, out } => (Action::Report(out), at.dir, None),
-            CampaignCommand::Verify { at } => (Action::Verify, at.dir, None),
+        let (action, dir, config, seed) = match c {
+            CampaignCommand::New { at, config, seed } => (Action::New, at.dir, config, seed),
+            CampaignCommand::Run { at, config, seed, progress } => (Action::Run(progress), at.dir, config, seed),
+            CampaignCommand::Status { at } => (Action::Status, at.dir, None, None),
+            CampaignCommand::Report { at, out } => (Action::Report(out), at.dir, None, None),
+            CampaignCommand::Verify { at } => (Action::Verify, at.dir, None, None),
             CampaignCommand::Config => return print_text(campaign::config::DEFAULT),
+            CampaignCommand::Compare { out, dirs } => {
+                campaign::seeds::compare(&dirs, &out)?;
+                eprintln!("wrote {}", out.join("index.html").display());
+                return Ok(());
+            }
         };
         let plugins = tasks::plugins_dir(cli.plugins)?;
         let planner = component_path(cli.component)?;
-        return campaign::command(action, &dir, config.as_deref(), &plugins, &planner, cache_dir().as_deref());
+        return campaign::command(action, &dir, config.as_deref(), seed, &plugins, &planner, cache_dir().as_deref());
     }
     match cli.command {
         Command::Tasks { json } => return tasks::list(&tasks::plugins_dir(cli.plugins)?, json, cache_dir().as_deref()),

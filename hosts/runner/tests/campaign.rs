@@ -33,7 +33,7 @@ name = "tiny"
 task = "square-broad"
 robot = "mujoco-sim"
 seed = 3
-arms = ["hg-dagger", "hg-dagger+mulligan", "hil-idql+mulligan"]
+arms = ["hg-dagger", "hg-dagger+mulligan", "hil-idql+mulligan", "self-imitation"]
 rounds = 2
 budget = 3
 evaluation = 4
@@ -100,6 +100,22 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     }
     let html = std::fs::read_to_string(straight.join("report/index.html")).unwrap();
     assert!(html.contains("Paired per-state tests") && html.contains("hg-dagger+mulligan"));
+    assert!(html.contains("Failure concentration") && html.contains("time to completion"));
+    // Every arm branches from one round-1 checkpoint; later rounds train per arm.
+    let model = |name: &str| std::fs::read(straight.join("models").join(name)).unwrap();
+    let r1 = model("r1-hg-dagger-actor.onnx");
+    for arm in ["hg-dagger-mulligan", "hil-idql-mulligan", "self-imitation"] {
+        assert!(model(&format!("r1-{arm}-actor.onnx")) == r1, "{arm}'s round-1 actor differs");
+    }
+    assert!(model("r2-self-imitation-actor.onnx") != model("r2-hg-dagger-actor.onnx"));
+    // The autonomous baseline collects without the operator.
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(straight.join("report/summary.json")).unwrap()).unwrap();
+    for row in summary["results"]["arms"]["self-imitation"].as_array().unwrap() {
+        let c = &row["collection"];
+        assert_eq!((c["episodes"].as_u64(), c["interventions"].as_u64()), (Some(3), Some(0)), "{row}");
+        assert_eq!(c["human_frame_share"].as_f64(), Some(0.0), "{row}");
+    }
 
     // Killed after a few episodes (SIGKILL, mid-campaign), then resumed.
     let resumed = tmp.path().join("resumed");

@@ -23,11 +23,42 @@ pub enum Method {
     /// HiL-IDQL with Mulligan's initial states and counterfactual demos.
     #[serde(rename = "hil-idql+mulligan")]
     HilIdqlMulligan,
+    /// Autonomous self-imitation: no operator; BC on the demonstrations and every one of its
+    /// own rollouts, uniform initial states.
+    #[serde(rename = "self-imitation")]
+    SelfImitation,
+    /// Autonomous filtered BC: no operator; BC on the demonstrations and its own successful
+    /// rollouts, uniform initial states.
+    #[serde(rename = "filtered-bc")]
+    FilteredBc,
+    /// Autonomous batch-online IDQL: no operator; the actor by BC on the demonstrations, the
+    /// critic on every rollout, best-of-N reranking; uniform initial states.
+    #[serde(rename = "batch-online-idql")]
+    BatchOnlineIdql,
+}
+
+/// Which frames an arm's actor imitates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Imitate {
+    /// D_h: the human frames of successful episodes.
+    HumanFrames,
+    /// Every frame of every episode (self-imitation).
+    Everything,
+    /// Every frame of the successful episodes (filtered BC).
+    Successes,
 }
 
 impl Method {
     /// Every method, in report order.
-    pub const ALL: [Method; 4] = [Method::HgDagger, Method::HgDaggerMulligan, Method::HilIdql, Method::HilIdqlMulligan];
+    pub const ALL: [Method; 7] = [
+        Method::HgDagger,
+        Method::HgDaggerMulligan,
+        Method::HilIdql,
+        Method::HilIdqlMulligan,
+        Method::SelfImitation,
+        Method::FilteredBc,
+        Method::BatchOnlineIdql,
+    ];
 
     /// The stable name, as in the configuration.
     pub fn as_str(self) -> &'static str {
@@ -36,6 +67,9 @@ impl Method {
             Method::HgDaggerMulligan => "hg-dagger+mulligan",
             Method::HilIdql => "hil-idql",
             Method::HilIdqlMulligan => "hil-idql+mulligan",
+            Method::SelfImitation => "self-imitation",
+            Method::FilteredBc => "filtered-bc",
+            Method::BatchOnlineIdql => "batch-online-idql",
         }
     }
 
@@ -51,7 +85,21 @@ impl Method {
 
     /// Whether it trains a critic and reranks the actor's samples with it.
     pub fn critic(self) -> bool {
-        matches!(self, Method::HilIdql | Method::HilIdqlMulligan)
+        matches!(self, Method::HilIdql | Method::HilIdqlMulligan | Method::BatchOnlineIdql)
+    }
+
+    /// Whether its rollouts run without an operator (the autonomous baselines).
+    pub fn autonomous(self) -> bool {
+        matches!(self, Method::SelfImitation | Method::FilteredBc | Method::BatchOnlineIdql)
+    }
+
+    /// Which frames its actor imitates.
+    pub fn imitates(self) -> Imitate {
+        match self {
+            Method::SelfImitation => Imitate::Everything,
+            Method::FilteredBc => Imitate::Successes,
+            _ => Imitate::HumanFrames,
+        }
     }
 }
 

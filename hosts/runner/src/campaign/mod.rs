@@ -1,10 +1,13 @@
-//! `mulligan campaign new|run|status|report|verify`: Alg. 1 in simulation on a campaign folder
-//! (`campaign.toml`, `campaign.sqlite`, `episodes/*.mcap`, `models/*.onnx`, `report/`).
+//! `mulligan campaign new|run|status|report|verify|compare`: Alg. 1 in simulation on a campaign
+//! folder (`campaign.toml`, `campaign.sqlite`, `episodes/*.mcap`, `models/*.onnx`, `report/`),
+//! and one report over several seeds' campaigns.
 
 pub mod config;
+pub mod plots;
 pub mod progress;
 pub mod report;
 pub mod run;
+pub mod seeds;
 pub mod train;
 pub mod verify;
 
@@ -29,15 +32,21 @@ pub enum Action {
     Verify,
 }
 
-fn read_config(path: Option<&Path>) -> Result<(Config, String), Failure> {
+/// The configuration at `path` (default: the embedded one) and the text to store with the
+/// campaign; `seed` replaces its seed (the stored text is then the configuration re-written).
+fn read_config(path: Option<&Path>, seed: Option<u64>) -> Result<(Config, String), Failure> {
     let text = match path {
         None => config::DEFAULT.to_owned(),
         Some(p) => {
             std::fs::read_to_string(p).map_err(|e| Failure::Input(format!("cannot read {}: {e}", p.display())))?
         }
     };
-    let config = Config::parse(&text).map_err(|e| Failure::Input(format!("config: {e}")))?;
-    Ok((config, text))
+    let mut config = Config::parse(&text).map_err(|e| Failure::Input(format!("config: {e}")))?;
+    let Some(seed) = seed else { return Ok((config, text)) };
+    config.seed = seed;
+    let from = path.map_or_else(|| "the embedded defaults".to_owned(), |p| p.display().to_string());
+    let body = toml::to_string(&config).map_err(|e| Failure::Other(format!("config: {e}")))?;
+    Ok((config, format!("# {from} with --seed {seed}\n{body}")))
 }
 
 /// Runs `action` on the campaign in `dir`.
@@ -45,14 +54,19 @@ pub fn command(
     action: Action,
     dir: &Path,
     config: Option<&Path>,
+    seed: Option<u64>,
     plugins: &Path,
     planner: &Path,
     cache: Option<&Path>,
 ) -> Result<(), Failure> {
+    // Episode files are stored by absolute path: a relative `--dir` would be resolved twice
+    // (against the working directory when written, against the store's folder when read).
+    let dir =
+        &std::path::absolute(dir).map_err(|e| Failure::Input(format!("dir: cannot resolve {}: {e}", dir.display())))?;
     let exists = run::database(dir).exists();
     match action {
         Action::New => {
-            let (config, text) = read_config(config)?;
+            let (config, text) = read_config(config, seed)?;
             crate::tasks::load(plugins, &config.task, cache)?;
             run::create(dir, &config, &text)?;
             eprintln!(
@@ -65,12 +79,12 @@ pub fn command(
         }
         Action::Run(mode) => {
             if !exists {
-                let (config, text) = read_config(config)?;
+                let (config, text) = read_config(config, seed)?;
                 crate::tasks::load(plugins, &config.task, cache)?;
                 run::create(dir, &config, &text)?;
-            } else if config.is_some() {
+            } else if config.is_some() || seed.is_some() {
                 return Err(Failure::Input(format!(
-                    "config: {} already holds a campaign; its stored configuration is used (drop --config)",
+                    "config: {} already holds a campaign; its stored configuration is used (drop --config and --seed)",
                     dir.display()
                 )));
             }

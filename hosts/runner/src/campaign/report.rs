@@ -1,10 +1,11 @@
 //! The campaign's numbers: `status` (text), and the report folder (`index.html`, SVG + PNG
 //! plots, `summary.json`): success per round per arm with Wilson (z = 1) whiskers, failure rate
 //! on a log scale, paired per-state exact McNemar tests between each Mulligan arm and its
-//! uniform counterpart (per round and pooled), stage-wise success, failure and coverage maps
-//! over the first two reset dimensions, and the collection statistics (human-frame share,
-//! interventions, counterfactual demos, completion rate, throughput). Plots are SVG written
-//! here and rendered to PNG with resvg, like the reset cards.
+//! uniform counterpart (per round and pooled), stage-wise success, time to completion, failure
+//! concentration, failure and coverage maps over the first two reset dimensions, and the
+//! collection statistics (human-frame share, interventions, counterfactual demos, completion
+//! rate, throughput). Plots come from [`super::plots`] (SVG) and are rendered to PNG with
+//! resvg, like the reset cards.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -16,6 +17,7 @@ use mulligan_store::store::{Episode, EpisodeStatus, Store};
 use serde_json::{Value, json};
 
 use super::config::Method;
+use super::plots;
 use crate::Failure;
 
 fn other(e: impl std::fmt::Display) -> Failure {
@@ -103,156 +105,6 @@ pub fn status(dir: &Path) -> Result<String, Failure> {
     Ok(s)
 }
 
-const COLOURS: [&str; 8] = ["#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02", "#a6761d", "#666666"];
-
-/// A line chart: x = rounds, one series per arm with (value, low, high); `log` = log10 y axis
-/// over [`floor`, 1].
-fn chart(
-    title: &str,
-    ylabel: &str,
-    rounds: u32,
-    series: &[(String, Vec<(u32, f64, f64, f64)>)],
-    log: bool,
-    floor: f64,
-) -> String {
-    let (w, h, l, r, t, b) = (720.0, 420.0, 70.0, 200.0, 40.0, 50.0);
-    let (pw, ph) = (w - l - r, h - t - b);
-    let x = |round: f64| l + if rounds <= 1 { pw / 2.0 } else { (round - 1.0) / f64::from(rounds - 1) * pw };
-    let y = |v: f64| {
-        let f = if log { (v.max(floor).log10() - floor.log10()) / -floor.log10() } else { v };
-        t + ph - f.clamp(0.0, 1.0) * ph
-    };
-    let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"DejaVu Sans, Arial, sans-serif\">\n<rect width=\"{w}\" height=\"{h}\" fill=\"#ffffff\"/>\n"
-    );
-    let _ = writeln!(s, "<text x=\"{l}\" y=\"24\" font-size=\"15\" font-weight=\"bold\">{title}</text>");
-    let ticks: Vec<f64> = if log {
-        let mut v = Vec::new();
-        let mut p = 1.0;
-        while p >= floor * 0.999 {
-            v.push(p);
-            p /= 10.0;
-        }
-        v
-    } else {
-        (0..=5).map(|i| f64::from(i) / 5.0).collect()
-    };
-    for tv in ticks {
-        let yy = y(tv);
-        let _ = writeln!(s, "<line x1=\"{l}\" y1=\"{yy:.1}\" x2=\"{:.1}\" y2=\"{yy:.1}\" stroke=\"#dddddd\"/>", l + pw);
-        let label = if log { format!("{tv}") } else { format!("{:.0}%", tv * 100.0) };
-        let _ = writeln!(
-            s,
-            "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"11\" text-anchor=\"end\">{label}</text>",
-            l - 6.0,
-            yy + 4.0
-        );
-    }
-    for round in 1..=rounds {
-        let xx = x(f64::from(round));
-        let _ = writeln!(
-            s,
-            "<text x=\"{xx:.1}\" y=\"{:.1}\" font-size=\"11\" text-anchor=\"middle\">{round}</text>",
-            t + ph + 16.0
-        );
-    }
-    let _ = writeln!(
-        s,
-        "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"12\" text-anchor=\"middle\">round</text>",
-        l + pw / 2.0,
-        h - 10.0
-    );
-    let _ = writeln!(
-        s,
-        "<text x=\"16\" y=\"{:.1}\" font-size=\"12\" text-anchor=\"middle\" transform=\"rotate(-90 16 {:.1})\">{ylabel}</text>",
-        t + ph / 2.0,
-        t + ph / 2.0
-    );
-    let _ = writeln!(s, "<rect x=\"{l}\" y=\"{t}\" width=\"{pw}\" height=\"{ph}\" fill=\"none\" stroke=\"#444444\"/>");
-    for (i, (name, points)) in series.iter().enumerate() {
-        let c = COLOURS[i % COLOURS.len()];
-        let offset = (i as f64 - (series.len() as f64 - 1.0) / 2.0) * 5.0;
-        let path: Vec<String> =
-            points.iter().map(|&(r, v, _, _)| format!("{:.1},{:.1}", x(f64::from(r)) + offset, y(v))).collect();
-        let _ =
-            writeln!(s, "<polyline points=\"{}\" fill=\"none\" stroke=\"{c}\" stroke-width=\"2\"/>", path.join(" "));
-        for &(r, v, lo, hi) in points {
-            let xx = x(f64::from(r)) + offset;
-            let _ = writeln!(
-                s,
-                "<line x1=\"{xx:.1}\" y1=\"{:.1}\" x2=\"{xx:.1}\" y2=\"{:.1}\" stroke=\"{c}\" stroke-width=\"1.5\"/>",
-                y(lo),
-                y(hi)
-            );
-            let _ = writeln!(s, "<circle cx=\"{xx:.1}\" cy=\"{:.1}\" r=\"3.5\" fill=\"{c}\"/>", y(v));
-        }
-        let ly = t + 14.0 + i as f64 * 18.0;
-        let _ = writeln!(
-            s,
-            "<rect x=\"{:.1}\" y=\"{:.1}\" width=\"12\" height=\"12\" fill=\"{c}\"/><text x=\"{:.1}\" y=\"{:.1}\" font-size=\"12\">{name}</text>",
-            l + pw + 14.0,
-            ly - 10.0,
-            l + pw + 32.0,
-            ly
-        );
-    }
-    s += "</svg>\n";
-    s
-}
-
-/// A scatter of states over two dimensions, coloured by outcome (`Some(true)` success,
-/// `Some(false)` failure, `None` collected).
-fn scatter(
-    title: &str,
-    dx: &(String, f64, f64),
-    dy: &(String, f64, f64),
-    points: &[(f64, f64, Option<bool>)],
-) -> String {
-    let (w, h, m) = (360.0, 380.0, 50.0);
-    let (pw, ph) = (w - m - 20.0, h - m - 40.0);
-    let px = |v: f64| m + (v - dx.1) / (dx.2 - dx.1) * pw;
-    let py = |v: f64| 36.0 + ph - (v - dy.1) / (dy.2 - dy.1) * ph;
-    let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"DejaVu Sans, Arial, sans-serif\">\n<rect width=\"{w}\" height=\"{h}\" fill=\"#ffffff\"/>\n"
-    );
-    let _ = writeln!(s, "<text x=\"{m}\" y=\"22\" font-size=\"13\" font-weight=\"bold\">{title}</text>");
-    let _ =
-        writeln!(s, "<rect x=\"{m}\" y=\"36\" width=\"{pw}\" height=\"{ph}\" fill=\"#fafafa\" stroke=\"#444444\"/>");
-    let _ = writeln!(
-        s,
-        "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"11\" text-anchor=\"middle\">{} [{}, {}]</text>",
-        m + pw / 2.0,
-        h - 8.0,
-        dx.0,
-        dx.1,
-        dx.2
-    );
-    let _ = writeln!(
-        s,
-        "<text x=\"14\" y=\"{:.1}\" font-size=\"11\" text-anchor=\"middle\" transform=\"rotate(-90 14 {:.1})\">{} [{}, {}]</text>",
-        36.0 + ph / 2.0,
-        36.0 + ph / 2.0,
-        dy.0,
-        dy.1,
-        dy.2
-    );
-    for &(a, b, ok) in points {
-        let (fill, r) = match ok {
-            Some(true) => ("#1b9e77", 3.5),
-            Some(false) => ("#d7301f", 4.0),
-            None => ("#3b6fb6", 3.0),
-        };
-        let _ = writeln!(
-            s,
-            "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"{r}\" fill=\"{fill}\" fill-opacity=\"0.75\"/>",
-            px(a),
-            py(b)
-        );
-    }
-    s += "</svg>\n";
-    s
-}
-
 fn wilson(k: usize, n: usize) -> (f64, f64, f64) {
     if n == 0 {
         return (f64::NAN, f64::NAN, f64::NAN);
@@ -317,6 +169,14 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
                     if evals.is_empty() { f64::NAN } else { passed as f64 / evals.len() as f64 }
                 })
                 .collect();
+            // Time to completion: the mean duration of the successful evaluation episodes.
+            let done_s: Vec<f64> = evals
+                .iter()
+                .filter(|e| Data::success(e))
+                .filter_map(|e| e.finished.as_ref().map(|f| f.outcome.duration_s))
+                .collect();
+            let time_to_completion =
+                if done_s.is_empty() { f64::NAN } else { done_s.iter().sum::<f64>() / done_s.len() as f64 };
             let coll: Vec<&Episode> = d.finished(round, arm, EpisodePurpose::Collection).collect();
             let cf = d.finished(round, arm, EpisodePurpose::Counterfactual).count();
             let (frames, human): (u64, u64) = coll
@@ -332,7 +192,7 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
             let human_share = if frames > 0 { human as f64 / frames as f64 } else { f64::NAN };
             rows.push(json!({
                 "round": round,
-                "evaluation": { "episodes": evals.len(), "successes": k, "rate": p, "wilson_z1": [lo, hi], "past_stage": past },
+                "evaluation": { "episodes": evals.len(), "successes": k, "rate": p, "wilson_z1": [lo, hi], "past_stage": past, "time_to_completion_s": time_to_completion },
                 "collection": {
                     "episodes": coll.len(), "completed": completed, "completion_rate": if coll.is_empty() { f64::NAN } else { completed as f64 / coll.len() as f64 },
                     "counterfactual_demos": cf, "interventions": interventions, "human_frame_share": human_share,
@@ -347,12 +207,12 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
     }
     save(
         "success",
-        &chart("Evaluation success per round (Wilson z = 1)", "success rate", d.rounds, &success, false, 0.0),
+        &plots::chart("Evaluation success per round (Wilson z = 1)", "success rate", d.rounds, &success, false, 0.0)?,
     )?;
     let floor = 1.0 / (config.evaluation as f64 * 2.0);
     save(
         "failure",
-        &chart("Evaluation failure rate (log scale)", "failure rate", d.rounds, &failure, true, floor.min(0.1)),
+        &plots::chart("Evaluation failure rate (log scale)", "failure rate", d.rounds, &failure, true, floor.min(0.1))?,
     )?;
     summary.insert("arms".into(), Value::Object(per_arm.clone().into_iter().collect()));
 
@@ -392,6 +252,26 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
     }
     summary.insert("paired_mcnemar".into(), Value::Array(paired.clone()));
 
+    // Failure concentration per round: the share of the round's evaluation failures (over every
+    // arm) that fall in the hardest quarter of its evaluation states, hardness = failures there.
+    let mut concentration = Vec::new();
+    for round in 1..=d.rounds {
+        let mut fails = BTreeMap::<i64, f64>::new();
+        for arm in &d.arms {
+            for e in d.finished(round, arm, EpisodePurpose::Evaluation) {
+                if let Some(pick) = e.pick {
+                    *fails.entry(pick.0).or_default() += if Data::success(e) { 0.0 } else { 1.0 };
+                }
+            }
+        }
+        let failures: Vec<f64> = fails.into_values().collect();
+        let total: f64 = failures.iter().sum();
+        let share = stats::failure_concentration(&failures, &failures, 0.25).unwrap_or(f64::NAN);
+        concentration
+            .push(json!({ "round": round, "states": failures.len(), "failures": total, "in_hardest_quarter": share }));
+    }
+    summary.insert("failure_concentration".into(), Value::Array(concentration.clone()));
+
     // Failure map (last round's evaluation) and coverage map (every collected state), per arm.
     let (dx, dy) = (d.dims[0].clone(), d.dims.get(1).cloned().unwrap_or_else(|| d.dims[0].clone()));
     let state = |e: &Episode| -> Option<(f64, f64)> {
@@ -414,9 +294,12 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
             .collect();
         save(
             &format!("failure-map-{i}"),
-            &scatter(&format!("{arm}: round {} evaluation", d.rounds), &dx, &dy, &evals),
+            &plots::scatter(&format!("{arm}: round {} evaluation", d.rounds), &dx, &dy, &evals)?,
         )?;
-        save(&format!("coverage-map-{i}"), &scatter(&format!("{arm}: collected states"), &dx, &dy, &collected))?;
+        save(
+            &format!("coverage-map-{i}"),
+            &plots::scatter(&format!("{arm}: collected states"), &dx, &dy, &collected)?,
+        )?;
         let _ = write!(maps, "<div><img src=\"failure-map-{i}.svg\"><img src=\"coverage-map-{i}.svg\"></div>");
     }
 
@@ -430,7 +313,7 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
     for s in &d.stages {
         let _ = write!(html, "<th>past {s}</th>");
     }
-    html += "<th>collected</th><th>completed</th><th>CF demos</th><th>interventions</th><th>human-frame share</th><th>÷ failure rate</th><th>tasks / robot-min</th></tr>";
+    html += "<th>time to completion (s)</th><th>collected</th><th>completed</th><th>CF demos</th><th>interventions</th><th>human-frame share</th><th>÷ failure rate</th><th>tasks / robot-min</th></tr>";
     let f = |v: &Value| v.as_f64().map_or("–".to_string(), |x| if x.is_nan() { "–".into() } else { format!("{x:.2}") });
     for (arm, rows) in &per_arm {
         for row in rows.as_array().into_iter().flatten() {
@@ -451,7 +334,8 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
             }
             let _ = write!(
                 html,
-                "<td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                "<td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                f(&e["time_to_completion_s"]),
                 c["episodes"],
                 c["completed"],
                 c["counterfactual_demos"],
@@ -473,6 +357,17 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
             p["a_only"],
             p["b_only"],
             f(&p["p"])
+        );
+    }
+    html += "</table><h2>Failure concentration</h2><p>Share of each round's evaluation failures (all arms) that fall in the hardest quarter of its evaluation states.</p><table><tr><th>round</th><th>states</th><th>failures</th><th>in the hardest 25%</th></tr>";
+    for c in &concentration {
+        let _ = write!(
+            html,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            c["round"],
+            c["states"],
+            c["failures"],
+            f(&c["in_hardest_quarter"])
         );
     }
     html += "</table><h2>Failure and coverage maps</h2><p>First two reset dimensions; green = success, red = failure, blue = collected initial state.</p>";

@@ -4,7 +4,9 @@
 //! shuffled interleaved list under blinded labels, no interventions), analyze (Alg. 2 for the
 //! Mulligan arms, i.i.d. uniform states for the others) and collect (the simulated operator
 //! supervises; Mulligan arms record counterfactual demonstrations when asked, keeping the
-//! budget).
+//! budget). Round 1's models are one checkpoint trained on the base demonstrations and shared
+//! by every arm; the autonomous baselines (self-imitation, filtered BC, batch-online IDQL)
+//! branch from it and collect their rollouts without the operator.
 //!
 //! Everything the campaign decides is derived from the campaign seed and stored before it is
 //! acted on: plans with their planner inputs, evaluation blocks with their blinding keys, model
@@ -30,7 +32,7 @@ use mulligan_store::store::{
 };
 use serde_json::json;
 
-use super::config::{Config, Method};
+use super::config::{Config, Imitate, Method};
 use super::progress::Progress;
 use crate::Failure;
 
@@ -51,6 +53,9 @@ pub struct Campaign<'h> {
     pub(crate) planner: Planner<'h>,
     pub(crate) base: ArmId,
     pub(crate) arms: Vec<(ArmId, Method)>,
+    /// Round 1's models, trained once on the base demonstrations and shared by every arm
+    /// (the paper's shared round-0 checkpoint): ONNX bytes of the actor and of the critic.
+    shared: (Option<Vec<u8>>, Option<Vec<u8>>),
 }
 
 /// The database of a campaign folder.
@@ -107,7 +112,7 @@ impl<'h> Campaign<'h> {
         }
         let base = base.ok_or_else(|| other("the store has no base arm"))?;
         let task = task_host.instantiate().map_err(other)?;
-        Ok(Self { dir: dir.to_path_buf(), store, config, info, task, planner, base, arms })
+        Ok(Self { dir: dir.to_path_buf(), store, config, info, task, planner, base, arms, shared: (None, None) })
     }
 
     fn round(&mut self, index: u32) -> Result<RoundId, Failure> {
@@ -198,7 +203,7 @@ impl<'h> Campaign<'h> {
         let base = self.base;
         for (pick, state) in base_plan.picks.iter().zip(Self::states_of(&base_plan)?) {
             if !self.done(pick.id, EpisodePurpose::Demo)? {
-                let r = self.episode(r0, 0, base, EpisodePurpose::Demo, Some(pick.id), None, &state, None)?;
+                let r = self.episode(r0, 0, base, EpisodePurpose::Demo, true, Some(pick.id), None, &state, None)?;
                 progress.episode(&r);
             } else {
                 progress.skip();
@@ -277,6 +282,7 @@ impl<'h> Campaign<'h> {
                 round,
                 arm,
                 EpisodePurpose::Evaluation,
+                false,
                 Some(pick),
                 Some(block),
                 &states[k],
@@ -422,7 +428,9 @@ impl<'h> Campaign<'h> {
                 // A CF demonstration recorded (or begun) earlier for this pick means one was asked for.
                 purpose == EpisodePurpose::Collection && mine(EpisodePurpose::Counterfactual).next().is_some()
             } else {
-                let r = self.episode(rid, round, arm, purpose, Some(pick), None, &p.state, Some(policy))?;
+                // The autonomous baselines' rollouts run without the operator.
+                let supervised = !method.autonomous();
+                let r = self.episode(rid, round, arm, purpose, supervised, Some(pick), None, &p.state, Some(policy))?;
                 progress.episode(&r);
                 purpose == EpisodePurpose::Collection && r.counterfactual_requested
             };
@@ -477,10 +485,33 @@ impl<'h> Campaign<'h> {
         if !current {
             let episodes = self.data_episodes(arm, round)?;
             let set = super::train::training_set(&self.store, &episodes)?;
-            let seed = self.config.seed ^ (u64::from(round) << 16) ^ arm.0 as u64;
-            write_model(&actor_path, &super::train::actor(&set, &self.config, seed, progress)?)?;
-            if need_critic {
-                write_model(&critic_path, &super::train::critic(&set, &self.config, seed, progress)?)?;
+            if round == 1 {
+                // Every arm branches from the same checkpoint: the base demonstrations' models,
+                // trained once (the seed does not depend on the arm).
+                let seed = self.config.seed ^ (1 << 16);
+                if self.shared.0.is_none() {
+                    self.shared.0 = Some(super::train::actor(&set, &self.config, seed, progress)?);
+                }
+                if need_critic && self.shared.1.is_none() {
+                    self.shared.1 = Some(super::train::critic(&set, &self.config, seed, progress)?);
+                }
+                if let Some(bytes) = &self.shared.0 {
+                    write_model(&actor_path, bytes)?;
+                }
+                if let (true, Some(bytes)) = (need_critic, &self.shared.1) {
+                    write_model(&critic_path, bytes)?;
+                }
+            } else {
+                let set = match method.imitates() {
+                    Imitate::HumanFrames => set,
+                    Imitate::Everything => set.imitate_whole_episodes(|_| true),
+                    Imitate::Successes => set.imitate_whole_episodes(|e| e.terminated),
+                };
+                let seed = self.config.seed ^ (u64::from(round) << 16) ^ arm.0 as u64;
+                write_model(&actor_path, &super::train::actor(&set, &self.config, seed, progress)?)?;
+                if need_critic {
+                    write_model(&critic_path, &super::train::critic(&set, &self.config, seed, progress)?)?;
+                }
             }
             let sha = fingerprint(&files).ok_or_else(|| other("cannot read back the models just written"))?;
             match stored {
@@ -510,7 +541,9 @@ impl<'h> Campaign<'h> {
             .map_err(other)
     }
 
-    /// Runs one episode and records it.
+    /// Runs one episode and records it; `supervised` = the operator may take over (a
+    /// collection episode of a human-in-the-loop arm), else the robot runs it as an
+    /// evaluation (no interventions) whatever it is recorded as.
     #[allow(clippy::too_many_arguments)]
     fn episode(
         &mut self,
@@ -518,6 +551,7 @@ impl<'h> Campaign<'h> {
         round: u32,
         arm: ArmId,
         purpose: EpisodePurpose,
+        supervised: bool,
         pick: Option<PickId>,
         block: Option<BlockId>,
         state: &[f64],
@@ -540,7 +574,11 @@ impl<'h> Campaign<'h> {
         );
         let mut robot =
             SimRobot::new(SimConfig { seed: episode_seed, horizon: self.config.horizon_steps, ..SimConfig::default() });
-        let mut obs = robot.reset(&placement, purpose).map_err(other)?;
+        let robot_purpose = match purpose {
+            EpisodePurpose::Collection if !supervised => EpisodePurpose::Evaluation,
+            p => p,
+        };
+        let mut obs = robot.reset(&placement, robot_purpose).map_err(other)?;
         let new = NewEpisode {
             round: rid,
             arm,

@@ -72,7 +72,7 @@ pub struct Expert {
 
 /// Wraps an angle into (−period/2, period/2]; a period of 0 means no wrapping is wanted and
 /// returns 0.
-fn wrap(a: f64, period: f64) -> f64 {
+pub(crate) fn wrap(a: f64, period: f64) -> f64 {
     if period <= 0.0 {
         return 0.0;
     }

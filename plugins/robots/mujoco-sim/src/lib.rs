@@ -13,7 +13,9 @@
 //! **Observation layout** ([`SimRobot::observation_layout`]): `ee.{x,y,z}` (grip site, m),
 //! `ee.{qw,qx,qy,qz}` (hand orientation), `gripper.width` (m between the pads),
 //! `gripper.command` (last command, −1 open … 1 closed), then for each object of the placement,
-//! in its order, `NAME.{x,y,z,qw,qx,qy,qz}` (the nut's centre; the peg's axis at the table).
+//! in its order, `NAME.{x,y,z,qw,qx,qy,qz}` (the nut's centre; the peg's axis at the table),
+//! then the task features [`sim::FEATURES`]: the grasp point and the peg relative to the hand
+//! and the nut (`grasp.{dx,dy,dz,dyaw}`, `peg.{dx,dy,dyaw}`).
 //!
 //! **Determinism.** MuJoCo is deterministic on one machine and build; every choice here is
 //! seeded ([`SimConfig::seed`] and the episode's index), so the same seed, initial state and
@@ -121,6 +123,7 @@ pub fn observation_layout(objects: &[(String, ObjectRole)]) -> Vec<String> {
             names.push(format!("{name}.{f}"));
         }
     }
+    names.extend(sim::FEATURES.iter().map(|s| s.to_string()));
     names
 }
 
@@ -218,8 +221,10 @@ impl Robot for SimRobot {
     }
 
     fn observe(&self) -> Result<Observation, RobotError> {
-        let mut values = Vec::with_capacity(9 + 7 * self.roles.len());
-        self.sim()?.observe_into(&mut values, &self.roles);
+        let mut values = Vec::with_capacity(9 + 7 * self.roles.len() + sim::FEATURES.len());
+        let sim = self.sim()?;
+        sim.observe_into(&mut values, &self.roles);
+        sim.features_into(&mut values);
         Ok(Observation { time: self.time(), values })
     }
 

@@ -25,6 +25,17 @@ pub const ON_PEG_XY: f64 = 0.03;
 /// Inserted: the nut's centre below this height (m); robosuite's table + 5 cm.
 pub const INSERTED_Z: f64 = 0.05;
 
+/// The task features appended to the observation ([`Sim::features_into`]): the nominal grasp
+/// point on the handle minus the grip site (`grasp.dx/dy/dz`, m), the yaw the hand must turn to
+/// lie across the handle (`grasp.dyaw`, rad, folded into (−π/2, π/2]), the peg's axis minus the
+/// nut's centre (`peg.dx/dy`, m) and the nut's yaw off the hole's alignment with the peg
+/// (`peg.dyaw`, rad, folded by the hole's symmetry; 0 for a round hole).
+pub const FEATURES: [&str; 7] = ["grasp.dx", "grasp.dy", "grasp.dz", "grasp.dyaw", "peg.dx", "peg.dy", "peg.dyaw"];
+
+/// Where along the handle the features' grasp point is (fraction from its start to its end):
+/// the middle of the expert's range.
+pub const GRASP_ALONG: f64 = 0.4;
+
 /// A snapshot of what the expert, the operator and the stage checks read.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WorldState {
@@ -256,7 +267,27 @@ impl Sim {
         }
     }
 
-    /// Appends the low-dimensional observation (layout: [`crate::observation_layout`]) to `out`.
+    /// Appends the task features ([`FEATURES`]) to `out`: where the grasp point and the peg
+    /// are relative to the hand and the nut, in the terms the expert acts on (robomimic's
+    /// low-dimensional Square observation has the same kind of object-to-hand terms).
+    pub fn features_into(&self, out: &mut Vec<f64>) {
+        let w = self.world();
+        let shape = w.kind.nut();
+        let r = shape.handle_start + GRASP_ALONG * (shape.handle_end - shape.handle_start);
+        let (c, s) = (w.nut_yaw.cos(), w.nut_yaw.sin());
+        out.extend([
+            w.nut_pos[0] + c * r - w.ee_pos[0],
+            w.nut_pos[1] + s * r - w.ee_pos[1],
+            w.nut_pos[2] - w.ee_pos[2],
+            crate::expert::wrap(w.nut_yaw - w.ee_yaw, core::f64::consts::PI),
+            w.peg_xy[0] - w.nut_pos[0],
+            w.peg_xy[1] - w.nut_pos[1],
+            crate::expert::wrap(-w.nut_yaw, shape.yaw_period),
+        ]);
+    }
+
+    /// Appends the low-dimensional observation without the task features (the robot and the
+    /// objects, the first part of [`crate::observation_layout`]) to `out`.
     pub fn observe_into(&self, out: &mut Vec<f64>, objects: &[crate::scene::ObjectRole]) {
         out.extend(self.ee_pos());
         out.extend(self.ee_quat());

@@ -85,3 +85,30 @@ fn same_seed_state_and_actions_give_the_same_trajectory_bit_for_bit() {
     let c = run(&mut r3, &placement, EpisodePurpose::Collection, |_| Action::default());
     assert_ne!(bits(&a), bits(&c));
 }
+
+#[test]
+fn the_task_features_are_where_the_expert_grasps_and_inserts() {
+    use mulligan_core::task::EventKind;
+    use mulligan_robot::Robot;
+    let mut robot = SimRobot::new(SimConfig { seed: 5, ..SimConfig::default() });
+    for (_, placement) in &states::<SquareBroad>(9, 4) {
+        let r = run(&mut robot, placement, EpisodePurpose::Demo, |_| unreachable!());
+        assert!(r.success());
+        let layout = robot.observation_layout().to_vec();
+        let at = |name: &str| layout.iter().position(|n| n == name).unwrap_or_else(|| panic!("{name} in {layout:?}"));
+        assert_eq!(layout.len(), r.steps[0].observation.values.len());
+        let value = |s: &mulligan_robot::Step, name: &str| s.observation.values[at(name)];
+        // Where the grasp is reached, the hand is at the features' grasp point (the expert's
+        // own grasp point varies along the handle by ±5 mm around it) and across the handle.
+        let grasp =
+            r.steps.iter().find(|s| s.events.iter().any(|e| e.stage == 0 && e.kind == EventKind::Reached)).unwrap();
+        let d = value(grasp, "grasp.dx").hypot(value(grasp, "grasp.dy"));
+        assert!(d < 0.012, "grasp point {d} m from the hand");
+        assert!(value(grasp, "grasp.dyaw").abs() < 0.06, "{}", value(grasp, "grasp.dyaw"));
+        // At the insertion the nut is centred on the peg and aligned with it.
+        let last = r.steps.last().unwrap();
+        let d = value(last, "peg.dx").hypot(value(last, "peg.dy"));
+        assert!(d < 0.01, "nut {d} m off the peg");
+        assert!(value(last, "peg.dyaw").abs() < 0.1, "{}", value(last, "peg.dyaw"));
+    }
+}

@@ -1,0 +1,168 @@
+//! The report's plots, drawn with `plotters` into SVG (its SVG backend only: no font files are
+//! read, text goes into the SVG as text and is laid out by whoever renders it; the report
+//! renders PNG copies with resvg and the system fonts, like the reset cards).
+//!
+//! - [`chart`]: a value per round per arm with whiskers (success with Wilson or t intervals,
+//!   failure rate on a log scale);
+//! - [`scatter`]: initial states over two reset dimensions, coloured by outcome.
+
+use plotters::prelude::*;
+
+use crate::Failure;
+
+/// One colour per arm, in arm order (ColorBrewer Dark2).
+const COLOURS: [RGBColor; 8] = [
+    RGBColor(0x1b, 0x9e, 0x77),
+    RGBColor(0xd9, 0x5f, 0x02),
+    RGBColor(0x75, 0x70, 0xb3),
+    RGBColor(0xe7, 0x29, 0x8a),
+    RGBColor(0x66, 0xa6, 0x1e),
+    RGBColor(0xe6, 0xab, 0x02),
+    RGBColor(0xa6, 0x76, 0x1d),
+    RGBColor(0x66, 0x66, 0x66),
+];
+
+fn failed(e: impl std::fmt::Display) -> Failure {
+    Failure::Other(format!("drawing a plot: {e}"))
+}
+
+/// A series: its name and `(round, value, low, high)` points.
+pub type Series = (String, Vec<(u32, f64, f64, f64)>);
+
+/// A line chart over rounds `1..=rounds`, one series per arm with its whiskers; `log` draws the
+/// y axis as log10 over `[floor, 1]` (values below `floor` are drawn at it).
+pub fn chart(
+    title: &str,
+    ylabel: &str,
+    rounds: u32,
+    series: &[Series],
+    log: bool,
+    floor: f64,
+) -> Result<String, Failure> {
+    // A log axis is a linear axis over log10 of the values, labelled with the values.
+    let (lo, floor) = if log { (floor.max(1e-12).log10(), floor.max(1e-12)) } else { (0.0, 0.0) };
+    let y = move |v: f64| if log { v.max(floor).log10() } else { v };
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (760, 420)).into_drawing_area();
+        root.fill(&WHITE).map_err(failed)?;
+        let mut c = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(64)
+            .right_y_label_area_size(0)
+            .build_cartesian_2d(0.5f64..f64::from(rounds.max(1)) + 0.5, lo..(if log { 0.0 } else { 1.0 }))
+            .map_err(failed)?;
+        let ylab = move |v: &f64| if log { format!("{}", 10f64.powf(*v)) } else { format!("{:.0}%", v * 100.0) };
+        c.configure_mesh()
+            .x_desc("round")
+            .y_desc(ylabel)
+            .x_labels(rounds.max(1) as usize + 1)
+            .x_label_formatter(&|v| if v.fract().abs() < 1e-9 && *v >= 1.0 { format!("{v:.0}") } else { String::new() })
+            .y_labels(if log { (-lo).ceil() as usize + 1 } else { 6 })
+            .y_label_formatter(&ylab)
+            .light_line_style(WHITE)
+            .draw()
+            .map_err(failed)?;
+        for (i, (name, points)) in series.iter().enumerate() {
+            let colour = COLOURS[i % COLOURS.len()];
+            let offset = (i as f64 - (series.len() as f64 - 1.0) / 2.0) * 0.03;
+            let at = |r: u32| f64::from(r) + offset;
+            c.draw_series(LineSeries::new(points.iter().map(|&(r, v, _, _)| (at(r), y(v))), colour.stroke_width(2)))
+                .map_err(failed)?
+                .label(name.as_str())
+                .legend(move |(x, yy)| Rectangle::new([(x, yy - 5), (x + 12, yy + 5)], colour.filled()));
+            c.draw_series(
+                points.iter().map(|&(r, v, l, h)| ErrorBar::new_vertical(at(r), y(l), y(v), y(h), colour.filled(), 8)),
+            )
+            .map_err(failed)?;
+            c.draw_series(points.iter().map(|&(r, v, _, _)| Circle::new((at(r), y(v)), 4, colour.filled())))
+                .map_err(failed)?;
+        }
+        c.configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK.mix(0.4))
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(failed)?;
+        root.present().map_err(failed)?;
+    }
+    Ok(svg)
+}
+
+/// A scatter of states over two dimensions `(name, low, high)`, coloured by outcome
+/// (`Some(true)` success, `Some(false)` failure, `None` a collected state).
+pub fn scatter(
+    title: &str,
+    dx: &(String, f64, f64),
+    dy: &(String, f64, f64),
+    points: &[(f64, f64, Option<bool>)],
+) -> Result<String, Failure> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (380, 400)).into_drawing_area();
+        root.fill(&WHITE).map_err(failed)?;
+        let mut c = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 14))
+            .margin(10)
+            .x_label_area_size(36)
+            .y_label_area_size(48)
+            .build_cartesian_2d(dx.1..dx.2, dy.1..dy.2)
+            .map_err(failed)?;
+        c.configure_mesh()
+            .x_desc(dx.0.as_str())
+            .y_desc(dy.0.as_str())
+            .x_labels(5)
+            .y_labels(5)
+            .light_line_style(WHITE)
+            .draw()
+            .map_err(failed)?;
+        c.draw_series(points.iter().map(|&(a, b, ok)| {
+            let (colour, r) = match ok {
+                Some(true) => (RGBColor(0x1b, 0x9e, 0x77), 4),
+                Some(false) => (RGBColor(0xd7, 0x30, 0x1f), 4),
+                None => (RGBColor(0x3b, 0x6f, 0xb6), 3),
+            };
+            Circle::new((a, b), r, colour.mix(0.8).filled())
+        }))
+        .map_err(failed)?;
+        root.present().map_err(failed)?;
+    }
+    Ok(svg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The texts of an SVG's `<text>` elements.
+    fn texts(svg: &str) -> Vec<String> {
+        svg.split("</text>").filter_map(|t| t.rsplit('>').next()).map(|t| t.trim().to_owned()).collect()
+    }
+
+    #[test]
+    fn charts_and_scatters_are_svg_with_their_labels() {
+        let series = vec![
+            ("hg-dagger".to_owned(), vec![(1, 0.2, 0.1, 0.3), (2, 0.5, 0.4, 0.6)]),
+            ("hg-dagger+mulligan".to_owned(), vec![(1, 0.3, 0.2, 0.4), (2, 0.7, 0.6, 0.8)]),
+        ];
+        let s = chart("Success", "success rate", 2, &series, false, 0.0).unwrap();
+        let t = texts(&s);
+        assert!(s.starts_with("<svg"), "{s}");
+        for want in
+            ["Success", "success rate", "round", "0%", "40%", "100%", "1", "2", "hg-dagger", "hg-dagger+mulligan"]
+        {
+            assert!(t.iter().any(|x| x == want), "{want} not in {t:?}");
+        }
+        assert!(s.matches("<circle").count() >= 4, "a marker per point");
+        let f = texts(&chart("Failure", "failure rate", 2, &series, true, 0.01).unwrap());
+        for want in ["0.01", "0.1", "1"] {
+            assert!(f.iter().any(|x| x == want), "{want} not in {f:?}");
+        }
+        let d = ("x".to_owned(), -0.1, 0.1);
+        let p = scatter("map", &d, &d, &[(0.0, 0.0, Some(true)), (0.05, -0.05, None)]).unwrap();
+        assert_eq!(p.matches("<circle").count(), 2, "{p}");
+    }
+}
