@@ -47,6 +47,7 @@
 pub mod cdr;
 pub mod dataset;
 pub mod export;
+mod mcap_writer;
 pub mod recorder;
 pub mod report;
 pub mod schema;

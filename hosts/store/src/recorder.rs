@@ -70,7 +70,6 @@
 //! does leaves an orphan that the next [`Store::open`] moves to `quarantine/` beside the file and
 //! logs (see [`Store::quarantined_on_open`]); nothing is deleted.
 
-use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Read};
 use std::path::{Path, PathBuf};
@@ -79,7 +78,6 @@ use std::sync::{Arc, Condvar, Mutex, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use mcap::records::MessageHeader;
 use mulligan_core::episode::{EpisodeKind, FrameSource};
 use serde::Serialize;
 use serde_json::{Value, json};
@@ -89,6 +87,7 @@ use crate::cdr::{
     COMPRESSED_IMAGE_SCHEMA, CompressedImage, IMAGE_SCHEMA, Image, JOINT_STATE_SCHEMA, JointState, POSE_STAMPED_SCHEMA,
     PoseStamped,
 };
+use crate::mcap_writer::McapWriter;
 use crate::store::{EpisodeId, EpisodeOutcome, NewEpisode, Store, StoreError, hex};
 
 /// Errors of the recorder.
@@ -104,7 +103,9 @@ pub enum RecordError {
         /// The OS error (e.g. disk full, permission denied).
         source: std::io::Error,
     },
-    /// The MCAP writer failed (the message includes the underlying I/O error, e.g. disk full).
+    /// An MCAP library error. The recorder writes its files with its own writer (see
+    /// `mcap_writer`), which reports write errors as [`RecordError::Io`]; this variant is kept
+    /// for callers that match on it.
     #[error("episode file {path}: {op}: {}", error_chain(source))]
     Mcap {
         /// The file.
@@ -531,7 +532,7 @@ fn payload_bytes(r: &Record) -> u64 {
     n as u64 + 64
 }
 
-type McapWriter = mcap::Writer<BufWriter<File>>;
+type Writer = McapWriter<BufWriter<File>>;
 
 /// Records one episode. Create with [`Recorder::start`], feed with [`Recorder::record`], close
 /// with [`Recorder::finish`] (or [`Recorder::abort`]). Dropping it without either leaves the
@@ -906,7 +907,7 @@ fn write_preamble(
     (task, plugin_version): (&str, &str),
     cameras: &[Camera],
     path: &Path,
-    writer: &mut McapWriter,
+    writer: &mut Writer,
 ) -> Result<Vec<u16>> {
     let channels = writer_header(path, writer, cameras)?;
     let stored = store.episode(id)?;
@@ -926,33 +927,27 @@ fn write_preamble(
         field: "initial_state",
         reason: format!("cannot serialize the header: {e}"),
     })?;
-    let err = |op| move |source| RecordError::Mcap { path: path.to_path_buf(), op, source };
-    writer
-        .write_to_known_channel(
-            &MessageHeader { channel_id: channels[T_HEADER], sequence: 0, log_time: 0, publish_time: 0 },
-            &bytes,
-        )
-        .map_err(err("write header"))?;
+    let err = |op| move |source| RecordError::Io { path: path.to_path_buf(), op, source };
+    writer.write_message(channels[T_HEADER], 0, 0, 0, &bytes).map_err(err("write header"))?;
     writer.flush().map_err(err("flush header"))?;
     Ok(channels)
 }
 
-fn open_writer(path: &Path, file: File, o: &RecorderOptions) -> Result<McapWriter> {
-    mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .compression_level(o.compression_level)
-        .compression_threads(o.compression_threads)
-        .chunk_size(Some(o.chunk_size))
-        .library(concat!("mulligan-store ", env!("CARGO_PKG_VERSION")))
-        .create(BufWriter::with_capacity(1 << 16, file))
-        .map_err(|source| RecordError::Mcap { path: path.to_path_buf(), op: "start", source })
+fn open_writer(path: &Path, file: File, o: &RecorderOptions) -> Result<Writer> {
+    McapWriter::new(
+        BufWriter::with_capacity(1 << 16, file),
+        concat!("mulligan-store ", env!("CARGO_PKG_VERSION")),
+        o.chunk_size,
+        o.compression_level,
+        o.compression_threads,
+    )
+    .map_err(|source| RecordError::Io { path: path.to_path_buf(), op: "start", source })
 }
 
 /// Registers every schema and channel; returns the channel ids by slot.
-fn writer_header(path: &Path, w: &mut McapWriter, cameras: &[Camera]) -> Result<Vec<u16>> {
-    let err = |source| RecordError::Mcap { path: path.to_path_buf(), op: "add channel", source };
+fn writer_header(path: &Path, w: &mut Writer, cameras: &[Camera]) -> Result<Vec<u16>> {
+    let err = |source| RecordError::Io { path: path.to_path_buf(), op: "add channel", source };
     let mut ids = vec![0u16; TOPICS + cameras.len()];
-    let no_meta = BTreeMap::new();
     for (slot, topic) in TOPIC_NAMES.iter().enumerate() {
         let (schema, encoding) = match slot {
             T_JOINTS | T_GRIPPER_CMD => {
@@ -966,12 +961,12 @@ fn writer_header(path: &Path, w: &mut McapWriter, cameras: &[Camera]) -> Result<
                 (w.add_schema(name, "jsonschema", schema.to_string().as_bytes()), "json")
             }
         };
-        ids[slot] = w.add_channel(schema.map_err(err)?, topic, encoding, &no_meta).map_err(err)?;
+        ids[slot] = w.add_channel(schema.map_err(err)?, topic, encoding).map_err(err)?;
     }
     for (i, cam) in cameras.iter().enumerate() {
         let (name, text) = if cam.compressed { COMPRESSED_IMAGE_SCHEMA } else { IMAGE_SCHEMA };
         let schema = w.add_schema(name, "ros2msg", text.as_bytes()).map_err(err)?;
-        ids[TOPICS + i] = w.add_channel(schema, &cam.topic(), "cdr", &no_meta).map_err(err)?;
+        ids[TOPICS + i] = w.add_channel(schema, &cam.topic(), "cdr").map_err(err)?;
     }
     Ok(ids)
 }
@@ -983,13 +978,13 @@ const IDLE_MIN: Duration = Duration::from_micros(20);
 
 fn write_loop(
     path: &Path,
-    mut w: McapWriter,
+    mut w: Writer,
     channels: Vec<u16>,
     rx: Receiver<Msg>,
     flush_interval: Duration,
     budget: CloseOnDrop,
 ) -> Result<BufWriter<File>> {
-    let err = |op| move |source| RecordError::Mcap { path: path.to_path_buf(), op, source };
+    let err = |op| move |source| RecordError::Io { path: path.to_path_buf(), op, source };
     let mut seq = vec![0u32; channels.len()];
     let mut buf = Vec::new();
     seq[T_HEADER] = 1;
@@ -1005,17 +1000,14 @@ fn write_loop(
         match rx.try_recv() {
             Ok(Msg::Batch(batch, bytes)) => {
                 idle = IDLE_MIN;
-                for Data { slot, log_time, record } in batch {
-                    buf = encode(&record, buf);
-                    let header = MessageHeader {
-                        channel_id: channels[slot],
-                        sequence: seq[slot],
-                        log_time,
-                        publish_time: log_time,
-                    };
+                // By reference: moving each (large) record out of the batch costs a copy.
+                for &Data { slot, log_time, ref record } in &batch {
+                    buf = encode(record, buf);
+                    w.write_message(channels[slot], seq[slot], log_time, log_time, &buf)
+                        .map_err(err("write message"))?;
                     seq[slot] = seq[slot].wrapping_add(1);
-                    w.write_to_known_channel(&header, &buf).map_err(err("write message"))?;
                 }
+                drop(batch);
                 dirty = true;
                 let (m, cv) = &*budget.0;
                 let mut q = m.lock().unwrap_or_else(PoisonError::into_inner);
@@ -1036,8 +1028,7 @@ fn write_loop(
             last_flush = Instant::now();
         }
     }
-    w.finish().map_err(err("finish"))?;
-    Ok(w.into_inner())
+    w.finish().map_err(err("finish"))
 }
 
 /// JSON bodies of Mulligan's records (borrowed: no copies on the writer thread).
