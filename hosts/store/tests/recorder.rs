@@ -4,7 +4,10 @@
 //! nothing behind, and reading a file whose writer never finished.
 
 use std::collections::BTreeMap;
+use std::io::Read;
 use std::path::Path;
+
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use mulligan_core::episode::{EpisodeKind, EpisodePurpose, FrameSource};
 use mulligan_store::cdr::{CompressedImage, Header, Image, JointState, PoseStamped, Time};
@@ -323,13 +326,131 @@ fn python_mcap_reads_every_channel() {
     let (rec, expect) = record_sample(&mut c, "interop", &opts);
     let path = rec.path().to_path_buf();
     rec.finish(&mut c.store, &outcome()).unwrap();
+    python_reads(&c, &path, &expect);
+}
+
+/// Runs `read_episode.py` on `path`: every message decoded and compared with `expect`, the
+/// summary, the chunk and message indexes and the CRCs checked.
+fn python_reads(c: &Campaign, path: &Path, expect: &Expected) -> String {
     let expected: BTreeMap<&str, Value> = expect
         .iter()
         .map(|(topic, v)| (*topic, v.iter().map(|(t, m)| json!({"log_time": t, "value": m})).collect()))
         .collect();
     let expect_path = c.dir.path().join("expected.json");
     std::fs::write(&expect_path, serde_json::to_vec(&expected).unwrap()).unwrap();
-    common::run_python("read_episode.py", &[&path, &expect_path]);
+    common::run_python("read_episode.py", &[path, &expect_path])
+}
+
+/// A file of many chunks (the recorder assembles and compresses them itself) reads back
+/// message for message, linearly and through its indexes, with the `mcap` crate and with
+/// Python; its summary statistics and chunk indexes agree with what is in the file.
+#[test]
+fn a_file_of_many_chunks_reads_back_through_its_indexes() {
+    let mut c = campaign();
+    let opts = RecorderOptions { chunk_size: 2048, batch: 7, cameras: cameras(), ..Default::default() };
+    let (mut rec, mut expect) = record_sample(&mut c, "chunks", &opts);
+    // Then many small messages, log times not monotonic across topics.
+    let n = 6000;
+    for k in 0..n {
+        let step = STEPS + k;
+        let t = step * STEP_NS;
+        let values = vec![k as f64 * 0.5, -1.0 / (k + 1) as f64];
+        rec.record(t + 7, Record::Observation { step, values: values.clone() }).unwrap();
+        expect.entry("/mulligan/observation").or_default().push((t + 7, json!({"step": step, "values": values})));
+        let source = if k % 3 == 0 { FrameSource::Human } else { FrameSource::Policy };
+        rec.record(t, Record::Action { step, source, values: vec![k as f64] }).unwrap();
+        expect
+            .entry("/mulligan/action")
+            .or_default()
+            .push((t, json!({"step": step, "source": source.as_str(), "values": [k as f64]})));
+    }
+    let path = rec.path().to_path_buf();
+    let r = rec.finish(&mut c.store, &outcome()).unwrap();
+    let total: u64 = expect.values().map(|v| v.len() as u64).sum();
+
+    // Linear read: every message, in order, with its sequence number.
+    let got = read_all(&path);
+    assert_eq!(got.len(), expect.len());
+    for (topic, want) in &expect {
+        let have = &got[*topic];
+        assert_eq!(have.len(), want.len(), "{topic}");
+        for (k, ((t, seq, enc, data), (wt, wv))) in have.iter().zip(want).enumerate() {
+            assert_eq!((*t, *seq as usize), (*wt, k), "{topic}[{k}]");
+            if enc == "json" {
+                assert_eq!(&serde_json::from_slice::<Value>(data).unwrap(), wv, "{topic}[{k}]");
+            }
+        }
+    }
+
+    // Every CRC checks out: each chunk's, the data section's and the summary section's.
+    let bytes = std::fs::read(&path).unwrap();
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_prevalidate_chunk_crcs(true)
+            .with_validate_data_section_crc(true)
+            .with_validate_summary_section_crc(true),
+    );
+    let mut cursor = std::io::Cursor::new(&bytes[..]);
+    let mut messages = 0;
+    while let Some(event) = reader.next_event() {
+        match event.unwrap() {
+            LinearReadEvent::ReadRequest(n) => {
+                let k = cursor.read(reader.insert(n)).unwrap();
+                reader.notify_read(k);
+            }
+            LinearReadEvent::Record { opcode, data } => {
+                mcap::parse_record(opcode, data).unwrap();
+                messages += u64::from(opcode == mcap::records::op::MESSAGE);
+            }
+        }
+    }
+    assert_eq!(messages, total);
+
+    // The summary: statistics, and chunk indexes whose message indexes find every message.
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary section");
+    let stats = summary.stats.as_ref().unwrap();
+    assert_eq!(stats.message_count, total);
+    assert_eq!(stats.chunk_count as usize, summary.chunk_indexes.len());
+    assert!(summary.chunk_indexes.len() > 200, "{} chunks", summary.chunk_indexes.len());
+    assert_eq!(stats.channel_count as usize, r.topics.len());
+    // Joint states and the gripper command share a schema, so do the two pose topics.
+    assert_eq!(usize::from(stats.schema_count), r.topics.len() - 2);
+    let by_topic: BTreeMap<&str, u64> =
+        stats.channel_message_counts.iter().map(|(id, n)| (summary.channels[id].topic.as_str(), *n)).collect();
+    let want: BTreeMap<&str, u64> = expect.iter().map(|(t, v)| (*t, v.len() as u64)).collect();
+    assert_eq!(by_topic, want);
+    let times = expect.values().flatten().map(|(t, _)| *t);
+    assert_eq!(
+        (stats.message_start_time, stats.message_end_time),
+        (times.clone().min().unwrap(), times.max().unwrap())
+    );
+    let mut indexed: BTreeMap<String, Vec<(u64, u32, Vec<u8>)>> = BTreeMap::new();
+    for (i, ci) in summary.chunk_indexes.iter().enumerate() {
+        assert_eq!(ci.compression, "zstd");
+        let streamed: Vec<_> = summary.stream_chunk(&bytes, ci).unwrap().map(Result::unwrap).collect();
+        let entries = summary.read_message_indexes(&bytes, ci).unwrap();
+        assert_eq!(entries.values().map(Vec::len).sum::<usize>(), streamed.len(), "chunk {i}");
+        let (lo, hi) = streamed.iter().fold((u64::MAX, 0), |(lo, hi), m| (lo.min(m.log_time), hi.max(m.log_time)));
+        assert_eq!((ci.message_start_time, ci.message_end_time), (lo, hi), "chunk {i}");
+        for (channel, entries) in entries {
+            // Every index entry finds its message (seek_message decompresses the chunk: only
+            // the first and the last entry of each channel are sought).
+            for e in [entries.first(), entries.last()].into_iter().flatten() {
+                let m = summary.seek_message(&bytes, ci, e).unwrap();
+                assert_eq!((m.channel.id, m.log_time), (channel.id, e.log_time), "chunk {i}");
+            }
+        }
+        for m in streamed {
+            indexed.entry(m.channel.topic.clone()).or_default().push((m.log_time, m.sequence, m.data.into_owned()));
+        }
+    }
+    for (topic, messages) in &got {
+        let linear: Vec<_> = messages.iter().map(|(t, seq, _, data)| (*t, *seq, data.clone())).collect();
+        assert_eq!(indexed[topic], linear, "{topic}");
+    }
+
+    let out = python_reads(&c, &path, &expect);
+    assert!(out.contains(&format!("in {} zstd chunks", summary.chunk_indexes.len())), "{out}");
 }
 
 #[test]
