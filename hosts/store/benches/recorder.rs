@@ -7,7 +7,12 @@
 //! 2. A real-time run: a 1 kHz `JointState` stream plus three 30 Hz 640×480 rgb8 cameras for
 //!    `--seconds` (default 5; issue #5's check is `--seconds 60`): the control thread's
 //!    `record` latency (p50 / p99 / max), the messages that waited on a full queue, and the
-//!    dropped messages (always 0: the queue is lossless).
+//!    dropped messages (sent minus those the file's summary statistics count; 0 unless the
+//!    recorder lost something).
+//!
+//! Each part ends with a `goal` line saying whether issue #5's check was met: ≥ 1 M small
+//! messages/s; zero dropped frames and `record` p99 ≤ 100 µs (the control thread's longest
+//! block, p99 over every call).
 //!
 //! `cargo bench -p mulligan-store --bench recorder -- [--messages N] [--seconds S] [--level L] [--only throughput|realtime]`
 //!
@@ -86,6 +91,7 @@ fn throughput(dir: &Path, n: u64) {
     let total = t0.elapsed();
     let cpu = cpu_seconds() - cpu0;
     let ours = n as f64 / total.as_secs_f64();
+    let goal = if ours >= 1e6 { "MET" } else { "NOT MET" };
     println!(
         "recorder (zstd level {level}, {threads} zstd worker threads): {n} small messages in {:.3} s = {:.2} M msg/s (queued in {:.3} s; {} waited on a full queue; {:.1} MB file; {:.2} µs CPU per message, all threads)",
         total.as_secs_f64(),
@@ -141,6 +147,7 @@ fn throughput(dir: &Path, n: u64) {
         Ok(out) => println!("Python baseline failed: {}", String::from_utf8_lossy(&out.stderr)),
         Err(e) => println!("Python baseline not run ({}: {e}); run `cargo xtask setup`", python.display()),
     }
+    println!("goal >= 1 M small messages/s: {goal} ({:.2} M msg/s)", ours / 1e6);
 }
 
 fn realtime(dir: &Path, seconds: u64) {
@@ -154,6 +161,7 @@ fn realtime(dir: &Path, seconds: u64) {
     let mut joint_lat: Vec<u32> = Vec::with_capacity((seconds * 1000) as usize);
     let start = Instant::now();
     let mut next_cam = [0u64; 3];
+    let mut sent = vec![0u64; 3];
     for tick in 0..seconds * 1000 {
         let due = Duration::from_micros(tick * 1000);
         // Sleep until shortly before the tick, then spin (keeps a core free, ticks on time).
@@ -191,6 +199,7 @@ fn realtime(dir: &Path, seconds: u64) {
                 let t = Instant::now();
                 rec.record(t_ns, Record::Image { camera: cam, image }).expect("record");
                 lat.push(t.elapsed().as_nanos() as u32);
+                sent[cam] += 1;
             }
         }
     }
@@ -199,6 +208,17 @@ fn realtime(dir: &Path, seconds: u64) {
     let r = rec
         .finish(&mut s, &Outcome { success: true, failed_stage: None, score: None, duration_s: seconds as f64 })
         .expect("finish");
+    // What the file holds, by its summary statistics.
+    let bytes = std::fs::read(&r.path).expect("read the file");
+    let summary = mcap::Summary::read(&bytes).expect("summary").expect("a summary section");
+    let stats = summary.stats.as_ref().expect("statistics");
+    let in_file = |topic: &str| {
+        summary.channels.values().find(|c| c.topic == topic).and_then(|c| stats.channel_message_counts.get(&c.id))
+    };
+    sent.push(seconds * 1000);
+    let topics: Vec<String> =
+        (0..3).map(|i| format!("/camera/cam{i}/image_raw")).chain(["/robot/joint_states".into()]).collect();
+    let dropped: u64 = topics.iter().zip(&sent).map(|(t, n)| n - in_file(t).copied().unwrap_or(0).min(*n)).sum();
     lat.sort_unstable();
     joint_lat.sort_unstable();
     let q = |p: f64| lat[((lat.len() - 1) as f64 * p) as usize] as f64 / 1e3;
@@ -208,7 +228,7 @@ fn realtime(dir: &Path, seconds: u64) {
         r.topics.iter().zip(&r.messages).filter(|(_, n)| **n > 0).map(|(t, n)| format!("{t}={n}")).collect();
     println!(
         "real time {seconds} s (1 kHz joint states + 3 × 30 Hz 640×480 rgb8): record() p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs ({over} of {} calls over 100 µs; joint states alone: p99 {:.1} µs, max {:.1} µs); \
-         {} of {} messages waited on a full queue (max wait {:.1} µs), 0 dropped; {:.1} MB file; {}",
+         {} of {} messages waited on a full queue (max wait {:.1} µs), {dropped} dropped; {:.1} MB file; {}",
         q(0.5),
         q(0.99),
         q(0.999),
@@ -221,6 +241,16 @@ fn realtime(dir: &Path, seconds: u64) {
         r.backpressure.max_wait.as_secs_f64() * 1e6,
         r.bytes as f64 / 1e6,
         topic_counts.join(" ")
+    );
+    let p99 = q(0.99);
+    let met = |ok: bool| if ok { "MET" } else { "NOT MET" };
+    println!(
+        "goal zero dropped frames: {} ({dropped} of {} camera frames and joint states missing from the file); \
+         goal control thread blocked <= 100 µs p99: {} (record() p99 {p99:.1} µs, max {:.1} µs)",
+        met(dropped == 0),
+        sent.iter().sum::<u64>(),
+        met(p99 <= 100.0),
+        q(1.0)
     );
 }
 
