@@ -3,7 +3,9 @@
 //! 1. Throughput of small messages (an `Observation` of 8 floats) through [`Recorder`], from
 //!    the first `record` to the closed, hashed, committed file — printed next to two baselines
 //!    run in the same process: the `mcap` crate writing the same pre-encoded JSON on one thread,
-//!    and the Python `mcap` writer (`tests/python/bench_writer.py`, if the venv exists).
+//!    and the Python `mcap` writer (`tests/python/bench_writer.py`, if the venv exists); and
+//!    the recorder's own MCAP writer alone, like the `mcap` crate baseline (the part of the
+//!    recorder that replaced the crate's writer).
 //! 2. A real-time run: a 1 kHz `JointState` stream plus three 30 Hz 640×480 rgb8 cameras for
 //!    `--seconds` (default 5; issue #5's check is `--seconds 60`): the control thread's
 //!    `record` latency (p50 / p99 / max), the messages that waited on a full queue, and the
@@ -24,6 +26,7 @@ use std::time::{Duration, Instant};
 
 use mulligan_core::episode::EpisodePurpose;
 use mulligan_store::cdr::{Header, Image, JointState, Time};
+use mulligan_store::mcap_writer::McapWriter;
 use mulligan_store::recorder::Camera;
 use mulligan_store::store::NewEpisode;
 use mulligan_store::{Outcome, Record, Recorder, RecorderOptions, Store};
@@ -129,6 +132,27 @@ fn throughput(dir: &Path, n: u64) {
         base / 1e6,
         base_cpu * 1e6 / n as f64,
         ours / base
+    );
+
+    // The recorder's own MCAP writer alone, the same way (what replaced the mcap crate's writer).
+    let file = std::fs::File::create(dir.join("own.mcap")).expect("create");
+    let t0 = Instant::now();
+    let cpu0 = cpu_seconds();
+    let mut w = McapWriter::new(std::io::BufWriter::new(file), "bench", 1 << 20, level, 0).expect("writer");
+    let schema = w.add_schema("mulligan.Observation", "jsonschema", b"{\"type\":\"object\"}").expect("schema");
+    let ch = w.add_channel(schema, "/mulligan/observation", "json").expect("channel");
+    for i in 0..n {
+        w.write_message(ch, i as u32, i, i, &payloads[(i % 4096) as usize]).expect("write");
+    }
+    w.finish().expect("finish");
+    let own = n as f64 / t0.elapsed().as_secs_f64();
+    let own_cpu = cpu_seconds() - cpu0;
+    println!(
+        "the recorder's MCAP writer alone, one thread, pre-encoded: {:.2} M msg/s ({:.2} µs CPU per message); own writer/mcap crate = {:.2} (CPU per message {:.2})",
+        own / 1e6,
+        own_cpu * 1e6 / n as f64,
+        own / base,
+        own_cpu / base_cpu
     );
 
     // Baseline 2: the Python mcap writer.

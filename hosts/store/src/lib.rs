@@ -47,7 +47,9 @@
 pub mod cdr;
 pub mod dataset;
 pub mod export;
-mod mcap_writer;
+/// The recorder's MCAP writer; public only for the recorder bench (not a stable API).
+#[doc(hidden)]
+pub mod mcap_writer;
 pub mod recorder;
 pub mod report;
 pub mod schema;

@@ -19,9 +19,9 @@
 //! This is the layout of the crate's writer: schemas and channels are written into the first
 //! chunk (so a truncated file still declares them before its messages) and repeated in the
 //! summary. A chunk's records are serialized into a plain buffer; when it reaches the chunk size
-//! (or on [`McapWriter::flush`]) its CRC-32 is computed and it is compressed in **one** zstd
-//! call with a reused context, then the Chunk record and its MessageIndex records are written
-//! and a ChunkIndex kept for the summary. Nothing of a chunk is written before it is complete,
+//! (or on [`flush`](crate::mcap_writer::McapWriter::flush)) its CRC-32 is computed and it is
+//! compressed in **one** zstd call with a reused context, then the Chunk record and its
+//! MessageIndex records are written and a ChunkIndex kept for the summary. Nothing of a chunk is written before it is complete,
 //! so a killed process leaves complete chunks and at most a partial last record, which readers
 //! skip.
 //!
@@ -49,7 +49,7 @@ const MESSAGE_PREFIX: usize = 1 + 8 + 2 + 4 + 8 + 8;
 ///
 /// After an error the file should be abandoned (later calls may write records that no longer
 /// line up with what reached the output).
-pub(crate) struct McapWriter<W: Write> {
+pub struct McapWriter<W: Write> {
     out: Output<W>,
     chunk_size: usize,
     compressor: zstd::bulk::Compressor<'static>,
@@ -116,7 +116,7 @@ impl<W: Write> McapWriter<W> {
     /// Writes the magic and the Header record (`library`, empty profile). Chunks hold about
     /// `chunk_size` bytes of records before compression; `level` is the zstd level (0: zstd's
     /// default) and `threads` its worker threads (0: compress on the calling thread).
-    pub(crate) fn new(inner: W, library: &str, chunk_size: u64, level: u32, threads: u32) -> io::Result<Self> {
+    pub fn new(inner: W, library: &str, chunk_size: u64, level: u32, threads: u32) -> io::Result<Self> {
         let level = i32::try_from(level)
             .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, format!("zstd level {level}")))?;
         let mut compressor = zstd::bulk::Compressor::new(level)?;
@@ -148,23 +148,25 @@ impl<W: Write> McapWriter<W> {
 
     /// Adds a schema (into the open chunk) and returns its id; the id of an identical schema
     /// added before is returned instead.
-    pub(crate) fn add_schema(&mut self, name: &str, encoding: &str, data: &[u8]) -> io::Result<u16> {
+    pub fn add_schema(&mut self, name: &str, encoding: &str, data: &[u8]) -> io::Result<u16> {
         if let Some(i) =
             self.schemas.iter().position(|(h, d)| h.name == name && h.encoding == encoding && d.as_slice() == data)
         {
             return Ok(self.schemas[i].0.id);
         }
         let id = u16::try_from(self.schemas.len() + 1).map_err(|_| too_many("schemas"))?;
+        let len = u32::try_from(data.len())
+            .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, format!("schema {name} is over 4 GiB")))?;
         let header = SchemaHeader { id, name: name.to_owned(), encoding: encoding.to_owned() };
         put_record(&mut self.chunk, op::SCHEMA, &header, 4 + data.len())?;
-        self.chunk.extend_from_slice(&(data.len() as u32).to_le_bytes());
+        self.chunk.extend_from_slice(&len.to_le_bytes());
         self.chunk.extend_from_slice(data);
         self.schemas.push((header, data.to_vec()));
         Ok(id)
     }
 
     /// Adds a channel without metadata (into the open chunk) and returns its id.
-    pub(crate) fn add_channel(&mut self, schema_id: u16, topic: &str, message_encoding: &str) -> io::Result<u16> {
+    pub fn add_channel(&mut self, schema_id: u16, topic: &str, message_encoding: &str) -> io::Result<u16> {
         let id = u16::try_from(self.channels.len() + 1).map_err(|_| too_many("channels"))?;
         let channel = records::Channel {
             id,
@@ -181,7 +183,7 @@ impl<W: Write> McapWriter<W> {
     }
 
     /// Appends a message to the open chunk, and finishes the chunk once it holds the chunk size.
-    pub(crate) fn write_message(
+    pub fn write_message(
         &mut self,
         channel_id: u16,
         sequence: u32,
@@ -275,14 +277,14 @@ impl<W: Write> McapWriter<W> {
 
     /// Finishes the open chunk and flushes the output, so that everything written so far is
     /// readable from the file.
-    pub(crate) fn flush(&mut self) -> io::Result<()> {
+    pub fn flush(&mut self) -> io::Result<()> {
         self.finish_chunk()?;
         self.out.inner.flush()
     }
 
     /// Finishes the open chunk, writes DataEnd, the summary section and the footer, flushes the
     /// output and returns it.
-    pub(crate) fn finish(mut self) -> io::Result<W> {
+    pub fn finish(mut self) -> io::Result<W> {
         self.finish_chunk()?;
         let data_end = DataEnd { data_section_crc: self.out.crc.clone().finalize() };
         self.scratch.clear();
@@ -305,6 +307,7 @@ impl<W: Write> McapWriter<W> {
         };
         for (header, data) in &self.schemas {
             put_record(s, op::SCHEMA, header, 4 + data.len())?;
+            // add_schema checked that the length fits.
             s.extend_from_slice(&(data.len() as u32).to_le_bytes());
             s.extend_from_slice(data);
         }
@@ -317,11 +320,12 @@ impl<W: Write> McapWriter<W> {
         let (message_start_time, message_end_time) = self.bounds.unwrap_or((0, 0));
         let statistics = Statistics {
             message_count: self.counts.iter().sum(),
+            // add_schema and add_channel hand out u16 ids.
             schema_count: self.schemas.len() as u16,
             channel_count: self.channels.len() as u32,
             attachment_count: 0,
             metadata_count: 0,
-            chunk_count: self.chunk_indexes.len() as u32,
+            chunk_count: u32::try_from(self.chunk_indexes.len()).unwrap_or(u32::MAX),
             message_start_time,
             message_end_time,
             channel_message_counts: (1u16..)
