@@ -32,6 +32,11 @@
 //! Cameras are declared in [`RecorderOptions::cameras`]; each gets one channel, raw or
 //! compressed.
 //!
+//! The files are indexed MCAP (chunk and message indexes, statistics, summary offsets, CRCs),
+//! written by the recorder's own writer (module `mcap_writer`): it serializes a chunk's
+//! records into a plain buffer and compresses the whole chunk in one zstd call, ~3× less CPU
+//! per small message than the `mcap` crate's streaming writer (see the recorder bench).
+//!
 //! Records are encoded on the writer thread: the control thread only validates and counts them
 //! and appends them to a batch, which it hands over when it holds [`RecorderOptions::batch`]
 //! records or its oldest record is [`RecorderOptions::batch_age`] old (checked on each
@@ -173,12 +178,14 @@ pub struct RecorderOptions {
     pub max_queued_bytes: u64,
     /// Uncompressed chunk size, bytes.
     pub chunk_size: u64,
-    /// zstd level (0 = zstd's default, 3). The default is 1, zstd's fastest standard level: the
-    /// writer thread spends most of its time compressing, and on the recorder's small messages
-    /// level 1 compresses about as well as level 3 (the bench's file is 0.6 % smaller, in fact)
-    /// for ~15 % less CPU per message.
+    /// zstd level (0 = zstd's default, 3). The default is 1, zstd's fastest standard level:
+    /// compressing is the largest part of the writer thread's work, and on the recorder's small
+    /// messages level 1 compresses about as well as level 3 (the bench's file is 0.8 % smaller,
+    /// in fact) for ~10 % less CPU per message.
     pub compression_level: u32,
-    /// zstd worker threads (0 = compress on the writer thread itself).
+    /// zstd worker threads for each chunk's compression (0 = compress on the writer thread
+    /// itself). The writer thread still waits for each chunk, and a chunk of the default size
+    /// is a single zstd job, so workers do not add throughput there.
     pub compression_threads: u32,
     /// Longest time written data may stay in memory before it is flushed as a complete chunk.
     pub flush_interval: Duration,
