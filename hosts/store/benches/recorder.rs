@@ -3,11 +3,18 @@
 //! 1. Throughput of small messages (an `Observation` of 8 floats) through [`Recorder`], from
 //!    the first `record` to the closed, hashed, committed file — printed next to two baselines
 //!    run in the same process: the `mcap` crate writing the same pre-encoded JSON on one thread,
-//!    and the Python `mcap` writer (`tests/python/bench_writer.py`, if the venv exists).
+//!    and the Python `mcap` writer (`tests/python/bench_writer.py`, if the venv exists); and
+//!    the recorder's own MCAP writer alone, like the `mcap` crate baseline (the part of the
+//!    recorder that replaced the crate's writer).
 //! 2. A real-time run: a 1 kHz `JointState` stream plus three 30 Hz 640×480 rgb8 cameras for
 //!    `--seconds` (default 5; issue #5's check is `--seconds 60`): the control thread's
 //!    `record` latency (p50 / p99 / max), the messages that waited on a full queue, and the
-//!    dropped messages (always 0: the queue is lossless).
+//!    dropped messages (sent minus those the file's summary statistics count; 0 unless the
+//!    recorder lost something).
+//!
+//! Each part ends with a `goal` line saying whether issue #5's check was met: ≥ 1 M small
+//! messages/s; zero dropped frames and `record` p99 ≤ 100 µs (the control thread's longest
+//! block, p99 over every call).
 //!
 //! `cargo bench -p mulligan-store --bench recorder -- [--messages N] [--seconds S] [--level L] [--only throughput|realtime]`
 //!
@@ -19,6 +26,7 @@ use std::time::{Duration, Instant};
 
 use mulligan_core::episode::EpisodePurpose;
 use mulligan_store::cdr::{Header, Image, JointState, Time};
+use mulligan_store::mcap_writer::McapWriter;
 use mulligan_store::recorder::Camera;
 use mulligan_store::store::NewEpisode;
 use mulligan_store::{Outcome, Record, Recorder, RecorderOptions, Store};
@@ -86,6 +94,7 @@ fn throughput(dir: &Path, n: u64) {
     let total = t0.elapsed();
     let cpu = cpu_seconds() - cpu0;
     let ours = n as f64 / total.as_secs_f64();
+    let goal = if ours >= 1e6 { "MET" } else { "NOT MET" };
     println!(
         "recorder (zstd level {level}, {threads} zstd worker threads): {n} small messages in {:.3} s = {:.2} M msg/s (queued in {:.3} s; {} waited on a full queue; {:.1} MB file; {:.2} µs CPU per message, all threads)",
         total.as_secs_f64(),
@@ -125,6 +134,27 @@ fn throughput(dir: &Path, n: u64) {
         ours / base
     );
 
+    // The recorder's own MCAP writer alone, the same way (what replaced the mcap crate's writer).
+    let file = std::fs::File::create(dir.join("own.mcap")).expect("create");
+    let t0 = Instant::now();
+    let cpu0 = cpu_seconds();
+    let mut w = McapWriter::new(std::io::BufWriter::new(file), "bench", 1 << 20, level, 0).expect("writer");
+    let schema = w.add_schema("mulligan.Observation", "jsonschema", b"{\"type\":\"object\"}").expect("schema");
+    let ch = w.add_channel(schema, "/mulligan/observation", "json").expect("channel");
+    for i in 0..n {
+        w.write_message(ch, i as u32, i, i, &payloads[(i % 4096) as usize]).expect("write");
+    }
+    w.finish().expect("finish");
+    let own = n as f64 / t0.elapsed().as_secs_f64();
+    let own_cpu = cpu_seconds() - cpu0;
+    println!(
+        "the recorder's MCAP writer alone, one thread, pre-encoded: {:.2} M msg/s ({:.2} µs CPU per message); own writer/mcap crate = {:.2} (CPU per message {:.2})",
+        own / 1e6,
+        own_cpu * 1e6 / n as f64,
+        own / base,
+        own_cpu / base_cpu
+    );
+
     // Baseline 2: the Python mcap writer.
     let python = std::env::var_os("MULLIGAN_PYTHON")
         .map(std::path::PathBuf::from)
@@ -141,6 +171,7 @@ fn throughput(dir: &Path, n: u64) {
         Ok(out) => println!("Python baseline failed: {}", String::from_utf8_lossy(&out.stderr)),
         Err(e) => println!("Python baseline not run ({}: {e}); run `cargo xtask setup`", python.display()),
     }
+    println!("goal >= 1 M small messages/s: {goal} ({:.2} M msg/s)", ours / 1e6);
 }
 
 fn realtime(dir: &Path, seconds: u64) {
@@ -154,6 +185,7 @@ fn realtime(dir: &Path, seconds: u64) {
     let mut joint_lat: Vec<u32> = Vec::with_capacity((seconds * 1000) as usize);
     let start = Instant::now();
     let mut next_cam = [0u64; 3];
+    let mut sent = vec![0u64; 3];
     for tick in 0..seconds * 1000 {
         let due = Duration::from_micros(tick * 1000);
         // Sleep until shortly before the tick, then spin (keeps a core free, ticks on time).
@@ -191,6 +223,7 @@ fn realtime(dir: &Path, seconds: u64) {
                 let t = Instant::now();
                 rec.record(t_ns, Record::Image { camera: cam, image }).expect("record");
                 lat.push(t.elapsed().as_nanos() as u32);
+                sent[cam] += 1;
             }
         }
     }
@@ -199,6 +232,17 @@ fn realtime(dir: &Path, seconds: u64) {
     let r = rec
         .finish(&mut s, &Outcome { success: true, failed_stage: None, score: None, duration_s: seconds as f64 })
         .expect("finish");
+    // What the file holds, by its summary statistics.
+    let bytes = std::fs::read(&r.path).expect("read the file");
+    let summary = mcap::Summary::read(&bytes).expect("summary").expect("a summary section");
+    let stats = summary.stats.as_ref().expect("statistics");
+    let in_file = |topic: &str| {
+        summary.channels.values().find(|c| c.topic == topic).and_then(|c| stats.channel_message_counts.get(&c.id))
+    };
+    sent.push(seconds * 1000);
+    let topics: Vec<String> =
+        (0..3).map(|i| format!("/camera/cam{i}/image_raw")).chain(["/robot/joint_states".into()]).collect();
+    let dropped: u64 = topics.iter().zip(&sent).map(|(t, n)| n - in_file(t).copied().unwrap_or(0).min(*n)).sum();
     lat.sort_unstable();
     joint_lat.sort_unstable();
     let q = |p: f64| lat[((lat.len() - 1) as f64 * p) as usize] as f64 / 1e3;
@@ -208,7 +252,7 @@ fn realtime(dir: &Path, seconds: u64) {
         r.topics.iter().zip(&r.messages).filter(|(_, n)| **n > 0).map(|(t, n)| format!("{t}={n}")).collect();
     println!(
         "real time {seconds} s (1 kHz joint states + 3 × 30 Hz 640×480 rgb8): record() p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs ({over} of {} calls over 100 µs; joint states alone: p99 {:.1} µs, max {:.1} µs); \
-         {} of {} messages waited on a full queue (max wait {:.1} µs), 0 dropped; {:.1} MB file; {}",
+         {} of {} messages waited on a full queue (max wait {:.1} µs), {dropped} dropped; {:.1} MB file; {}",
         q(0.5),
         q(0.99),
         q(0.999),
@@ -221,6 +265,16 @@ fn realtime(dir: &Path, seconds: u64) {
         r.backpressure.max_wait.as_secs_f64() * 1e6,
         r.bytes as f64 / 1e6,
         topic_counts.join(" ")
+    );
+    let p99 = q(0.99);
+    let met = |ok: bool| if ok { "MET" } else { "NOT MET" };
+    println!(
+        "goal zero dropped frames: {} ({dropped} of {} camera frames and joint states missing from the file); \
+         goal control thread blocked <= 100 µs p99: {} (record() p99 {p99:.1} µs, max {:.1} µs)",
+        met(dropped == 0),
+        sent.iter().sum::<u64>(),
+        met(p99 <= 100.0),
+        q(1.0)
     );
 }
 
