@@ -98,7 +98,7 @@ enum Command {
         #[arg(long)]
         blind: bool,
     },
-    /// Alg. 1 in simulation: create, run (resumable), inspect, report and verify a campaign.
+    /// Alg. 1 in simulation or on a Franka over ROS 2: create, run (resumable), inspect, report and verify a campaign.
     #[command(subcommand)]
     Campaign(CampaignCommand),
     /// Lists the installed task plugins with their reset spaces, stages and metrics.

@@ -1,8 +1,15 @@
 //! The campaign configuration (`campaign.toml`): the task and robot, the arms, Alg. 1's sizes
 //! (rounds R, budget M, evaluation size K, promotion cap m_f, candidates C), the policy and
-//! training settings, and the seed. Every field is checked with an error naming it; the
-//! embedded default is a small SQUARE-BROAD campaign that runs in minutes on two cores.
+//! training settings, the seed, and for the Franka over ROS 2 its `[ros2]` table. Every field is
+//! checked with an error naming it; the embedded default is a small SQUARE-BROAD campaign that
+//! runs in minutes on two cores.
 
+use std::collections::BTreeMap;
+use std::net::IpAddr;
+use std::time::Duration;
+
+use mulligan_franka_ros2::config::{CameraTopic, ObjectTopic};
+use mulligan_franka_ros2::{DdsConfig, FrankaConfig};
 use serde::{Deserialize, Serialize};
 
 /// The embedded default configuration (what `mulligan campaign run` uses without `--config`).
@@ -85,6 +92,69 @@ pub struct TrainConfig {
     pub hidden: Vec<usize>,
 }
 
+/// The robots a campaign can run on.
+pub const ROBOTS: [&str; 2] = [MUJOCO_SIM, FRANKA_ROS2];
+/// The MuJoCo simulator with its simulated operator (`mulligan-mujoco-sim`).
+pub const MUJOCO_SIM: &str = "mujoco-sim";
+/// The Franka over ROS 2 (`mulligan-franka-ros2`), configured by the `[ros2]` table.
+pub const FRANKA_ROS2: &str = "franka-ros2";
+
+/// The `[ros2]` table (`robot = "franka-ros2"` only): the DDS domain and network, the control
+/// timing, the frames, and the topics of the tracked objects and the cameras. Every key is
+/// optional; an absent one keeps the default of [`FrankaConfig::new`] (domain 0, every
+/// interface, objects on `/mocap/NAME/pose`, no cameras). The rest of the plugin's settings
+/// (robot-state and command topics, QoS, teleoperation scales) are franka_ros2's and spacenav's
+/// defaults.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2Config {
+    /// The DDS domain (`ROS_DOMAIN_ID`), 0..=232; default 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub domain_id: Option<u16>,
+    /// Bind to loopback (127.0.0.1) only: a simulated Franka node on this machine.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub loopback: Option<bool>,
+    /// Bind to the interfaces with these addresses only (default: every interface).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interfaces: Option<Vec<String>>,
+    /// Milliseconds between control steps (default 50, i.e. 20 Hz).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub control_period_ms: Option<u64>,
+    /// No robot state for longer than this (ms) while an episode runs stops the robot and aborts
+    /// the episode (default 100).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state_timeout_ms: Option<u64>,
+    /// How long a reset waits for the operator's confirmation (s; default 600).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reset_timeout_s: Option<u64>,
+    /// The table frame's origin in the robot base frame (m; default `[0, 0, 0]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub table_in_base: Option<[f64; 3]>,
+    /// `frame_id` of the targets sent to the Cartesian controller (default `fr3_link0`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_frame: Option<String>,
+    /// Pose topics (`geometry_msgs/PoseStamped`) by object name; the placement's objects not
+    /// listed are on `/mocap/NAME/pose`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub objects: Option<BTreeMap<String, String>>,
+    /// Cameras recorded into every episode's MCAP.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cameras: Option<Vec<Ros2Camera>>,
+}
+
+/// A camera of the `[ros2]` table (`[[ros2.cameras]]`).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2Camera {
+    /// Its name in the recording (`/camera/NAME/image_raw`), `[A-Za-z0-9_]+`.
+    pub name: String,
+    /// Its topic.
+    pub topic: String,
+    /// `sensor_msgs/CompressedImage` rather than `sensor_msgs/Image`.
+    #[serde(default)]
+    pub compressed: bool,
+}
+
 /// A campaign.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -93,7 +163,7 @@ pub struct Config {
     pub name: String,
     /// The task plugin's id.
     pub task: String,
-    /// The robot: `mujoco-sim`.
+    /// The robot: one of [`ROBOTS`].
     pub robot: String,
     /// The campaign seed: every random choice derives from it.
     pub seed: u64,
@@ -117,6 +187,9 @@ pub struct Config {
     pub policy: PolicyConfig,
     /// Training.
     pub train: TrainConfig,
+    /// The Franka over ROS 2 (`robot = "franka-ros2"` only; absent = its defaults).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ros2: Option<Ros2Config>,
 }
 
 /// A configuration error, naming the field.
@@ -133,6 +206,130 @@ fn bad(field: &str, problem: impl Into<String>) -> ConfigError {
     ConfigError { field: field.into(), problem: problem.into() }
 }
 
+/// `[A-Za-z0-9_]+`: an object's or a camera's name (observation layout, recorder topics).
+fn plain_name(name: &str) -> bool {
+    !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
+/// Checks `topic` is an absolute ROS 2 topic name.
+fn check_topic(field: &str, topic: &str) -> Result<(), ConfigError> {
+    if !topic.starts_with('/') {
+        return Err(bad(field, format!("{topic:?} is not an absolute topic name (/a/b)")));
+    }
+    mulligan_franka_ros2::transport::topic_name(topic).map(|_| ()).map_err(|e| bad(field, e.to_string()))
+}
+
+impl Ros2Config {
+    /// Checks every key.
+    pub fn check(&self) -> Result<(), ConfigError> {
+        if let Some(d) = self.domain_id
+            && d > 232
+        {
+            return Err(bad("ros2.domain_id", format!("must be in 0..=232, got {d}")));
+        }
+        if let Some(list) = &self.interfaces {
+            if self.loopback == Some(true) {
+                return Err(bad("ros2.interfaces", "give either loopback = true or interfaces, not both"));
+            }
+            for (i, address) in list.iter().enumerate() {
+                parse_address(i, address)?;
+            }
+        }
+        let in_range = |field: &str, v: Option<u64>, max: u64| match v {
+            Some(v) if v == 0 || v > max => Err(bad(field, format!("must be in 1..={max}, got {v}"))),
+            _ => Ok(()),
+        };
+        in_range("ros2.control_period_ms", self.control_period_ms, 1000)?;
+        in_range("ros2.state_timeout_ms", self.state_timeout_ms, 60_000)?;
+        in_range("ros2.reset_timeout_s", self.reset_timeout_s, 86_400)?;
+        if let Some(t) = self.table_in_base
+            && let Some(i) = t.iter().position(|v| !(v.is_finite() && v.abs() <= 10.0))
+        {
+            return Err(bad(
+                &format!("ros2.table_in_base[{i}]"),
+                format!("must be finite and within ±10 m, got {}", t[i]),
+            ));
+        }
+        if let Some(frame) = &self.base_frame
+            && (frame.is_empty() || frame.chars().any(char::is_whitespace))
+        {
+            return Err(bad("ros2.base_frame", format!("{frame:?} is not a frame id (non-empty, no spaces)")));
+        }
+        for (name, topic) in self.objects.iter().flatten() {
+            let field = format!("ros2.objects.{name}");
+            if !plain_name(name) {
+                return Err(bad(&field, format!("the object name {name:?} is not [A-Za-z0-9_]+")));
+            }
+            check_topic(&field, topic)?;
+        }
+        for (i, camera) in self.cameras.iter().flatten().enumerate() {
+            if !plain_name(&camera.name) {
+                return Err(bad(&format!("ros2.cameras[{i}].name"), format!("{:?} is not [A-Za-z0-9_]+", camera.name)));
+            }
+            if self.cameras.iter().flatten().take(i).any(|c| c.name == camera.name) {
+                return Err(bad(&format!("ros2.cameras[{i}].name"), format!("{:?} is listed twice", camera.name)));
+            }
+            check_topic(&format!("ros2.cameras[{i}].topic"), &camera.topic)?;
+        }
+        Ok(())
+    }
+
+    /// The plugin's settings for a task whose placements hold `objects` (names, in placement
+    /// order: the observation layout's order). Fails naming `ros2.objects.NAME` when an object
+    /// topic is given for an object the placement does not have.
+    pub fn franka(&self, objects: &[String]) -> Result<FrankaConfig, ConfigError> {
+        self.check()?;
+        let domain = self.domain_id.unwrap_or(0);
+        let mut dds = if self.loopback == Some(true) { DdsConfig::loopback(domain) } else { DdsConfig::new(domain) };
+        if let Some(list) = &self.interfaces {
+            dds.only_networks = list.iter().enumerate().map(|(i, a)| parse_address(i, a)).collect::<Result<_, _>>()?;
+        }
+        let mut c = FrankaConfig::new(dds);
+        if let Some(ms) = self.control_period_ms {
+            c.control_period = Duration::from_millis(ms);
+        }
+        if let Some(ms) = self.state_timeout_ms {
+            c.state_timeout = Duration::from_millis(ms);
+        }
+        if let Some(s) = self.reset_timeout_s {
+            c.reset_timeout = Duration::from_secs(s);
+        }
+        if let Some(t) = self.table_in_base {
+            c.table_in_base = t;
+        }
+        if let Some(frame) = &self.base_frame {
+            c.base_frame.clone_from(frame);
+        }
+        let topics = self.objects.clone().unwrap_or_default();
+        if let Some(name) = topics.keys().find(|n| !objects.contains(n)) {
+            return Err(bad(
+                &format!("ros2.objects.{name}"),
+                format!("the task's placement has no object {name:?} (it has: {})", objects.join(", ")),
+            ));
+        }
+        c.topics.objects = objects
+            .iter()
+            .map(|name| ObjectTopic {
+                name: name.clone(),
+                topic: topics.get(name).cloned().unwrap_or_else(|| mulligan_franka_ros2::sim_node::object_topic(name)),
+            })
+            .collect();
+        c.topics.cameras = self
+            .cameras
+            .iter()
+            .flatten()
+            .map(|cam| CameraTopic { name: cam.name.clone(), topic: cam.topic.clone(), compressed: cam.compressed })
+            .collect();
+        Ok(c)
+    }
+}
+
+fn parse_address(i: usize, address: &str) -> Result<IpAddr, ConfigError> {
+    address
+        .parse()
+        .map_err(|e| bad(&format!("ros2.interfaces[{i}]"), format!("{address:?} is not an IP address ({e})")))
+}
+
 /// The dotted key (`policy.best_of_n`) of the `key = value` line holding byte `at` of `text`.
 fn key_at(text: &str, at: usize) -> Option<String> {
     let before = text.get(..at)?;
@@ -142,10 +339,16 @@ fn key_at(text: &str, at: usize) -> Option<String> {
     if key.is_empty() || key.starts_with('[') || !line.contains('=') {
         return None;
     }
-    let section = before[..start]
-        .lines()
-        .rev()
-        .find_map(|l| l.trim().strip_prefix('[').and_then(|l| l.split(']').next()).map(str::trim).map(str::to_owned));
+    let headers = before[..start].lines().map(str::trim);
+    let section = headers.clone().rev().find(|l| l.starts_with('[')).and_then(|header| {
+        if let Some(array) = header.strip_prefix("[[").and_then(|h| h.split("]]").next()) {
+            // An array of tables: the index is how many of its headers came before.
+            let index = headers.filter(|l| *l == header).count().saturating_sub(1);
+            Some(format!("{}[{index}]", array.trim()))
+        } else {
+            header.strip_prefix('[').and_then(|h| h.split(']').next()).map(|h| h.trim().to_owned())
+        }
+    });
     Some(match section {
         Some(s) => format!("{s}.{key}"),
         None => key.to_owned(),
@@ -171,8 +374,21 @@ impl Config {
         if self.name.trim().is_empty() {
             return Err(bad("name", "must not be empty"));
         }
-        if self.robot != "mujoco-sim" {
-            return Err(bad("robot", format!("{:?} is not available; the robots are: mujoco-sim", self.robot)));
+        if !ROBOTS.contains(&self.robot.as_str()) {
+            return Err(bad(
+                "robot",
+                format!("{:?} is not available; the robots are: {}", self.robot, ROBOTS.join(", ")),
+            ));
+        }
+        match &self.ros2 {
+            Some(_) if self.robot != FRANKA_ROS2 => {
+                return Err(bad(
+                    "ros2",
+                    format!("is for robot = {FRANKA_ROS2:?} only (this campaign's is {:?})", self.robot),
+                ));
+            }
+            Some(ros2) => ros2.check()?,
+            None => {}
         }
         if self.arms.is_empty() {
             return Err(bad("arms", "needs at least one arm"));
@@ -246,5 +462,91 @@ mod tests {
         assert_eq!(with("seed = ", "sed = 1\nseed = "), "sed");
         assert_eq!(with("best_of_n = 8", "best_of_n = -1"), "policy.best_of_n");
         assert_eq!(with("hidden = [128, 128]", "hidden = \"wide\""), "train.hidden");
+    }
+
+    /// The default configuration on the Franka over ROS 2, with `ros2` appended.
+    fn franka(ros2: &str) -> Result<Config, ConfigError> {
+        let text = DEFAULT.replacen("robot = \"mujoco-sim\"", "robot = \"franka-ros2\"", 1);
+        Config::parse(&format!("{text}\n{ros2}"))
+    }
+
+    #[test]
+    fn franka_ros2_takes_its_defaults_without_a_ros2_table() {
+        let c = franka("").unwrap();
+        assert_eq!((c.robot.as_str(), &c.ros2), (FRANKA_ROS2, &None));
+        let objects = ["nut".to_owned(), "peg".to_owned()];
+        let f = Ros2Config::default().franka(&objects).unwrap();
+        let defaults = FrankaConfig::new(DdsConfig::new(0));
+        assert_eq!(
+            (f.dds.clone(), f.control_period, f.state_timeout),
+            (defaults.dds.clone(), defaults.control_period, defaults.state_timeout)
+        );
+        assert_eq!(
+            (f.reset_timeout, f.table_in_base, &f.base_frame),
+            (defaults.reset_timeout, defaults.table_in_base, &defaults.base_frame)
+        );
+        let topics: Vec<(&str, &str)> = f.topics.objects.iter().map(|o| (o.name.as_str(), o.topic.as_str())).collect();
+        assert_eq!(topics, [("nut", "/mocap/nut/pose"), ("peg", "/mocap/peg/pose")]);
+        assert!(f.topics.cameras.is_empty());
+        // The stored form of a campaign without the table is unchanged.
+        let value = serde_json::to_value(Config::parse(DEFAULT).unwrap()).unwrap();
+        assert!(value.get("ros2").is_none());
+    }
+
+    #[test]
+    fn a_ros2_table_sets_the_plugin() {
+        let c = franka(
+            "[ros2]\ndomain_id = 42\nloopback = true\ncontrol_period_ms = 20\nstate_timeout_ms = 500\n\
+             reset_timeout_s = 30\ntable_in_base = [0.5, 0.0, -0.1]\nbase_frame = \"table\"\n\
+             [ros2.objects]\npeg = \"/tracker/peg\"\n\
+             [[ros2.cameras]]\nname = \"wrist\"\ntopic = \"/wrist/image_raw/compressed\"\ncompressed = true\n\
+             [[ros2.cameras]]\nname = \"front\"\ntopic = \"/front/image_raw\"\n",
+        )
+        .unwrap();
+        let ros2 = c.ros2.clone().unwrap();
+        let f = ros2.franka(&["nut".to_owned(), "peg".to_owned()]).unwrap();
+        assert_eq!(f.dds, DdsConfig::loopback(42));
+        assert_eq!((f.control_period, f.state_timeout), (Duration::from_millis(20), Duration::from_millis(500)));
+        assert_eq!(
+            (f.reset_timeout, f.table_in_base, f.base_frame.as_str()),
+            (Duration::from_secs(30), [0.5, 0.0, -0.1], "table")
+        );
+        let topics: Vec<(&str, &str)> = f.topics.objects.iter().map(|o| (o.name.as_str(), o.topic.as_str())).collect();
+        assert_eq!(topics, [("nut", "/mocap/nut/pose"), ("peg", "/tracker/peg")]);
+        let cams: Vec<(&str, bool)> = f.topics.cameras.iter().map(|c| (c.name.as_str(), c.compressed)).collect();
+        assert_eq!(cams, [("wrist", true), ("front", false)]);
+        // It survives the store's JSON round trip.
+        let back: Config = serde_json::from_value(serde_json::to_value(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+        let f = franka("[ros2]\ninterfaces = [\"10.0.0.2\", \"::1\"]\n").unwrap().ros2.unwrap().franka(&[]).unwrap();
+        assert_eq!(f.dds.only_networks, ["10.0.0.2".parse::<IpAddr>().unwrap(), "::1".parse().unwrap()]);
+    }
+
+    #[test]
+    fn ros2_errors_name_the_key() {
+        let field = |ros2: &str| franka(ros2).unwrap_err().field;
+        assert_eq!(Config::parse(&format!("{DEFAULT}\n[ros2]\ndomain_id = 1\n")).unwrap_err().field, "ros2");
+        assert_eq!(field("[ros2]\ndomain_id = 233\n"), "ros2.domain_id");
+        assert_eq!(field("[ros2]\ndomain_id = -1\n"), "ros2.domain_id");
+        assert_eq!(field("[ros2]\ndomian_id = 1\n"), "ros2.domian_id");
+        assert_eq!(field("[ros2]\nloopback = \"yes\"\n"), "ros2.loopback");
+        assert_eq!(field("[ros2]\ninterfaces = [\"127.0.0.1\", \"eth0\"]\n"), "ros2.interfaces[1]");
+        assert_eq!(field("[ros2]\nloopback = true\ninterfaces = [\"127.0.0.1\"]\n"), "ros2.interfaces");
+        assert_eq!(field("[ros2]\ncontrol_period_ms = 0\n"), "ros2.control_period_ms");
+        assert_eq!(field("[ros2]\nstate_timeout_ms = 100000\n"), "ros2.state_timeout_ms");
+        assert_eq!(field("[ros2]\nreset_timeout_s = 0\n"), "ros2.reset_timeout_s");
+        assert_eq!(field("[ros2]\ntable_in_base = [0.0, 0.0, nan]\n"), "ros2.table_in_base[2]");
+        assert_eq!(field("[ros2]\ntable_in_base = [0.0, 0.0]\n"), "ros2.table_in_base");
+        assert_eq!(field("[ros2]\nbase_frame = \"\"\n"), "ros2.base_frame");
+        assert_eq!(field("[ros2.objects]\nnut = \"mocap/nut\"\n"), "ros2.objects.nut");
+        assert_eq!(field("[ros2.objects]\nnut = \"/mocap//nut\"\n"), "ros2.objects.nut");
+        assert_eq!(field("[ros2.objects]\nnut = 3\n"), "ros2.objects.nut");
+        assert_eq!(field("[[ros2.cameras]]\nname = \"wrist cam\"\ntopic = \"/w\"\n"), "ros2.cameras[0].name");
+        let two = "[[ros2.cameras]]\nname = \"w\"\ntopic = \"/w\"\n[[ros2.cameras]]\n";
+        assert_eq!(field(&format!("{two}name = \"w\"\ntopic = \"/v\"\n")), "ros2.cameras[1].name");
+        assert_eq!(field(&format!("{two}name = \"v\"\ntopic = \"v\"\n")), "ros2.cameras[1].topic");
+        assert_eq!(field(&format!("{two}name = \"v\"\ntopic = \"/v\"\nfps = 30\n")), "ros2.cameras[1].fps");
+        let unknown = Ros2Config { objects: Some([("cube".to_owned(), "/c".to_owned())].into()), ..Default::default() };
+        assert_eq!(unknown.franka(&["nut".to_owned()]).unwrap_err().field, "ros2.objects.cube");
     }
 }

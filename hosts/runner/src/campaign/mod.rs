@@ -1,9 +1,11 @@
-//! `mulligan campaign new|run|status|report|verify`: Alg. 1 in simulation on a campaign folder
-//! (`campaign.toml`, `campaign.sqlite`, `episodes/*.mcap`, `models/*.onnx`, `report/`).
+//! `mulligan campaign new|run|status|report|verify`: Alg. 1 on a campaign folder
+//! (`campaign.toml`, `campaign.sqlite`, `episodes/*.mcap`, `models/*.onnx`, `report/`), in
+//! simulation or on the Franka over ROS 2 ([`robot`]).
 
 pub mod config;
 pub mod progress;
 pub mod report;
+pub mod robot;
 pub mod run;
 pub mod train;
 pub mod verify;

@@ -22,8 +22,7 @@ use mulligan_core::sobol::Purpose;
 use mulligan_core::task::{EventKind, StageEvent, TaskInfo};
 use mulligan_host::{Planner, TaskHost};
 use mulligan_learn::{Actor, Critic, Policy, PolicyConfig, Runtime, SessionOptions};
-use mulligan_mujoco_sim::{SimConfig, SimRobot};
-use mulligan_robot::{Action, OperatorEvent, Robot};
+use mulligan_robot::{Action, OperatorEvent};
 use mulligan_store::recorder::{Outcome as RecOutcome, Record, Recorder, RecorderOptions, StageEventKind};
 use mulligan_store::store::{
     ArmId, BlockId, Episode, EpisodeStatus, NewEpisode, NewPick, NewPlan, PickId, Plan, RoundId, Store,
@@ -32,6 +31,7 @@ use serde_json::json;
 
 use super::config::{Config, Method};
 use super::progress::Progress;
+use super::robot::Robots;
 use crate::Failure;
 
 /// The pseudo-arm that owns round 0's demonstrations (every arm's data includes them).
@@ -51,6 +51,7 @@ pub struct Campaign<'h> {
     pub(crate) planner: Planner<'h>,
     pub(crate) base: ArmId,
     pub(crate) arms: Vec<(ArmId, Method)>,
+    pub(crate) robots: Robots,
 }
 
 /// The database of a campaign folder.
@@ -107,7 +108,8 @@ impl<'h> Campaign<'h> {
         }
         let base = base.ok_or_else(|| other("the store has no base arm"))?;
         let task = task_host.instantiate().map_err(other)?;
-        Ok(Self { dir: dir.to_path_buf(), store, config, info, task, planner, base, arms })
+        let robots = Robots::new(&config)?;
+        Ok(Self { dir: dir.to_path_buf(), store, config, info, task, planner, base, arms, robots })
     }
 
     fn round(&mut self, index: u32) -> Result<RoundId, Failure> {
@@ -538,8 +540,7 @@ impl<'h> Campaign<'h> {
                         ^ ((purpose as u64) << 60),
                 ),
         );
-        let mut robot =
-            SimRobot::new(SimConfig { seed: episode_seed, horizon: self.config.horizon_steps, ..SimConfig::default() });
+        let mut robot = self.robots.episode(episode_seed, &placement)?;
         let mut obs = robot.reset(&placement, purpose).map_err(other)?;
         let new = NewEpisode {
             round: rid,
@@ -550,9 +551,9 @@ impl<'h> Campaign<'h> {
             initial_state: json!(state),
             mcap_path: path.to_string_lossy().into_owned(),
         };
+        let options = RecorderOptions { cameras: robot.recorder_cameras(), ..RecorderOptions::default() };
         let mut rec =
-            Recorder::start(&mut self.store, &new, &self.info.id, &self.info.version, &RecorderOptions::default())
-                .map_err(other)?;
+            Recorder::start(&mut self.store, &new, &self.info.id, &self.info.version, &options).map_err(other)?;
         let started = std::time::Instant::now();
         let mut events: Vec<StageEvent> = Vec::new();
         let mut cf = false;
@@ -592,6 +593,9 @@ impl<'h> Campaign<'h> {
                     }
                     _ => vec![robot.step(None).map_err(other)?],
                 };
+                for (t, r) in robot.take_records() {
+                    rec.record(t, r).map_err(other)?;
+                }
                 let mut done = false;
                 for (j, s) in steps.iter().enumerate() {
                     if j > 0 {
@@ -642,7 +646,10 @@ impl<'h> Campaign<'h> {
                 }
             }
         })();
-        if let Err(e) = result {
+        // The robot holds still; what it handed over since the last step is recorded too.
+        let stopped = robot.stop().map_err(other);
+        let rest = robot.take_records().into_iter().try_for_each(|(t, r)| rec.record(t, r)).map_err(other);
+        if let Err(e) = result.and(stopped).and(rest) {
             let _ = rec.abort(
                 &mut self.store,
                 &format!(

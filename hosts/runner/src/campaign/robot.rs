@@ -1,0 +1,146 @@
+//! The robot a campaign's episodes run on, chosen by the configuration's `robot`:
+//!
+//! - `mujoco-sim`: a fresh [`SimRobot`] per episode, seeded by the episode (its operator's
+//!   variation) and cut off at the campaign's horizon — exactly what the runner always built, so
+//!   simulated campaigns resume bit for bit.
+//! - `franka-ros2`: one [`FrankaRos2`] per `mulligan campaign run`, created at the first episode
+//!   (it joins the DDS domain and subscribes to the tracked objects of the task's placement, in
+//!   placement order) and reused by every later one. The runner cuts an episode off after the
+//!   campaign's `horizon_steps` as the simulator does (the robot holds its pose); the robot
+//!   state, camera frames and commands it hands over are recorded into the episode's MCAP.
+//!
+//! Both are driven through the same [`Robot`] trait; [`EpisodeRobot`] adds the records a robot
+//! produces besides its steps.
+
+use mulligan_core::task::Placement;
+use mulligan_franka_ros2::FrankaRos2;
+use mulligan_mujoco_sim::{SimConfig, SimRobot};
+use mulligan_robot::{Action, EpisodePurpose, FrameSource, Observation, OperatorEvent, Robot, RobotError, Step};
+use mulligan_store::recorder::{Camera, Record};
+
+use super::config::{Config, FRANKA_ROS2, MUJOCO_SIM};
+use crate::Failure;
+
+/// A robot for one episode: the [`Robot`] trait, and what the runner records besides the steps.
+pub trait EpisodeRobot: Robot {
+    /// Robot-state, camera and command records since the last call, with their log times
+    /// (nanoseconds since the episode started), in arrival order.
+    fn take_records(&mut self) -> Vec<(u64, Record)> {
+        Vec::new()
+    }
+
+    /// The cameras the recorder declares (what [`Record::Image`] indices refer to).
+    fn recorder_cameras(&self) -> Vec<Camera> {
+        Vec::new()
+    }
+}
+
+/// The simulator records nothing besides its steps.
+impl EpisodeRobot for SimRobot {}
+
+/// The robots of one run of a campaign.
+pub struct Robots {
+    horizon: u64,
+    kind: Kind,
+}
+
+enum Kind {
+    Sim,
+    Ros2 { config: super::config::Ros2Config, plugin: Option<(FrankaRos2, Vec<String>)> },
+}
+
+impl Robots {
+    /// The robots `config` asks for; nothing is connected yet.
+    pub fn new(config: &Config) -> Result<Self, Failure> {
+        let kind = match config.robot.as_str() {
+            MUJOCO_SIM => Kind::Sim,
+            FRANKA_ROS2 => Kind::Ros2 { config: config.ros2.clone().unwrap_or_default(), plugin: None },
+            other => return Err(Failure::Input(format!("robot: {other:?} is not available"))),
+        };
+        Ok(Robots { horizon: config.horizon_steps, kind })
+    }
+
+    /// The robot for an episode with seed `seed` (the simulator's operator variation) at
+    /// `placement`.
+    pub fn episode(&mut self, seed: u64, placement: &Placement) -> Result<Box<dyn EpisodeRobot + '_>, Failure> {
+        let horizon = self.horizon;
+        match &mut self.kind {
+            Kind::Sim => Ok(Box::new(SimRobot::new(SimConfig { seed, horizon, ..SimConfig::default() }))),
+            Kind::Ros2 { config, plugin } => {
+                let objects: Vec<String> = placement.objects.iter().map(|o| o.name.clone()).collect();
+                if plugin.is_none() {
+                    let settings = config.franka(&objects).map_err(|e| Failure::Input(format!("config: {e}")))?;
+                    let robot =
+                        FrankaRos2::new(settings).map_err(|e| Failure::Other(format!("the Franka over ROS 2: {e}")))?;
+                    *plugin = Some((robot, objects.clone()));
+                }
+                let Some((robot, tracked)) = plugin else {
+                    return Err(Failure::Other("the Franka over ROS 2 was not created".into()));
+                };
+                if *tracked != objects {
+                    return Err(Failure::Other(format!(
+                        "the placement's objects [{}] are not the ones the Franka tracks [{}]",
+                        objects.join(", "),
+                        tracked.join(", ")
+                    )));
+                }
+                Ok(Box::new(Ros2Episode { robot, horizon }))
+            }
+        }
+    }
+}
+
+/// The Franka for one episode, cut off after `horizon` steps.
+struct Ros2Episode<'a> {
+    robot: &'a mut FrankaRos2,
+    horizon: u64,
+}
+
+impl Robot for Ros2Episode<'_> {
+    fn observation_layout(&self) -> &[String] {
+        self.robot.observation_layout()
+    }
+
+    fn control_period(&self) -> f64 {
+        self.robot.control_period()
+    }
+
+    fn reset(&mut self, placement: &Placement, purpose: EpisodePurpose) -> Result<Observation, RobotError> {
+        self.robot.reset(placement, purpose)
+    }
+
+    fn observe(&self) -> Result<Observation, RobotError> {
+        self.robot.observe()
+    }
+
+    fn controller(&self) -> FrameSource {
+        self.robot.controller()
+    }
+
+    fn step(&mut self, policy: Option<&Action>) -> Result<Step, RobotError> {
+        let mut step = self.robot.step(policy)?;
+        if !step.done && step.index + 1 >= self.horizon {
+            step.done = true;
+            self.robot.stop()?;
+        }
+        Ok(step)
+    }
+
+    fn take_operator_events(&mut self) -> Vec<OperatorEvent> {
+        self.robot.take_operator_events()
+    }
+
+    fn stop(&mut self) -> Result<(), RobotError> {
+        self.robot.stop()
+    }
+}
+
+impl EpisodeRobot for Ros2Episode<'_> {
+    fn take_records(&mut self) -> Vec<(u64, Record)> {
+        self.robot.take_records()
+    }
+
+    fn recorder_cameras(&self) -> Vec<Camera> {
+        self.robot.recorder_cameras()
+    }
+}
