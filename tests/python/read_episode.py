@@ -1,12 +1,17 @@
 """Interop check of a Mulligan episode file with the reference Python MCAP readers.
 
 usage: read_episode.py EPISODE.mcap EXPECTED.json
+       read_episode.py EPISODE.mcap --counts
 
 Reads every channel of EPISODE.mcap with the PyPI `mcap` reader, decoding `cdr` channels with
 `mcap-ros2-support` (from the file's own `ros2msg` schemas) and `json` channels with `json`, and
 compares them with EXPECTED.json: {topic: [{"log_time": ns, "value": decoded}, ...]}, in file
 order per topic. Also checks the encodings, the jsonschema schemas and the summary statistics.
 Exits non-zero with a message naming the first mismatch.
+
+With `--counts` (for files whose exact content the caller does not know, e.g. a campaign's) it
+makes the same checks of every message and the summary, then prints one JSON line:
+{"topics": {topic: messages}, "sources": {"human"|"policy": actions}, "header": {...}}.
 """
 
 import json
@@ -57,13 +62,8 @@ def fail(msg):
     sys.exit(1)
 
 
-def main():
-    if len(sys.argv) != 3:
-        fail(__doc__)
-    path, expected_path = sys.argv[1], sys.argv[2]
-    with open(expected_path) as f:
-        expected = json.load(f)
-
+def read(path):
+    """Every message of `path`, decoded and checked: ({topic: [{"log_time", "value"}]}, summary)."""
     got = {}
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[Ros2DecoderFactory(), JsonDecoderFactory()])
@@ -88,6 +88,36 @@ def main():
                     fail(f"{topic}: message lacks required fields {missing}: {decoded}")
                 value = decoded
             got.setdefault(topic, []).append({"log_time": message.log_time, "value": value})
+    check_summary(summary, {topic: len(messages) for topic, messages in got.items()})
+    return got, summary
+
+
+def check_summary(summary, counts):
+    """The summary's statistics agree with the messages read, and every chunk is zstd."""
+    stats = summary.statistics
+    by_topic = {summary.channels[cid].topic: n for cid, n in stats.channel_message_counts.items()}
+    if by_topic != counts:
+        fail(f"summary statistics {by_topic} != messages read {counts}")
+    if stats.message_count != sum(counts.values()):
+        fail(f"statistics.message_count {stats.message_count} != {sum(counts.values())}")
+    if not summary.chunk_indexes or any(ci.compression != "zstd" for ci in summary.chunk_indexes):
+        fail(f"chunks are not zstd: {[ci.compression for ci in summary.chunk_indexes]}")
+
+
+def main():
+    if len(sys.argv) != 3:
+        fail(__doc__)
+    path = sys.argv[1]
+    got, summary = read(path)
+    if sys.argv[2] == "--counts":
+        sources = {}
+        for m in got.get("/mulligan/action", []):
+            sources[m["value"]["source"]] = sources.get(m["value"]["source"], 0) + 1
+        header = got.get("/mulligan/header", [{}])[0].get("value")
+        print(json.dumps({"topics": {t: len(ms) for t, ms in got.items()}, "sources": sources, "header": header}))
+        return
+    with open(sys.argv[2]) as f:
+        expected = json.load(f)
 
     if sorted(got) != sorted(expected):
         fail(f"topics {sorted(got)} != expected {sorted(expected)}")
@@ -100,15 +130,6 @@ def main():
             if h != w:
                 fail(f"{topic}[{i}]: got {h}, expected {w}")
         counts[topic] = len(have)
-
-    stats = summary.statistics
-    by_topic = {summary.channels[cid].topic: n for cid, n in stats.channel_message_counts.items()}
-    if by_topic != counts:
-        fail(f"summary statistics {by_topic} != messages read {counts}")
-    if stats.message_count != sum(counts.values()):
-        fail(f"statistics.message_count {stats.message_count} != {sum(counts.values())}")
-    if not summary.chunk_indexes or any(ci.compression != "zstd" for ci in summary.chunk_indexes):
-        fail(f"chunks are not zstd: {[ci.compression for ci in summary.chunk_indexes]}")
     print(f"ok: {sum(counts.values())} messages on {len(counts)} channels in {len(summary.chunk_indexes)} zstd chunks")
 
 

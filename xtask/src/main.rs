@@ -16,9 +16,9 @@
 //!   embedded defaults; rerun it to resume, delete the folder to start over).
 //! - `cargo xtask test` — `setup`, `build-components`, the bare-target (`no_std`) build of the
 //!   core, every test of the workspace (with `MULLIGAN_COMPONENTS` naming the components'
-//!   folder, `MULLIGAN_PLANNER_WASM` the planner, `MULLIGAN_PLUGINS` the task plugins' folder and
-//!   `MULLIGAN_PYTHON` the venv's python), then
-//!   the Python host's tests (pytest, against the `mulligan` binary the Rust tests built).
+//!   folder, `MULLIGAN_PLANNER_WASM` the planner, `MULLIGAN_PLUGINS` the task plugins' folder,
+//!   `MULLIGAN_PYTHON` the venv's python and `MULLIGAN_SIM_FRANKA` the simulated Franka node),
+//!   then the Python host's tests (pytest, against the `mulligan` binary the Rust tests built).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -316,7 +316,10 @@ fn test() -> Result<(), String> {
         .env("MULLIGAN_PLANNER_WASM", &planner)
         .env("MULLIGAN_PLUGINS", target_dir().join("plugins"))
         .env("MULLIGAN_PYTHON", venv_python())
-        .env("MULLIGAN_ORT_DYLIB", ort_dylib()?))?;
+        .env("MULLIGAN_ORT_DYLIB", ort_dylib()?)
+        // The simulated Franka node the runner's campaign test over ROS 2 drives (built by this
+        // `cargo test` for the franka crate's own tests).
+        .env("MULLIGAN_SIM_FRANKA", target_dir().join("debug").join("mulligan-sim-franka")))?;
     // `cargo test` built the `mulligan` binary the Python host's parity tests compare against.
     run(Command::new(venv_python())
         .current_dir(root())

@@ -1,6 +1,7 @@
-//! Test helpers: the Python interpreter with cyclonedds (`MULLIGAN_PYTHON`, else the
-//! repository's `.venv`), a loopback-only `CYCLONEDDS_URI`, peer processes whose JSON-line
-//! stdout is collected, and a private network namespace for a whole test.
+//! Test helpers (also included by `hosts/runner/tests/campaign_ros2.rs`): the Python interpreter
+//! with cyclonedds (`MULLIGAN_PYTHON`, else the repository's `.venv`), a loopback-only
+//! `CYCLONEDDS_URI`, peer processes whose JSON-line stdout is collected, and a private network
+//! namespace for a whole test.
 //!
 //! **Network namespace.** [`in_netns`] re-runs the calling test alone in a fresh network
 //! namespace (`unshare -n`, root only; `lo` brought up), so the test's participants and its
@@ -16,9 +17,11 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-/// The repository root.
+/// The repository root: the nearest folder above the crate holding `Cargo.lock` (this module is
+/// also included by other crates' tests, e.g. the runner's campaign test over ROS 2).
 pub fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../..")
+    let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    manifest.ancestors().find(|d| d.join("Cargo.lock").is_file()).unwrap_or(&manifest).to_path_buf()
 }
 
 /// The Python with the test requirements; panics (the test fails) when there is none.

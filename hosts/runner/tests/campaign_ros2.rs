@@ -1,0 +1,196 @@
+//! `mulligan campaign run` with `robot = "franka-ros2"`: a tiny campaign of one Mulligan arm
+//! (round 0's two demonstrations, then one round: train, evaluate on two states, collect two
+//! supervised episodes, one of them a counterfactual demonstration when the operator asks for
+//! one) driven through ROS 2 against the simulated Franka node (`mulligan-sim-franka`) in its
+//! own process, on its own DDS domain, bound to loopback, in a private network namespace where
+//! `unshare -n` is permitted. It checks the run completes, that every episode of every purpose
+//! was recorded through ROS 2 (robot state and commands in each MCAP; demonstrations all human,
+//! evaluations all policy, collection with human frames: the simulated operator took over
+//! through the SpaceMouse topics), and that every MCAP reads back in Python
+//! (`tests/python/read_episode.py --counts`) with the frame counts the store holds. Timing
+//! over ROS 2 is not reproducible, so the test asserts what holds for any run.
+//!
+//! The node binary is `MULLIGAN_SIM_FRANKA` (set by `cargo xtask test`), else
+//! `mulligan-sim-franka` beside the test's target folder (`cargo test --workspace` builds it for
+//! the franka crate's own tests; alone: `cargo build -p mulligan-franka-ros2 --bin
+//! mulligan-sim-franka`). Needs what `tests/campaign.rs` needs (components, plugins, ONNX
+//! Runtime, MuJoCo) and the venv's Python with `mcap`.
+
+#[path = "../../../plugins/robots/franka-ros2/tests/common/mod.rs"]
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{Peer, domain, in_netns};
+use mulligan_core::episode::EpisodePurpose;
+use mulligan_store::store::{EpisodeStatus, Store};
+use serde_json::Value;
+
+/// The episodes' horizon, the runner's and the node's (20 ms steps: 4 s at most). Longer than
+/// the simulated operator's stall limit (120 steps), so a policy that goes nowhere is taken over.
+const HORIZON: u64 = 200;
+
+fn built(var: &str, folder: &str) -> PathBuf {
+    std::env::var_os(var).map(PathBuf::from).unwrap_or_else(|| common::root().join("target").join(folder))
+}
+
+/// The simulated Franka node's binary.
+fn sim_franka() -> PathBuf {
+    if let Some(p) = std::env::var_os("MULLIGAN_SIM_FRANKA") {
+        return PathBuf::from(p);
+    }
+    // target/debug/deps/campaign_ros2-HASH -> target/debug/mulligan-sim-franka
+    let exe = std::env::current_exe().expect("test binary path");
+    let p = exe.parent().and_then(|d| d.parent()).expect("target folder").join("mulligan-sim-franka");
+    assert!(
+        p.is_file(),
+        "no {} (set MULLIGAN_SIM_FRANKA, or `cargo build -p mulligan-franka-ros2 --bin mulligan-sim-franka`)",
+        p.display()
+    );
+    p
+}
+
+fn config(domain: u16) -> String {
+    format!(
+        r#"
+name = "tiny-ros2"
+task = "square-broad"
+robot = "franka-ros2"
+seed = 5
+arms = ["hg-dagger+mulligan"]
+rounds = 1
+budget = 2
+evaluation = 2
+promotion_cap = 1
+candidates = 64
+hardness_bias = 0.0
+horizon_steps = {HORIZON}
+
+[policy]
+best_of_n = 1
+rerank_from_round = 1
+horizon = 8
+exec_horizon = 4
+ddim_steps = 4
+
+[train]
+actor_steps = 40
+critic_steps = 1
+batch = 64
+hidden = [32, 32]
+
+[ros2]
+domain_id = {domain}
+loopback = true
+control_period_ms = 20
+state_timeout_ms = 500
+reset_timeout_s = 30
+base_frame = "table"
+"#
+    )
+}
+
+#[test]
+fn a_campaign_round_runs_through_ros2_against_the_simulated_franka_node() {
+    if in_netns("a_campaign_round_runs_through_ros2_against_the_simulated_franka_node") {
+        return;
+    }
+    let t0 = Instant::now();
+    let d = domain(40);
+    let mut cmd = Command::new(sim_franka());
+    cmd.args(["--domain", &d.to_string(), "--loopback", "--seed", "7", "--horizon", &HORIZON.to_string()]);
+    cmd.args(["--objects", "nut,peg", "--seconds", "170"]);
+    let mut node = Peer::spawn(cmd, "mulligan-sim-franka");
+    node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
+
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let cfg = tmp.path().join("campaign.toml");
+    std::fs::write(&cfg, config(d)).expect("write the config");
+    let dir = tmp.path().join("campaign");
+    let mut run = Command::new(env!("CARGO_BIN_EXE_mulligan"))
+        .args(["campaign", "run", "--progress", "json", "--dir"])
+        .arg(&dir)
+        .arg("--config")
+        .arg(&cfg)
+        .env("MULLIGAN_PLUGINS", built("MULLIGAN_PLUGINS", "plugins"))
+        .env("MULLIGAN_PLANNER_WASM", built("MULLIGAN_COMPONENTS", "components").join("planner.wasm"))
+        .env("XDG_CACHE_HOME", std::env::temp_dir().join("mulligan-campaign-test-cache"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start mulligan campaign run");
+    // Bounded: the campaign is killed (and the test fails) after 150 s.
+    let stderr = run.stderr.take().expect("piped stderr");
+    let log = std::thread::spawn(move || std::io::read_to_string(stderr).unwrap_or_default());
+    let deadline = Instant::now() + Duration::from_secs(150);
+    let status = loop {
+        if let Some(status) = run.try_wait().expect("wait for the campaign") {
+            break Some(status);
+        }
+        if Instant::now() > deadline {
+            let _ = run.kill();
+            let _ = run.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let log = log.join().unwrap_or_default();
+    assert!(status.is_some_and(|s| s.success()), "the campaign failed ({status:?}):\n{log}\nnode:\n{}", node.stderr());
+    eprintln!("campaign done in {:?}", t0.elapsed());
+    assert!(node.running(), "the sim node is still up: {}", node.stderr());
+
+    let store = Store::open_read_only(dir.join("campaign.sqlite")).expect("store");
+    let episodes = store.episodes().expect("episodes");
+    let mut purposes = BTreeMap::new();
+    for e in &episodes {
+        assert_eq!(e.status, EpisodeStatus::Finished, "{e:?}");
+        *purposes.entry(e.purpose.as_str()).or_insert(0) += 1;
+    }
+    // Round 0's demonstrations, the evaluation, and the collection: a counterfactual
+    // demonstration, when asked for, takes the place of the coverage-fill pick still to run.
+    let n = |p: &str| purposes.get(p).copied().unwrap_or(0);
+    assert_eq!((n("demo"), n("evaluation")), (2, 2), "{episodes:?}");
+    assert!(n("collection") >= 1 && n("collection") + n("counterfactual") == 2, "{episodes:?}");
+
+    let script = common::root().join("tests/python/read_episode.py");
+    let mut collection_human = 0;
+    for e in &episodes {
+        let out =
+            Command::new(common::python()).arg(&script).arg(&e.mcap_path).arg("--counts").output().expect("python");
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{}: {text}{}", e.mcap_path, String::from_utf8_lossy(&out.stderr));
+        let read: Value = serde_json::from_str(text.trim()).expect("the reader's JSON line");
+        let topics = &read["topics"];
+        let count = |topic: &str| topics[topic].as_u64().unwrap_or(0);
+        let fin = e.finished.as_ref().expect("finished");
+        eprintln!("{} {}: {:?}, {}", e.purpose.as_str(), e.mcap_path, fin.outcome, read);
+        // Through ROS 2: the robot's state and the commands the runner sent, every frame.
+        for topic in ["/robot/ee_pose", "/robot/joint_states"] {
+            assert!(count(topic) >= fin.outcome.frames, "{topic}: {read}");
+        }
+        for topic in ["/robot/command/ee_pose", "/robot/command/gripper"] {
+            assert_eq!(count(topic), fin.outcome.frames, "{topic}: {read}");
+        }
+        assert_eq!(count("/mulligan/action"), fin.outcome.frames, "{read}");
+        assert_eq!(read["header"]["purpose"], e.purpose.as_str(), "{read}");
+        let sources = &read["sources"];
+        let human = sources["human"].as_u64().unwrap_or(0);
+        assert_eq!(human, fin.outcome.human_frames, "{read}");
+        match e.purpose {
+            EpisodePurpose::Demo | EpisodePurpose::Counterfactual => assert_eq!(human, fin.outcome.frames, "{read}"),
+            EpisodePurpose::Evaluation => assert_eq!(human, 0, "{read}"),
+            EpisodePurpose::Collection => {
+                assert_eq!(human > 0, count("/mulligan/intervention") > 0, "{read}");
+                collection_human += human;
+            }
+        }
+        assert!(fin.outcome.frames > 0 && fin.outcome.frames <= HORIZON, "{:?}", fin.outcome);
+    }
+    // The simulated operator takes over a policy that makes no progress within 120 steps.
+    assert!(collection_human > 0, "the operator never took over in a collection episode");
+    drop(node);
+    eprintln!("checked in {:?}", t0.elapsed());
+}
