@@ -46,7 +46,11 @@ pub struct Robots {
 
 enum Kind {
     Sim,
-    Ros2 { config: super::config::Ros2Config, plugin: Option<(FrankaRos2, Vec<String>)> },
+    /// The plugin (boxed: it is large) with the objects it tracks, once created.
+    Ros2 {
+        config: super::config::Ros2Config,
+        plugin: Option<Box<(FrankaRos2, Vec<String>)>>,
+    },
 }
 
 impl Robots {
@@ -72,9 +76,9 @@ impl Robots {
                     let settings = config.franka(&objects).map_err(|e| Failure::Input(format!("config: {e}")))?;
                     let robot =
                         FrankaRos2::new(settings).map_err(|e| Failure::Other(format!("the Franka over ROS 2: {e}")))?;
-                    *plugin = Some((robot, objects.clone()));
+                    *plugin = Some(Box::new((robot, objects.clone())));
                 }
-                let Some((robot, tracked)) = plugin else {
+                let Some((robot, tracked)) = plugin.as_deref_mut() else {
                     return Err(Failure::Other("the Franka over ROS 2 was not created".into()));
                 };
                 if *tracked != objects {
