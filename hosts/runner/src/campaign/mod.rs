@@ -1,11 +1,13 @@
-//! `mulligan campaign new|run|status|report|verify|compare`: Alg. 1 in simulation on a campaign
-//! folder (`campaign.toml`, `campaign.sqlite`, `episodes/*.mcap`, `models/*.onnx`, `report/`),
-//! and one report over several seeds' campaigns.
+//! `mulligan campaign new|run|status|report|verify|compare`: Alg. 1 on a campaign folder
+//! (`campaign.toml`, `campaign.sqlite`, `episodes/*.mcap`, `models/*.onnx`, `report/`), in
+//! simulation or on the Franka over ROS 2 ([`robot`]), and one report over several seeds'
+//! campaigns ([`seeds`]).
 
 pub mod config;
 pub mod plots;
 pub mod progress;
 pub mod report;
+pub mod robot;
 pub mod run;
 pub mod seeds;
 pub mod train;
