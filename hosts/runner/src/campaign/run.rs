@@ -699,15 +699,8 @@ impl<'h> Campaign<'h> {
         let stopped = robot.stop().map_err(other);
         let rest = robot.take_records().into_iter().try_for_each(|(t, r)| rec.record(t, r)).map_err(other);
         if let Err(e) = result.and(stopped).and(rest) {
-            let _ = rec.abort(
-                &mut self.store,
-                &format!(
-                    "{}",
-                    match &e {
-                        Failure::Input(m) | Failure::Other(m) => m,
-                    }
-                ),
-            );
+            let (Failure::Input(why) | Failure::Other(why)) = &e;
+            let _ = rec.abort(&mut self.store, why);
             return Err(e);
         }
         let outcome = self.task.outcome(&events).map_err(other)?;
