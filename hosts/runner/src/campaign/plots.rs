@@ -22,6 +22,10 @@ const COLOURS: [RGBColor; 8] = [
     RGBColor(0x66, 0x66, 0x66),
 ];
 
+/// The font family of every text: the one the reset cards use first, then the generic family
+/// (resvg maps a bare `sans-serif` to a family that may not be installed, and draws no text).
+const FONT: &str = "DejaVu Sans, Arial, sans-serif";
+
 fn failed(e: impl std::fmt::Display) -> Failure {
     Failure::Other(format!("drawing a plot: {e}"))
 }
@@ -47,7 +51,7 @@ pub fn chart(
         let root = SVGBackend::with_string(&mut svg, (760, 420)).into_drawing_area();
         root.fill(&WHITE).map_err(failed)?;
         let mut c = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 18))
+            .caption(title, (FONT, 18))
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(64)
@@ -62,6 +66,8 @@ pub fn chart(
             .x_label_formatter(&|v| if v.fract().abs() < 1e-9 && *v >= 1.0 { format!("{v:.0}") } else { String::new() })
             .y_labels(if log { (-lo).ceil() as usize + 1 } else { 6 })
             .y_label_formatter(&ylab)
+            .label_style((FONT, 12))
+            .axis_desc_style((FONT, 13))
             .light_line_style(WHITE)
             .draw()
             .map_err(failed)?;
@@ -84,7 +90,7 @@ pub fn chart(
             .position(SeriesLabelPosition::LowerRight)
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK.mix(0.4))
-            .label_font(("sans-serif", 13))
+            .label_font((FONT, 13))
             .draw()
             .map_err(failed)?;
         root.present().map_err(failed)?;
@@ -105,7 +111,7 @@ pub fn scatter(
         let root = SVGBackend::with_string(&mut svg, (380, 400)).into_drawing_area();
         root.fill(&WHITE).map_err(failed)?;
         let mut c = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 14))
+            .caption(title, (FONT, 14))
             .margin(10)
             .x_label_area_size(36)
             .y_label_area_size(48)
@@ -116,6 +122,8 @@ pub fn scatter(
             .y_desc(dy.0.as_str())
             .x_labels(5)
             .y_labels(5)
+            .label_style((FONT, 11))
+            .axis_desc_style((FONT, 12))
             .light_line_style(WHITE)
             .draw()
             .map_err(failed)?;
@@ -164,5 +172,14 @@ mod tests {
         let d = ("x".to_owned(), -0.1, 0.1);
         let p = scatter("map", &d, &d, &[(0.0, 0.0, Some(true)), (0.05, -0.05, None)]).unwrap();
         assert_eq!(p.matches("<circle").count(), 2, "{p}");
+        // Every text names a font family resvg finds (a bare `sans-serif` renders as nothing).
+        for svg in [&s, &p] {
+            assert!(!svg.contains("font-family=\"sans-serif\""), "{svg}");
+        }
+        // The PNG copy has the title's ink: dark pixels in the caption band.
+        let png = crate::card::render_at(&s, 1.0, &crate::card::fonts()).unwrap();
+        let (w, data) = (png.width() as usize, png.data());
+        let dark = (0..30 * w).filter(|i| data[4 * i] < 100 && data[4 * i + 3] > 0).count();
+        assert!(dark > 20, "no text drawn in the title band ({dark} dark pixels)");
     }
 }
