@@ -48,6 +48,7 @@ fn main() -> Result<(), Error> {
     let actor = ActorNet::new(
         ActorShape { obs_dim: O, act_dim: A, horizon: H, time_embed: 32, hidden: vec![256, 256] },
         norm(O),
+        &DdimConfig::default(),
         1,
     )?;
     let aspec =

@@ -5,7 +5,11 @@
 //! - [`ActorNet`]: the noise predictor ε_θ(s, x_t, t) over normalized chunks: the observation
 //!   (standardized with the training set's mean and std), the flattened noisy chunk and a
 //!   sinusoidal embedding of t (Diffusion Policy's `SinusoidalPosEmb`) are concatenated and fed to
-//!   the MLP, which outputs the flattened noise.
+//!   the MLP. The MLP predicts the clean chunk x̂_0 (diffusers' prediction type `sample`), and the
+//!   noise the contract asks for is derived from it: `ε = (x_t − √ᾱ_t x̂_0) / √(1 − ᾱ_t)`. On the
+//!   square task's demonstrations an MLP trained to output ε directly fitted the chunks no better
+//!   than their mean (its errors at small t, amplified by 1/√(1 − ᾱ_t), dominate the loss), while
+//!   the same MLP predicting x̂_0 fitted them to a fifth of their spread.
 //! - [`CriticNet`]: Q(s, a_{t:t+h}) with the state-conditioned action rescaling of eq. 4,
 //!   `ã = (a − μ(s)) ⊙ exp(−ℓ(s))` on standardized actions, `ℓ = 3·tanh(·)` bounded for
 //!   stability, followed by an MLP on `[s, ã]`; and the DIVL value head V(s): an MLP giving
@@ -15,6 +19,7 @@
 
 use candle_core::{D, DType, Device, Tensor, Var};
 
+use crate::ddim::DdimConfig;
 use crate::rng::Gaussian;
 
 /// Bound of the critic's log-scales ℓ(s).
@@ -145,30 +150,67 @@ pub struct ActorNet {
     pub obs_norm: Standardize,
     /// Embedding frequencies.
     pub freqs: Vec<f32>,
-    /// The MLP.
+    /// The MLP (it outputs x̂_0).
     pub mlp: Mlp,
+    /// √ᾱ_t per training timestep t.
+    pub sqrt_alpha: Vec<f32>,
+    /// 1 / √(1 − ᾱ_t) per training timestep t.
+    pub inv_sqrt_one_minus_alpha: Vec<f32>,
 }
 
 impl ActorNet {
-    /// A freshly initialized actor.
-    pub fn new(shape: ActorShape, obs_norm: Standardize, seed: u64) -> candle_core::Result<Self> {
+    /// A freshly initialized actor for the noise schedule of `scheduler` (the one its contract
+    /// metadata will name).
+    pub fn new(
+        shape: ActorShape,
+        obs_norm: Standardize,
+        scheduler: &DdimConfig,
+        seed: u64,
+    ) -> candle_core::Result<Self> {
+        scheduler.validate().map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+        let alphas_cumprod = scheduler.alphas_cumprod();
         let mut rng = Gaussian::new(seed);
         let freqs = time_frequencies(shape.time_embed);
         let mut sizes = vec![shape.obs_dim + shape.horizon * shape.act_dim + 2 * freqs.len()];
         sizes.extend(&shape.hidden);
         sizes.push(shape.horizon * shape.act_dim);
         let mlp = Mlp::new(&sizes, &mut rng)?;
-        Ok(Self { shape, obs_norm, freqs, mlp })
+        let sqrt_alpha = alphas_cumprod.iter().map(|a| a.sqrt() as f32).collect();
+        let inv_sqrt_one_minus_alpha = alphas_cumprod.iter().map(|a| (1.0 / (1.0 - a).sqrt()) as f32).collect();
+        Ok(Self { shape, obs_norm, freqs, mlp, sqrt_alpha, inv_sqrt_one_minus_alpha })
     }
 
-    /// ε prediction: `obs` `[B, O]`, `x` `[B, H·A]`, `t` `[B]` (f32) → `[B, H·A]`.
-    pub fn forward(&self, obs: &Tensor, x: &Tensor, t: &Tensor) -> candle_core::Result<Tensor> {
+    /// The clean-chunk prediction x̂_0: `obs` `[B, O]`, `x` `[B, H·A]`, `t` `[B]` (f32) →
+    /// `[B, H·A]`.
+    pub fn predict_sample(&self, obs: &Tensor, x: &Tensor, t: &Tensor) -> candle_core::Result<Tensor> {
         let half = self.freqs.len();
         let f = Tensor::from_slice(&self.freqs, (1, half), &Device::Cpu)?;
         let arg = t.unsqueeze(1)?.broadcast_mul(&f)?;
         let emb = Tensor::cat(&[arg.sin()?, arg.cos()?], 1)?;
         let h = Tensor::cat(&[self.obs_norm.apply(obs)?, x.clone(), emb], 1)?;
         self.mlp.forward(&h)
+    }
+
+    /// ε prediction, the contract's output: `(x − √ᾱ_t x̂_0) / √(1 − ᾱ_t)`, shapes as
+    /// [`Self::predict_sample`]; every t must be a training timestep.
+    pub fn forward(&self, obs: &Tensor, x: &Tensor, t: &Tensor) -> candle_core::Result<Tensor> {
+        let x0 = self.predict_sample(obs, x, t)?;
+        let mut sa = Vec::new();
+        let mut inv = Vec::new();
+        for v in t.to_vec1::<f32>()? {
+            let i = v as usize;
+            match (self.sqrt_alpha.get(i), self.inv_sqrt_one_minus_alpha.get(i)) {
+                (Some(&a), Some(&k)) if v >= 0.0 && v.fract() == 0.0 => {
+                    sa.push(a);
+                    inv.push(k);
+                }
+                _ => return Err(candle_core::Error::Msg(format!("timestep {v} is not a training timestep"))),
+            }
+        }
+        let b = sa.len();
+        let sa = Tensor::from_vec(sa, (b, 1), &Device::Cpu)?;
+        let inv = Tensor::from_vec(inv, (b, 1), &Device::Cpu)?;
+        (x - x0.broadcast_mul(&sa)?)?.broadcast_mul(&inv)
     }
 
     /// Parameters.

@@ -1,7 +1,7 @@
 //! ONNX files without ONNX Runtime (`onnx-protobuf`): the [`Signature`] of a model file (so an
 //! external trainer's output is checked against the contract before it is loaded), and the export
 //! of the built-in [`ActorNet`] / [`CriticNet`] to the contract as opset-17 graphs of standard
-//! operators (`Gemm`, `Sigmoid`, `Mul`, `Concat`, `Sin`, `Cos`, `Slice`, `Tanh`, `Exp`, …) that
+//! operators (`Gemm`, `Sigmoid`, `Mul`, `Concat`, `Sin`, `Cos`, `Gather`, `Slice`, `Tanh`, `Exp`, …) that
 //! compute exactly the candle forward passes.
 
 use std::collections::BTreeMap;
@@ -227,6 +227,13 @@ fn model(
 pub fn export_actor(net: &ActorNet, spec: &ActorSpec) -> Result<Vec<u8>, OnnxError> {
     let d = spec.dims;
     let (o, h, a) = (d.obs_dim as i64, d.horizon as i64, d.act_dim as i64);
+    if net.sqrt_alpha.len() != spec.scheduler.num_train_timesteps {
+        return Err(OnnxError::Write(format!(
+            "the actor was built for {} timesteps, its spec names {}",
+            net.sqrt_alpha.len(),
+            spec.scheduler.num_train_timesteps
+        )));
+    }
     let mut b = Builder::default();
     let on = b.standardize(names::OBS, &net.obs_norm);
     let xf = b.op("Flatten", &[names::NOISY_ACTION], vec![attr_int("axis", 1)]);
@@ -238,7 +245,18 @@ pub fn export_actor(net: &ActorNet, spec: &ActorSpec) -> Result<Vec<u8>, OnnxErr
     let s = b.op("Sin", &[&arg], vec![]);
     let c = b.op("Cos", &[&arg], vec![]);
     let hcat = b.op("Concat", &[&on, &xf, &s, &c], vec![attr_int("axis", 1)]);
-    let y = b.mlp(&hcat, &net.mlp)?;
+    let x0 = b.mlp(&hcat, &net.mlp)?;
+    // ε = (x_t − √ᾱ_t x̂_0) / √(1 − ᾱ_t), the coefficients gathered by timestep.
+    let n = net.sqrt_alpha.len() as i64;
+    let sa_table = b.f32s("sqrt_alpha", &[n], &net.sqrt_alpha);
+    let inv_table = b.f32s("inv_sqrt_one_minus_alpha", &[n], &net.inv_sqrt_one_minus_alpha);
+    let sa = b.op("Gather", &[&sa_table, names::TIMESTEP], vec![attr_int("axis", 0)]);
+    let inv = b.op("Gather", &[&inv_table, names::TIMESTEP], vec![attr_int("axis", 0)]);
+    let sa2 = b.op("Reshape", &[&sa, &col], vec![]);
+    let inv2 = b.op("Reshape", &[&inv, &col], vec![]);
+    let scaled = b.op("Mul", &[&x0, &sa2], vec![]);
+    let diff = b.op("Sub", &[&xf, &scaled], vec![]);
+    let y = b.op("Mul", &[&diff, &inv2], vec![]);
     let shape = b.i64s("chunk_shape", &[-1, h, a]);
     b.op_to("Reshape", &[&y, &shape], vec![], names::NOISE.into());
     model(

@@ -1,9 +1,11 @@
 //! The built-in trainer (HiL-IDQL, Sec. 3.2): the actor by BC on D_h, the critic by IQL on D_all,
 //! decoupled (no gradient passes between them), both with AdamW on the CPU through candle.
 //!
-//! **Actor** — the denoising loss of DDPM/Diffusion Policy: for a D_h sample (s, a_{t:t+H}) with
-//! the chunk normalized to [−1, 1] per action dimension (bounds from D_h), a timestep
-//! k ~ U{0..T−1} and ε ~ N(0, I): `x_k = √ᾱ_k x_0 + √(1−ᾱ_k) ε`, loss `‖ε_θ(s, x_k, k) − ε‖²`.
+//! **Actor** — the denoising loss of DDPM/Diffusion Policy in its clean-sample form: for a D_h
+//! sample (s, a_{t:t+H}) with the chunk x_0 normalized to [−1, 1] per action dimension (bounds
+//! from D_h), a timestep k ~ U{0..T−1} and ε ~ N(0, I): `x_k = √ᾱ_k x_0 + √(1−ᾱ_k) ε`, loss
+//! `‖x̂_θ(s, x_k, k) − x_0‖²` (mean over the chunk). The exported graph turns x̂ into the
+//! contract's ε (see [`crate::nn::ActorNet`]).
 //!
 //! **Critic** — per step, on a minibatch of D_all samples (s, a_{t:t+h}):
 //! - Q is regressed (MSE) onto λ-return targets y^λ over chunks (eq. 3): per episode and per chunk
@@ -311,15 +313,16 @@ pub fn train_actor(
     let obs_norm = Standardize::fit(&samples.obs, o);
     let shape =
         ActorShape { obs_dim: o, act_dim: a, horizon: h, time_embed: cfg.time_embed, hidden: cfg.hidden.clone() };
-    let net = ActorNet::new(shape, obs_norm, cfg.seed)?;
+    let net = ActorNet::new(shape, obs_norm, &cfg.scheduler, cfg.seed)?;
     let mut opt =
         AdamW::new(net.vars(), ParamsAdamW { lr: cfg.lr, weight_decay: cfg.weight_decay, ..Default::default() })?;
     let ac = cfg.scheduler.alphas_cumprod();
     let tcount = cfg.scheduler.num_train_timesteps;
     let mut rng = Gaussian::new(cfg.seed ^ 0x5eed_ac70);
     let (b, chunk) = (cfg.batch, h * a);
-    let (mut bo, mut bx, mut be, mut bt) =
-        (vec![0f32; b * o], vec![0f32; b * chunk], vec![0f32; b * chunk], vec![0f32; b]);
+    let (mut bo, mut bx, mut be, mut b0) =
+        (vec![0f32; b * o], vec![0f32; b * chunk], vec![0f32; b * chunk], vec![0f32; b * chunk]);
+    let mut bt = vec![0f32; b];
     let mut losses = Vec::with_capacity(cfg.steps);
     let start = Instant::now();
     for step in 1..=cfg.steps {
@@ -330,15 +333,16 @@ pub fn train_actor(
             bt[i] = t as f32;
             bo[i * o..(i + 1) * o].copy_from_slice(&samples.obs[k * o..(k + 1) * o]);
             let (sa, s1a) = (ac[t].sqrt() as f32, (1.0 - ac[t]).sqrt() as f32);
+            b0[i * chunk..(i + 1) * chunk].copy_from_slice(&normalized[k * chunk..(k + 1) * chunk]);
             for j in 0..chunk {
                 bx[i * chunk + j] = sa * normalized[k * chunk + j] + s1a * be[i * chunk + j];
             }
         }
         let obs = Tensor::from_slice(&bo, (b, o), &Device::Cpu)?;
         let x = Tensor::from_slice(&bx, (b, chunk), &Device::Cpu)?;
-        let eps = Tensor::from_slice(&be, (b, chunk), &Device::Cpu)?;
+        let x0 = Tensor::from_slice(&b0, (b, chunk), &Device::Cpu)?;
         let t = Tensor::from_slice(&bt, b, &Device::Cpu)?;
-        let loss = (net.forward(&obs, &x, &t)? - eps)?.sqr()?.mean_all()?;
+        let loss = (net.predict_sample(&obs, &x, &t)? - x0)?.sqr()?.mean_all()?;
         let l = f64::from(loss.to_scalar::<f32>()?);
         if !l.is_finite() {
             return Err(TrainError::NonFinite { model: "actor", step, loss: l });

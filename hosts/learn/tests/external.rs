@@ -55,9 +55,13 @@ fn store(dir: &Path) -> Store {
 fn models(dir: &Path, act_dim: usize) -> (Vec<u8>, Vec<u8>) {
     let dims = Dims { obs_dim: O, act_dim, horizon: 4, exec_horizon: 2 };
     let norm = |n| Standardize { mean: vec![0.0; n], inv_std: vec![1.0; n] };
-    let actor =
-        ActorNet::new(ActorShape { obs_dim: O, act_dim, horizon: 4, time_embed: 8, hidden: vec![16] }, norm(O), 1)
-            .unwrap();
+    let actor = ActorNet::new(
+        ActorShape { obs_dim: O, act_dim, horizon: 4, time_embed: 8, hidden: vec![16] },
+        norm(O),
+        &DdimConfig::default(),
+        1,
+    )
+    .unwrap();
     let spec = ActorSpec {
         dims,
         scheduler: DdimConfig::default(),

@@ -73,11 +73,11 @@ fn actor_critic_and_best_of_n_learn_the_task() {
         exec_horizon: 2,
         hidden: vec![64, 64],
         time_embed: 16,
-        steps: 1500,
+        steps: 6000,
         batch: 128,
         lr: 2e-3,
         seed: 1,
-        report_every: 500,
+        report_every: 2000,
         ..Default::default()
     };
     let actor = train_actor(&data, &actor_cfg, &mut |p| reports.push(*p)).unwrap();
@@ -86,7 +86,7 @@ fn actor_critic_and_best_of_n_learn_the_task() {
     let first: f64 = l[..20].iter().sum::<f64>() / 20.0;
     let last: f64 = l[l.len() - 100..].iter().sum::<f64>() / 100.0;
     assert!(last < 0.6 * first, "BC loss did not fall: first {first:.4}, last {last:.4}");
-    assert_eq!(reports.iter().map(|p| p.step).collect::<Vec<_>>(), [500, 1000, 1500]);
+    assert_eq!(reports.iter().map(|p| p.step).collect::<Vec<_>>(), [2000, 4000, 6000]);
 
     let critic_cfg = CriticConfig {
         horizon: 4,

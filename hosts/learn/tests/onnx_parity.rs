@@ -26,7 +26,7 @@ fn norm(dim: usize, seed: u64) -> Standardize {
 
 fn actor() -> (ActorNet, ActorSpec) {
     let shape = ActorShape { obs_dim: O, act_dim: A, horizon: H, time_embed: 16, hidden: vec![32, 32] };
-    let net = ActorNet::new(shape, norm(O, 1), 11).unwrap();
+    let net = ActorNet::new(shape, norm(O, 1), &DdimConfig::default(), 11).unwrap();
     let spec = ActorSpec {
         dims: Dims { obs_dim: O, act_dim: A, horizon: H, exec_horizon: HE },
         scheduler: DdimConfig::default(),
