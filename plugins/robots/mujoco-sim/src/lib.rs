@@ -1,6 +1,8 @@
 //! Mulligan's MuJoCo robot plugin: the SQUARE-NARROW, SQUARE-BROAD and THREAD NUT scenes built
 //! from a task plugin's placement ([`scene`]), a floating parallel-jaw gripper driven by
-//! end-effector delta poses at 20 Hz over 500 Hz physics ([`sim`]), and a simulated operator: a
+//! end-effector delta poses at 20 Hz over 500 Hz physics ([`sim`]; the fingers close with their
+//! full force on a gripper command above 0 and open otherwise, as a Franka Hand grasps or opens
+//! with nothing in between), and a simulated operator: a
 //! seeded scripted expert ([`expert`]) with HG-DAgger gating and the counterfactual rule
 //! ([`operator`]). [`SimRobot`] puts them behind the runner's [`mulligan_robot::Robot`] trait.
 //!

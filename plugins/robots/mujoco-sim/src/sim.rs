@@ -161,7 +161,9 @@ impl Sim {
     fn write_controls(&mut self, pos: [f64; 3], quat: [f64; 4]) {
         self.data.mocap_pos_mut()[0] = pos;
         self.data.mocap_quat_mut()[0] = quat;
-        let f = FINGER_TRAVEL * (1.0 - self.gripper) / 2.0;
+        // Like the Franka Hand (grasp or open, no width in between): a command above 0 closes
+        // the fingers with their full force, anything else opens them.
+        let f = if self.gripper > 0.0 { 0.0 } else { FINGER_TRAVEL };
         let ctrl = self.data.ctrl_mut();
         ctrl[0] = f;
         ctrl[1] = f;

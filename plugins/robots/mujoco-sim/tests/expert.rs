@@ -112,3 +112,27 @@ fn the_task_features_are_where_the_expert_grasps_and_inserts() {
         assert!(value(last, "peg.dyaw").abs() < 0.1, "{}", value(last, "peg.dyaw"));
     }
 }
+
+#[test]
+fn the_fingers_close_or_open_whatever_the_command_s_size() {
+    use mulligan_mujoco_sim::scene::SceneSpec;
+    use mulligan_mujoco_sim::sim::Sim;
+    let (_, placement) = &states::<SquareNarrow>(3, 1)[0];
+    let spec = SceneSpec::from_placement(placement).unwrap();
+    // The width after 10 steps (0.5 s) of one gripper command, the hand held still in the air.
+    let width = |g: f64| {
+        let mut sim = Sim::new(&spec).unwrap();
+        for _ in 0..10 {
+            sim.apply(&Action { delta_pos: [0.0; 3], delta_rot: [0.0; 3], gripper: g }).unwrap();
+        }
+        sim.width()
+    };
+    let (closed, open) = (width(1.0), width(-1.0));
+    assert!(open > closed + 0.05, "open {open} m, closed {closed} m");
+    for g in [0.05, 0.3, 0.99] {
+        assert!((width(g) - closed).abs() < 1e-9, "command {g}: {} m, closed {closed} m", width(g));
+    }
+    for g in [0.0, -0.05, -0.6] {
+        assert!((width(g) - open).abs() < 1e-9, "command {g}: {} m, open {open} m", width(g));
+    }
+}
