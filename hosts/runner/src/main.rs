@@ -142,6 +142,18 @@ struct CampaignArgs {
     dir: PathBuf,
 }
 
+/// What a new campaign is made from.
+#[derive(clap::Args)]
+struct NewCampaignArgs {
+    /// The configuration (TOML), for a new campaign [default: the embedded defaults].
+    #[arg(long, value_name = "PATH")]
+    config: Option<PathBuf>,
+    /// Replaces the configuration's seed, for a new campaign (runs of one configuration at
+    /// several seeds).
+    #[arg(long)]
+    seed: Option<u64>,
+}
+
 #[derive(Subcommand)]
 enum CampaignCommand {
     /// Creates a campaign folder from a configuration (default: the embedded small SQUARE-BROAD campaign).
@@ -151,12 +163,8 @@ enum CampaignCommand {
     New {
         #[command(flatten)]
         at: CampaignArgs,
-        /// The configuration (TOML) [default: the embedded defaults].
-        #[arg(long, value_name = "PATH")]
-        config: Option<PathBuf>,
-        /// Replaces the configuration's seed (for runs of one configuration at several seeds).
-        #[arg(long)]
-        seed: Option<u64>,
+        #[command(flatten)]
+        from: NewCampaignArgs,
     },
     /// Runs the campaign, creating it first if the folder holds none; resumes where it stopped.
     #[command(
@@ -165,12 +173,8 @@ enum CampaignCommand {
     Run {
         #[command(flatten)]
         at: CampaignArgs,
-        /// The configuration, for a new campaign [default: the embedded defaults].
-        #[arg(long, value_name = "PATH")]
-        config: Option<PathBuf>,
-        /// Replaces the configuration's seed, for a new campaign.
-        #[arg(long)]
-        seed: Option<u64>,
+        #[command(flatten)]
+        from: NewCampaignArgs,
         /// How progress is shown on standard error.
         #[arg(long, value_enum, default_value = "bar")]
         progress: campaign::progress::Mode,
@@ -452,8 +456,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
     if let Command::Campaign(c) = cli.command {
         use campaign::Action;
         let (action, dir, config, seed) = match c {
-            CampaignCommand::New { at, config, seed } => (Action::New, at.dir, config, seed),
-            CampaignCommand::Run { at, config, seed, progress } => (Action::Run(progress), at.dir, config, seed),
+            CampaignCommand::New { at, from } => (Action::New, at.dir, from.config, from.seed),
+            CampaignCommand::Run { at, from, progress } => (Action::Run(progress), at.dir, from.config, from.seed),
             CampaignCommand::Status { at } => (Action::Status, at.dir, None, None),
             CampaignCommand::Report { at, out } => (Action::Report(out), at.dir, None, None),
             CampaignCommand::Verify { at } => (Action::Verify, at.dir, None, None),

@@ -498,6 +498,14 @@ mod tests {
     }
 
     #[test]
+    fn the_committed_seed_study_is_valid() {
+        let c = Config::parse(include_str!("../../campaigns/square-broad-seeds/campaign.toml")).unwrap();
+        let methods: Vec<Method> = c.arms.iter().filter_map(|a| Method::parse(a)).collect();
+        assert_eq!(methods.len(), 4, "{:?}", c.arms);
+        assert!(methods.iter().all(|m| !m.autonomous()), "{:?}", c.arms);
+    }
+
+    #[test]
     fn errors_name_the_field() {
         let with = |from: &str, to: &str| {
             assert!(DEFAULT.contains(from), "{from}");

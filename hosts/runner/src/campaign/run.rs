@@ -496,17 +496,18 @@ impl<'h> Campaign<'h> {
         let stored = self.store.model_versions(rid).map_err(other)?.into_iter().find(|v| v.arm == arm);
         let current = stored.as_ref().is_some_and(|v| fingerprint(&files).is_some_and(|f| f == v.sha256));
         if !current {
-            let episodes = self.data_episodes(arm, round)?;
-            let set = super::train::training_set(&self.store, &episodes)?;
             if round == 1 {
                 // Every arm branches from the same checkpoint: the base demonstrations' models,
-                // trained once (the seed does not depend on the arm).
+                // trained once (the seed does not depend on the arm), from data read once.
                 let seed = self.config.seed ^ (1 << 16);
-                if self.shared.0.is_none() {
-                    self.shared.0 = Some(super::train::actor(&set, &self.config, seed, progress)?);
-                }
-                if need_critic && self.shared.1.is_none() {
-                    self.shared.1 = Some(super::train::critic(&set, &self.config, seed, progress)?);
+                if self.shared.0.is_none() || (need_critic && self.shared.1.is_none()) {
+                    let set = super::train::training_set(&self.store, &self.data_episodes(arm, round)?)?;
+                    if self.shared.0.is_none() {
+                        self.shared.0 = Some(super::train::actor(&set, &self.config, seed, progress)?);
+                    }
+                    if need_critic && self.shared.1.is_none() {
+                        self.shared.1 = Some(super::train::critic(&set, &self.config, seed, progress)?);
+                    }
                 }
                 if let Some(bytes) = &self.shared.0 {
                     write_model(&actor_path, bytes)?;
@@ -515,6 +516,7 @@ impl<'h> Campaign<'h> {
                     write_model(&critic_path, bytes)?;
                 }
             } else {
+                let set = super::train::training_set(&self.store, &self.data_episodes(arm, round)?)?;
                 let set = match method.imitates() {
                     Imitate::HumanFrames => set,
                     Imitate::Everything => set.imitate_whole_episodes(|_| true),
