@@ -1,7 +1,8 @@
 //! External trainers: a campaign's `train.command` (e.g. a lab's PyTorch Diffusion Policy
 //! training script) run between rounds.
 //!
-//! [`run_external`] writes the round's training data with `mulligan_store::export::export`
+//! [`run_external`] writes the round's training data (the episodes it is given: a campaign
+//! arm's own and the shared demonstrations) with `mulligan_store::export::export_episodes`
 //! (D_all with the D_h row index, `.npy` columns + `manifest.json`, format `mulligan-dataset` v1)
 //! into `<work_dir>/data`, writes the job manifest `<work_dir>/train.json` (format
 //! `mulligan-train` v1, below), runs the command with `sh -c` in `work_dir` with
@@ -17,6 +18,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 use mulligan_store::Store;
+use mulligan_store::store::Episode;
 use serde_json::json;
 
 use crate::contract::{self, ActorSpec, ContractError, CriticSpec, Dims};
@@ -141,8 +143,14 @@ fn check_dims(found: &Dims, want: &Dims) -> Result<(), ContractError> {
     Ok(())
 }
 
-/// Runs `job` on the store's data in the new directory `work_dir` (see the module docs).
-pub fn run_external(store: &Store, work_dir: &Path, job: &ExternalJob) -> Result<ExternalModels, ExternalError> {
+/// Runs `job` on the frames of `episodes` (episodes of `store`) in the directory `work_dir`,
+/// which must not hold an earlier run's data (see the module docs).
+pub fn run_external(
+    store: &Store,
+    episodes: &[Episode],
+    work_dir: &Path,
+    job: &ExternalJob,
+) -> Result<ExternalModels, ExternalError> {
     if job.command.trim().is_empty() {
         return Err(ExternalError::Input { field: "command", problem: "is empty".into() });
     }
@@ -155,7 +163,7 @@ pub fn run_external(store: &Store, work_dir: &Path, job: &ExternalJob) -> Result
     std::fs::create_dir_all(work_dir).map_err(io(work_dir, "create directory"))?;
     let work_dir = work_dir.canonicalize().map_err(io(work_dir, "resolve"))?;
     let data_dir = work_dir.join("data");
-    let summary = mulligan_store::export::export(store, &data_dir)?;
+    let summary = mulligan_store::export::export_episodes(store, episodes, &data_dir)?;
     let data_manifest = data_dir.join("manifest.json");
     let dm: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&data_manifest).map_err(io(&data_manifest, "read"))?).map_err(|e| {

@@ -89,7 +89,7 @@ fn copied_models_are_validated() {
     std::fs::create_dir(&good).unwrap();
     models(&good, A);
     let cp = |src: &Path| format!("cp '{0}/actor.onnx' actor.onnx && cp '{0}/critic.onnx' critic.onnx", src.display());
-    let out = run_external(&store, &dir.path().join("r1"), &job(cp(&good))).unwrap();
+    let out = run_external(&store, &store.episodes().unwrap(), &dir.path().join("r1"), &job(cp(&good))).unwrap();
     assert_eq!(out.actor.dims, Dims { obs_dim: O, act_dim: A, horizon: 4, exec_horizon: 2 });
     assert!(out.critic.is_some());
     let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&out.manifest_path).unwrap()).unwrap();
@@ -105,21 +105,33 @@ fn copied_models_are_validated() {
     let wrong = dir.path().join("wrong");
     std::fs::create_dir(&wrong).unwrap();
     models(&wrong, 3);
-    match run_external(&store, &dir.path().join("r2"), &job(cp(&wrong))).unwrap_err() {
+    match run_external(&store, &store.episodes().unwrap(), &dir.path().join("r2"), &job(cp(&wrong))).unwrap_err() {
         ExternalError::Contract { model: "actor", source, .. } => assert_eq!(source.field, "metadata mulligan.act_dim"),
         other => panic!("{other}"),
     }
     // A failing command, one that writes nothing, and one that writes junk.
-    let err = run_external(&store, &dir.path().join("r3"), &job("echo training >&2; exit 3".into())).unwrap_err();
+    let err = run_external(
+        &store,
+        &store.episodes().unwrap(),
+        &dir.path().join("r3"),
+        &job("echo training >&2; exit 3".into()),
+    )
+    .unwrap_err();
     assert!(matches!(&err, ExternalError::Command { log_tail, .. } if log_tail.contains("training")), "{err}");
-    let err = run_external(&store, &dir.path().join("r4"), &job("true".into())).unwrap_err();
+    let err =
+        run_external(&store, &store.episodes().unwrap(), &dir.path().join("r4"), &job("true".into())).unwrap_err();
     assert!(matches!(err, ExternalError::Missing { model: "actor", .. }), "{err}");
-    let err = run_external(&store, &dir.path().join("r5"), &job(format!("{} && echo junk > critic.onnx", cp(&good))))
-        .unwrap_err();
+    let err = run_external(
+        &store,
+        &store.episodes().unwrap(),
+        &dir.path().join("r5"),
+        &job(format!("{} && echo junk > critic.onnx", cp(&good))),
+    )
+    .unwrap_err();
     assert!(matches!(err, ExternalError::Onnx(_)), "{err}");
     // An actor-only round does not need a critic.
     let only = ExternalJob { critic: false, ..job(format!("cp '{}/actor.onnx' actor.onnx", good.display())) };
-    assert!(run_external(&store, &dir.path().join("r6"), &only).unwrap().critic.is_none());
+    assert!(run_external(&store, &store.episodes().unwrap(), &dir.path().join("r6"), &only).unwrap().critic.is_none());
 }
 
 #[test]
@@ -128,7 +140,7 @@ fn python_trainer_round_trip() {
     let store = store(dir.path());
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/fake_trainer.py");
     let cmd = format!("'{}' '{}'", common::python().display(), script.display());
-    let out = run_external(&store, &dir.path().join("r1"), &job(cmd.clone())).unwrap();
+    let out = run_external(&store, &store.episodes().unwrap(), &dir.path().join("r1"), &job(cmd.clone())).unwrap();
     // What it returned deploys: best-of-N through ONNX Runtime.
     let rt = common::runtime();
     let opts = SessionOptions::default();
@@ -140,7 +152,7 @@ fn python_trainer_round_trip() {
     assert_eq!(d.executed.len(), 2 * A);
     // The same trainer breaking one metadata field is refused, naming it.
     let broken = format!("{cmd} --break=mulligan.beta_schedule=cosine");
-    match run_external(&store, &dir.path().join("r2"), &job(broken)).unwrap_err() {
+    match run_external(&store, &store.episodes().unwrap(), &dir.path().join("r2"), &job(broken)).unwrap_err() {
         ExternalError::Contract { model: "actor", source, .. } => {
             assert_eq!(source.field, "metadata mulligan.beta_schedule")
         }

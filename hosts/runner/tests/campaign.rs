@@ -164,3 +164,71 @@ fn bad_configurations_exit_2_naming_the_field() {
         assert!(!dir.join("campaign.sqlite").exists());
     }
 }
+
+#[test]
+fn an_external_trainer_trains_every_arm_and_round_on_its_own_data() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let python =
+        std::env::var_os("MULLIGAN_PYTHON").map(PathBuf::from).unwrap_or_else(|| root.join(".venv/bin/python"));
+    let trainer = root.join("hosts/learn/tests/python/fake_trainer.py");
+    let text = TINY
+        .replace(
+            r#"arms = ["hg-dagger", "hg-dagger+mulligan", "hil-idql+mulligan", "self-imitation"]"#,
+            r#"arms = ["hg-dagger", "hil-idql+mulligan"]"#,
+        )
+        .replace(
+            "hidden = [32, 32]",
+            &format!("hidden = [32, 32]\ncommand = \"'{}' '{}'\"", python.display(), trainer.display()),
+        );
+    let cfg = tmp.path().join("external.toml");
+    std::fs::write(&cfg, &text).unwrap();
+    let dir = tmp.path().join("campaign");
+    let d = dir.to_str().unwrap();
+    ok(command(&["campaign", "run", "--dir", d, "--config", cfg.to_str().unwrap(), "--progress", "quiet"])
+        .output()
+        .unwrap());
+    let job = |name: &str| -> serde_json::Value {
+        let path = dir.join("models/train").join(name).join("train.json");
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())))
+            .unwrap()
+    };
+    // Round 1: one run on the 3 demonstrations, with a critic (one arm reranks).
+    let r1 = job("r1-shared");
+    assert_eq!((r1["round"].as_u64(), r1["episodes"].as_u64()), (Some(1), Some(3)), "{r1}");
+    assert!(r1["outputs"]["critic"].is_string(), "{r1}");
+    // Round 2: per arm, on the demonstrations and that arm's own round-1 collection only.
+    for (arm, critic) in [("r2-hg-dagger", false), ("r2-hil-idql-mulligan", true)] {
+        let j = job(arm);
+        assert_eq!(j["episodes"].as_u64(), Some(3 + 3 + 4), "{arm}: demos, its collection, its evaluation: {j}");
+        assert_eq!(j["outputs"]["critic"].is_string(), critic, "{arm}: {j}");
+        // What it wrote is what deployed.
+        let written = std::fs::read(dir.join("models/train").join(arm).join("actor.onnx")).unwrap();
+        assert_eq!(written, std::fs::read(dir.join("models").join(format!("{arm}-actor.onnx"))).unwrap(), "{arm}");
+    }
+    let status = ok(command(&["campaign", "status", "--dir", d]).output().unwrap());
+    assert!(status.contains("round 2: hil-idql+mulligan") && status.contains("evaluation   4/4"), "{status}");
+
+    // A trainer that fails stops the campaign with its output, exit status 1.
+    let broken = text.replace(
+        &format!("'{}'\"", trainer.display()),
+        &format!("'{}' --break=mulligan.obs_dim=5\"", trainer.display()),
+    );
+    assert_ne!(broken, text);
+    let cfg = tmp.path().join("broken.toml");
+    std::fs::write(&cfg, &broken).unwrap();
+    let out = command(&[
+        "campaign",
+        "run",
+        "--dir",
+        tmp.path().join("broken").to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--progress",
+        "quiet",
+    ])
+    .output()
+    .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("model contract") && err.contains("actor.onnx"), "{err}");
+}

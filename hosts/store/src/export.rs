@@ -190,11 +190,21 @@ impl Sink {
 /// is bounded by one episode's frames; `d_h_index` is spooled to a file and copied behind its
 /// header at the end.
 pub fn export(store: &Store, dir: &Path) -> Result<ExportSummary, ExportError> {
+    // One snapshot of the episode list, for the count and the rows alike.
+    export_episodes(store, &store.episodes()?, dir)
+}
+
+/// Exports the frames of `episodes` (finished ones; others contribute no rows) to the new
+/// directory `dir`, like [`export`] does for every episode of the store: a campaign exports one
+/// arm's training data.
+pub fn export_episodes(
+    store: &Store,
+    episodes: &[crate::store::Episode],
+    dir: &Path,
+) -> Result<ExportSummary, ExportError> {
     if dir.exists() {
         return Err(ExportError::Exists(dir.to_path_buf()));
     }
-    // One snapshot of the episode list, for the count and the rows alike.
-    let episodes = store.episodes()?;
     let n: u64 = episodes.iter().filter_map(|e| e.finished.as_ref()).map(|f| f.outcome.frames).sum();
     let n = usize::try_from(n).unwrap_or(usize::MAX);
 
@@ -206,7 +216,7 @@ pub fn export(store: &Store, dir: &Path) -> Result<ExportSummary, ExportError> {
         op: "create directory",
         source,
     })?;
-    let result = write_export(store, &episodes, n, &tmp).and_then(|summary| {
+    let result = write_export(store, episodes, n, &tmp).and_then(|summary| {
         std::fs::rename(&tmp, dir).map_err(|source| ExportError::Io {
             path: dir.to_path_buf(),
             op: "rename into place",

@@ -81,6 +81,18 @@ impl Action {
         Ok(action)
     }
 
+    /// A policy's output as an action: `[dx, dy, dz, rx, ry, rz, gripper]` with each component
+    /// clamped into its limits (±[`MAX_DELTA_POS`], ±[`MAX_DELTA_ROT`], [−1, 1]), as a controller
+    /// clips actions to its action space. A wrong length or a non-finite value is an error.
+    pub fn clamped(v: &[f64]) -> Result<Self, RobotError> {
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            return Err(RobotError::InvalidAction(format!("component {i} is not finite ({})", v[i])));
+        }
+        let limits = [MAX_DELTA_POS, MAX_DELTA_POS, MAX_DELTA_POS, MAX_DELTA_ROT, MAX_DELTA_ROT, MAX_DELTA_ROT, 1.0];
+        let c: Vec<f64> = v.iter().zip(limits).map(|(&x, l)| x.clamp(-l, l)).collect();
+        Self::from_slice(if v.len() == Self::DIM { &c } else { v })
+    }
+
     /// Checks every component is finite, each translation within ±[`MAX_DELTA_POS`], each
     /// rotation component within ±[`MAX_DELTA_ROT`] and the gripper within [−1, 1].
     pub fn validate(&self) -> Result<(), RobotError> {
@@ -211,6 +223,16 @@ pub trait Robot {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn policy_outputs_are_clamped_into_the_limits() {
+        let a = Action::clamped(&[0.5, -0.05, -0.2, 2.0, 0.1, -0.9, 1.7]).unwrap();
+        assert_eq!(a.to_array(), [MAX_DELTA_POS, -0.05, -MAX_DELTA_POS, MAX_DELTA_ROT, 0.1, -MAX_DELTA_ROT, 1.0]);
+        assert!(
+            Action::clamped(&[0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]).unwrap_err().to_string().contains("component 1")
+        );
+        assert!(Action::clamped(&[0.0; 6]).unwrap_err().to_string().contains("expected 7 values"));
+    }
 
     #[test]
     fn actions_round_trip_and_bad_ones_are_rejected() {

@@ -67,6 +67,16 @@ impl Method {
         Method::BatchOnlineIdql,
     ];
 
+    /// The paired comparisons (A, B) the reports make on shared evaluation states: Mulligan
+    /// against uniform initial states with the same learner, and the critic's reranking against
+    /// the actor alone with the same initial states.
+    pub const COMPARISONS: [(Method, Method); 4] = [
+        (Method::HgDaggerMulligan, Method::HgDagger),
+        (Method::HilIdqlMulligan, Method::HilIdql),
+        (Method::HilIdql, Method::HgDagger),
+        (Method::HilIdqlMulligan, Method::HgDaggerMulligan),
+    ];
+
     /// The stable name, as in the configuration.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -138,6 +148,12 @@ pub struct TrainConfig {
     pub batch: usize,
     /// Hidden layer widths of both networks.
     pub hidden: Vec<usize>,
+    /// An external trainer instead of the built-in one (`hosts/learn/MODELS.md`, "External
+    /// trainers"): a shell command run per arm and round in `models/train/<round>-<arm>/` on that
+    /// arm's training data; its models are checked against the contract before they deploy. The
+    /// built-in trainer's settings above are then unused.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<String>,
 }
 
 /// The robots a campaign can run on.
@@ -482,6 +498,19 @@ impl Config {
         if t.hidden.is_empty() || t.hidden.iter().any(|&h| h == 0 || h > 4096) {
             return Err(bad("train.hidden", "needs 1 or more layers of 1..=4096 units"));
         }
+        if let Some(command) = &t.command {
+            if command.trim().is_empty() {
+                return Err(bad("train.command", "must not be empty (leave it out for the built-in trainer)"));
+            }
+            if let Some(arm) = self.arms.iter().find(|a| Method::parse(a).is_some_and(|m| m.autonomous())) {
+                return Err(bad(
+                    "train.command",
+                    format!(
+                        "{arm:?} chooses the frames its actor imitates itself, which an external trainer's data                          export does not carry; run the autonomous baselines with the built-in trainer"
+                    ),
+                ));
+            }
+        }
         Ok(())
     }
 }
@@ -518,6 +547,11 @@ mod tests {
         assert_eq!(with("seed = ", "sed = 1\nseed = "), "sed");
         assert_eq!(with("best_of_n = 8", "best_of_n = -1"), "policy.best_of_n");
         assert_eq!(with("hidden = [128, 128]", "hidden = \"wide\""), "train.hidden");
+        assert_eq!(with("hidden = [128, 128]", "hidden = [128, 128]\ncommand = \" \""), "train.command");
+        let external = DEFAULT.replacen("hidden = [128, 128]", "hidden = [128, 128]\ncommand = \"python train.py\"", 1);
+        assert_eq!(Config::parse(&external).unwrap().train.command.as_deref(), Some("python train.py"));
+        let with_baseline = external.replacen("arms = [", "arms = [\"filtered-bc\", ", 1);
+        assert_eq!(Config::parse(&with_baseline).unwrap_err().field, "train.command");
     }
 
     /// The default configuration on the Franka over ROS 2, with `ros2` appended.

@@ -1,7 +1,8 @@
 //! The campaign's numbers: `status` (text), and the report folder (`index.html`, SVG + PNG
 //! plots, `summary.json`): success per round per arm with Wilson (z = 1) whiskers, failure rate
-//! on a log scale, paired per-state exact McNemar tests between each Mulligan arm and its
-//! uniform counterpart (per round and pooled), stage-wise success, time to completion, failure
+//! on a log scale, paired per-state exact McNemar tests ([`Method::COMPARISONS`]: each Mulligan
+//! arm against its uniform counterpart, each critic arm against its BC counterpart; per round and
+//! pooled), stage-wise success, time to completion, failure
 //! concentration, failure and coverage maps over the first two reset dimensions, and the
 //! collection statistics (human-frame share, interventions, counterfactual demos, completion
 //! rate, throughput). Plots come from [`super::plots`] (SVG) and are rendered to PNG with
@@ -216,10 +217,9 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
     )?;
     summary.insert("arms".into(), Value::Object(per_arm.clone().into_iter().collect()));
 
-    // Paired per-state tests: each Mulligan arm against its uniform counterpart, on the same
-    // evaluation states (exact McNemar on the discordant pairs), per round and pooled.
+    // Paired per-state tests of Method::COMPARISONS, on the same evaluation states (exact McNemar on the discordant pairs), per round and pooled.
     let mut paired = Vec::new();
-    for (mull, uni) in [(Method::HgDaggerMulligan, Method::HgDagger), (Method::HilIdqlMulligan, Method::HilIdql)] {
+    for (mull, uni) in Method::COMPARISONS {
         let (a, b) = (mull.as_str(), uni.as_str());
         if !d.arms.iter().any(|x| x == a) || !d.arms.iter().any(|x| x == b) {
             continue;

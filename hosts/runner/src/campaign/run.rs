@@ -501,12 +501,22 @@ impl<'h> Campaign<'h> {
                 // trained once (the seed does not depend on the arm), from data read once.
                 let seed = self.config.seed ^ (1 << 16);
                 if self.shared.0.is_none() || (need_critic && self.shared.1.is_none()) {
-                    let set = super::train::training_set(&self.store, &self.data_episodes(arm, round)?)?;
-                    if self.shared.0.is_none() {
-                        self.shared.0 = Some(super::train::actor(&set, &self.config, seed, progress)?);
-                    }
-                    if need_critic && self.shared.1.is_none() {
-                        self.shared.1 = Some(super::train::critic(&set, &self.config, seed, progress)?);
+                    let episodes = self.data_episodes(arm, round)?;
+                    if let Some(command) = &self.config.train.command {
+                        // One run for every arm, with a critic if any arm has one.
+                        let critic = self.config.arms.iter().filter_map(|a| Method::parse(a)).any(Method::critic);
+                        let work = dir.join("train").join("r1-shared");
+                        let job = super::train::job(command, &self.config, round, seed, critic);
+                        let (a, c) = super::train::external(&self.store, &episodes, &work, &job, progress)?;
+                        self.shared = (Some(a), c);
+                    } else {
+                        let set = super::train::training_set(&self.store, &episodes)?;
+                        if self.shared.0.is_none() {
+                            self.shared.0 = Some(super::train::actor(&set, &self.config, seed, progress)?);
+                        }
+                        if need_critic && self.shared.1.is_none() {
+                            self.shared.1 = Some(super::train::critic(&set, &self.config, seed, progress)?);
+                        }
                     }
                 }
                 if let Some(bytes) = &self.shared.0 {
@@ -516,24 +526,41 @@ impl<'h> Campaign<'h> {
                     write_model(&critic_path, bytes)?;
                 }
             } else {
-                let set = super::train::training_set(&self.store, &self.data_episodes(arm, round)?)?;
-                let set = match method.imitates() {
-                    Imitate::HumanFrames => set,
-                    Imitate::Everything => set.imitate_whole_episodes(|_| true),
-                    Imitate::Successes => set.imitate_whole_episodes(|e| e.terminated),
-                };
+                let episodes = self.data_episodes(arm, round)?;
                 let seed = self.config.seed ^ (u64::from(round) << 16) ^ arm.0 as u64;
-                write_model(&actor_path, &super::train::actor(&set, &self.config, seed, progress)?)?;
-                if need_critic {
-                    write_model(&critic_path, &super::train::critic(&set, &self.config, seed, progress)?)?;
+                if let Some(command) = &self.config.train.command {
+                    // The configuration allows no autonomous arm here: D_h is the human frames.
+                    let work = dir.join("train").join(&stem);
+                    let job = super::train::job(command, &self.config, round, seed, need_critic);
+                    let (a, c) = super::train::external(&self.store, &episodes, &work, &job, progress)?;
+                    write_model(&actor_path, &a)?;
+                    if let Some(c) = c {
+                        write_model(&critic_path, &c)?;
+                    }
+                } else {
+                    let set = super::train::training_set(&self.store, &episodes)?;
+                    let set = match method.imitates() {
+                        Imitate::HumanFrames => set,
+                        Imitate::Everything => set.imitate_whole_episodes(|_| true),
+                        Imitate::Successes => set.imitate_whole_episodes(|e| e.terminated),
+                    };
+                    write_model(&actor_path, &super::train::actor(&set, &self.config, seed, progress)?)?;
+                    if need_critic {
+                        write_model(&critic_path, &super::train::critic(&set, &self.config, seed, progress)?)?;
+                    }
                 }
             }
             let sha = fingerprint(&files).ok_or_else(|| other("cannot read back the models just written"))?;
             match stored {
                 // Training is deterministic: files that were lost or damaged come back the same.
                 Some(v) if v.sha256 != sha => {
+                    let hint = if self.config.train.command.is_some() {
+                        " (a resumed campaign needs an external trainer that is deterministic in its seed)"
+                    } else {
+                        ""
+                    };
                     return Err(other(format!(
-                        "the retrained models of round {round}, arm {} differ from the ones recorded ({})",
+                        "the retrained models of round {round}, arm {} differ from the ones recorded ({}){hint}",
                         method.as_str(),
                         v.path
                     )));
@@ -622,11 +649,7 @@ impl<'h> Campaign<'h> {
                         let actions: Vec<Action> = decision
                             .executed
                             .chunks_exact(dim)
-                            .map(|a| {
-                                Action::from_slice(
-                                    &a.iter().map(|&v| f64::from(v).clamp(-1.0, 1.0)).collect::<Vec<_>>(),
-                                )
-                            })
+                            .map(|a| Action::clamped(&a.iter().map(|&v| f64::from(v)).collect::<Vec<_>>()))
                             .collect::<Result<_, _>>()
                             .map_err(other)?;
                         let chunk: Vec<Vec<f64>> = decision

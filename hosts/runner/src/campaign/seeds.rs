@@ -1,8 +1,9 @@
 //! `mulligan campaign compare`: one report over several campaigns of the same configuration run
 //! at different seeds. Reads each campaign's `report/summary.json` and writes seed-level
 //! Student-t 95% intervals of each arm's evaluation success per round, the seed-level paired
-//! difference of each Mulligan arm against its uniform counterpart (mean over seeds of the
-//! per-seed difference, t interval), and exact McNemar tests pooled over every seed's paired
+//! differences of [`Method::COMPARISONS`] (each Mulligan arm against its uniform counterpart,
+//! each critic arm against its BC counterpart: mean over seeds of the per-seed difference, t
+//! interval), and exact McNemar tests pooled over every seed's paired
 //! evaluation states, per round and over all rounds.
 
 use std::collections::BTreeMap;
@@ -116,9 +117,9 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<(), Failure> {
         per_arm.insert(arm.clone(), Value::Array(rows));
     }
 
-    // Mulligan against uniform: the per-seed difference and the pooled paired test.
+    // The paired comparisons: the per-seed difference and the pooled paired test.
     let mut paired = Vec::new();
-    for (mull, uni) in [(Method::HgDaggerMulligan, Method::HgDagger), (Method::HilIdqlMulligan, Method::HilIdql)] {
+    for (mull, uni) in Method::COMPARISONS {
         let (a, b) = (mull.as_str(), uni.as_str());
         if !arms.iter().any(|x| x == a) || !arms.iter().any(|x| x == b) {
             continue;
@@ -182,7 +183,7 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<(), Failure> {
             );
         }
     }
-    html += "</table><h2>Mulligan against uniform</h2><p>Difference = mean over seeds of (A − B) success, Student-t 95%; McNemar exact on the discordant evaluation states pooled over seeds.</p><table><tr><th>round</th><th>A</th><th>B</th><th>A − B</th><th>t 95%</th><th>A only</th><th>B only</th><th>p</th></tr>";
+    html += "</table><h2>Paired comparisons</h2><p>Mulligan against uniform initial states with the same learner, and the critic's reranking against the actor alone with the same initial states. Difference = mean over seeds of (A − B) success, Student-t 95%; McNemar exact on the discordant evaluation states pooled over seeds.</p><table><tr><th>round</th><th>A</th><th>B</th><th>A − B</th><th>t 95%</th><th>A only</th><th>B only</th><th>p</th></tr>";
     for p in &paired {
         let _ = write!(
             html,

@@ -1,9 +1,13 @@
-//! Training one arm for one round with the built-in trainer (`mulligan-learn`): the actor by
-//! BC on the arm's D_h, the critic by IQL on its D_all, both exported to the ONNX contract.
-//! Seeded from the campaign seed, the round and the arm, so a resumed campaign retrains to the
-//! same models.
+//! Training one arm for one round: with the built-in trainer (`mulligan-learn`: the actor by BC
+//! on the arm's D_h, the critic by IQL on its D_all, both exported to the ONNX contract), or with
+//! the configuration's external `train.command` on the same episodes, its models checked against
+//! the contract. Seeded from the campaign seed, the round and the arm, so a resumed campaign
+//! retrains to the same models.
+
+use std::path::Path;
 
 use mulligan_learn::data::TrainingSet;
+use mulligan_learn::external::{ExternalJob, run_external};
 use mulligan_learn::train::{ActorConfig, CriticConfig, train_actor, train_critic};
 use mulligan_store::store::{Episode, Store};
 
@@ -54,4 +58,38 @@ pub fn critic(set: &TrainingSet, config: &Config, seed: u64, progress: &mut Prog
         .map_err(|e| other(format!("training the critic: {e}")))?;
     mulligan_learn::onnx::export_critic(&trained.net, &trained.spec)
         .map_err(|e| other(format!("exporting the critic: {e}")))
+}
+
+/// The external trainer's job for one round (`critic`: the round needs a critic too).
+pub fn job(command: &str, config: &Config, round: u32, seed: u64, critic: bool) -> ExternalJob {
+    ExternalJob {
+        command: command.to_owned(),
+        round,
+        seed,
+        horizon: config.policy.horizon,
+        exec_horizon: config.policy.exec_horizon,
+        critic,
+    }
+}
+
+/// Runs `job` on `episodes` in the folder `work` (emptied first: a run cut short is redone) and
+/// returns the ONNX bytes of the actor and, if the job asked for one, of the critic.
+pub fn external(
+    store: &Store,
+    episodes: &[Episode],
+    work: &Path,
+    job: &ExternalJob,
+    progress: &mut Progress,
+) -> Result<(Vec<u8>, Option<Vec<u8>>), Failure> {
+    if work.exists() {
+        std::fs::remove_dir_all(work).map_err(|e| other(format!("cannot empty {}: {e}", work.display())))?;
+    }
+    progress.note(&format!("training with `{}` in {}", job.command, work.display()));
+    let out = run_external(store, episodes, work, job).map_err(|e| other(format!("training: {e}")))?;
+    let read = |p: &Path| std::fs::read(p).map_err(|e| other(format!("{}: {e}", p.display())));
+    let critic = match &out.critic {
+        Some((path, _)) => Some(read(path)?),
+        None => None,
+    };
+    Ok((read(&out.actor_path)?, critic))
 }
