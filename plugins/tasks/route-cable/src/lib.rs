@@ -3,9 +3,10 @@
 //! sets the direction the free cable lies in and both clips' positions.
 //!
 //! Ranges are chosen to fit a Franka tabletop (the paper gives them only loosely): the anchor is
-//! fixed at the far left corner (−0.3, 0.3) m, the 45 cm cable lies within ±23° of the diagonal,
-//! clip 1 within 15 × 15 cm left of centre, clip 2 within 20 × 15 cm on the right. Each clip
-//! faces along the line from the anchor (its slot is the clip's local x axis).
+//! fixed at the near left corner (−0.3, 0.3) m (on the robot's side of the table, to its left),
+//! the 45 cm cable lies within ±23° of the diagonal, clip 1 within 15 × 15 cm left of centre,
+//! clip 2 within 20 × 15 cm on the right. Each clip faces along the line from the anchor (its
+//! slot is the clip's local x axis).
 
 use mulligan_task_sdk::{
     Dimension, Error, EventKind, Metric, PlacedObject, Placement, Pose, ResetSpace, Stage, StageEvent, Table, Task,
