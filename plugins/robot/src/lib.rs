@@ -85,12 +85,16 @@ impl Action {
     /// clamped into its limits (±[`MAX_DELTA_POS`], ±[`MAX_DELTA_ROT`], [−1, 1]), as a controller
     /// clips actions to its action space. A wrong length or a non-finite value is an error.
     pub fn clamped(v: &[f64]) -> Result<Self, RobotError> {
-        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-            return Err(RobotError::InvalidAction(format!("component {i} is not finite ({})", v[i])));
+        let mut a = <[f64; Self::DIM]>::try_from(v)
+            .map_err(|_| RobotError::InvalidAction(format!("expected {} values, got {}", Self::DIM, v.len())))?;
+        if let Some(i) = a.iter().position(|x| !x.is_finite()) {
+            return Err(RobotError::InvalidAction(format!("component {i} is not finite ({})", a[i])));
         }
         let limits = [MAX_DELTA_POS, MAX_DELTA_POS, MAX_DELTA_POS, MAX_DELTA_ROT, MAX_DELTA_ROT, MAX_DELTA_ROT, 1.0];
-        let c: Vec<f64> = v.iter().zip(limits).map(|(&x, l)| x.clamp(-l, l)).collect();
-        Self::from_slice(if v.len() == Self::DIM { &c } else { v })
+        for (x, l) in a.iter_mut().zip(limits) {
+            *x = x.clamp(-l, l);
+        }
+        Self::from_slice(&a)
     }
 
     /// Checks every component is finite, each translation within ±[`MAX_DELTA_POS`], each
