@@ -33,7 +33,7 @@ name = "tiny"
 task = "square-broad"
 robot = "mujoco-sim"
 seed = 3
-arms = ["hg-dagger", "hg-dagger+mulligan", "hil-idql+mulligan", "self-imitation"]
+arms = ["hg-dagger", "hg-dagger+mulligan", "hil-idql+mulligan", "self-imitation", "hg-dagger+mulligan-no-cf"]
 rounds = 2
 budget = 3
 evaluation = 4
@@ -55,6 +55,12 @@ critic_steps = 60
 batch = 64
 hidden = [32, 32]
 "#;
+
+/// The tiny configuration with other arms.
+fn with_arms(arms: &str) -> String {
+    let line = TINY.lines().find(|l| l.starts_with("arms = ")).unwrap();
+    TINY.replace(line, &format!("arms = {arms}"))
+}
 
 fn config(dir: &Path) -> PathBuf {
     let path = dir.join("tiny.toml");
@@ -116,6 +122,7 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
         assert_eq!((c["episodes"].as_u64(), c["interventions"].as_u64()), (Some(3), Some(0)), "{row}");
         assert_eq!(c["human_frame_share"].as_f64(), Some(0.0), "{row}");
     }
+    counterfactual_ablation(&straight);
 
     // Killed after a few episodes (SIGKILL, mid-campaign), then resumed.
     let resumed = tmp.path().join("resumed");
@@ -141,6 +148,29 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     assert!(!status.contains("round 2:"), "killed too late: {status}");
     ok(command(&["campaign", "run", "--dir", r, "--progress", "quiet"]).output().unwrap());
     assert_eq!(fingerprint(&resumed), fingerprint(&straight), "a resumed campaign must end where a straight one does");
+}
+
+/// The ablation collects at Alg. 2's states, like full Mulligan, but never records the
+/// counterfactual demonstrations the operator asks for in the same campaign: its whole budget
+/// runs from the plan's picks.
+fn counterfactual_ablation(dir: &Path) {
+    use mulligan_core::episode::EpisodePurpose;
+    use mulligan_store::store::{EpisodeStatus, Store};
+    let store = Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+    let arm = |name: &str| store.arms().unwrap().into_iter().find(|a| a.name == name).unwrap().id;
+    let (full, ablation) = (arm("hg-dagger+mulligan"), arm("hg-dagger+mulligan-no-cf"));
+    let episodes: Vec<_> =
+        store.episodes().unwrap().into_iter().filter(|e| e.status == EpisodeStatus::Finished).collect();
+    let count = |arm, purpose| episodes.iter().filter(|e| e.arm == arm && e.purpose == purpose).count();
+    assert!(count(full, EpisodePurpose::Counterfactual) > 0, "the operator asked for no counterfactual demo");
+    assert_eq!(count(ablation, EpisodePurpose::Counterfactual), 0);
+    assert_eq!(count(ablation, EpisodePurpose::Collection), 2 * 3, "the budget of both rounds");
+    for round in store.rounds().unwrap().into_iter().filter(|r| r.index > 0) {
+        let plan = store.plans(round.id).unwrap().into_iter().find(|p| p.arm == Some(ablation)).unwrap();
+        assert_eq!(plan.inputs["function"], "select_initial_states", "round {}", round.index);
+        let reasons: Vec<&str> = plan.picks.iter().map(|p| p.pick.reason.as_str()).collect();
+        assert!(reasons.iter().all(|r| ["promoted-failure", "coverage-fill"].contains(r)), "{reasons:?}");
+    }
 }
 
 #[test]
@@ -172,15 +202,10 @@ fn an_external_trainer_trains_every_arm_and_round_on_its_own_data() {
     let python =
         std::env::var_os("MULLIGAN_PYTHON").map(PathBuf::from).unwrap_or_else(|| root.join(".venv/bin/python"));
     let trainer = root.join("hosts/learn/tests/python/fake_trainer.py");
-    let text = TINY
-        .replace(
-            r#"arms = ["hg-dagger", "hg-dagger+mulligan", "hil-idql+mulligan", "self-imitation"]"#,
-            r#"arms = ["hg-dagger", "hil-idql+mulligan"]"#,
-        )
-        .replace(
-            "hidden = [32, 32]",
-            &format!("hidden = [32, 32]\ncommand = \"'{}' '{}'\"", python.display(), trainer.display()),
-        );
+    let text = with_arms(r#"["hg-dagger", "hil-idql+mulligan"]"#).replace(
+        "hidden = [32, 32]",
+        &format!("hidden = [32, 32]\ncommand = \"'{}' '{}'\"", python.display(), trainer.display()),
+    );
     let cfg = tmp.path().join("external.toml");
     std::fs::write(&cfg, &text).unwrap();
     let dir = tmp.path().join("campaign");

@@ -30,6 +30,11 @@ pub enum Method {
     /// HiL-IDQL with Mulligan's initial states and counterfactual demos.
     #[serde(rename = "hil-idql+mulligan")]
     HilIdqlMulligan,
+    /// The ablation of counterfactual demos: HG-DAgger with Mulligan's initial states (Alg. 2)
+    /// but no counterfactual demonstrations; the operator's requests for one are recorded and
+    /// not acted on, so every episode of the budget runs from an Alg. 2 pick.
+    #[serde(rename = "hg-dagger+mulligan-no-cf")]
+    HgDaggerMulliganNoCf,
     /// Autonomous self-imitation: no operator; BC on the demonstrations and every one of its
     /// own rollouts, uniform initial states.
     #[serde(rename = "self-imitation")]
@@ -57,24 +62,28 @@ pub enum Imitate {
 
 impl Method {
     /// Every method, in report order.
-    pub const ALL: [Method; 7] = [
+    pub const ALL: [Method; 8] = [
         Method::HgDagger,
         Method::HgDaggerMulligan,
         Method::HilIdql,
         Method::HilIdqlMulligan,
+        Method::HgDaggerMulliganNoCf,
         Method::SelfImitation,
         Method::FilteredBc,
         Method::BatchOnlineIdql,
     ];
 
     /// The paired comparisons (A, B) the reports make on shared evaluation states: Mulligan
-    /// against uniform initial states with the same learner, and the critic's reranking against
-    /// the actor alone with the same initial states.
-    pub const COMPARISONS: [(Method, Method); 4] = [
+    /// against uniform initial states with the same learner; the critic's reranking against
+    /// the actor alone with the same initial states; and the counterfactual demos' ablation
+    /// (full Mulligan against Alg. 2 states without them, and those states against uniform).
+    pub const COMPARISONS: [(Method, Method); 6] = [
         (Method::HgDaggerMulligan, Method::HgDagger),
         (Method::HilIdqlMulligan, Method::HilIdql),
         (Method::HilIdql, Method::HgDagger),
         (Method::HilIdqlMulligan, Method::HgDaggerMulligan),
+        (Method::HgDaggerMulligan, Method::HgDaggerMulliganNoCf),
+        (Method::HgDaggerMulliganNoCf, Method::HgDagger),
     ];
 
     /// The stable name, as in the configuration.
@@ -84,6 +93,7 @@ impl Method {
             Method::HgDaggerMulligan => "hg-dagger+mulligan",
             Method::HilIdql => "hil-idql",
             Method::HilIdqlMulligan => "hil-idql+mulligan",
+            Method::HgDaggerMulliganNoCf => "hg-dagger+mulligan-no-cf",
             Method::SelfImitation => "self-imitation",
             Method::FilteredBc => "filtered-bc",
             Method::BatchOnlineIdql => "batch-online-idql",
@@ -95,8 +105,13 @@ impl Method {
         Method::ALL.into_iter().find(|m| m.as_str() == name)
     }
 
-    /// Whether it chooses initial states with Alg. 2 and records counterfactual demos.
-    pub fn mulligan(self) -> bool {
+    /// Whether it chooses its collection's initial states with Alg. 2 (else i.i.d. uniform).
+    pub fn mulligan_states(self) -> bool {
+        matches!(self, Method::HgDaggerMulligan | Method::HilIdqlMulligan | Method::HgDaggerMulliganNoCf)
+    }
+
+    /// Whether it records the counterfactual demonstrations the operator asks for.
+    pub fn counterfactual_demos(self) -> bool {
         matches!(self, Method::HgDaggerMulligan | Method::HilIdqlMulligan)
     }
 
@@ -506,7 +521,7 @@ impl Config {
                 return Err(bad(
                     "train.command",
                     format!(
-                        "{arm:?} chooses the frames its actor imitates itself, which an external trainer's data                          export does not carry; run the autonomous baselines with the built-in trainer"
+                        "{arm:?} chooses the frames its actor imitates itself, which an external trainer's data export does not carry; run the autonomous baselines with the built-in trainer"
                     ),
                 ));
             }
@@ -530,8 +545,29 @@ mod tests {
     fn the_committed_seed_study_is_valid() {
         let c = Config::parse(include_str!("../../campaigns/square-broad-seeds/campaign.toml")).unwrap();
         let methods: Vec<Method> = c.arms.iter().filter_map(|a| Method::parse(a)).collect();
-        assert_eq!(methods.len(), 4, "{:?}", c.arms);
+        assert_eq!(methods.len(), 5, "{:?}", c.arms);
         assert!(methods.iter().all(|m| !m.autonomous()), "{:?}", c.arms);
+        // Every comparison the report makes has both of its arms.
+        for (a, b) in Method::COMPARISONS {
+            assert!(methods.contains(&a) && methods.contains(&b), "{a:?} against {b:?}");
+        }
+    }
+
+    #[test]
+    fn every_method_round_trips_its_name_and_the_ablation_differs_from_mulligan_only_in_cf_demos() {
+        for m in Method::ALL {
+            assert_eq!(Method::parse(m.as_str()), Some(m));
+            let toml: String = toml::to_string(&std::collections::BTreeMap::from([("m", m)])).unwrap();
+            assert_eq!(toml.trim(), format!("m = {:?}", m.as_str()));
+        }
+        let (full, ablation) = (Method::HgDaggerMulligan, Method::HgDaggerMulliganNoCf);
+        assert!(full.mulligan_states() && ablation.mulligan_states());
+        assert!(full.counterfactual_demos() && !ablation.counterfactual_demos());
+        assert_eq!(
+            (full.critic(), full.autonomous(), full.imitates()),
+            (ablation.critic(), ablation.autonomous(), ablation.imitates())
+        );
+        assert!(!Method::HgDagger.mulligan_states() && !Method::HgDagger.counterfactual_demos());
     }
 
     #[test]

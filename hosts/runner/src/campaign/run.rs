@@ -339,7 +339,7 @@ impl<'h> Campaign<'h> {
         }
         let m = self.config.budget;
         let arm_index = self.arms.iter().position(|(a, _)| *a == arm).unwrap_or(0) as u64;
-        let (picks, inputs) = if method.mulligan() {
+        let (picks, inputs) = if method.mulligan_states() {
             let collected: Vec<Vec<f64>> = self
                 .data_episodes(arm, round)?
                 .iter()
@@ -447,7 +447,7 @@ impl<'h> Campaign<'h> {
                 progress.episode(&r);
                 purpose == EpisodePurpose::Collection && r.counterfactual_requested
             };
-            if wants_cf && method.mulligan() {
+            if wants_cf && method.counterfactual_demos() {
                 let core: Vec<CorePick> = picks.iter().map(|(_, p)| p.clone()).collect();
                 match self.planner.replace_with_counterfactual(&core, i as u32) {
                     Ok(next) => {

@@ -2,9 +2,9 @@
 //! at different seeds. Reads each campaign's `report/summary.json` and writes seed-level
 //! Student-t 95% intervals of each arm's evaluation success per round, the seed-level paired
 //! differences of [`Method::COMPARISONS`] (each Mulligan arm against its uniform counterpart,
-//! each critic arm against its BC counterpart: mean over seeds of the per-seed difference, t
-//! interval), and exact McNemar tests pooled over every seed's paired
-//! evaluation states, per round and over all rounds.
+//! each critic arm against its BC counterpart, the counterfactual demos' ablation against both:
+//! mean over seeds of the per-seed difference, t interval), and exact McNemar tests pooled over
+//! every seed's paired evaluation states, per round and over all rounds.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -183,7 +183,7 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<(), Failure> {
             );
         }
     }
-    html += "</table><h2>Paired comparisons</h2><p>Mulligan against uniform initial states with the same learner, and the critic's reranking against the actor alone with the same initial states. Difference = mean over seeds of (A − B) success, Student-t 95%; McNemar exact on the discordant evaluation states pooled over seeds.</p><table><tr><th>round</th><th>A</th><th>B</th><th>A − B</th><th>t 95%</th><th>A only</th><th>B only</th><th>p</th></tr>";
+    html += "</table><h2>Paired comparisons</h2><p>Mulligan against uniform initial states with the same learner; the critic's reranking against the actor alone with the same initial states; and the ablation hg-dagger+mulligan-no-cf (Alg. 2 states, no counterfactual demos) against full Mulligan and against uniform. Difference = mean over seeds of (A − B) success, Student-t 95%; McNemar exact on the discordant evaluation states pooled over seeds.</p><table><tr><th>round</th><th>A</th><th>B</th><th>A − B</th><th>t 95%</th><th>A only</th><th>B only</th><th>p</th></tr>";
     for p in &paired {
         let _ = write!(
             html,
