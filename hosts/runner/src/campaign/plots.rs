@@ -122,6 +122,8 @@ pub fn scatter(
             .y_desc(dy.0.as_str())
             .x_labels(5)
             .y_labels(5)
+            .x_label_formatter(&|v| tick(*v))
+            .y_label_formatter(&|v| tick(*v))
             .label_style((FONT, 11))
             .axis_desc_style((FONT, 12))
             .light_line_style(WHITE)
@@ -139,6 +141,12 @@ pub fn scatter(
         root.present().map_err(failed)?;
     }
     Ok(svg)
+}
+
+/// A reset-space axis tick: two decimals, with no `-0.00` for a tick that rounds to zero.
+fn tick(v: f64) -> String {
+    let s = format!("{v:.2}");
+    if s.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') { "0".into() } else { s }
 }
 
 #[cfg(test)]
@@ -172,6 +180,9 @@ mod tests {
         let d = ("x".to_owned(), -0.1, 0.1);
         let p = scatter("map", &d, &d, &[(0.0, 0.0, Some(true)), (0.05, -0.05, None)]).unwrap();
         assert_eq!(p.matches("<circle").count(), 2, "{p}");
+        let ticks = texts(&p);
+        assert!(ticks.iter().any(|x| x == "0") && ticks.iter().any(|x| x == "-0.05"), "{ticks:?}");
+        assert!(!ticks.iter().any(|x| x.starts_with("-0") && x.parse::<f64>() == Ok(0.0)), "{ticks:?}");
         // Every text names a font family resvg finds (a bare `sans-serif` renders as nothing).
         for svg in [&s, &p] {
             assert!(!svg.contains("font-family=\"sans-serif\""), "{svg}");
