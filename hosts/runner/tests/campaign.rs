@@ -124,6 +124,22 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     }
     counterfactual_ablation(&straight);
 
+    // An arm's episodes do not depend on the other arms: two of them alone, in the other order,
+    // end with the same results.
+    let pair = tmp.path().join("pair");
+    std::fs::write(tmp.path().join("pair.toml"), with_arms(r#"["hg-dagger+mulligan", "hg-dagger"]"#)).unwrap();
+    let pair_cfg = tmp.path().join("pair.toml");
+    ok(command(&["campaign", "run", "--dir", pair.to_str().unwrap(), "--config", pair_cfg.to_str().unwrap()])
+        .args(["--progress", "quiet"])
+        .output()
+        .unwrap());
+    let pair_summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(pair.join("report/summary.json")).unwrap()).unwrap();
+    for arm in ["hg-dagger", "hg-dagger+mulligan"] {
+        let (alone, beside) = (&pair_summary["results"]["arms"][arm], &summary["results"]["arms"][arm]);
+        assert!(alone.is_array() && alone == beside, "{arm}: {alone}\nALONE\n{beside}\nBESIDE the others");
+    }
+
     // Killed after a few episodes (SIGKILL, mid-campaign), then resumed.
     let resumed = tmp.path().join("resumed");
     let r = resumed.to_str().unwrap();

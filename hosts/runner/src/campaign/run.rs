@@ -27,7 +27,7 @@ use mulligan_learn::{Actor, Critic, Policy, PolicyConfig, Runtime, SessionOption
 use mulligan_robot::{Action, OperatorEvent};
 use mulligan_store::recorder::{Outcome as RecOutcome, Record, Recorder, RecorderOptions, StageEventKind};
 use mulligan_store::store::{
-    ArmId, BlockId, Episode, EpisodeStatus, NewEpisode, NewPick, NewPlan, PickId, Plan, RoundId, Store,
+    ArmId, BlockId, Episode, EpisodeStatus, NewEpisode, NewPick, NewPlan, Pick, PickId, Plan, RoundId, Store,
 };
 use serde_json::json;
 
@@ -128,6 +128,14 @@ impl<'h> Campaign<'h> {
         })
     }
 
+    /// An arm's part of its seeds, from its method's name (the base arm's from [`BASE_ARM`]), not
+    /// from its row id or its place in the configuration: the same arm gets the same episodes,
+    /// training and uniform states whichever other arms run beside it.
+    fn arm_key(&self, arm: ArmId) -> u64 {
+        let name = self.arms.iter().find(|(a, _)| *a == arm).map_or(BASE_ARM, |(_, m)| m.as_str());
+        name.bytes().fold(0, |h, b| mulligan_core::rng::mix64(h ^ u64::from(b)))
+    }
+
     fn round(&mut self, index: u32) -> Result<RoundId, Failure> {
         if let Some(r) = self.store.rounds().map_err(other)?.into_iter().find(|r| r.index == index) {
             return Ok(r.id);
@@ -216,7 +224,7 @@ impl<'h> Campaign<'h> {
         let base = self.base;
         for (pick, state) in base_plan.picks.iter().zip(Self::states_of(&base_plan)?) {
             if !self.done(pick.id, EpisodePurpose::Demo)? {
-                let r = self.episode(r0, 0, base, EpisodePurpose::Demo, true, Some(pick.id), None, &state, None)?;
+                let r = self.episode(r0, 0, base, EpisodePurpose::Demo, true, pick, None, &state, None)?;
                 progress.episode(&r);
             } else {
                 progress.skip();
@@ -279,13 +287,13 @@ impl<'h> Campaign<'h> {
         progress.phase(round, "evaluate", order.len());
         for (a, k) in order {
             let (arm, _) = self.arms[a];
-            let pick = plan.picks[k].id;
+            let pick = &plan.picks[k];
             let finished = self
                 .store
                 .episodes()
                 .map_err(other)?
                 .iter()
-                .any(|e| e.pick == Some(pick) && e.arm == arm && e.status == EpisodeStatus::Finished);
+                .any(|e| e.pick == Some(pick.id) && e.arm == arm && e.status == EpisodeStatus::Finished);
             if finished {
                 progress.skip();
                 continue;
@@ -296,7 +304,7 @@ impl<'h> Campaign<'h> {
                 arm,
                 EpisodePurpose::Evaluation,
                 false,
-                Some(pick),
+                pick,
                 Some(block),
                 &states[k],
                 Some(&mut policies[a]),
@@ -310,8 +318,12 @@ impl<'h> Campaign<'h> {
     fn evaluation_outcomes(&self, arm: ArmId, round: u32) -> Result<(Vec<Outcome>, Vec<Outcome>), Failure> {
         let rounds: Vec<(RoundId, u32)> =
             self.store.rounds().map_err(other)?.into_iter().map(|r| (r.id, r.index)).collect();
+        // In the evaluation plans' order (round, then pick), not the order they ran in: the
+        // shuffled interleaving depends on the other arms.
+        let mut episodes = self.store.episodes().map_err(other)?;
+        episodes.sort_by_key(|e| (rounds.iter().find(|(id, _)| *id == e.round).map(|(_, i)| *i), e.pick.map(|p| p.0)));
         let (mut now, mut before) = (Vec::new(), Vec::new());
-        for e in self.store.episodes().map_err(other)? {
+        for e in episodes {
             if e.arm != arm || e.purpose != EpisodePurpose::Evaluation || e.status != EpisodeStatus::Finished {
                 continue;
             }
@@ -338,7 +350,6 @@ impl<'h> Campaign<'h> {
             return Ok(p);
         }
         let m = self.config.budget;
-        let arm_index = self.arms.iter().position(|(a, _)| *a == arm).unwrap_or(0) as u64;
         let (picks, inputs) = if method.mulligan_states() {
             let collected: Vec<Vec<f64>> = self
                 .data_episodes(arm, round)?
@@ -374,7 +385,7 @@ impl<'h> Campaign<'h> {
                 .collect();
             (picks, inputs)
         } else {
-            let seed = u64::from(self.seed(Purpose::Uniform, round)?) ^ (arm_index << 32);
+            let seed = u64::from(self.seed(Purpose::Uniform, round)?) ^ self.arm_key(arm);
             let states = uniform_states(&self.info, seed, m);
             let inputs = json!({ "function": "uniform", "space": self.info.space, "seed": seed, "count": m });
             let picks = states
@@ -443,7 +454,12 @@ impl<'h> Campaign<'h> {
             } else {
                 // The autonomous baselines' rollouts run without the operator.
                 let supervised = !method.autonomous();
-                let r = self.episode(rid, round, arm, purpose, supervised, Some(pick), None, &p.state, Some(policy))?;
+                let stored = plan
+                    .picks
+                    .iter()
+                    .find(|p| p.id == pick)
+                    .ok_or_else(|| other(format!("pick {} is not in plan {}", pick.0, plan.id.0)))?;
+                let r = self.episode(rid, round, arm, purpose, supervised, stored, None, &p.state, Some(policy))?;
                 progress.episode(&r);
                 purpose == EpisodePurpose::Collection && r.counterfactual_requested
             };
@@ -527,7 +543,7 @@ impl<'h> Campaign<'h> {
                 }
             } else {
                 let episodes = self.data_episodes(arm, round)?;
-                let seed = self.config.seed ^ (u64::from(round) << 16) ^ arm.0 as u64;
+                let seed = self.config.seed ^ (u64::from(round) << 16) ^ self.arm_key(arm);
                 if let Some(command) = &self.config.train.command {
                     // The configuration allows no autonomous arm here: D_h is the human frames.
                     let work = dir.join("train").join(&stem);
@@ -594,7 +610,7 @@ impl<'h> Campaign<'h> {
         arm: ArmId,
         purpose: EpisodePurpose,
         supervised: bool,
-        pick: Option<PickId>,
+        pick: &Pick,
         block: Option<BlockId>,
         state: &[f64],
         mut policy: Option<&mut Policy>,
@@ -603,15 +619,14 @@ impl<'h> Campaign<'h> {
         let sequence = self.store.episodes().map_err(other)?.len() + 1;
         let path = self.dir.join("episodes").join(format!("{sequence:05}-r{round}-{}.mcap", purpose.as_str()));
         // The operator's variation and the policy's noise: derived from the campaign seed and
-        // what the episode is, not from how many episodes ran before (so a resumed campaign
-        // reruns an episode exactly).
+        // what the episode is (round, arm's method, purpose, the pick's position in its plan), not
+        // from how many episodes ran before (so a resumed campaign reruns an episode exactly) nor
+        // from store row ids (so an arm's episodes do not depend on the other arms).
         let episode_seed = mulligan_core::rng::mix64(
             self.config.seed
+                ^ self.arm_key(arm)
                 ^ mulligan_core::rng::mix64(
-                    (u64::from(round) << 40)
-                        ^ ((arm.0 as u64) << 20)
-                        ^ pick.map_or(0, |p| p.0 as u64)
-                        ^ ((purpose as u64) << 60),
+                    (u64::from(round) << 40) ^ u64::from(pick.position) ^ ((purpose as u64) << 60),
                 ),
         );
         let mut robot = self.robots.episode(episode_seed, &placement)?;
@@ -624,7 +639,7 @@ impl<'h> Campaign<'h> {
             round: rid,
             arm,
             purpose,
-            pick,
+            pick: Some(pick.id),
             block,
             initial_state: json!(state),
             mcap_path: path.to_string_lossy().into_owned(),
