@@ -3,7 +3,7 @@
 //! (the planner samples the whole space; rejection sampling is not an option). All maths goes
 //! through `libm`, so the results are the same natively and in WebAssembly.
 
-use mulligan_core::task::{Point, shapes};
+use mulligan_core::task::{Point, Table, shapes};
 
 /// The outer outline of a nut with a handle, in the nut's frame: the body (`body`: the square's
 /// side for a square nut, or the diameter for a round one, `round` choosing which) and a handle
@@ -29,6 +29,15 @@ pub fn nut_with_handle(body: f64, round: bool, handle_width: f64, reach: f64) ->
 /// A square hole of side `side`, or a round one of diameter `side`, centred on the origin.
 pub fn hole(side: f64, round: bool) -> Vec<Point> {
     if round { shapes::circle_at(0.0, 0.0, side / 2.0, 48) } else { shapes::rect(side, side) }
+}
+
+/// The box `|x| <= half.x, |y| <= half.y` (returned as `half`) in which the centre of an object
+/// with these `outlines` (in its own frame) keeps every outline on `table`, at any yaw and
+/// `clearance` (m) inside the edge: half the table less the outlines' farthest point from the
+/// centre (for a nut with a handle, a corner of the handle, not the handle's reach).
+pub fn centre_box(table: &Table, outlines: &[Vec<Point>], clearance: f64) -> Point {
+    let reach = outlines.iter().flatten().map(|p| libm::hypot(p.x, p.y)).fold(0.0, f64::max) + clearance;
+    Point { x: table.width / 2.0 - reach, y: table.depth / 2.0 - reach }
 }
 
 /// Moves `mover` so that it is at least `min` (m) from `fixed`, staying inside the box
@@ -65,6 +74,23 @@ mod tests {
         let edge = keep_apart(Point { x: 0.0, y: 0.25 }, Point { x: 0.0, y: 0.2 }, 0.133, half).unwrap();
         assert!(edge.y.abs() <= 0.3 && (edge.x.hypot(edge.y - 0.2) - 0.133).abs() < 1e-12);
         assert_eq!(keep_apart(Point { x: 0.0, y: 0.0 }, Point { x: 0.0, y: 0.0 }, 1.0, half), None);
+    }
+
+    #[test]
+    fn the_centre_box_keeps_the_farthest_corner_on_the_table() {
+        let table = Table { width: 0.8, depth: 0.6 };
+        let nut = nut_with_handle(0.0875, false, 0.03175, 0.07925);
+        let half = centre_box(&table, &[nut.clone(), hole(0.0455, false)], 1e-3);
+        let corner = 0.07925f64.hypot(0.03175 / 2.0) + 1e-3;
+        assert!((half.x - (0.4 - corner)).abs() < 1e-15 && (half.y - (0.3 - corner)).abs() < 1e-15, "{half:?}");
+        // At the box's corner, turned any way, every point of the outline stays on the table.
+        for k in 0..3600 {
+            let (s, c) = libm::sincos(f64::from(k) * std::f64::consts::TAU / 3600.0);
+            for p in &nut {
+                let (x, y) = (half.x + c * p.x - s * p.y, -half.y + s * p.x + c * p.y);
+                assert!(x.abs() <= 0.4 && y.abs() <= 0.3, "yaw step {k}: ({x}, {y})");
+            }
+        }
     }
 
     #[test]

@@ -6,8 +6,9 @@ use crate::Task;
 use mulligan_core::sobol::sobol;
 use mulligan_core::task::{EventKind, StageEvent, validate_info, validate_outcome, validate_placement};
 
-/// Runs the checks on `samples` scrambled-Sobol states of `T`'s reset space (seed `seed`), plus
-/// the corners of the space. Returns the first failure, describing the state it happened at.
+/// Runs the checks on `samples` scrambled-Sobol states of `T`'s reset space (seed `seed`), each
+/// also turned through every periodic dimension in 72 steps, plus the corners of the space
+/// (turned too). Returns the first failure, describing the state it happened at.
 pub fn conformance<T: Task>(samples: u32, seed: u32) -> Result<(), String> {
     let info = T::describe();
     validate_info(&info).map_err(|e| format!("describe(): {e}"))?;
@@ -20,6 +21,21 @@ pub fn conformance<T: Task>(samples: u32, seed: u32) -> Result<(), String> {
         let dims = info.space.dimensions();
         states.push((0..d).map(|i| if corner >> (i % 10) & 1 == 1 { dims[i].high } else { dims[i].low }).collect());
     }
+    // Every sampled state turned through each periodic dimension (an object's yaw) in 72 steps
+    // of its period too: a placement that is on the table at one yaw can leave it at another.
+    let periodic: Vec<usize> = (0..d).filter(|&i| info.space.periodic_mask()[i]).collect();
+    let mut turned = Vec::new();
+    for state in &states {
+        for &i in &periodic {
+            let dim = &info.space.dimensions()[i];
+            turned.extend((0..72).map(|k| {
+                let mut s = state.clone();
+                s[i] = dim.low + (dim.high - dim.low) * f64::from(k) / 72.0;
+                s
+            }));
+        }
+    }
+    states.extend(turned);
     for state in &states {
         let placement = T::place(state).map_err(|e| format!("place({state:?}): {e}"))?;
         validate_placement(&info.table, &placement).map_err(|e| format!("place({state:?}): {e}"))?;

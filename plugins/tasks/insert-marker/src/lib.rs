@@ -6,7 +6,7 @@
 //! the marker within 25 × 40 cm, the holder within 15 × 40 cm on the far side, the two kept
 //! ≥ 0.12 m apart (centre to centre: the marker's half length, the holder's radius and 2.5 cm).
 
-use mulligan_task_sdk::layout::keep_apart;
+use mulligan_task_sdk::layout::{centre_box, keep_apart};
 use mulligan_task_sdk::{
     Dimension, Error, Metric, PlacedObject, Placement, Point, Pose, ResetSpace, Stage, Table, Task, TaskInfo, shapes,
 };
@@ -62,8 +62,13 @@ impl Task for InsertMarker {
 
     fn place(state: &[f64]) -> Result<Placement, Error> {
         let holder = Point { x: state[3], y: state[4] };
-        let margin = MARKER_LENGTH / 2.0 + 1e-3;
-        let half = Point { x: TABLE.width / 2.0 - margin, y: TABLE.depth / 2.0 - margin };
+        let marker_outlines = vec![
+            shapes::rect(MARKER_LENGTH, MARKER_DIAMETER),
+            // The cap: the last 3 cm towards +x.
+            shapes::rect_at(MARKER_LENGTH / 2.0 - 0.015, 0.0, 0.03, MARKER_DIAMETER),
+        ];
+        // The marker's centre stays where its whole outline is on the table, whatever its yaw.
+        let half = centre_box(&TABLE, &marker_outlines, 1e-3);
         let marker = keep_apart(Point { x: state[0], y: state[1] }, holder, MIN_DISTANCE, half)
             .ok_or_else(|| Error::input("state", "no marker position 0.12 m from the holder fits on the table"))?;
         Ok(Placement {
@@ -73,11 +78,7 @@ impl Task for InsertMarker {
                     kind: "marker".into(),
                     pose: Pose { x: marker.x, y: marker.y, z: 0.0, yaw: state[2] },
                     height: MARKER_DIAMETER,
-                    outlines: vec![
-                        shapes::rect(MARKER_LENGTH, MARKER_DIAMETER),
-                        // The cap: the last 3 cm towards +x.
-                        shapes::rect_at(MARKER_LENGTH / 2.0 - 0.015, 0.0, 0.03, MARKER_DIAMETER),
-                    ],
+                    outlines: marker_outlines,
                 },
                 PlacedObject {
                     name: "holder".into(),

@@ -10,7 +10,7 @@
 //! Frame: robosuite's world frame shifted to the table top (z = 0.82 m there), table
 //! 0.8 × 0.8 m centred on the origin, the Panda base at x = −0.56 m.
 
-use mulligan_task_sdk::layout::{hole, keep_apart, nut_with_handle};
+use mulligan_task_sdk::layout::{centre_box, hole, keep_apart, nut_with_handle};
 use mulligan_task_sdk::{
     Dimension, Error, Metric, PlacedObject, Placement, Point, Pose, ResetSpace, Stage, Table, Task, TaskInfo, shapes,
 };
@@ -51,6 +51,11 @@ fn stages() -> Vec<Stage> {
     ]
 }
 
+/// The square nut's outlines in its own frame: the body with its handle, and the hole.
+fn nut_outlines() -> Vec<Vec<Point>> {
+    vec![nut_with_handle(NUT_SIDE, false, HANDLE_WIDTH, HANDLE_REACH), hole(NUT_HOLE, false)]
+}
+
 /// The objects for a nut pose and a peg position.
 pub fn placement(nut: Pose, peg: Point) -> Placement {
     Placement {
@@ -60,7 +65,7 @@ pub fn placement(nut: Pose, peg: Point) -> Placement {
                 kind: "square-nut".into(),
                 pose: nut,
                 height: NUT_THICKNESS,
-                outlines: vec![nut_with_handle(NUT_SIDE, false, HANDLE_WIDTH, HANDLE_REACH), hole(NUT_HOLE, false)],
+                outlines: nut_outlines(),
             },
             PlacedObject {
                 name: "peg".into(),
@@ -138,9 +143,8 @@ impl Task for SquareBroad {
 
     fn place(state: &[f64]) -> Result<Placement, Error> {
         let peg = Point { x: state[3], y: state[4] };
-        // The nut's centre stays where its whole outline (reach 79.25 mm) is on the table.
-        let margin = HANDLE_REACH + 1e-3;
-        let half = Point { x: TABLE.width / 2.0 - margin, y: TABLE.depth / 2.0 - margin };
+        // The nut's centre stays where its whole outline is on the table, whatever its yaw.
+        let half = centre_box(&TABLE, &nut_outlines(), 1e-3);
         let nut = keep_apart(Point { x: state[0], y: state[1] }, peg, MIN_NUT_PEG_DISTANCE, half)
             .ok_or_else(|| Error::input("state", "no nut position 0.133 m from the peg fits on the table"))?;
         Ok(placement(Pose { x: nut.x, y: nut.y, z: 0.0, yaw: state[2] }, peg))
@@ -185,6 +189,11 @@ mod tests {
         let p = SquareBroad::place(&[0.05, 0.0, 0.5, 0.1, 0.0]).unwrap();
         let nut = p.objects[0].pose;
         assert!((nut.x - (0.1 - 0.133)).abs() < 1e-12 && nut.y.abs() < 1e-12, "{nut:?}");
+        // Pushed to the table's edge with a corner of its handle pointing out (a coverage-fill
+        // pick of the seed study once left that corner 0.2 mm off the table).
+        let s =
+            [0.04171228051185609, -0.24065373301506043, 4.608266289336669, 0.035223340988159185, -0.19677376747131348];
+        mulligan_task_sdk::validate_placement(&TABLE, &SquareBroad::place(&s).unwrap()).unwrap();
         for s in mulligan_task_sdk::mulligan_core::sobol::sobol(&SquareBroad::describe().space, 3, 0, 4096).unwrap() {
             let p = SquareBroad::place(&s).unwrap();
             let (n, g) = (p.objects[0].pose, p.objects[1].pose);

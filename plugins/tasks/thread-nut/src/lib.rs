@@ -7,7 +7,7 @@
 //! Geometry follows robosuite's round nut and peg scaled to a 4 mm clearance per side (a thread
 //! would be tighter; in simulation the rod is smooth).
 
-use mulligan_task_sdk::layout::{hole, keep_apart, nut_with_handle};
+use mulligan_task_sdk::layout::{centre_box, hole, keep_apart, nut_with_handle};
 use mulligan_task_sdk::{
     Dimension, Error, Metric, PlacedObject, Placement, Point, Pose, ResetSpace, Stage, Table, Task, TaskInfo, shapes,
 };
@@ -70,8 +70,9 @@ impl Task for ThreadNut {
 
     fn place(state: &[f64]) -> Result<Placement, Error> {
         let rod = Point { x: state[3], y: state[4] };
-        let margin = HANDLE_REACH + 1e-3;
-        let half = Point { x: TABLE.width / 2.0 - margin, y: TABLE.depth / 2.0 - margin };
+        let nut_outlines = vec![nut_with_handle(NUT_DIAMETER, true, HANDLE_WIDTH, HANDLE_REACH), hole(NUT_HOLE, true)];
+        // The nut's centre stays where its whole outline is on the table, whatever its yaw.
+        let half = centre_box(&TABLE, &nut_outlines, 1e-3);
         let nut = keep_apart(Point { x: state[0], y: state[1] }, rod, MIN_NUT_ROD_DISTANCE, half)
             .ok_or_else(|| Error::input("state", "no nut position 0.13 m from the rod fits on the table"))?;
         Ok(Placement {
@@ -81,10 +82,7 @@ impl Task for ThreadNut {
                     kind: "round-nut".into(),
                     pose: Pose { x: nut.x, y: nut.y, z: 0.0, yaw: state[2] },
                     height: NUT_THICKNESS,
-                    outlines: vec![
-                        nut_with_handle(NUT_DIAMETER, true, HANDLE_WIDTH, HANDLE_REACH),
-                        hole(NUT_HOLE, true),
-                    ],
+                    outlines: nut_outlines,
                 },
                 PlacedObject {
                     name: "rod".into(),
