@@ -17,5 +17,7 @@ lane() {
 lane 1 3 5 &
 lane 2 4 &
 wait
-"$mulligan" campaign compare --out "$runs/report" "$runs"/seed-1 "$runs"/seed-2 "$runs"/seed-3 "$runs"/seed-4 "$runs"/seed-5
+# From inside RUNS, so that the report names the campaigns by their folders only.
+cd "$runs"
+"$mulligan" campaign compare --out report seed-1 seed-2 seed-3 seed-4 seed-5
 echo "the report over the seeds is $runs/report/index.html"
