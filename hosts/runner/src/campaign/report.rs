@@ -2,11 +2,11 @@
 //! plots, `summary.json`): success per round per arm with Wilson (z = 1) whiskers, failure rate
 //! on a log scale, paired per-state exact McNemar tests ([`Method::COMPARISONS`]: each Mulligan
 //! arm against its uniform counterpart, each critic arm against its BC counterpart, the
-//! counterfactual demos' ablation against both; per round and pooled), stage-wise success, time to completion, failure
-//! concentration, failure and coverage maps over the first two reset dimensions, and the
-//! collection statistics (human-frame share, interventions, counterfactual demos, completion
-//! rate, throughput). Plots come from [`super::plots`] (SVG) and are rendered to PNG with
-//! resvg, like the reset cards.
+//! counterfactual demos' ablation against both; per round and pooled), stage-wise success, time
+//! to completion, failure concentration, failure and coverage maps over the first two reset
+//! dimensions, and the collection statistics (human-frame share, interventions, counterfactual
+//! demos, completion rate, throughput). Plots come from [`super::plots`] (SVG) and are rendered
+//! to PNG with resvg, like the reset cards.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;

@@ -183,7 +183,7 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<(), Failure> {
             );
         }
     }
-    html += "</table><h2>Paired comparisons</h2><p>Mulligan against uniform initial states with the same learner; the critic's reranking against the actor alone with the same initial states; and the ablation hg-dagger+mulligan-no-cf (Alg. 2 states, no counterfactual demos) against full Mulligan and against uniform. Difference = mean over seeds of (A − B) success, Student-t 95%; McNemar exact on the discordant evaluation states pooled over seeds.</p><table><tr><th>round</th><th>A</th><th>B</th><th>A − B</th><th>t 95%</th><th>A only</th><th>B only</th><th>p</th></tr>";
+    html += "</table><h2>Paired comparisons</h2><p>Mulligan against uniform initial states with the same learner; the critic's reranking against the actor alone with the same initial states; and the ablation hg-dagger+mulligan-no-cf (Alg. 2 states, no counterfactual demos) against full Mulligan and against uniform. Difference = mean over seeds of (A − B) success, Student-t 95%; McNemar exact on the discordant evaluation states pooled over seeds. The McNemar test takes each seed's trained models as fixed, so it leaves out the variance of training on noisy collections; the seed-level t interval counts it.</p><table><tr><th>round</th><th>A</th><th>B</th><th>A − B</th><th>t 95%</th><th>A only</th><th>B only</th><th>p</th></tr>";
     for p in &paired {
         let _ = write!(
             html,
