@@ -54,8 +54,9 @@ pub struct Campaign<'h> {
     pub(crate) base: ArmId,
     pub(crate) arms: Vec<(ArmId, Method)>,
     /// Round 1's models, trained once on the base demonstrations and shared by every arm
-    /// (the paper's shared round-0 checkpoint): ONNX bytes of the actor and of the critic.
-    shared: (Option<Vec<u8>>, Option<Vec<u8>>),
+    /// (the paper's shared round-0 checkpoint): ONNX bytes of the actor and, if any arm has
+    /// one, of the critic.
+    shared: Option<(Vec<u8>, Option<Vec<u8>>)>,
     pub(crate) robots: Robots,
 }
 
@@ -114,18 +115,7 @@ impl<'h> Campaign<'h> {
         let base = base.ok_or_else(|| other("the store has no base arm"))?;
         let task = task_host.instantiate().map_err(other)?;
         let robots = Robots::new(&config)?;
-        Ok(Self {
-            dir: dir.to_path_buf(),
-            store,
-            config,
-            info,
-            task,
-            planner,
-            base,
-            arms,
-            shared: (None, None),
-            robots,
-        })
+        Ok(Self { dir: dir.to_path_buf(), store, config, info, task, planner, base, arms, shared: None, robots })
     }
 
     /// An arm's part of its seeds, from its method's name (the base arm's from [`BASE_ARM`]), not
@@ -318,15 +308,19 @@ impl<'h> Campaign<'h> {
     fn evaluation_outcomes(&self, arm: ArmId, round: u32) -> Result<(Vec<Outcome>, Vec<Outcome>), Failure> {
         let rounds: Vec<(RoundId, u32)> =
             self.store.rounds().map_err(other)?.into_iter().map(|r| (r.id, r.index)).collect();
+        let index = |e: &Episode| rounds.iter().find(|(id, _)| *id == e.round).map(|(_, i)| *i);
         // In the evaluation plans' order (round, then pick), not the order they ran in: the
         // shuffled interleaving depends on the other arms.
-        let mut episodes = self.store.episodes().map_err(other)?;
-        episodes.sort_by_key(|e| (rounds.iter().find(|(id, _)| *id == e.round).map(|(_, i)| *i), e.pick.map(|p| p.0)));
+        let mut episodes: Vec<Episode> = self
+            .store
+            .episodes()
+            .map_err(other)?
+            .into_iter()
+            .filter(|e| e.arm == arm && e.purpose == EpisodePurpose::Evaluation && e.status == EpisodeStatus::Finished)
+            .collect();
+        episodes.sort_by_key(|e| (index(e), e.pick.map(|p| p.0)));
         let (mut now, mut before) = (Vec::new(), Vec::new());
-        for e in episodes {
-            if e.arm != arm || e.purpose != EpisodePurpose::Evaluation || e.status != EpisodeStatus::Finished {
-                continue;
-            }
+        for e in &episodes {
             let Some(fin) = &e.finished else { continue };
             let state: Vec<f64> = serde_json::from_value(e.initial_state.clone()).map_err(other)?;
             let failed_stage = fin
@@ -336,7 +330,7 @@ impl<'h> Campaign<'h> {
                 .and_then(|s| self.info.stages.iter().position(|st| &st.name == s))
                 .map(|i| i as u32);
             let o = Outcome { state, success: fin.outcome.success, failed_stage };
-            match rounds.iter().find(|(id, _)| *id == e.round).map(|(_, i)| *i) {
+            match index(e) {
                 Some(i) if i == round => now.push(o),
                 Some(i) if i < round => before.push(o),
                 _ => {}
@@ -485,6 +479,37 @@ impl<'h> Campaign<'h> {
         Ok(())
     }
 
+    /// Trains one round's models on `episodes`: with the configuration's external `train.command`
+    /// in `models/train/<stem>/` (the configuration allows it only where D_h is the human
+    /// frames), else with the built-in trainer, the actor on the frames `imitate` chooses. Returns
+    /// the actor's ONNX bytes and, if `critic`, the critic's.
+    #[allow(clippy::too_many_arguments)]
+    fn train(
+        &self,
+        episodes: &[Episode],
+        stem: &str,
+        round: u32,
+        seed: u64,
+        imitate: Imitate,
+        critic: bool,
+        progress: &mut Progress,
+    ) -> Result<(Vec<u8>, Option<Vec<u8>>), Failure> {
+        if let Some(command) = &self.config.train.command {
+            let work = self.dir.join("models").join("train").join(stem);
+            let job = super::train::job(command, &self.config, round, seed, critic);
+            return super::train::external(&self.store, episodes, &work, &job, progress);
+        }
+        let set = super::train::training_set(&self.store, episodes)?;
+        let set = match imitate {
+            Imitate::HumanFrames => set,
+            Imitate::Everything => set.imitate_whole_episodes(|_| true),
+            Imitate::Successes => set.imitate_whole_episodes(|e| e.terminated),
+        };
+        let actor = super::train::actor(&set, &self.config, seed, progress)?;
+        let critic = if critic { Some(super::train::critic(&set, &self.config, seed, progress)?) } else { None };
+        Ok((actor, critic))
+    }
+
     fn policy(
         &mut self,
         runtime: &Runtime,
@@ -516,54 +541,28 @@ impl<'h> Campaign<'h> {
                 // Every arm branches from the same checkpoint: the base demonstrations' models,
                 // trained once (the seed does not depend on the arm), from data read once.
                 let seed = self.config.seed ^ (1 << 16);
-                if self.shared.0.is_none() || (need_critic && self.shared.1.is_none()) {
+                if self.shared.is_none() {
                     let episodes = self.data_episodes(arm, round)?;
-                    if let Some(command) = &self.config.train.command {
-                        // One run for every arm, with a critic if any arm has one.
-                        let critic = self.config.arms.iter().filter_map(|a| Method::parse(a)).any(Method::critic);
-                        let work = dir.join("train").join("r1-shared");
-                        let job = super::train::job(command, &self.config, round, seed, critic);
-                        let (a, c) = super::train::external(&self.store, &episodes, &work, &job, progress)?;
-                        self.shared = (Some(a), c);
-                    } else {
-                        let set = super::train::training_set(&self.store, &episodes)?;
-                        if self.shared.0.is_none() {
-                            self.shared.0 = Some(super::train::actor(&set, &self.config, seed, progress)?);
-                        }
-                        if need_critic && self.shared.1.is_none() {
-                            self.shared.1 = Some(super::train::critic(&set, &self.config, seed, progress)?);
-                        }
+                    // With a critic if any arm has one.
+                    let critic = self.arms.iter().any(|(_, m)| m.critic());
+                    let models =
+                        self.train(&episodes, "r1-shared", round, seed, Imitate::HumanFrames, critic, progress)?;
+                    self.shared = Some(models);
+                }
+                if let Some((actor, critic)) = &self.shared {
+                    write_model(&actor_path, actor)?;
+                    if let (true, Some(critic)) = (need_critic, critic) {
+                        write_model(&critic_path, critic)?;
                     }
-                }
-                if let Some(bytes) = &self.shared.0 {
-                    write_model(&actor_path, bytes)?;
-                }
-                if let (true, Some(bytes)) = (need_critic, &self.shared.1) {
-                    write_model(&critic_path, bytes)?;
                 }
             } else {
                 let episodes = self.data_episodes(arm, round)?;
                 let seed = self.config.seed ^ (u64::from(round) << 16) ^ self.arm_key(arm);
-                if let Some(command) = &self.config.train.command {
-                    // The configuration allows no autonomous arm here: D_h is the human frames.
-                    let work = dir.join("train").join(&stem);
-                    let job = super::train::job(command, &self.config, round, seed, need_critic);
-                    let (a, c) = super::train::external(&self.store, &episodes, &work, &job, progress)?;
-                    write_model(&actor_path, &a)?;
-                    if let Some(c) = c {
-                        write_model(&critic_path, &c)?;
-                    }
-                } else {
-                    let set = super::train::training_set(&self.store, &episodes)?;
-                    let set = match method.imitates() {
-                        Imitate::HumanFrames => set,
-                        Imitate::Everything => set.imitate_whole_episodes(|_| true),
-                        Imitate::Successes => set.imitate_whole_episodes(|e| e.terminated),
-                    };
-                    write_model(&actor_path, &super::train::actor(&set, &self.config, seed, progress)?)?;
-                    if need_critic {
-                        write_model(&critic_path, &super::train::critic(&set, &self.config, seed, progress)?)?;
-                    }
+                let (actor, critic) =
+                    self.train(&episodes, &stem, round, seed, method.imitates(), need_critic, progress)?;
+                write_model(&actor_path, &actor)?;
+                if let Some(critic) = critic {
+                    write_model(&critic_path, &critic)?;
                 }
             }
             let sha = fingerprint(&files).ok_or_else(|| other("cannot read back the models just written"))?;
