@@ -9,6 +9,8 @@
 //! - [`config`]: domain id, interfaces, topic names (franka_ros2's defaults), QoS, limits.
 //! - [`msg`]: the messages (the recorder's own definitions where it records them) and their
 //!   validation; [`events`]: the operator-event and reset-request texts.
+//! - [`operator_ui`]: the operator console's side of the topic contract (reset requests in,
+//!   confirmations and outcome texts out).
 //! - [`transport`]: the participant, the node and its spinner.
 //! - `sim_node` (feature `sim`, default): the simulated Franka, the MuJoCo scene of
 //!   `mulligan-mujoco-sim` and its simulated operator behind the same topics; the
@@ -24,6 +26,7 @@ pub mod config;
 pub mod events;
 pub mod geom;
 pub mod msg;
+pub mod operator_ui;
 pub mod plugin;
 #[cfg(feature = "sim")]
 pub mod sim_node;

@@ -495,6 +495,47 @@ impl FrankaRos2 {
         self.episode.as_ref().map_or(0, |e| e.overruns)
     }
 
+    /// How long a reset waits for the operator (the configuration's `reset_timeout`).
+    pub fn reset_timeout(&self) -> Duration {
+        self.inner.config.reset_timeout
+    }
+
+    /// Waits up to `timeout` for the operator's outcome of the episode that just ended (`success`
+    /// or `failure STAGE` on the operator-event topic), for episodes that ended without one (the
+    /// runner's horizon, or a robot side that judges no outcome). A `counterfactual` that comes
+    /// meanwhile is kept as an operator event. `None` when no outcome came in time.
+    pub fn wait_for_outcome(&mut self, timeout: Duration) -> Option<TaskOutcome> {
+        let start = self.episode.as_ref().map_or_else(Instant::now, |e| e.start);
+        let mut outcome = None;
+        let mut counterfactual = false;
+        self.wait_for(timeout, |s| {
+            s.texts.retain(|t| match t {
+                OperatorText::Success if outcome.is_none() => {
+                    outcome = Some(TaskOutcome { success: true, failed_stage: None, score: 1.0 });
+                    false
+                }
+                OperatorText::Failure(stage) if outcome.is_none() => {
+                    outcome = Some(TaskOutcome { success: false, failed_stage: Some(*stage), score: 0.0 });
+                    false
+                }
+                OperatorText::Counterfactual => {
+                    counterfactual = true;
+                    false
+                }
+                _ => true,
+            });
+            outcome.is_some()
+        });
+        if counterfactual {
+            let time = start.elapsed().as_secs_f64();
+            self.operator_events.push(OperatorEvent::CounterfactualRequested { time });
+        }
+        if let Some(o) = &outcome {
+            self.operator_events.push(OperatorEvent::Outcome(*o));
+        }
+        outcome
+    }
+
     fn snapshot(&self) -> Shared {
         snapshot_of(&self.inner.lock())
     }

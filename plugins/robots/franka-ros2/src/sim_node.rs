@@ -18,6 +18,9 @@
 //!   the plugin's [`crate::FrankaConfig::linear_scale`] / `angular_scale`) and a `Joy` with the
 //!   gripper button held (left = close, right = open); on hand-back a zero twist and no buttons.
 //!   Evaluation episodes are hands-off.
+//! - **Without labels** ([`SimNodeConfig::labels`] `false`, `--no-labels`): no reset
+//!   confirmations, stage events, outcomes or counterfactual requests: an operator UI answers
+//!   the reset requests and labels the outcomes, as it must on a Franka with no stage detection.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -35,7 +38,7 @@ use ros2_client::Publisher;
 use crate::config::{DdsConfig, QosConfig, Topics};
 use crate::events::{OperatorText, ResetRequest};
 use crate::geom;
-use crate::msg::{self, Header, JointState, Joy, PoseStamped, StringMsg, Twist, Vector3, types};
+use crate::msg::{self, Header, Image, JointState, Joy, PoseStamped, StringMsg, Twist, Vector3, types};
 use crate::transport::{Transport, TransportError};
 
 /// The node's settings.
@@ -59,6 +62,16 @@ pub struct SimNodeConfig {
     pub gripper_open_width: f64,
     /// Frame of the published poses.
     pub frame_id: String,
+    /// The node confirms resets and reports stages and outcomes from the physics (default);
+    /// `false`: it does none of that, and an operator UI (the console) confirms each reset and
+    /// labels each outcome, as on a real Franka with no stage detection. The simulated
+    /// operator's hands (the SpaceMouse) act either way.
+    pub labels: bool,
+    /// A camera to publish (`sensor_msgs/Image`, rgb8, on `/camera/NAME/image_raw` after every
+    /// step): a schematic top view drawn from the simulation's state — the table, each object's
+    /// position, the gripper's (darker when lower) — not a rendering of the scene. It gives a
+    /// console or a recorder a camera stream to show; `None`: no camera.
+    pub schematic_camera: Option<String>,
 }
 
 impl SimNodeConfig {
@@ -75,7 +88,60 @@ impl SimNodeConfig {
             angular_scale: plugin.angular_scale,
             gripper_open_width: plugin.gripper_open_width,
             frame_id: plugin.base_frame,
+            labels: true,
+            schematic_camera: None,
         }
+    }
+}
+
+/// The topic of the schematic camera `name`.
+pub fn camera_topic(name: &str) -> String {
+    format!("/camera/{name}/image_raw")
+}
+
+/// Side of the schematic camera's square image (pixels).
+pub const SCHEMATIC_SIZE: u32 = 96;
+
+/// The schematic top view of `scene` (see [`SimNodeConfig::schematic_camera`]): the 0.8 m table
+/// seen from above with `+x` up the image, objects as coloured squares, the gripper as a dark
+/// square whose shade follows its height.
+fn schematic(scene: &Scene, frame: &str) -> Image {
+    let n = SCHEMATIC_SIZE as usize;
+    let mut data = vec![0u8; n * n * 3];
+    let mut fill = |cx: f64, cy: f64, half: i64, rgb: [u8; 3]| {
+        // Table frame (m) to pixels: x up, y left, 0.8 m across.
+        let col = ((0.4 - cy) / 0.8 * n as f64) as i64;
+        let row = ((0.4 - cx) / 0.8 * n as f64) as i64;
+        for r in row - half..=row + half {
+            for c in col - half..=col + half {
+                if (0..n as i64).contains(&r) && (0..n as i64).contains(&c) {
+                    let i = (r as usize * n + c as usize) * 3;
+                    data[i..i + 3].copy_from_slice(&rgb);
+                }
+            }
+        }
+    };
+    fill(0.0, 0.0, n as i64, [214, 204, 186]);
+    let mut values = Vec::new();
+    let roles: Vec<ObjectRole> = scene.roles.iter().map(|(_, r)| *r).collect();
+    scene.sim.observe_into(&mut values, &roles);
+    let palette = [[228, 87, 46], [46, 134, 171], [118, 176, 65]];
+    for (i, colour) in (0..scene.roles.len()).zip(palette.iter().cycle()) {
+        if let Some(v) = values.get(9 + 7 * i..16 + 7 * i) {
+            fill(v[0], v[1], 3, *colour);
+        }
+    }
+    let ee = scene.sim.ee_pos();
+    let shade = (ee[2].clamp(0.0, 0.3) / 0.3 * 160.0) as u8;
+    fill(ee[0], ee[1], 2, [shade, shade, shade]);
+    Image {
+        header: Header { stamp: msg::now_stamp(), frame_id: frame.to_owned() },
+        height: SCHEMATIC_SIZE,
+        width: SCHEMATIC_SIZE,
+        encoding: "rgb8".into(),
+        is_bigendian: false,
+        step: SCHEMATIC_SIZE * 3,
+        data,
     }
 }
 
@@ -116,6 +182,7 @@ struct Pubs {
     events: Publisher<StringMsg>,
     twist: Publisher<Twist>,
     joy: Publisher<Joy>,
+    camera: Option<Publisher<Image>>,
 }
 
 fn warn_on<E: std::fmt::Debug>(what: &str, r: Result<(), E>) {
@@ -183,6 +250,10 @@ pub fn run(config: &SimNodeConfig, stop: &AtomicBool) -> Result<(), SimNodeError
         events: tr.publisher(&t.operator_events, types::STRING, q.events.profile())?,
         twist: tr.publisher(&t.spacemouse_twist, types::TWIST, q.teleop.profile())?,
         joy: tr.publisher(&t.spacemouse_joy, types::JOY, q.teleop.profile())?,
+        camera: match &config.schematic_camera {
+            Some(name) => Some(tr.publisher(&camera_topic(name), types::IMAGE, q.state.profile())?),
+            None => None,
+        },
     };
     let limits = msg::Limits::default();
     let mut scene: Option<Scene> = None;
@@ -219,7 +290,9 @@ pub fn run(config: &SimNodeConfig, stop: &AtomicBool) -> Result<(), SimNodeError
             }
             if let Some(s) = &mut scene {
                 pubs.state(s, &config.frame_id);
-                pubs.event(OperatorText::ResetConfirmed(req.episode));
+                if config.labels {
+                    pubs.event(OperatorText::ResetConfirmed(req.episode));
+                }
                 operate(config, &pubs, s);
             }
         }
@@ -248,7 +321,7 @@ pub fn run(config: &SimNodeConfig, stop: &AtomicBool) -> Result<(), SimNodeError
             let after = s.sim.world();
             let mut events = Vec::new();
             let dropped = s.stages.update(&after, time, &mut events);
-            for e in &events {
+            for e in events.iter().filter(|_| config.labels) {
                 pubs.event(OperatorText::Stage(e.stage, e.kind));
             }
             let progress = s.stages.progress();
@@ -257,7 +330,10 @@ pub fn run(config: &SimNodeConfig, stop: &AtomicBool) -> Result<(), SimNodeError
                 s.gate.decide(&after, progress, dropped);
             }
             pubs.state(s, &config.frame_id);
-            if s.done {
+            if let Some(camera) = &pubs.camera {
+                warn_on("the camera", camera.publish(schematic(s, &config.frame_id)));
+            }
+            if s.done && config.labels {
                 if s.purpose == EpisodePurpose::Collection && s.gate.counterfactual_due() {
                     pubs.event(OperatorText::Counterfactual);
                 }

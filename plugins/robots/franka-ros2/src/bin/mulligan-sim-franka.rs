@@ -2,10 +2,12 @@
 //! the plugin's ROS 2 topics) as its own process.
 //!
 //! usage: mulligan-sim-franka --domain N [--loopback] [--seed S] [--horizon STEPS]
-//!        [--objects nut,peg] [--seconds T]
+//!        [--objects nut,peg] [--seconds T] [--no-labels] [--schematic-camera NAME]
 //!
 //! `--objects` names the placement's objects whose poses it publishes on `/mocap/NAME/pose`;
-//! `--seconds` ends it after T seconds (default: run until killed).
+//! `--seconds` ends it after T seconds (default: run until killed); `--no-labels` leaves the
+//! reset confirmations and the outcomes to an operator UI (the console); `--schematic-camera
+//! NAME` publishes a schematic top view on `/camera/NAME/image_raw` (rgb8, 96 × 96).
 
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -18,13 +20,16 @@ use mulligan_franka_ros2::sim_node::{SimNodeConfig, object_topic, run};
 
 fn parse() -> Result<(SimNodeConfig, Option<f64>), String> {
     let mut args = std::env::args().skip(1);
-    let (mut domain, mut loopback, mut seed, mut horizon, mut objects, mut seconds) =
-        (None, false, 0u64, None, Vec::new(), None);
+    let (mut domain, mut loopback, mut seed, mut horizon, mut objects, mut seconds, mut labels) =
+        (None, false, 0u64, None, Vec::new(), None, true);
+    let mut camera = None;
     while let Some(a) = args.next() {
         let mut value = |name: &str| args.next().ok_or_else(|| format!("{name} needs a value"));
         match a.as_str() {
             "--domain" => domain = Some(value("--domain")?.parse::<u16>().map_err(|e| format!("--domain: {e}"))?),
             "--loopback" => loopback = true,
+            "--no-labels" => labels = false,
+            "--schematic-camera" => camera = Some(value("--schematic-camera")?),
             "--seed" => seed = value("--seed")?.parse().map_err(|e| format!("--seed: {e}"))?,
             "--horizon" => horizon = Some(value("--horizon")?.parse().map_err(|e| format!("--horizon: {e}"))?),
             "--objects" => objects = value("--objects")?.split(',').map(str::to_owned).collect(),
@@ -36,6 +41,8 @@ fn parse() -> Result<(SimNodeConfig, Option<f64>), String> {
     let dds = if loopback { DdsConfig::loopback(domain) } else { DdsConfig::new(domain) };
     let mut c = SimNodeConfig::new(dds);
     c.sim.seed = seed;
+    c.labels = labels;
+    c.schematic_camera = camera;
     if let Some(h) = horizon {
         c.sim.horizon = h;
     }
