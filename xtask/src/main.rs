@@ -7,6 +7,9 @@
 //!   Python host (`hosts/python`) installed editable, and the `libmujoco.so` link the MuJoCo
 //!   sim plugin builds against (`.venv/mujoco-lib`). A stamp file in the venv records the hash
 //!   of the requirements, so the install reruns only when they change.
+//!   `cargo xtask setup` also installs the browser the console's end-to-end test drives
+//!   (Debian's `chromium-headless-shell` with apt, as root, when it is missing) and
+//!   `tests/browser`'s npm packages (`npm ci`).
 //! - `cargo xtask build-components` — builds every WebAssembly component of the workspace in
 //!   release mode: the planner into `target/components/planner.wasm`, each task plugin into
 //!   `target/plugins/ID/ID.wasm` with its manifest `plugin.toml` (id, version, WIT package,
@@ -67,7 +70,7 @@ fn main() -> ExitCode {
         Some("setup") => setup(),
         Some("build-components") => setup_rust().and_then(|()| build_components()).map(|_| ()),
         Some("test") => setup().and_then(|()| test()),
-        Some("campaign") => setup().and_then(|()| campaign(&args[1..])),
+        Some("campaign") => setup_core().and_then(|()| campaign(&args[1..])),
         Some("help") | None => {
             println!(
                 "usage: cargo xtask <command>\n  setup             install the Rust targets and the Python test venv (.venv)\n  build-components  build the WebAssembly components into target/components/\n  test              setup, build-components, then the whole test suite\n  campaign [ARGS]   setup, build-components, then `mulligan campaign run --dir target/campaign ARGS`\n                    (the embedded small SQUARE-BROAD campaign unless ARGS say otherwise)"
@@ -134,10 +137,51 @@ fn fnv1a(bytes: &[u8]) -> String {
     format!("{h:016x}")
 }
 
+/// Everything: what the main job needs, and the browser the console's tests drive.
 fn setup() -> Result<(), String> {
+    setup_core()?;
+    setup_browser()
+}
+
+/// What the main job needs: the Rust targets, the Python venv, the MuJoCo link.
+fn setup_core() -> Result<(), String> {
     setup_rust()?;
     setup_venv()?;
     setup_mujoco()
+}
+
+/// The headless browser the console's end-to-end test drives: `$MULLIGAN_CHROMIUM`, else
+/// Debian's `chromium-headless-shell` (installed with apt when missing and run as root), and
+/// `tests/browser`'s npm packages (`playwright-core`, from its lock file).
+const CHROMIUM: &str = "/usr/bin/chromium-headless-shell";
+const BROWSER_TESTS: &str = "tests/browser";
+
+fn setup_browser() -> Result<(), String> {
+    let chromium = std::env::var_os("MULLIGAN_CHROMIUM").map_or_else(|| PathBuf::from(CHROMIUM), PathBuf::from);
+    if !chromium.exists() {
+        let root_user = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"));
+        if !root_user {
+            return Err(format!(
+                "no {} for the console's browser test: install it (`sudo apt-get install --no-install-recommends chromium-headless-shell`) or set MULLIGAN_CHROMIUM",
+                chromium.display()
+            ));
+        }
+        run(Command::new("apt-get").args(["update", "-qq"]))?;
+        run(Command::new("apt-get")
+            .args(["install", "-y", "-qq", "--no-install-recommends", "chromium-headless-shell"])
+            .env("DEBIAN_FRONTEND", "noninteractive"))?;
+    }
+    let dir = root().join(BROWSER_TESTS);
+    let lock = std::fs::read(dir.join("package-lock.json"))
+        .map_err(|e| format!("cannot read {BROWSER_TESTS}/package-lock.json: {e}"))?;
+    let stamp = dir.join("node_modules/.mulligan-lock.stamp");
+    let want = fnv1a(&lock);
+    if std::fs::read_to_string(&stamp).is_ok_and(|s| s.trim() == want) {
+        return Ok(());
+    }
+    run(Command::new("npm").current_dir(&dir).args(["ci", "--no-audit", "--no-fund", "--loglevel=error"]))
+        .map_err(|e| format!("{e}\n(the console's browser test needs Node.js and npm)"))?;
+    std::fs::write(&stamp, format!("{want}\n")).map_err(|e| format!("cannot write {}: {e}", stamp.display()))
 }
 
 /// The folder `MUJOCO_DYNAMIC_LINK_DIR` names (`.cargo/config.toml`), relative to the root.

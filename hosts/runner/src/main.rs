@@ -11,6 +11,7 @@
 
 mod campaign;
 mod card;
+mod console;
 mod tasks;
 
 use std::io::Read;
@@ -101,6 +102,25 @@ enum Command {
     /// Alg. 1 in simulation or on a Franka over ROS 2: create, run (resumable), inspect, report and verify a campaign.
     #[command(subcommand)]
     Campaign(CampaignCommand),
+    /// Serves the operator console of a campaign folder read-only (what its store holds, updated
+    /// as another process runs it); `mulligan campaign run --console` serves the live one.
+    #[command(
+        after_help = "Example:\n  mulligan console --dir my-campaign                  # http://127.0.0.1:7878/\n  mulligan campaign run --dir my-campaign --console   # the live console, where the operator works"
+    )]
+    Console {
+        /// The campaign folder.
+        #[arg(long, value_name = "DIR", default_value = "campaign")]
+        dir: PathBuf,
+        /// The address to serve on.
+        #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:7878")]
+        bind: std::net::SocketAddr,
+        /// The token (required off loopback; one is made and printed if not given).
+        #[arg(long)]
+        token: Option<String>,
+        /// Stop after this many seconds (default: until interrupted).
+        #[arg(long, value_name = "S")]
+        seconds: Option<f64>,
+    },
     /// Lists the installed task plugins with their reset spaces, stages and metrics.
     #[command(after_help = "Example:\n  mulligan tasks\n  mulligan tasks --json")]
     Tasks {
@@ -154,6 +174,20 @@ struct NewCampaignArgs {
     seed: Option<u64>,
 }
 
+/// The operator console of `campaign run`.
+#[derive(clap::Args)]
+struct ConsoleArgs {
+    /// Serve the operator console while the campaign runs [default address: 127.0.0.1:7878].
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:7878")]
+    console: Option<std::net::SocketAddr>,
+    /// The console's token (required off loopback; one is made and printed if not given).
+    #[arg(long, requires = "console")]
+    token: Option<String>,
+    /// Seconds an outcome label can be undone before it is sent.
+    #[arg(long, value_name = "S", default_value_t = 3.0, requires = "console")]
+    undo_seconds: f64,
+}
+
 #[derive(Subcommand)]
 enum CampaignCommand {
     /// Creates a campaign folder from a configuration (default: the embedded small SQUARE-BROAD campaign).
@@ -178,6 +212,8 @@ enum CampaignCommand {
         /// How progress is shown on standard error.
         #[arg(long, value_enum, default_value = "bar")]
         progress: campaign::progress::Mode,
+        #[command(flatten)]
+        console: ConsoleArgs,
     },
     /// Prints where the campaign stands: episodes per round, arm and purpose.
     Status {
@@ -457,7 +493,24 @@ fn run(cli: Cli) -> Result<(), Failure> {
         use campaign::Action;
         let (action, dir, config, seed) = match c {
             CampaignCommand::New { at, from } => (Action::New, at.dir, from.config, from.seed),
-            CampaignCommand::Run { at, from, progress } => (Action::Run(progress), at.dir, from.config, from.seed),
+            CampaignCommand::Run { at, from, progress, console } => {
+                let console = match console.console {
+                    None => None,
+                    Some(bind) => {
+                        if !(console.undo_seconds.is_finite() && (0.0..=60.0).contains(&console.undo_seconds)) {
+                            return Err(Failure::Input(format!(
+                                "--undo-seconds: {} is not between 0 and 60",
+                                console.undo_seconds
+                            )));
+                        }
+                        Some(campaign::ConsoleOptions {
+                            server: console::server::Options { bind, token: console.token },
+                            undo: std::time::Duration::from_secs_f64(console.undo_seconds),
+                        })
+                    }
+                };
+                (Action::Run(progress, console), at.dir, from.config, from.seed)
+            }
             CampaignCommand::Status { at } => (Action::Status, at.dir, None, None),
             CampaignCommand::Report { at, out } => (Action::Report(out), at.dir, None, None),
             CampaignCommand::Verify { at } => (Action::Verify, at.dir, None, None),
@@ -471,6 +524,16 @@ fn run(cli: Cli) -> Result<(), Failure> {
         let plugins = tasks::plugins_dir(cli.plugins)?;
         let planner = component_path(cli.component)?;
         return campaign::command(action, &dir, config.as_deref(), seed, &plugins, &planner, cache_dir().as_deref());
+    }
+    if let Command::Console { dir, bind, token, seconds } = cli.command {
+        let plugins = tasks::plugins_dir(cli.plugins)?;
+        return campaign::serve_console(
+            &dir,
+            &plugins,
+            cache_dir().as_deref(),
+            console::server::Options { bind, token },
+            seconds,
+        );
     }
     match cli.command {
         Command::Tasks { json } => return tasks::list(&tasks::plugins_dir(cli.plugins)?, json, cache_dir().as_deref()),
@@ -517,6 +580,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         | Command::Show { .. }
         | Command::Tasks { .. }
         | Command::Card { .. }
+        | Command::Console { .. }
         | Command::Campaign(_) => Ok(()),
         Command::Targets(Targets::LambdaReturns { input }) => {
             let r: LambdaRequest = read_request(&input)?;

@@ -24,14 +24,22 @@ use config::Config;
 pub enum Action {
     /// Create the campaign folder from a configuration.
     New,
-    /// Create it if needed, then run or resume it.
-    Run(progress::Mode),
+    /// Create it if needed, then run or resume it (with the operator console, if asked for).
+    Run(progress::Mode, Option<ConsoleOptions>),
     /// Print where it stands.
     Status,
     /// Write the report folder.
     Report(Option<PathBuf>),
     /// Recompute every stored plan and compare.
     Verify,
+}
+
+/// The operator console of a run.
+pub struct ConsoleOptions {
+    /// Where it listens.
+    pub server: crate::console::server::Options,
+    /// How long an outcome label can be undone.
+    pub undo: std::time::Duration,
 }
 
 /// The configuration at `path` (default: the embedded one) and the text to store with the
@@ -79,7 +87,7 @@ pub fn command(
             );
             Ok(())
         }
-        Action::Run(mode) => {
+        Action::Run(mode, console) => {
             if !exists {
                 let (config, text) = read_config(config, seed)?;
                 crate::tasks::load(plugins, &config.task, cache)?;
@@ -102,7 +110,26 @@ pub fn command(
                 planner_host.instantiate().map_err(|e| Failure::Other(e.to_string()))?,
             )?;
             let mut progress = progress::Progress::new(mode);
-            campaign.run(&runtime, &mut progress)?;
+            // The console lives as long as the run; dropping the server stops it.
+            let _server = match console {
+                Some(options) => {
+                    let c = live_console(&stored, task.info(), options.undo)?;
+                    let server = crate::console::server::serve(c.clone(), &options.server)
+                        .map_err(|e| Failure::Input(format!("--console: {e}")))?;
+                    announce(&server, mode);
+                    campaign.console = Some(c);
+                    Some(server)
+                }
+                None => None,
+            };
+            let result = campaign.run(&runtime, &mut progress);
+            if let (Err(Failure::Input(e) | Failure::Other(e)), Some(c)) = (&result, &campaign.console) {
+                c.message(&format!("the campaign stopped: {e}"));
+            }
+            if let (Some(c), progress::Mode::Json) = (&campaign.console, mode) {
+                eprintln!("{}", serde_json::json!({ "event": "console-timings", "timings": c.timings() }));
+            }
+            result?;
             drop(campaign);
             let out = dir.join("report");
             report::write(dir, &out, plugins, cache)?;
@@ -129,6 +156,71 @@ pub fn command(
             let text = verify::verify(dir, &task, &planner_host)?;
             crate::print_text(&text)
         }
+    }
+}
+
+/// The console of a run of `config`: the operator's UI over ROS 2 on the Franka, a dashboard
+/// of the simulated operator in the simulator.
+fn live_console(
+    config: &Config,
+    info: &mulligan_core::task::TaskInfo,
+    undo: std::time::Duration,
+) -> Result<crate::console::Console, Failure> {
+    use crate::console::Console;
+    if config.robot == config::FRANKA_ROS2 {
+        let franka =
+            config.ros2.clone().unwrap_or_default().franka(&[]).map_err(|e| Failure::Input(format!("config: {e}")))?;
+        let ui = mulligan_franka_ros2::operator_ui::OperatorUi::new(&franka.dds, &franka.topics, &franka.qos)
+            .map_err(|e| Failure::Other(format!("the console's ROS 2 node: {e}")))?;
+        Ok(Console::franka(&config.name, info, config.rounds, ui, undo))
+    } else {
+        Ok(Console::simulator(&config.name, info, config.rounds))
+    }
+}
+
+/// Prints where the console is (a JSON line for `--progress json`).
+fn announce(server: &crate::console::server::Server, mode: progress::Mode) {
+    let url = server.url();
+    if mode == progress::Mode::Json {
+        eprintln!("{}", serde_json::json!({ "event": "console", "url": url, "addr": server.addr.to_string() }));
+    } else {
+        eprintln!("operator console: {url}");
+        if server.token.is_some() {
+            eprintln!("  (the token in that URL is needed by every browser that opens it)");
+        }
+    }
+}
+
+/// `mulligan console --dir`: the console of a campaign that does not run in this process,
+/// read-only, refreshed from its store every second, for `seconds` (default: until killed).
+pub fn serve_console(
+    dir: &Path,
+    plugins: &Path,
+    cache: Option<&Path>,
+    options: crate::console::server::Options,
+    seconds: Option<f64>,
+) -> Result<(), Failure> {
+    need(run::database(dir).exists(), dir)?;
+    let stored = stored_config(dir)?;
+    let task = crate::tasks::load(plugins, &stored.task, cache)?;
+    let console = crate::console::Console::read_only(&stored.name, task.info(), stored.rounds);
+    let server =
+        crate::console::server::serve(console.clone(), &options).map_err(|e| Failure::Input(format!("--bind: {e}")))?;
+    announce(&server, progress::Mode::Bar);
+    eprintln!(
+        "  (read-only: what the store holds, refreshed every second; `campaign run --console` serves the live one)"
+    );
+    let until = seconds.map(|s| std::time::Instant::now() + std::time::Duration::from_secs_f64(s.max(0.0)));
+    loop {
+        let store = mulligan_store::store::Store::open_read_only(run::database(dir))
+            .map_err(|e| Failure::Other(e.to_string()))?;
+        let (round, phase, done, total, recent) = crate::console::from_store(&store, &stored)?;
+        console.store_view(round, &phase, done, total, recent);
+        drop(store);
+        if until.is_some_and(|u| std::time::Instant::now() >= u) {
+            return Ok(());
+        }
+        std::thread::sleep(std::time::Duration::from_secs(1));
     }
 }
 

@@ -12,7 +12,9 @@
 //! Both are driven through the same [`Robot`] trait; [`EpisodeRobot`] adds the records a robot
 //! produces besides its steps.
 
-use mulligan_core::task::Placement;
+use std::time::Duration;
+
+use mulligan_core::task::{Placement, TaskOutcome};
 use mulligan_franka_ros2::FrankaRos2;
 use mulligan_mujoco_sim::{SimConfig, SimRobot};
 use mulligan_robot::{Action, EpisodePurpose, FrameSource, Observation, OperatorEvent, Robot, RobotError, Step};
@@ -32,6 +34,23 @@ pub trait EpisodeRobot: Robot {
     /// The cameras the recorder declares (what [`Record::Image`] indices refer to).
     fn recorder_cameras(&self) -> Vec<Camera> {
         Vec::new()
+    }
+
+    /// Whether the operator labels the outcome (a real robot: `success` or `failure STAGE` from
+    /// the operator's UI) rather than the physics through stage events (the simulator).
+    fn operator_labels(&self) -> bool {
+        false
+    }
+
+    /// Waits up to `timeout` for the operator's label of an episode that ended without one (an
+    /// [`OperatorEvent::Outcome`] follows in [`Robot::take_operator_events`]); `None` if none came.
+    fn wait_for_outcome(&mut self, _timeout: Duration) -> Option<TaskOutcome> {
+        None
+    }
+
+    /// How long the campaign waits for the operator's label before it stops.
+    fn label_timeout(&self) -> Duration {
+        Duration::from_secs(600)
     }
 }
 
@@ -146,5 +165,17 @@ impl EpisodeRobot for Ros2Episode<'_> {
 
     fn recorder_cameras(&self) -> Vec<Camera> {
         self.robot.recorder_cameras()
+    }
+
+    fn operator_labels(&self) -> bool {
+        true
+    }
+
+    fn wait_for_outcome(&mut self, timeout: Duration) -> Option<TaskOutcome> {
+        self.robot.wait_for_outcome(timeout)
+    }
+
+    fn label_timeout(&self) -> Duration {
+        self.robot.reset_timeout()
     }
 }

@@ -35,6 +35,7 @@ use super::config::{Config, Imitate, Method};
 use super::progress::Progress;
 use super::robot::Robots;
 use crate::Failure;
+use crate::console::{Console, EpisodeSetup, Frame};
 
 /// The pseudo-arm that owns round 0's demonstrations (every arm's data includes them).
 pub const BASE_ARM: &str = "base";
@@ -58,6 +59,8 @@ pub struct Campaign<'h> {
     /// one, of the critic.
     shared: Option<(Vec<u8>, Option<Vec<u8>>)>,
     pub(crate) robots: Robots,
+    /// The operator's console, when the run has one.
+    pub(crate) console: Option<Console>,
 }
 
 /// The database of a campaign folder.
@@ -115,7 +118,19 @@ impl<'h> Campaign<'h> {
         let base = base.ok_or_else(|| other("the store has no base arm"))?;
         let task = task_host.instantiate().map_err(other)?;
         let robots = Robots::new(&config)?;
-        Ok(Self { dir: dir.to_path_buf(), store, config, info, task, planner, base, arms, shared: None, robots })
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            store,
+            config,
+            info,
+            task,
+            planner,
+            base,
+            arms,
+            shared: None,
+            robots,
+            console: None,
+        })
     }
 
     /// An arm's part of its seeds, from its method's name (the base arm's from [`BASE_ARM`]), not
@@ -211,6 +226,7 @@ impl<'h> Campaign<'h> {
         let seed = self.seed(Purpose::BaseDemos, 0)?;
         let base_plan = self.sobol_plan(r0, Some(self.base), EpisodePurpose::Demo, seed, m)?;
         progress.phase(0, "demonstrations", base_plan.picks.len());
+        self.ui(|c| c.phase(0, "demonstrations", base_plan.picks.len()));
         let base = self.base;
         for (pick, state) in base_plan.picks.iter().zip(Self::states_of(&base_plan)?) {
             if !self.done(pick.id, EpisodePurpose::Demo)? {
@@ -218,23 +234,36 @@ impl<'h> Campaign<'h> {
                 progress.episode(&r);
             } else {
                 progress.skip();
+                self.ui(Console::skip);
             }
         }
         for round in 1..=self.config.rounds {
             let rid = self.round(round)?;
             let mut policies = Vec::new();
+            self.ui(|c| c.phase(round, "train", 0));
             for (arm, method) in self.arms.clone() {
                 progress.phase(round, &format!("train {}", method.as_str()), 0);
                 policies.push(self.policy(runtime, rid, round, arm, method, progress)?);
             }
             self.evaluate(rid, round, &mut policies, progress)?;
+            // One collection phase on the console over every arm (it names none).
+            let total = self.arms.len() * self.config.budget as usize;
+            self.ui(|c| c.phase(round, "collect", total));
             for (i, (arm, method)) in self.arms.clone().into_iter().enumerate() {
                 let plan = self.collection_plan(rid, round, arm, method)?;
                 self.collect(rid, round, arm, method, &plan, &mut policies[i], progress)?;
             }
         }
         progress.finish();
+        self.ui(Console::complete);
         Ok(())
+    }
+
+    /// Tells the console, if the run has one.
+    fn ui(&self, f: impl FnOnce(&Console)) {
+        if let Some(c) = &self.console {
+            f(c);
+        }
     }
 
     /// Whether `pick` has a finished episode run for `purpose`.
@@ -275,6 +304,7 @@ impl<'h> Campaign<'h> {
             (0..self.arms.len()).flat_map(|a| (0..states.len()).map(move |k| (a, k))).collect();
         shuffle(&mut order, &mut SplitMix64::new(u64::from(seed) ^ 0x0de7));
         progress.phase(round, "evaluate", order.len());
+        self.ui(|c| c.phase(round, "evaluate", order.len()));
         for (a, k) in order {
             let (arm, _) = self.arms[a];
             let pick = &plan.picks[k];
@@ -286,6 +316,7 @@ impl<'h> Campaign<'h> {
                 .any(|e| e.pick == Some(pick.id) && e.arm == arm && e.status == EpisodeStatus::Finished);
             if finished {
                 progress.skip();
+                self.ui(Console::skip);
                 continue;
             }
             let r = self.episode(
@@ -443,6 +474,7 @@ impl<'h> Campaign<'h> {
             let mine = |purpose| episodes.iter().filter(move |e| e.pick == Some(pick) && e.purpose == purpose);
             let wants_cf = if mine(purpose).any(|e| e.status == EpisodeStatus::Finished) {
                 progress.skip();
+                self.ui(Console::skip);
                 // A CF demonstration recorded (or begun) earlier for this pick means one was asked for.
                 purpose == EpisodePurpose::Collection && mine(EpisodePurpose::Counterfactual).next().is_some()
             } else {
@@ -600,7 +632,8 @@ impl<'h> Campaign<'h> {
 
     /// Runs one episode and records it; `supervised` = the operator may take over (a
     /// collection episode of a human-in-the-loop arm), else the robot runs it as an
-    /// evaluation (no interventions) whatever it is recorded as.
+    /// evaluation (no interventions) whatever it is recorded as. An episode the operator
+    /// aborts on the console is recorded as aborted and run again from its initial state.
     #[allow(clippy::too_many_arguments)]
     fn episode(
         &mut self,
@@ -614,157 +647,288 @@ impl<'h> Campaign<'h> {
         state: &[f64],
         mut policy: Option<&mut Policy>,
     ) -> Result<EpisodeReport, Failure> {
-        let placement = self.task.place(state).map_err(other)?;
-        let sequence = self.store.episodes().map_err(other)?.len() + 1;
-        let path = self.dir.join("episodes").join(format!("{sequence:05}-r{round}-{}.mcap", purpose.as_str()));
-        // The operator's variation and the policy's noise: derived from the campaign seed and
-        // what the episode is (round, arm's method, purpose, the pick's position in its plan), not
-        // from how many episodes ran before (so a resumed campaign reruns an episode exactly) nor
-        // from store row ids (so an arm's episodes do not depend on the other arms).
-        let episode_seed = mulligan_core::rng::mix64(
-            self.config.seed
-                ^ self.arm_key(arm)
-                ^ mulligan_core::rng::mix64(
-                    (u64::from(round) << 40) ^ u64::from(pick.position) ^ ((purpose as u64) << 60),
-                ),
-        );
-        let mut robot = self.robots.episode(episode_seed, &placement)?;
-        let robot_purpose = match purpose {
-            EpisodePurpose::Collection if !supervised => EpisodePurpose::Evaluation,
-            p => p,
-        };
-        let mut obs = robot.reset(&placement, robot_purpose).map_err(other)?;
-        let new = NewEpisode {
-            round: rid,
-            arm,
-            purpose,
-            pick: Some(pick.id),
-            block,
-            initial_state: json!(state),
-            mcap_path: path.to_string_lossy().into_owned(),
-        };
-        let options = RecorderOptions { cameras: robot.recorder_cameras(), ..RecorderOptions::default() };
-        let mut rec =
-            Recorder::start(&mut self.store, &new, &self.info.id, &self.info.version, &options).map_err(other)?;
-        let started = std::time::Instant::now();
-        let mut events: Vec<StageEvent> = Vec::new();
-        let mut cf = false;
-        let mut step_index = 0u64;
-        let ns = |t: f64| (t.max(0.0) * 1e9) as u64;
-        let result = (|| -> Result<(), Failure> {
-            loop {
-                rec.record(ns(obs.time), Record::Observation { step: step_index, values: obs.values.clone() })
-                    .map_err(other)?;
-                let steps = match (robot.controller(), policy.as_deref_mut()) {
-                    (FrameSource::Policy, Some(policy)) => {
-                        let o: Vec<f32> = obs.values.iter().map(|&v| v as f32).collect();
-                        let decision = policy.act(&o, episode_seed ^ step_index).map_err(other)?;
-                        let dim = Action::DIM;
-                        let actions: Vec<Action> = decision
-                            .executed
-                            .chunks_exact(dim)
-                            .map(|a| Action::clamped(&a.iter().map(|&v| f64::from(v)).collect::<Vec<_>>()))
-                            .collect::<Result<_, _>>()
+        loop {
+            let placement = self.task.place(state).map_err(other)?;
+            let sequence = self.store.episodes().map_err(other)?.len() + 1;
+            let path = self.dir.join("episodes").join(format!("{sequence:05}-r{round}-{}.mcap", purpose.as_str()));
+            // The operator's variation and the policy's noise: derived from the campaign seed and
+            // what the episode is (round, arm's method, purpose, the pick's position in its plan), not
+            // from how many episodes ran before (so a resumed campaign reruns an episode exactly) nor
+            // from store row ids (so an arm's episodes do not depend on the other arms).
+            let episode_seed = mulligan_core::rng::mix64(
+                self.config.seed
+                    ^ self.arm_key(arm)
+                    ^ mulligan_core::rng::mix64(
+                        (u64::from(round) << 40) ^ u64::from(pick.position) ^ ((purpose as u64) << 60),
+                    ),
+            );
+            let robot_purpose = match purpose {
+                EpisodePurpose::Collection if !supervised => EpisodePurpose::Evaluation,
+                p => p,
+            };
+            // The console: the blinded label of an evaluation episode, never its arm.
+            let console = self.console.clone();
+            if let Some(c) = &console {
+                c.between_episodes();
+                let label = match block {
+                    Some(b) => self
+                        .store
+                        .evaluation_blocks(rid)
+                        .map_err(other)?
+                        .into_iter()
+                        .find(|x| x.id == b)
+                        .and_then(|x| x.keys.into_iter().find(|(a, _)| *a == arm))
+                        .map(|(_, l)| l),
+                    None => None,
+                };
+                c.setup(&EpisodeSetup { round, purpose: robot_purpose, label, state, placement: &placement });
+            }
+            let mut robot = self.robots.episode(episode_seed, &placement)?;
+            let mut obs = match robot.reset(&placement, robot_purpose) {
+                Ok(o) => o,
+                Err(e) => {
+                    if let Some(c) = &console {
+                        c.message(&format!("the robot could not reset: {e}"));
+                    }
+                    return Err(other(e));
+                }
+            };
+            let cameras = robot.recorder_cameras();
+            let operator_labels = robot.operator_labels();
+            if let Some(c) = &console {
+                c.control_period(robot.control_period());
+                c.running();
+            }
+            let new = NewEpisode {
+                round: rid,
+                arm,
+                purpose,
+                pick: Some(pick.id),
+                block,
+                initial_state: json!(state),
+                mcap_path: path.to_string_lossy().into_owned(),
+            };
+            let options = RecorderOptions { cameras: cameras.clone(), ..RecorderOptions::default() };
+            let mut rec =
+                Recorder::start(&mut self.store, &new, &self.info.id, &self.info.version, &options).map_err(other)?;
+            let started = std::time::Instant::now();
+            let mut events: Vec<StageEvent> = Vec::new();
+            let mut cf = false;
+            let mut labelled: Option<mulligan_core::task::TaskOutcome> = None;
+            let mut aborted = false;
+            let mut step_index = 0u64;
+            let ns = |t: f64| (t.max(0.0) * 1e9) as u64;
+            let result = (|| -> Result<(), Failure> {
+                loop {
+                    rec.record(ns(obs.time), Record::Observation { step: step_index, values: obs.values.clone() })
+                        .map_err(other)?;
+                    let steps = match (robot.controller(), policy.as_deref_mut()) {
+                        (FrameSource::Policy, Some(policy)) => {
+                            let o: Vec<f32> = obs.values.iter().map(|&v| v as f32).collect();
+                            let decision = policy.act(&o, episode_seed ^ step_index).map_err(other)?;
+                            let dim = Action::DIM;
+                            let actions: Vec<Action> = decision
+                                .executed
+                                .chunks_exact(dim)
+                                .map(|a| Action::clamped(&a.iter().map(|&v| f64::from(v)).collect::<Vec<_>>()))
+                                .collect::<Result<_, _>>()
+                                .map_err(other)?;
+                            let chunk: Vec<Vec<f64>> = decision
+                                .chunk
+                                .chunks_exact(dim)
+                                .map(|a| a.iter().map(|&v| f64::from(v)).collect())
+                                .collect();
+                            let bon_scores = decision.q.iter().map(|&q| f64::from(q)).collect();
+                            rec.record(
+                                ns(obs.time),
+                                Record::ActionChunk {
+                                    step: step_index,
+                                    chunk,
+                                    bon_scores,
+                                    chosen: decision.index as u32,
+                                },
+                            )
                             .map_err(other)?;
-                        let chunk: Vec<Vec<f64>> = decision
-                            .chunk
-                            .chunks_exact(dim)
-                            .map(|a| a.iter().map(|&v| f64::from(v)).collect())
-                            .collect();
-                        let bon_scores = decision.q.iter().map(|&q| f64::from(q)).collect();
+                            robot.execute(&actions).map_err(other)?
+                        }
+                        _ => vec![robot.step(None).map_err(other)?],
+                    };
+                    for (t, r) in robot.take_records() {
+                        if let Some(c) = &console {
+                            show_frame(c, &cameras, &r);
+                        }
+                        rec.record(t, r).map_err(other)?;
+                    }
+                    let mut done = false;
+                    for (j, s) in steps.iter().enumerate() {
+                        if j > 0 {
+                            rec.record(ns(obs.time), Record::Observation { step: s.index, values: obs.values.clone() })
+                                .map_err(other)?;
+                        }
                         rec.record(
-                            ns(obs.time),
-                            Record::ActionChunk { step: step_index, chunk, bon_scores, chosen: decision.index as u32 },
+                            ns(s.observation.time),
+                            Record::Action { step: s.index, source: s.source, values: s.action.to_array().to_vec() },
                         )
                         .map_err(other)?;
-                        robot.execute(&actions).map_err(other)?
-                    }
-                    _ => vec![robot.step(None).map_err(other)?],
-                };
-                for (t, r) in robot.take_records() {
-                    rec.record(t, r).map_err(other)?;
-                }
-                let mut done = false;
-                for (j, s) in steps.iter().enumerate() {
-                    if j > 0 {
-                        rec.record(ns(obs.time), Record::Observation { step: s.index, values: obs.values.clone() })
+                        for e in &s.events {
+                            let stage = self
+                                .info
+                                .stages
+                                .get(e.stage as usize)
+                                .map_or_else(|| e.stage.to_string(), |st| st.name.clone());
+                            let event = if e.kind == EventKind::Reached {
+                                StageEventKind::Complete
+                            } else {
+                                StageEventKind::Fail
+                            };
+                            rec.record(ns(e.time), Record::Stage { step: s.index, stage, event }).map_err(other)?;
+                            events.push(*e);
+                        }
+                        for op in robot.take_operator_events() {
+                            match op {
+                                OperatorEvent::InterventionStart { step, time } => {
+                                    rec.record(ns(time), Record::Intervention { step, start: true })
+                                }
+                                OperatorEvent::InterventionEnd { step, time } => {
+                                    rec.record(ns(time), Record::Intervention { step, start: false })
+                                }
+                                OperatorEvent::CounterfactualRequested { time } => {
+                                    cf = true;
+                                    rec.record(
+                                        ns(time),
+                                        Record::Counterfactual {
+                                            step: s.index,
+                                            note: "requested by the operator".into(),
+                                        },
+                                    )
+                                }
+                                OperatorEvent::Outcome(o) => {
+                                    labelled = Some(o);
+                                    Ok(())
+                                }
+                            }
                             .map_err(other)?;
+                        }
+                        obs = s.observation.clone();
+                        step_index = s.index + 1;
+                        done |= s.done;
+                        if let Some(c) = &console {
+                            c.tick(step_index, s.source);
+                        }
                     }
-                    rec.record(
-                        ns(s.observation.time),
-                        Record::Action { step: s.index, source: s.source, values: s.action.to_array().to_vec() },
-                    )
-                    .map_err(other)?;
-                    for e in &s.events {
-                        let stage = self
-                            .info
-                            .stages
-                            .get(e.stage as usize)
-                            .map_or_else(|| e.stage.to_string(), |st| st.name.clone());
-                        let event =
-                            if e.kind == EventKind::Reached { StageEventKind::Complete } else { StageEventKind::Fail };
-                        rec.record(ns(e.time), Record::Stage { step: s.index, stage, event }).map_err(other)?;
-                        events.push(*e);
+                    if console.as_ref().is_some_and(Console::abort_requested) {
+                        aborted = true;
+                        return Ok(());
+                    }
+                    if done {
+                        break;
+                    }
+                }
+                // A robot the operator labels, and no label yet: the console's Outcome screen, and the
+                // campaign waits for the label (or an Abort).
+                if operator_labels && labelled.is_none() {
+                    if let Some(c) = &console {
+                        c.ask_outcome();
+                    }
+                    let deadline = std::time::Instant::now() + robot.label_timeout();
+                    while labelled.is_none() {
+                        if console.as_ref().is_some_and(Console::abort_requested) {
+                            aborted = true;
+                            return Ok(());
+                        }
+                        if std::time::Instant::now() > deadline {
+                            return Err(other(format!(
+                                "no outcome label within {:.0} s (the operator's UI labels each episode: success or failure STAGE)",
+                                robot.label_timeout().as_secs_f64()
+                            )));
+                        }
+                        labelled = robot.wait_for_outcome(std::time::Duration::from_millis(100));
                     }
                     for op in robot.take_operator_events() {
-                        match op {
-                            OperatorEvent::InterventionStart { step, time } => {
-                                rec.record(ns(time), Record::Intervention { step, start: true })
-                            }
-                            OperatorEvent::InterventionEnd { step, time } => {
-                                rec.record(ns(time), Record::Intervention { step, start: false })
-                            }
-                            OperatorEvent::CounterfactualRequested { time } => {
-                                cf = true;
-                                rec.record(
-                                    ns(time),
-                                    Record::Counterfactual { step: s.index, note: "requested by the operator".into() },
-                                )
-                            }
-                            OperatorEvent::Outcome(_) => Ok(()),
+                        if let OperatorEvent::CounterfactualRequested { time } = op {
+                            cf = true;
+                            rec.record(
+                                ns(time),
+                                Record::Counterfactual { step: step_index, note: "requested by the operator".into() },
+                            )
+                            .map_err(other)?;
                         }
-                        .map_err(other)?;
                     }
-                    obs = s.observation.clone();
-                    step_index = s.index + 1;
-                    done |= s.done;
                 }
-                if done {
-                    return Ok(());
+                Ok(())
+            })();
+            // The robot holds still; what it handed over since the last step is recorded too.
+            let stopped = robot.stop().map_err(other);
+            let rest = robot.take_records().into_iter().try_for_each(|(t, r)| rec.record(t, r)).map_err(other);
+            if let Err(e) = result.and(stopped).and(rest) {
+                let (Failure::Input(why) | Failure::Other(why)) = &e;
+                let _ = rec.abort(&mut self.store, why);
+                if let Some(c) = &console {
+                    c.message(&format!("the episode stopped: {why}"));
+                    c.finished(false, None, true, started.elapsed().as_secs_f64());
                 }
+                return Err(e);
             }
-        })();
-        // The robot holds still; what it handed over since the last step is recorded too.
-        let stopped = robot.stop().map_err(other);
-        let rest = robot.take_records().into_iter().try_for_each(|(t, r)| rec.record(t, r)).map_err(other);
-        if let Err(e) = result.and(stopped).and(rest) {
-            let (Failure::Input(why) | Failure::Other(why)) = &e;
-            let _ = rec.abort(&mut self.store, why);
-            return Err(e);
+            if aborted {
+                rec.abort(&mut self.store, "aborted by the operator").map_err(other)?;
+                if let Some(c) = &console {
+                    c.finished(false, None, true, started.elapsed().as_secs_f64());
+                }
+                continue;
+            }
+            let mut outcome = self.task.outcome(&events).map_err(other)?;
+            // On a robot the operator labels, the label is the outcome: where the stage events the
+            // robot reported (if any) say otherwise, the stages the label says were reached are
+            // recorded and judged instead.
+            if let (true, Some(o)) = (operator_labels, &labelled)
+                && (o.success != outcome.success || o.failed_stage != outcome.failed_stage)
+            {
+                let reached = if o.success { self.info.stages.len() as u32 } else { o.failed_stage.unwrap_or(0) };
+                events =
+                    (0..reached).map(|stage| StageEvent { stage, kind: EventKind::Reached, time: obs.time }).collect();
+                for e in &events {
+                    let stage = self
+                        .info
+                        .stages
+                        .get(e.stage as usize)
+                        .map_or_else(|| e.stage.to_string(), |st| st.name.clone());
+                    if let Err(err) = rec
+                        .record(ns(e.time), Record::Stage { step: step_index, stage, event: StageEventKind::Complete })
+                    {
+                        let _ = rec.abort(&mut self.store, &err.to_string());
+                        return Err(other(err));
+                    }
+                }
+                outcome = self.task.outcome(&events).map_err(other)?;
+            }
+            let failed_stage =
+                outcome.failed_stage.and_then(|s| self.info.stages.get(s as usize)).map(|s| s.name.clone());
+            let recording = rec
+                .finish(
+                    &mut self.store,
+                    &RecOutcome {
+                        success: outcome.success,
+                        failed_stage: failed_stage.clone(),
+                        score: Some(outcome.score),
+                        duration_s: obs.time,
+                    },
+                )
+                .map_err(other)?;
+            let wall_s = started.elapsed().as_secs_f64();
+            if let Some(c) = &console {
+                c.finished(outcome.success, failed_stage.clone(), false, wall_s);
+            }
+            return Ok(EpisodeReport {
+                purpose,
+                success: outcome.success,
+                failed_stage,
+                frames: recording.frames,
+                human_frames: recording.human_frames,
+                interventions: recording.interventions,
+                counterfactual_requested: cf,
+                wall_s,
+            });
         }
-        let outcome = self.task.outcome(&events).map_err(other)?;
-        let failed_stage = outcome.failed_stage.and_then(|s| self.info.stages.get(s as usize)).map(|s| s.name.clone());
-        let recording = rec
-            .finish(
-                &mut self.store,
-                &RecOutcome {
-                    success: outcome.success,
-                    failed_stage: failed_stage.clone(),
-                    score: Some(outcome.score),
-                    duration_s: obs.time,
-                },
-            )
-            .map_err(other)?;
-        Ok(EpisodeReport {
-            purpose,
-            success: outcome.success,
-            failed_stage,
-            frames: recording.frames,
-            human_frames: recording.human_frames,
-            interventions: recording.interventions,
-            counterfactual_requested: cf,
-            wall_s: started.elapsed().as_secs_f64(),
-        })
     }
 }
 
@@ -792,6 +956,50 @@ pub struct EpisodeReport {
 
 fn purpose_name<S: serde::Serializer>(p: &EpisodePurpose, s: S) -> Result<S::Ok, S::Error> {
     s.serialize_str(p.as_str())
+}
+
+/// Hands a camera frame among the robot's records to the console: compressed frames as they
+/// are, raw `rgb8` / `bgr8` / `mono8` ones as PNG.
+fn show_frame(console: &Console, cameras: &[mulligan_store::recorder::Camera], record: &Record) {
+    let (index, frame) = match record {
+        Record::CompressedImage { camera, image } => {
+            let mime = if image.format.to_ascii_lowercase().contains("png") { "image/png" } else { "image/jpeg" };
+            (*camera, Frame { mime, bytes: std::sync::Arc::new(image.data.clone()) })
+        }
+        Record::Image { camera, image } => match raw_png(image) {
+            Some(bytes) => (*camera, Frame { mime: "image/png", bytes: std::sync::Arc::new(bytes) }),
+            None => return,
+        },
+        _ => return,
+    };
+    let name = cameras.get(index).map_or("camera", |c| c.name.as_str());
+    console.camera(index, name, frame);
+}
+
+/// A raw `sensor_msgs/Image` as PNG (`None` for encodings the console does not show).
+fn raw_png(image: &mulligan_store::cdr::Image) -> Option<Vec<u8>> {
+    let (w, h, step) = (image.width as usize, image.height as usize, image.step as usize);
+    let channels = match image.encoding.as_str() {
+        "rgb8" | "bgr8" => 3,
+        "mono8" => 1,
+        _ => return None,
+    };
+    if w == 0 || h == 0 || step < w * channels || image.data.len() < step * h {
+        return None;
+    }
+    let mut rgba = Vec::with_capacity(w * h * 4);
+    for row in image.data.chunks(step).take(h) {
+        for px in row[..w * channels].chunks(channels) {
+            let (r, g, b) = match (channels, image.encoding.as_str()) {
+                (1, _) => (px[0], px[0], px[0]),
+                (_, "bgr8") => (px[2], px[1], px[0]),
+                _ => (px[0], px[1], px[2]),
+            };
+            rgba.extend([r, g, b, 255]);
+        }
+    }
+    let size = resvg::tiny_skia::IntSize::from_wh(w as u32, h as u32)?;
+    resvg::tiny_skia::Pixmap::from_vec(rgba, size)?.encode_png().ok()
 }
 
 fn write_model(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
