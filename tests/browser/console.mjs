@@ -20,6 +20,9 @@ if (!url || !out) {
   process.exit(2);
 }
 fs.mkdirSync(out, { recursive: true });
+// MULLIGAN_BROWSER_DIE_AFTER=N: the console dies (the browser is killed) once the episode after N
+// labelled ones is running, as a tablet that crashes mid-episode would.
+const dieAfter = process.env.MULLIGAN_BROWSER_DIE_AFTER ? Number(process.env.MULLIGAN_BROWSER_DIE_AFTER) : null;
 const deadline = Date.now() + Number(process.env.MULLIGAN_BROWSER_SECONDS || 240) * 1000;
 const executablePath = process.env.MULLIGAN_CHROMIUM || "/usr/bin/chromium-headless-shell";
 const browser = await chromium.launch({
@@ -117,6 +120,10 @@ for (;;) {
     continue;
   }
   if (s.screen === "running") {
+    if (dieAfter !== null && labels.length >= dieAfter) {
+      console.log(JSON.stringify({ died_in: ep, labels }));
+      process.exit(0);
+    }
     if (!cameraSeen) {
       cameraSeen = await page.evaluate(() => {
         const img = document.querySelector("#cameras img");

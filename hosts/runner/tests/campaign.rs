@@ -4,6 +4,9 @@
 //! Needs the built components and plugins, ONNX Runtime (`cargo xtask test` passes
 //! `MULLIGAN_ORT_DYLIB`) and the MuJoCo library (`cargo xtask setup`).
 
+#[path = "support/http.rs"]
+mod http;
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -125,14 +128,29 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     counterfactual_ablation(&straight);
 
     // An arm's episodes do not depend on the other arms: two of them alone, in the other order,
-    // end with the same results.
+    // end with the same results. This run has the console (a dashboard in the simulator), which
+    // changes nothing in the results.
     let pair = tmp.path().join("pair");
     std::fs::write(tmp.path().join("pair.toml"), with_arms(r#"["hg-dagger+mulligan", "hg-dagger"]"#)).unwrap();
     let pair_cfg = tmp.path().join("pair.toml");
-    ok(command(&["campaign", "run", "--dir", pair.to_str().unwrap(), "--config", pair_cfg.to_str().unwrap()])
-        .args(["--progress", "quiet"])
-        .output()
-        .unwrap());
+    let mut child =
+        command(&["campaign", "run", "--dir", pair.to_str().unwrap(), "--config", pair_cfg.to_str().unwrap()])
+            .args(["--progress", "quiet", "--console", "127.0.0.1:0"])
+            .stderr(Stdio::piped())
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let url = lines
+        .by_ref()
+        .map_while(Result::ok)
+        .find_map(|l| l.strip_prefix("operator console: ").map(str::to_owned))
+        .expect("the console's address");
+    let state: serde_json::Value = serde_json::from_str(&http::get(&format!("{url}api/state"))).unwrap();
+    assert_eq!((state["robot"].as_str(), state["live"].as_bool()), (Some("simulator"), Some(true)), "{state}");
+    assert_eq!(state["stages"], serde_json::json!(["grasp", "insert"]), "{state}");
+    let rest: Vec<String> = lines.map_while(Result::ok).collect();
+    assert!(child.wait().unwrap().success(), "{}", rest.join("\n"));
     let pair_summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(pair.join("report/summary.json")).unwrap()).unwrap();
     for arm in ["hg-dagger", "hg-dagger+mulligan"] {

@@ -24,9 +24,11 @@
 mod common;
 #[path = "support/console_round.rs"]
 mod console_round;
+#[path = "support/http.rs"]
+mod http;
 
 use std::process::Command;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use common::{Peer, in_netns};
 use mulligan_core::episode::EpisodePurpose;
@@ -117,7 +119,7 @@ fn an_operator_runs_a_round_from_the_console_in_a_real_browser() {
     );
     let mut ro = Peer::spawn(cmd, "mulligan console");
     let url = console_round::wait_for_url(&mut ro, "\"event\":\"console\"");
-    let state = http_get(&format!("{url}api/state"));
+    let state = http::get(&format!("{url}api/state"));
     let v: Value = serde_json::from_str(&state).expect("the state JSON");
     assert_eq!((v["live"].as_bool(), v["screen"].as_str()), (Some(false), Some("read-only")), "{v}");
     assert_eq!((v["round"].as_u64(), v["phase"].as_str()), (Some(1), Some("collect")), "{v}");
@@ -131,15 +133,56 @@ fn an_operator_runs_a_round_from_the_console_in_a_real_browser() {
     eprintln!("done in {:?}", t0.elapsed());
 }
 
-/// A GET over plain HTTP/1.1 on loopback; the body.
-fn http_get(url: &str) -> String {
-    use std::io::{Read, Write};
-    let rest = url.strip_prefix("http://").expect("an http URL");
-    let (host, path) = rest.split_once('/').map_or((rest, "/".to_owned()), |(h, p)| (h, format!("/{p}")));
-    let mut s = std::net::TcpStream::connect(host).expect("connect");
-    s.set_read_timeout(Some(std::time::Duration::from_secs(5))).expect("timeout");
-    write!(s, "GET {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n").expect("write");
-    let mut text = String::new();
-    let _ = s.read_to_string(&mut text);
-    text.split_once("\r\n\r\n").map_or("", |(_, b)| b).to_owned()
+/// A console that dies mid-episode leaves the campaign waiting (the episode runs to its horizon,
+/// then waits for the label); the runner killed then marks the episode aborted when the campaign
+/// is reopened, and a new console resumes the campaign from that episode's initial state to the
+/// end. Nothing recorded before is lost.
+#[test]
+fn a_console_that_dies_leaves_the_campaign_waiting_and_it_resumes() {
+    if in_netns("a_console_that_dies_leaves_the_campaign_waiting_and_it_resumes") {
+        return;
+    }
+    let screens = std::env::temp_dir().join("mulligan-console-fault");
+    let console_round::Running { campaign, url, dir, node: _node, tmp: _tmp } =
+        console_round::start(1, 1, r#"["hg-dagger"]"#, 61, 120);
+    // One demonstration labelled; the page dies while the evaluation episode runs.
+    let first = console_round::browse(&url, &screens, 120, Some(1), &campaign);
+    assert_eq!(first["labels"].as_array().map(Vec::len), Some(1), "{first}");
+    assert_eq!(first["died_in"]["purpose"], "evaluation", "{first}");
+    // The episode runs out its horizon, then the campaign waits for a label that does not come.
+    let deadline = Instant::now() + Duration::from_secs(90);
+    loop {
+        let v: Value = serde_json::from_str(&http::get(&format!("{url}api/state"))).expect("state");
+        if v["screen"] == "outcome" {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the episode never asked for its outcome: {v}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_secs(2));
+    let mut campaign = campaign;
+    assert!(campaign.running(), "the campaign stopped without its label:\n{}", campaign.stderr());
+    let v: Value = serde_json::from_str(&http::get(&format!("{url}api/state"))).expect("state");
+    assert_eq!(v["screen"], "outcome", "{v}");
+    let before = console_round::episodes(&dir);
+    assert_eq!(before.len(), 2, "{before:?}");
+    assert_eq!(before[0].status, EpisodeStatus::Finished);
+    assert_eq!(before[1].status, EpisodeStatus::InFlight);
+    // The runner is killed (SIGKILL) while it waits.
+    drop(campaign);
+    let (mut campaign, url) = console_round::resume(&dir, None);
+    let second = console_round::browse(&url, &screens, 120, None, &campaign);
+    console_round::complete(&mut campaign);
+    let after = console_round::episodes(&dir);
+    // The demonstration kept; the evaluation aborted and run again from its state; then the rest.
+    assert_eq!(after[0], before[0], "the finished demonstration changed");
+    assert_eq!(after[1].status, EpisodeStatus::Aborted, "{:?}", after[1]);
+    assert_eq!(after[2].pick, after[1].pick, "the aborted episode was not run again");
+    let labels = second["labels"].as_array().expect("labels");
+    assert_eq!(labels.len(), after.len() - 2, "{second}");
+    for (e, l) in after[2..].iter().zip(labels) {
+        assert_eq!(e.status, EpisodeStatus::Finished, "{e:?}");
+        let fin = e.finished.as_ref().expect("finished");
+        assert_eq!(fin.outcome.success, l["success"].as_bool().unwrap_or(false), "{l} vs {e:?}");
+    }
 }

@@ -87,39 +87,69 @@ pub struct Round {
     _tmp: tempfile::TempDir,
 }
 
-/// Runs the round: `budget` demonstrations and collection episodes per arm, `evaluation` states;
-/// screenshots and the traffic log go to `screens`.
-pub fn run(budget: u32, evaluation: u32, screens: &Path, seconds: u64) -> Round {
-    let d = domain(60);
+/// A campaign running with its console, and the simulated Franka it drives.
+pub struct Running {
+    /// The campaign process.
+    pub campaign: Peer,
+    /// Its console.
+    pub url: String,
+    /// The campaign folder.
+    pub dir: PathBuf,
+    /// The simulated Franka.
+    pub node: Peer,
+    /// What holds the folder.
+    pub tmp: tempfile::TempDir,
+}
+
+/// Starts the node and `mulligan campaign run --console` on a campaign of `arms` (a TOML list)
+/// with `budget` demonstrations and collection episodes per arm and `evaluation` states.
+pub fn start(budget: u32, evaluation: u32, arms: &str, domain_offset: u16, seconds: u64) -> Running {
+    let d = domain(domain_offset);
     let mut node = Command::new(sim_franka());
     node.args(["--domain", &d.to_string(), "--loopback", "--seed", "3", "--horizon", &HORIZON.to_string()]);
     node.args(["--objects", "nut,peg", "--seconds", &(seconds + 30).to_string(), "--no-labels"]);
     node.args(["--schematic-camera", "top"]);
     let mut node = Peer::spawn(node, "mulligan-sim-franka");
     node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
-
     let tmp = tempfile::tempdir().expect("tempdir");
     let cfg = tmp.path().join("campaign.toml");
-    std::fs::write(&cfg, config(d, budget, evaluation)).expect("write the config");
+    let text = config(d, budget, evaluation)
+        .replace(r#"arms = ["hg-dagger", "hg-dagger+mulligan"]"#, &format!("arms = {arms}"));
+    std::fs::write(&cfg, text).expect("write the config");
     let dir = tmp.path().join("campaign");
+    let (campaign, url) = resume(&dir, Some(&cfg));
+    Running { campaign, url, dir, node, tmp }
+}
+
+/// `mulligan campaign run --console` on `dir` (created from `config` if given) and its URL.
+pub fn resume(dir: &Path, config: Option<&Path>) -> (Peer, String) {
     let mut run = Command::new(env!("CARGO_BIN_EXE_mulligan"));
-    run.args(["campaign", "run", "--progress", "json", "--console", "127.0.0.1:0", "--dir"])
-        .arg(&dir)
-        .arg("--config")
-        .arg(&cfg)
-        .env("MULLIGAN_PLUGINS", built("MULLIGAN_PLUGINS", "plugins"))
+    // A long undo window: the page undoes one label on purpose, and a loaded machine must not
+    // send it first (Enter sends each label at once).
+    run.args(["campaign", "run", "--progress", "json", "--console", "127.0.0.1:0", "--undo-seconds", "30", "--dir"]);
+    run.arg(dir);
+    if let Some(c) = config {
+        run.arg("--config").arg(c);
+    }
+    run.env("MULLIGAN_PLUGINS", built("MULLIGAN_PLUGINS", "plugins"))
         .env("MULLIGAN_PLANNER_WASM", built("MULLIGAN_COMPONENTS", "components").join("planner.wasm"))
         .env("XDG_CACHE_HOME", std::env::temp_dir().join("mulligan-campaign-test-cache"));
     let mut campaign = Peer::spawn(run, "mulligan campaign run");
     let url = wait_for_url(&mut campaign, "\"event\":\"console\"");
+    (campaign, url)
+}
 
+/// Runs `tests/browser/console.mjs` on `url` (screenshots and traffic to `screens`); its JSON
+/// line. `die_after`: the page dies once the episode after that many labels is running.
+pub fn browse(url: &str, screens: &Path, seconds: u64, die_after: Option<usize>, campaign: &Peer) -> Value {
     let browser = common::root().join("tests/browser");
-    let out = Command::new(std::env::var_os("MULLIGAN_NODE").unwrap_or_else(|| "node".into()))
-        .arg(browser.join("console.mjs"))
-        .arg(&url)
-        .arg(screens)
-        .current_dir(&browser)
-        .env("MULLIGAN_BROWSER_SECONDS", seconds.to_string())
+    let mut cmd = Command::new(std::env::var_os("MULLIGAN_NODE").unwrap_or_else(|| "node".into()));
+    cmd.arg(browser.join("console.mjs")).arg(url).arg(screens).current_dir(&browser);
+    cmd.env("MULLIGAN_BROWSER_SECONDS", seconds.to_string());
+    if let Some(n) = die_after {
+        cmd.env("MULLIGAN_BROWSER_DIE_AFTER", n.to_string());
+    }
+    let out = cmd
         .output()
         .expect("run node tests/browser/console.mjs (Node.js and `npm ci` in tests/browser: cargo xtask setup)");
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -129,9 +159,11 @@ pub fn run(budget: u32, evaluation: u32, screens: &Path, seconds: u64) -> Round 
         String::from_utf8_lossy(&out.stderr),
         campaign.stderr()
     );
-    let report: Value =
-        serde_json::from_str(stdout.trim().lines().last().unwrap_or("")).expect("the script's JSON line");
-    // The campaign ends by itself once the last label is in.
+    serde_json::from_str(stdout.trim().lines().last().unwrap_or("")).expect("the script's JSON line")
+}
+
+/// Waits for `campaign` to complete by itself; its log.
+pub fn complete(campaign: &mut Peer) -> String {
     let deadline = Instant::now() + Duration::from_secs(60);
     while campaign.running() {
         assert!(Instant::now() < deadline, "the campaign did not finish:\n{}", campaign.stderr());
@@ -139,9 +171,23 @@ pub fn run(budget: u32, evaluation: u32, screens: &Path, seconds: u64) -> Round 
     }
     let log = campaign.stderr();
     assert!(log.contains("\"event\":\"finished\""), "the campaign did not complete:\n{log}");
-    let episodes = Store::open_read_only(dir.join("campaign.sqlite")).expect("store").episodes().expect("episodes");
-    drop(node);
-    Round { report, log, episodes, dir, _tmp: tmp }
+    log
+}
+
+/// The campaign's episodes, in run order.
+pub fn episodes(dir: &Path) -> Vec<Episode> {
+    Store::open_read_only(dir.join("campaign.sqlite")).expect("store").episodes().expect("episodes")
+}
+
+/// Runs the two-arm round to its end: `budget` demonstrations and collection episodes per arm,
+/// `evaluation` states; screenshots and the traffic log go to `screens`.
+pub fn run(budget: u32, evaluation: u32, screens: &Path, seconds: u64) -> Round {
+    let mut r = start(budget, evaluation, r#"["hg-dagger", "hg-dagger+mulligan"]"#, 60, seconds);
+    let report = browse(&r.url, screens, seconds, None, &r.campaign);
+    let log = complete(&mut r.campaign);
+    let episodes = episodes(&r.dir);
+    drop(r.node);
+    Round { report, log, episodes, dir: r.dir, _tmp: r.tmp }
 }
 
 /// The console URL a `mulligan` process announced on stderr (a JSON line holding `marker`, or
