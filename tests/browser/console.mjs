@@ -85,6 +85,7 @@ let second = null;
 let lastEpisode = null;
 let pendingNext = null; // { at, episode } of an outcome sent, until the next card shows
 let secondConsole = null;
+const cfAsked = new Set();
 let cameraSeen = null;
 let reloaded = null;
 let paused = null;
@@ -124,6 +125,11 @@ for (;;) {
       console.log(JSON.stringify({ died_in: ep, labels }));
       process.exit(0);
     }
+    if (ep.purpose === "collection" && !cfAsked.has(ep.id)) {
+      // C on every supervised episode (the Mulligan arm acts on it, HG-DAgger records it).
+      cfAsked.add(ep.id);
+      await page.keyboard.press("c");
+    }
     if (!cameraSeen) {
       cameraSeen = await page.evaluate(() => {
         const img = document.querySelector("#cameras img");
@@ -136,10 +142,6 @@ for (;;) {
       // Pause (P): the campaign holds before the next episode until Resume.
       await page.keyboard.press("p");
       paused = { episode: ep.id };
-    }
-    if (ep.purpose === "collection") {
-      const asked = await page.evaluate(() => document.getElementById("cf").disabled);
-      if (!asked) await page.keyboard.press("c");
     }
     if (!second && ep.purpose === "evaluation") {
       const tablet = await browser.newContext({ viewport: { width: 820, height: 1180 }, hasTouch: true });
@@ -162,6 +164,12 @@ for (;;) {
     continue;
   }
   if (s.screen === "outcome") {
+    if (ep.purpose === "collection" && !cfAsked.has(ep.id)) {
+      // The episode ended before the running screen was seen: C on the outcome screen.
+      cfAsked.add(ep.id);
+      await page.keyboard.press("c");
+      await page.waitForFunction(() => document.getElementById("cf2").disabled);
+    }
     await shot(page, "outcome-laptop");
     if (second) await shot(second, "outcome-tablet", "outcome");
     // A label from the cycle: success, then failed at stage 1..n.

@@ -12,6 +12,7 @@
 mod campaign;
 mod card;
 mod console;
+mod logging;
 mod tasks;
 
 use std::io::Read;
@@ -654,6 +655,13 @@ fn main() -> ExitCode {
         .take(2)
         .collect::<Vec<_>>()
         .join(" ");
+    match logging::level_from_env() {
+        Ok(level) => logging::install(level),
+        Err(e) => {
+            eprintln!("mulligan {command}: {e}");
+            return ExitCode::from(2);
+        }
+    }
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure::Input(message)) => {

@@ -180,6 +180,9 @@ fn a_console_that_dies_leaves_the_campaign_waiting_and_it_resumes() {
     assert_eq!(after[2].pick, after[1].pick, "the aborted episode was not run again");
     let labels = second["labels"].as_array().expect("labels");
     assert_eq!(labels.len(), after.len() - 2, "{second}");
+    // Both runs logged to the campaign's file.
+    let log = std::fs::read_to_string(dir.join("campaign.log")).expect("campaign.log");
+    assert_eq!(log.matches("INFO  mulligan::campaign: running campaign \"console-e2e\"").count(), 2, "{log}");
     for (e, l) in after[2..].iter().zip(labels) {
         assert_eq!(e.status, EpisodeStatus::Finished, "{e:?}");
         let fin = e.finished.as_ref().expect("finished");

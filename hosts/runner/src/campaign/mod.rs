@@ -99,6 +99,9 @@ pub fn command(
                 )));
             }
             let stored = stored_config(dir)?;
+            // What the plugins report (safety stops, rejected messages) is on file afterwards.
+            crate::logging::to_file(&dir.join("campaign.log")).map_err(Failure::Other)?;
+            log::info!("running campaign {:?} in {} on {}", stored.name, dir.display(), stored.robot);
             let task = crate::tasks::load(plugins, &stored.task, cache)?;
             let planner_host =
                 PlannerHost::from_file(planner, cache, Limits::default()).map_err(|e| Failure::Other(e.to_string()))?;

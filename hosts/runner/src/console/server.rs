@@ -124,7 +124,7 @@ pub fn serve(console: Console, options: &Options) -> std::io::Result<Server> {
             let listener = match tokio::net::TcpListener::from_std(listener) {
                 Ok(l) => l,
                 Err(e) => {
-                    eprintln!("console: {e}");
+                    log::error!("console: {e}");
                     return;
                 }
             };
@@ -132,7 +132,7 @@ pub fn serve(console: Console, options: &Options) -> std::io::Result<Server> {
                 let _ = stopped.await;
             };
             if let Err(e) = axum::serve(listener, router).with_graceful_shutdown(shutdown).await {
-                eprintln!("console: {e}");
+                log::error!("console: {e}");
             }
         });
     })?;

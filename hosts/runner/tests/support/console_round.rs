@@ -133,7 +133,8 @@ pub fn resume(dir: &Path, config: Option<&Path>) -> (Peer, String) {
     }
     run.env("MULLIGAN_PLUGINS", built("MULLIGAN_PLUGINS", "plugins"))
         .env("MULLIGAN_PLANNER_WASM", built("MULLIGAN_COMPONENTS", "components").join("planner.wasm"))
-        .env("XDG_CACHE_HOME", std::env::temp_dir().join("mulligan-campaign-test-cache"));
+        .env("XDG_CACHE_HOME", std::env::temp_dir().join("mulligan-campaign-test-cache"))
+        .env("MULLIGAN_LOG", "info");
     let mut campaign = Peer::spawn(run, "mulligan campaign run");
     let url = wait_for_url(&mut campaign, "\"event\":\"console\"");
     (campaign, url)

@@ -4,8 +4,10 @@
 //! message ([`crate::msg`]), and keeps the latest robot state, tracked object poses, SpaceMouse
 //! input and operator events in shared state; robot-state and camera messages are also queued for
 //! the recorder ([`FrankaRos2::take_records`]). It is also the **watchdog**: while an episode
-//! runs, no valid robot state (EE pose or joint state) for longer than
-//! [`FrankaConfig::state_timeout`] makes it command a stop at once — the last measured pose as
+//! runs, no valid end-effector pose or no valid joint state for longer than
+//! [`FrankaConfig::state_timeout`] (each stream is watched on its own: live joints do not
+//! cover a dead pose stream, whose stale pose targets would be built from) makes it command a
+//! stop at once — the last measured pose as
 //! the target, and `stop REASON` on the status topic — and the next [`Robot::step`] returns
 //! [`RobotError::SafetyStop`], so the runner marks the episode aborted and keeps what it
 //! recorded.
@@ -50,6 +52,17 @@ use crate::transport::{Transport, TransportError};
 /// How many recent rejections [`FrankaRos2::rejections`] keeps.
 const RECENT_REJECTIONS: usize = 32;
 
+/// Operator texts kept between two steps at most: a flood on the operator-event topic drops its
+/// oldest texts (each counted as a rejection) instead of growing without bound.
+pub const MAX_OPERATOR_TEXTS: usize = 256;
+
+/// Queues `text`; when the queue is full the oldest text is dropped and returned.
+fn push_bounded(queue: &mut VecDeque<OperatorText>, text: OperatorText) -> Option<OperatorText> {
+    let dropped = (queue.len() >= MAX_OPERATOR_TEXTS).then(|| queue.pop_front()).flatten();
+    queue.push_back(text);
+    dropped
+}
+
 /// Rejected messages so far.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Rejections {
@@ -74,7 +87,10 @@ struct Shared {
     joints: Option<JointState>,
     gripper_width: Option<f64>,
     objects: Vec<Option<PoseStamped>>,
-    last_state: Option<Instant>,
+    /// When the last valid end-effector pose arrived.
+    last_ee: Option<Instant>,
+    /// When the last valid arm joint state arrived.
+    last_joints: Option<Instant>,
     twist: Twist,
     twist_active: Option<Instant>,
     buttons: Vec<i32>,
@@ -85,6 +101,22 @@ struct Shared {
     rejections: Rejections,
     watchdog: bool,
     safety_stop: Option<String>,
+}
+
+impl Shared {
+    /// The first robot-state stream with nothing valid for longer than `timeout`, and when it
+    /// last had something (`end-effector pose: last 140 ms ago`); `None` when both are fresh.
+    fn stale(&self, timeout: Duration) -> Option<String> {
+        [("end-effector pose", self.last_ee), ("joint states", self.last_joints)].into_iter().find_map(|(name, at)| {
+            match at {
+                None => Some(format!("{name}: none yet")),
+                Some(t) if t.elapsed() > timeout => {
+                    Some(format!("{name}: last {:.0} ms ago", t.elapsed().as_secs_f64() * 1e3))
+                }
+                Some(_) => None,
+            }
+        })
+    }
 }
 
 struct Commands {
@@ -263,7 +295,7 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
             msg::validate_pose(&t.ee_pose, &m, &limits)?;
             let now = Instant::now();
             let mut s = inner.lock();
-            s.last_state = Some(now);
+            s.last_ee = Some(now);
             s.ee = Some(m.clone());
             inner.record(&mut s, now, Record::Pose(m));
             inner.changed.notify_all();
@@ -273,7 +305,7 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
             msg::validate_joint_state(&t.joint_states, &m, &limits)?;
             let now = Instant::now();
             let mut s = inner.lock();
-            s.last_state = Some(now);
+            s.last_joints = Some(now);
             s.joints = Some(m.clone());
             inner.record(&mut s, now, Record::JointState(m));
             inner.changed.notify_all();
@@ -305,9 +337,16 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
         drain(&subs.events, &t.operator_events, &inner, |m| {
             let e = OperatorText::parse(&m.data).map_err(|r| Rejected::field(&t.operator_events, "data", r))?;
             let mut s = inner.lock();
-            s.texts.push_back(e);
+            let dropped = push_bounded(&mut s.texts, e);
             inner.changed.notify_all();
-            Ok(())
+            match dropped {
+                None => Ok(()),
+                Some(old) => Err(Rejected::field(
+                    &t.operator_events,
+                    "data",
+                    format!("more than {MAX_OPERATOR_TEXTS} operator events queued: {:?} dropped", old.to_text()),
+                )),
+            }
         });
         for (i, sub) in subs.objects.iter().enumerate() {
             let topic = &t.objects[i].topic;
@@ -342,12 +381,12 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
         // The watchdog.
         let stop = {
             let mut s = inner.lock();
-            let stale = s.last_state.is_none_or(|at| at.elapsed() > c.state_timeout);
-            if s.watchdog && s.safety_stop.is_none() && stale {
-                let age = s
-                    .last_state
-                    .map_or("never".to_owned(), |at| format!("{:.0} ms ago", at.elapsed().as_secs_f64() * 1e3));
-                let reason = format!("no robot state for longer than {} ms (last {age})", c.state_timeout.as_millis());
+            let stale = s.stale(c.state_timeout);
+            if s.watchdog
+                && s.safety_stop.is_none()
+                && let Some(stream) = stale
+            {
+                let reason = format!("no robot state for longer than {} ms ({stream})", c.state_timeout.as_millis());
                 s.safety_stop = Some(reason.clone());
                 s.watchdog = false;
                 inner.changed.notify_all();
@@ -685,9 +724,7 @@ impl Robot for FrankaRos2 {
             )));
         }
         let fresh = self.wait_for(c.reset_timeout.min(Duration::from_secs(10)), |s| {
-            s.last_state.is_some_and(|t| t.elapsed() <= c.state_timeout)
-                && s.ee.is_some()
-                && s.objects.iter().all(Option::is_some)
+            s.stale(c.state_timeout).is_none() && s.ee.is_some() && s.objects.iter().all(Option::is_some)
         });
         if !fresh {
             return Err(RobotError::Backend("no fresh robot state (and object poses) after the reset".into()));
@@ -759,9 +796,9 @@ impl Robot for FrankaRos2 {
             return Err(self.abort_for_safety(reason));
         }
         let source = self.controller();
-        let (action, state_ok, measured) = {
+        let (action, stale, measured) = {
             let s = self.inner.lock();
-            let state_ok = s.last_state.is_some_and(|t| t.elapsed() <= c.state_timeout);
+            let stale = s.stale(c.state_timeout);
             let gripper = self.episode.as_ref().map_or(-1.0, |e| e.gripper);
             let action = match source {
                 FrameSource::Human => self.operator_action(&s, gripper),
@@ -773,10 +810,10 @@ impl Robot for FrankaRos2 {
                     None => return Err(RobotError::NoPolicyAction { step: index }),
                 },
             };
-            (action, state_ok, s.ee.clone())
+            (action, stale, s.ee.clone())
         };
-        if !state_ok {
-            let reason = format!("no robot state for longer than {} ms", c.state_timeout.as_millis());
+        if let Some(stream) = stale {
+            let reason = format!("no robot state for longer than {} ms ({stream})", c.state_timeout.as_millis());
             let hold = self.inner.lock().ee.clone();
             self.inner.command_stop(hold, &reason);
             self.inner.lock().safety_stop = Some(reason.clone());
@@ -925,5 +962,21 @@ impl Drop for FrankaRos2 {
             let _ = h.join();
         }
         drop(self.transport.take());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_flood_of_operator_texts_keeps_the_newest_and_drops_the_oldest() {
+        let mut q = VecDeque::new();
+        for i in 0..MAX_OPERATOR_TEXTS as u64 {
+            assert_eq!(push_bounded(&mut q, OperatorText::ResetConfirmed(i)), None);
+        }
+        assert_eq!(push_bounded(&mut q, OperatorText::Success), Some(OperatorText::ResetConfirmed(0)));
+        assert_eq!(q.len(), MAX_OPERATOR_TEXTS);
+        assert_eq!((q.front(), q.back()), (Some(&OperatorText::ResetConfirmed(1)), Some(&OperatorText::Success)));
     }
 }

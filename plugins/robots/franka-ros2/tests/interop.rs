@@ -172,8 +172,24 @@ fn lost_robot_state_stops_the_robot_and_aborts_the_episode() {
     if in_netns("lost_robot_state_stops_the_robot_and_aborts_the_episode") {
         return;
     }
-    let d = domain(3);
-    let mut py = peer(d, "silent");
+    lost_stream_stops_the_robot(3, "silent", "end-effector pose: last");
+}
+
+/// Each robot-state stream is watched on its own: live joint states do not cover a dead pose
+/// stream (the targets would be built from a stale pose).
+#[test]
+fn a_dead_pose_stream_stops_the_robot_though_the_joints_go_on() {
+    if in_netns("a_dead_pose_stream_stops_the_robot_though_the_joints_go_on") {
+        return;
+    }
+    lost_stream_stops_the_robot(4, "silent-pose", "end-effector pose: last");
+}
+
+/// The peer's `scenario` silences a stream at target 8: the watchdog stops the robot with a
+/// reason naming the stream (`stream`), the episode is aborted and what was recorded is kept.
+fn lost_stream_stops_the_robot(domain_offset: u16, scenario: &str, stream: &str) {
+    let d = domain(domain_offset);
+    let mut py = peer(d, scenario);
     let mut robot = FrankaRos2::new(config(d)).expect("plugin");
     let dir = tempfile::tempdir().expect("tempdir");
     let mut store = mulligan_store::Store::open(dir.path().join("c.sqlite")).expect("store");
@@ -214,7 +230,7 @@ fn lost_robot_state_stops_the_robot_and_aborts_the_episode() {
     let silenced = py.wait_for(Duration::from_secs(1), "silence", |v| v["topic"] == "silenced");
     assert!(silenced.is_object());
     let RobotError::SafetyStop(reason) = err else { panic!("expected a safety stop, got {err}") };
-    assert!(reason.contains("no robot state for longer than 100 ms"), "{reason}");
+    assert!(reason.contains("no robot state for longer than 100 ms") && reason.contains(stream), "{reason}");
     assert_eq!(robot.safety_stop().as_deref(), Some(reason.as_str()));
     // The stop was commanded: the status and a hold target at the last measured pose.
     let status = py.wait_for(Duration::from_secs(5), "the stop status", |v| v["topic"] == "status");

@@ -12,6 +12,7 @@ targets received, so the run does not depend on timing. Scenarios:
   names/positions mismatch, a huge twist, a truncated PoseStamped, an unknown event), each
   once, then `success` at target 12. Valid state keeps flowing.
 - `silent`: stops publishing robot state at target 8 and keeps reading commands.
+- `silent-pose`: stops publishing the end-effector pose at target 8; the joint states go on.
 
 The caller sets CYCLONEDDS_URI (loopback only). Exits after --seconds.
 """
@@ -48,7 +49,7 @@ def out(obj):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--domain", type=int, required=True)
-    ap.add_argument("--scenario", required=True, choices=["interop", "malformed", "silent"])
+    ap.add_argument("--scenario", required=True, choices=["interop", "malformed", "silent", "silent-pose"])
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--rate", type=float, default=200.0)
     a = ap.parse_args()
@@ -87,8 +88,10 @@ def main():
         while not stop.is_set():
             with lock:
                 go, pos, quat, width = state["publish"], list(state["pos"]), list(state["quat"]), state["width"]
+                pose_go = state.get("pose", True)
             if go:
-                w_pose.write(m.pose_stamped(pos, quat))
+                if pose_go:
+                    w_pose.write(m.pose_stamped(pos, quat))
                 w_joints.write(m.JointState(header=m.header(), name=JOINTS, position=[0.0, -0.78, 0.0, -2.36, 0.0, 1.57, 0.78], velocity=[0.0] * 7, effort=[]))
                 w_grip.write(m.JointState(header=m.header(), name=["fr3_finger_joint1", "fr3_finger_joint2"], position=[width / 2, width / 2], velocity=[], effort=[]))
                 if k % 20 == 0:
@@ -150,6 +153,11 @@ def main():
             elif a.scenario == "silent" and targets == 8:
                 with lock:
                     state["publish"] = False
+                out({"topic": "silenced"})
+            elif a.scenario == "silent-pose" and targets == 8:
+                # The end-effector pose stream dies; the joint states go on.
+                with lock:
+                    state["pose"] = False
                 out({"topic": "silenced"})
         time.sleep(0.001)
     stop.set()
