@@ -126,6 +126,7 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
         assert_eq!(c["human_frame_share"].as_f64(), Some(0.0), "{row}");
     }
     counterfactual_ablation(&straight);
+    stored_state_that_is_no_state_is_left_off_the_maps(tmp.path(), &straight);
 
     // An arm's episodes do not depend on the other arms: two of them alone, in the other order,
     // end with the same results. This run has the console (a dashboard in the simulator), which
@@ -184,6 +185,25 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     assert_eq!(fingerprint(&resumed), fingerprint(&straight), "a resumed campaign must end where a straight one does");
 }
 
+/// A finished evaluation row of the last round (the failure maps' data) whose stored initial state is `[]` (a damaged or hand-edited store)
+/// is left off the report's maps instead of stopping the report.
+fn stored_state_that_is_no_state_is_left_off_the_maps(tmp: &Path, straight: &Path) {
+    let copy = tmp.join("damaged");
+    let cp = Command::new("cp").arg("-r").arg(straight).arg(&copy).status().unwrap();
+    assert!(cp.success());
+    let sql = "UPDATE episodes SET initial_state_json = '[]' WHERE id = (SELECT MAX(id) FROM episodes WHERE purpose = 'evaluation')";
+    let py = format!(
+        "import sqlite3, sys; c = sqlite3.connect(sys.argv[1]); c.execute(\"{sql}\"); c.commit(); print(c.total_changes)"
+    );
+    let out = Command::new("python3").args(["-c", &py]).arg(copy.join("campaign.sqlite")).output().unwrap();
+    assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "1", "{}", String::from_utf8_lossy(&out.stderr));
+    let c = copy.to_str().unwrap();
+    let out =
+        command(&["campaign", "report", "--dir", c, "--out", copy.join("report2").to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "the report stopped: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(copy.join("report2/index.html").exists());
+}
+
 /// The ablation collects at Alg. 2's states, like full Mulligan, but never records the
 /// counterfactual demonstrations the operator asks for in the same campaign: its whole budget
 /// runs from the plan's picks.
@@ -227,6 +247,22 @@ fn bad_configurations_exit_2_naming_the_field() {
         assert!(err.contains(field) && err.lines().count() == 1, "{field}: {err}");
         assert!(!dir.join("campaign.sqlite").exists());
     }
+    // The user's own campaign.toml in the folder is not written over by the embedded defaults.
+    let own = tmp.path().join("own");
+    std::fs::create_dir_all(&own).unwrap();
+    std::fs::write(own.join("campaign.toml"), TINY).unwrap();
+    let out = command(&["campaign", "new", "--dir", own.to_str().unwrap()]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("already has a campaign.toml") && err.contains("--config"), "{err}");
+    assert_eq!(std::fs::read_to_string(own.join("campaign.toml")).unwrap(), TINY);
+    assert!(!own.join("campaign.sqlite").exists());
+    // With --config naming it, the same folder makes the campaign.
+    let cfg = own.join("campaign.toml");
+    ok(command(&["campaign", "new", "--dir", own.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+        .output()
+        .unwrap());
+    assert!(own.join("campaign.sqlite").exists());
 }
 
 #[test]

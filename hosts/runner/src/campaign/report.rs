@@ -275,8 +275,10 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
     // Failure map (last round's evaluation) and coverage map (every collected state), per arm.
     let (dx, dy) = (d.dims[0].clone(), d.dims.get(1).cloned().unwrap_or_else(|| d.dims[0].clone()));
     let state = |e: &Episode| -> Option<(f64, f64)> {
+        // A stored state that is not a list of numbers (or an empty one) is left off the maps.
         let v: Vec<f64> = serde_json::from_value(e.initial_state.clone()).ok()?;
-        Some((v[0], *v.get(1).unwrap_or(&v[0])))
+        let x = *v.first()?;
+        Some((x, *v.get(1).unwrap_or(&x)))
     };
     let mut maps = String::new();
     for (i, arm) in d.arms.iter().enumerate() {

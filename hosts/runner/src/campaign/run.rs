@@ -80,7 +80,16 @@ pub fn create(dir: &Path, config: &Config, text: &str) -> Result<(), Failure> {
     std::fs::create_dir_all(dir.join("episodes"))
         .map_err(|e| other(format!("cannot create {}: {e}", dir.display())))?;
     std::fs::create_dir_all(dir.join("models")).map_err(|e| other(format!("cannot create {}: {e}", dir.display())))?;
-    std::fs::write(dir.join("campaign.toml"), text).map_err(|e| other(format!("cannot write campaign.toml: {e}")))?;
+    // A `campaign.toml` already in the folder is the user's: never written over with another one.
+    let toml = dir.join("campaign.toml");
+    if std::fs::read_to_string(&toml).is_ok_and(|existing| existing != text) {
+        return Err(Failure::Input(format!(
+            "dir: {} already has a campaign.toml that is not this configuration (to use it: --config {}; else choose another folder)",
+            dir.display(),
+            toml.display()
+        )));
+    }
+    std::fs::write(&toml, text).map_err(|e| other(format!("cannot write campaign.toml: {e}")))?;
     let mut store = Store::open(&db).map_err(other)?;
     let value = serde_json::to_value(config).map_err(other)?;
     store.init_campaign(&config.name, &config.task, &value).map_err(other)?;
