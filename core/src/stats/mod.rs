@@ -258,7 +258,18 @@ pub fn student_t_mean(samples: &[f64], confidence: f64) -> Result<Estimate> {
     let n = samples.len() as f64;
     let t = special::student_t_upper_quantile(n - 1.0, 0.5 * (1.0 - confidence));
     let half = t * (sd / sqrt(n));
-    Ok(Estimate { value: mean, low: mean - half, high: mean + half })
+    finite_estimate("samples", mean, half)
+}
+
+/// `value ± half`, or an error naming `field` when the interval does not fit in an `f64` (values
+/// near the largest `f64`, whose spread overflows): never an interval with infinite bounds.
+fn finite_estimate(field: &str, value: f64, half: f64) -> Result<Estimate> {
+    let (low, high) = (value - half, value + half);
+    if value.is_finite() && low.is_finite() && high.is_finite() {
+        Ok(Estimate { value, low, high })
+    } else {
+        Err(Error::input(field, "the values are too large for a finite interval (their mean or spread overflows)"))
+    }
 }
 
 /// Welch confidence interval for `mean(a) − mean(b)` without assuming equal variances:
@@ -295,7 +306,7 @@ pub fn welch_difference(a: &[f64], b: &[f64], confidence: f64) -> Result<Estimat
     let df = 1.0 / (wa * wa / (na - 1.0) + wb * wb / (nb - 1.0));
     let t = special::student_t_upper_quantile(df, 0.5 * (1.0 - confidence));
     let half = t * se;
-    Ok(Estimate { value: diff, low: diff - half, high: diff + half })
+    finite_estimate("a, b", diff, half)
 }
 
 // ---------------------------------------------------------------------------------------------

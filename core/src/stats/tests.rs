@@ -293,6 +293,10 @@ fn student_t_mean_rejects_bad_inputs() {
     for c in [0.0, 1.0, f64::NAN, 2.0] {
         assert_eq!(field_of(student_t_mean(&[1.0, 2.0], c)), "confidence");
     }
+    // Finite values whose spread overflows: an error, never infinite (or null in JSON) bounds.
+    let huge = [f64::MAX, -f64::MAX, f64::MAX];
+    assert_eq!(field_of(student_t_mean(&huge, 0.95)), "samples");
+    assert!(student_t_mean(&[1e300, -1e300, 5e299], 0.95).is_ok_and(|e| e.low.is_finite() && e.high.is_finite()));
 }
 
 #[test]
@@ -303,6 +307,8 @@ fn welch_difference_rejects_bad_inputs() {
     assert_eq!(field_of(welch_difference(&[1.0, 2.0, f64::NAN], &ok, 0.95)), "a[2]");
     assert_eq!(field_of(welch_difference(&ok, &[f64::INFINITY, 0.0], 0.95)), "b[0]");
     assert_eq!(field_of(welch_difference(&ok, &ok, 1.0)), "confidence");
+    let huge = [f64::MAX, -f64::MAX, f64::MAX];
+    assert_eq!(field_of(welch_difference(&huge, &ok, 0.95)), "a, b");
 }
 
 #[test]
