@@ -7,12 +7,14 @@
 //! a running recorder) and print text for people, not JSON.
 //!
 //! `mulligan tasks` lists the installed task plugins; `mulligan card` draws operator reset cards
-//! (SVG, PNG, and a PDF for a whole plan).
+//! (SVG, PNG, and a PDF for a whole plan); `mulligan robot check` tells whether a campaign's
+//! robot is ready.
 
 mod campaign;
 mod card;
 mod console;
 mod logging;
+mod robot_check;
 mod tasks;
 
 use std::io::Read;
@@ -103,6 +105,9 @@ enum Command {
     /// Alg. 1 in simulation or on a Franka over ROS 2: create, run (resumable), inspect, report and verify a campaign.
     #[command(subcommand)]
     Campaign(CampaignCommand),
+    /// The robot a campaign runs on: `mulligan robot check` tells whether it is ready.
+    #[command(subcommand)]
+    Robot(RobotCommand),
     /// Serves the operator console of a campaign folder read-only (what its store holds, updated
     /// as another process runs it); `mulligan campaign run --console` serves the live one.
     #[command(
@@ -187,6 +192,27 @@ struct ConsoleArgs {
     /// Seconds an outcome label can be undone before it is sent.
     #[arg(long, value_name = "S", default_value_t = 3.0, requires = "console")]
     undo_seconds: f64,
+}
+
+#[derive(Subcommand)]
+enum RobotCommand {
+    /// Connects as the campaign would and prints a readiness table: each topic seen or not, its
+    /// type, rate and jitter, frames, stamp age, QoS compatibility, camera sizes, the robot's
+    /// mode; exits 0 when ready, 1 when not.
+    #[command(after_help = "Example:
+  mulligan robot check --config campaign.toml
+  mulligan robot check --config campaign.toml --seconds 30 --json")]
+    Check {
+        /// The campaign configuration (its `robot`, `task` and `[ros2]` table).
+        #[arg(long, value_name = "FILE")]
+        config: PathBuf,
+        /// How long to listen.
+        #[arg(long, value_name = "S", default_value_t = 10.0)]
+        seconds: f64,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -536,6 +562,10 @@ fn run(cli: Cli) -> Result<(), Failure> {
             seconds,
         );
     }
+    if let Command::Robot(RobotCommand::Check { config, seconds, json }) = &cli.command {
+        let plugins = tasks::plugins_dir(cli.plugins)?;
+        return robot_check::run(config, *seconds, *json, &plugins, cache_dir().as_deref());
+    }
     match cli.command {
         Command::Tasks { json } => return tasks::list(&tasks::plugins_dir(cli.plugins)?, json, cache_dir().as_deref()),
         Command::Card { task, state, plan, round, out, dpi } => {
@@ -582,6 +612,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         | Command::Tasks { .. }
         | Command::Card { .. }
         | Command::Console { .. }
+        | Command::Robot(_)
         | Command::Campaign(_) => Ok(()),
         Command::Targets(Targets::LambdaReturns { input }) => {
             let r: LambdaRequest = read_request(&input)?;

@@ -4,12 +4,6 @@
 //! checked with an error naming it; the embedded default is a small SQUARE-BROAD campaign that
 //! runs in minutes on two cores.
 
-use std::collections::BTreeMap;
-use std::net::IpAddr;
-use std::time::Duration;
-
-use mulligan_franka_ros2::config::{CameraTopic, ObjectTopic};
-use mulligan_franka_ros2::{DdsConfig, FrankaConfig};
 use serde::{Deserialize, Serialize};
 
 /// The embedded default configuration (what `mulligan campaign run` uses without `--config`).
@@ -178,61 +172,9 @@ pub const MUJOCO_SIM: &str = "mujoco-sim";
 /// The Franka over ROS 2 (`mulligan-franka-ros2`), configured by the `[ros2]` table.
 pub const FRANKA_ROS2: &str = "franka-ros2";
 
-/// The `[ros2]` table (`robot = "franka-ros2"` only): the DDS domain and network, the control
-/// timing, the frames, and the topics of the tracked objects and the cameras. Every key is
-/// optional; an absent one keeps the default of [`FrankaConfig::new`] (domain 0, every
-/// interface, objects on `/mocap/NAME/pose`, no cameras). The rest of the plugin's settings
-/// (robot-state and command topics, QoS, teleoperation scales) are franka_ros2's and spacenav's
-/// defaults.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Ros2Config {
-    /// The DDS domain (`ROS_DOMAIN_ID`), 0..=232; default 0.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub domain_id: Option<u16>,
-    /// Bind to loopback (127.0.0.1) only: a simulated Franka node on this machine.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub loopback: Option<bool>,
-    /// Bind to the interfaces with these addresses only (default: every interface).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub interfaces: Option<Vec<String>>,
-    /// Milliseconds between control steps (default 50, i.e. 20 Hz).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub control_period_ms: Option<u64>,
-    /// No robot state for longer than this (ms) while an episode runs stops the robot and aborts
-    /// the episode (default 100).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub state_timeout_ms: Option<u64>,
-    /// How long a reset waits for the operator's confirmation (s; default 600).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub reset_timeout_s: Option<u64>,
-    /// The table frame's origin in the robot base frame (m; default `[0, 0, 0]`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub table_in_base: Option<[f64; 3]>,
-    /// `frame_id` of the targets sent to the Cartesian controller (default `fr3_link0`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub base_frame: Option<String>,
-    /// Pose topics (`geometry_msgs/PoseStamped`) by object name; the placement's objects not
-    /// listed are on `/mocap/NAME/pose`.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub objects: Option<BTreeMap<String, String>>,
-    /// Cameras recorded into every episode's MCAP.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub cameras: Option<Vec<Ros2Camera>>,
-}
-
-/// A camera of the `[ros2]` table (`[[ros2.cameras]]`).
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Ros2Camera {
-    /// Its name in the recording (`/camera/NAME/image_raw`), `[A-Za-z0-9_]+`.
-    pub name: String,
-    /// Its topic.
-    pub topic: String,
-    /// `sensor_msgs/CompressedImage` rather than `sensor_msgs/Image`.
-    #[serde(default)]
-    pub compressed: bool,
-}
+/// The `[ros2]` table (`robot = "franka-ros2"` only): the plugin's own schema
+/// ([`mulligan_franka_ros2::settings`]), checked key by key there.
+pub use mulligan_franka_ros2::settings::Ros2Settings as Ros2Config;
 
 /// A campaign.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -285,128 +227,10 @@ fn bad(field: &str, problem: impl Into<String>) -> ConfigError {
     ConfigError { field: field.into(), problem: problem.into() }
 }
 
-/// `[A-Za-z0-9_]+`: an object's or a camera's name (observation layout, recorder topics).
-fn plain_name(name: &str) -> bool {
-    !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
-}
-
-/// Checks `topic` is an absolute ROS 2 topic name.
-fn check_topic(field: &str, topic: &str) -> Result<(), ConfigError> {
-    if !topic.starts_with('/') {
-        return Err(bad(field, format!("{topic:?} is not an absolute topic name (/a/b)")));
+impl From<mulligan_franka_ros2::settings::SettingsError> for ConfigError {
+    fn from(e: mulligan_franka_ros2::settings::SettingsError) -> Self {
+        ConfigError { field: e.field, problem: e.problem }
     }
-    mulligan_franka_ros2::transport::topic_name(topic).map(|_| ()).map_err(|e| bad(field, e.to_string()))
-}
-
-impl Ros2Config {
-    /// Checks every key.
-    pub fn check(&self) -> Result<(), ConfigError> {
-        if let Some(d) = self.domain_id
-            && d > 232
-        {
-            return Err(bad("ros2.domain_id", format!("must be in 0..=232, got {d}")));
-        }
-        if let Some(list) = &self.interfaces {
-            if self.loopback == Some(true) {
-                return Err(bad("ros2.interfaces", "give either loopback = true or interfaces, not both"));
-            }
-            for (i, address) in list.iter().enumerate() {
-                parse_address(i, address)?;
-            }
-        }
-        let in_range = |field: &str, v: Option<u64>, max: u64| match v {
-            Some(v) if v == 0 || v > max => Err(bad(field, format!("must be in 1..={max}, got {v}"))),
-            _ => Ok(()),
-        };
-        in_range("ros2.control_period_ms", self.control_period_ms, 1000)?;
-        in_range("ros2.state_timeout_ms", self.state_timeout_ms, 60_000)?;
-        in_range("ros2.reset_timeout_s", self.reset_timeout_s, 86_400)?;
-        if let Some(t) = self.table_in_base
-            && let Some(i) = t.iter().position(|v| !(v.is_finite() && v.abs() <= 10.0))
-        {
-            return Err(bad(
-                &format!("ros2.table_in_base[{i}]"),
-                format!("must be finite and within ±10 m, got {}", t[i]),
-            ));
-        }
-        if let Some(frame) = &self.base_frame
-            && (frame.is_empty() || frame.chars().any(char::is_whitespace))
-        {
-            return Err(bad("ros2.base_frame", format!("{frame:?} is not a frame id (non-empty, no spaces)")));
-        }
-        for (name, topic) in self.objects.iter().flatten() {
-            let field = format!("ros2.objects.{name}");
-            if !plain_name(name) {
-                return Err(bad(&field, format!("the object name {name:?} is not [A-Za-z0-9_]+")));
-            }
-            check_topic(&field, topic)?;
-        }
-        for (i, camera) in self.cameras.iter().flatten().enumerate() {
-            if !plain_name(&camera.name) {
-                return Err(bad(&format!("ros2.cameras[{i}].name"), format!("{:?} is not [A-Za-z0-9_]+", camera.name)));
-            }
-            if self.cameras.iter().flatten().take(i).any(|c| c.name == camera.name) {
-                return Err(bad(&format!("ros2.cameras[{i}].name"), format!("{:?} is listed twice", camera.name)));
-            }
-            check_topic(&format!("ros2.cameras[{i}].topic"), &camera.topic)?;
-        }
-        Ok(())
-    }
-
-    /// The plugin's settings for a task whose placements hold `objects` (names, in placement
-    /// order: the observation layout's order). Fails naming `ros2.objects.NAME` when an object
-    /// topic is given for an object the placement does not have.
-    pub fn franka(&self, objects: &[String]) -> Result<FrankaConfig, ConfigError> {
-        self.check()?;
-        let domain = self.domain_id.unwrap_or(0);
-        let mut dds = if self.loopback == Some(true) { DdsConfig::loopback(domain) } else { DdsConfig::new(domain) };
-        if let Some(list) = &self.interfaces {
-            dds.only_networks = list.iter().enumerate().map(|(i, a)| parse_address(i, a)).collect::<Result<_, _>>()?;
-        }
-        let mut c = FrankaConfig::new(dds);
-        if let Some(ms) = self.control_period_ms {
-            c.control_period = Duration::from_millis(ms);
-        }
-        if let Some(ms) = self.state_timeout_ms {
-            c.state_timeout = Duration::from_millis(ms);
-        }
-        if let Some(s) = self.reset_timeout_s {
-            c.reset_timeout = Duration::from_secs(s);
-        }
-        if let Some(t) = self.table_in_base {
-            c.table_in_base = t;
-        }
-        if let Some(frame) = &self.base_frame {
-            c.base_frame.clone_from(frame);
-        }
-        let topics = self.objects.clone().unwrap_or_default();
-        if let Some(name) = topics.keys().find(|n| !objects.contains(n)) {
-            return Err(bad(
-                &format!("ros2.objects.{name}"),
-                format!("the task's placement has no object {name:?} (it has: {})", objects.join(", ")),
-            ));
-        }
-        c.topics.objects = objects
-            .iter()
-            .map(|name| ObjectTopic {
-                name: name.clone(),
-                topic: topics.get(name).cloned().unwrap_or_else(|| mulligan_franka_ros2::sim_node::object_topic(name)),
-            })
-            .collect();
-        c.topics.cameras = self
-            .cameras
-            .iter()
-            .flatten()
-            .map(|cam| CameraTopic { name: cam.name.clone(), topic: cam.topic.clone(), compressed: cam.compressed })
-            .collect();
-        Ok(c)
-    }
-}
-
-fn parse_address(i: usize, address: &str) -> Result<IpAddr, ConfigError> {
-    address
-        .parse()
-        .map_err(|e| bad(&format!("ros2.interfaces[{i}]"), format!("{address:?} is not an IP address ({e})")))
 }
 
 /// The dotted key (`policy.best_of_n`) of the `key = value` line holding byte `at` of `text`.
@@ -532,6 +356,11 @@ impl Config {
 
 #[cfg(test)]
 mod tests {
+    use std::net::IpAddr;
+    use std::time::Duration;
+
+    use mulligan_franka_ros2::{DdsConfig, FrankaConfig};
+
     use super::*;
 
     #[test]
@@ -672,6 +501,8 @@ mod tests {
         assert_eq!(field(&format!("{two}name = \"w\"\ntopic = \"/v\"\n")), "ros2.cameras[1].name");
         assert_eq!(field(&format!("{two}name = \"v\"\ntopic = \"v\"\n")), "ros2.cameras[1].topic");
         assert_eq!(field(&format!("{two}name = \"v\"\ntopic = \"/v\"\nfps = 30\n")), "ros2.cameras[1].fps");
+        assert_eq!(field("[ros2.qos.ee_pose]\nreliability = \"reliabel\"\n"), "ros2.qos.ee_pose.reliability");
+        assert_eq!(field("[ros2.topics]\nee_target = \"/joint_states\"\n"), "ros2.topics.ee_target");
         let unknown = Ros2Config { objects: Some([("cube".to_owned(), "/c".to_owned())].into()), ..Default::default() };
         assert_eq!(unknown.franka(&["nut".to_owned()]).unwrap_err().field, "ros2.objects.cube");
     }

@@ -63,6 +63,283 @@ pub struct StringMsg {
     pub data: String,
 }
 
+/// `geometry_msgs/Wrench`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Wrench {
+    /// Force (N).
+    pub force: Vector3,
+    /// Torque (N m).
+    pub torque: Vector3,
+}
+
+/// `geometry_msgs/WrenchStamped`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct WrenchStamped {
+    /// Header.
+    pub header: Header,
+    /// The wrench.
+    pub wrench: Wrench,
+}
+
+/// `geometry_msgs/Inertia`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Inertia {
+    /// Mass (kg).
+    pub m: f64,
+    /// Centre of mass (m).
+    pub com: Vector3,
+    /// The inertia tensor's upper triangle: ixx, ixy, ixz, iyy, iyz, izz (kg m²).
+    pub tensor: [f64; 6],
+}
+
+/// `geometry_msgs/InertiaStamped`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct InertiaStamped {
+    /// Header.
+    pub header: Header,
+    /// The inertia.
+    pub inertia: Inertia,
+}
+
+/// `geometry_msgs/TwistStamped` (and `AccelStamped`, the same layout: linear, angular).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TwistStamped {
+    /// Header.
+    pub header: Header,
+    /// The twist (or acceleration).
+    pub twist: Twist,
+}
+
+/// `franka_msgs/CollisionIndicators`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CollisionIndicators {
+    /// Cartesian linear collision flags (x, y, z).
+    pub is_cartesian_linear_collision: Vector3,
+    /// Cartesian angular collision flags.
+    pub is_cartesian_angular_collision: Vector3,
+    /// Cartesian linear contact flags.
+    pub is_cartesian_linear_contact: Vector3,
+    /// Cartesian angular contact flags.
+    pub is_cartesian_angular_contact: Vector3,
+    /// Joint collision flags.
+    pub is_joint_collision: [f64; 7],
+    /// Joint contact flags.
+    pub is_joint_contact: [f64; 7],
+}
+
+/// `franka_msgs/Elbow`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Elbow {
+    /// Measured.
+    pub position: [f64; 2],
+    /// Desired.
+    pub desired_position: [f64; 2],
+    /// Commanded.
+    pub commanded_position: [f64; 2],
+    /// Commanded velocity.
+    pub commanded_velocity: [f64; 2],
+    /// Commanded acceleration.
+    pub commanded_acceleration: [f64; 2],
+}
+
+/// The flags of `franka_msgs/Errors`, in the message's order (see [`Errors`]).
+pub const FRANKA_ERRORS: [&str; 36] = [
+    "joint_position_limits_violation",
+    "cartesian_position_limits_violation",
+    "self_collision_avoidance_violation",
+    "joint_velocity_violation",
+    "cartesian_velocity_violation",
+    "force_control_safety_violation",
+    "joint_reflex",
+    "cartesian_reflex",
+    "max_goal_pose_deviation_violation",
+    "max_path_pose_deviation_violation",
+    "cartesian_velocity_profile_safety_violation",
+    "joint_position_motion_generator_start_pose_invalid",
+    "joint_motion_generator_position_limits_violation",
+    "joint_motion_generator_velocity_limits_violation",
+    "joint_motion_generator_velocity_discontinuity",
+    "joint_motion_generator_acceleration_discontinuity",
+    "cartesian_position_motion_generator_start_pose_invalid",
+    "cartesian_motion_generator_elbow_limit_violation",
+    "cartesian_motion_generator_velocity_limits_violation",
+    "cartesian_motion_generator_velocity_discontinuity",
+    "cartesian_motion_generator_acceleration_discontinuity",
+    "cartesian_motion_generator_elbow_sign_inconsistent",
+    "cartesian_motion_generator_start_elbow_invalid",
+    "cartesian_motion_generator_joint_position_limits_violation",
+    "cartesian_motion_generator_joint_velocity_limits_violation",
+    "cartesian_motion_generator_joint_velocity_discontinuity",
+    "cartesian_motion_generator_joint_acceleration_discontinuity",
+    "cartesian_position_motion_generator_invalid_frame",
+    "force_controller_desired_force_tolerance_violation",
+    "controller_torque_discontinuity",
+    "start_elbow_sign_inconsistent",
+    "communication_constraints_violation",
+    "power_limit_violation",
+    "joint_p2p_insufficient_torque_for_planning",
+    "tau_j_range_violation",
+    "instability_detected",
+];
+
+/// `franka_msgs/Errors`: 36 `bool` flags in [`FRANKA_ERRORS`]' order (one byte each on the wire,
+/// no padding; split in two arrays because serde derives arrays of at most 32).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Errors {
+    /// Flags 0..32.
+    pub first: [bool; 32],
+    /// Flags 32..36.
+    pub rest: [bool; 4],
+}
+
+impl Errors {
+    /// The names of the flags that are set.
+    pub fn active(&self) -> Vec<&'static str> {
+        self.first.iter().chain(&self.rest).zip(FRANKA_ERRORS).filter(|(on, _)| **on).map(|(_, n)| n).collect()
+    }
+}
+
+/// `franka_msgs/FrankaRobotState` as franka_ros2's `franka_robot_state_broadcaster` publishes it
+/// on `~/robot_state` (the definition of franka_ros2 `humble`, 2023-12 on). The plugin reads the
+/// mode and the errors; the rest is decoded because the wire format is sequential.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FrankaRobotState {
+    /// Header.
+    pub header: Header,
+    /// Collision and contact flags.
+    pub collision_indicators: CollisionIndicators,
+    /// q, dq, tau_J.
+    pub measured_joint_state: JointState,
+    /// q_d, dq_d, tau_J_d.
+    pub desired_joint_state: JointState,
+    /// theta, dtheta.
+    pub measured_joint_motor_state: JointState,
+    /// Desired joint acceleration.
+    pub ddq_d: [f64; 7],
+    /// Derivative of the measured torque.
+    pub dtau_j: [f64; 7],
+    /// Filtered external torque.
+    pub tau_ext_hat_filtered: JointState,
+    /// The elbow.
+    pub elbow: Elbow,
+    /// External wrench in the stiffness frame.
+    pub k_f_ext_hat_k: WrenchStamped,
+    /// External wrench in the base frame.
+    pub o_f_ext_hat_k: WrenchStamped,
+    /// End-effector inertia.
+    pub inertia_ee: InertiaStamped,
+    /// Load inertia.
+    pub inertia_load: InertiaStamped,
+    /// Total inertia.
+    pub inertia_total: InertiaStamped,
+    /// Measured end-effector pose in the base frame.
+    pub o_t_ee: PoseStamped,
+    /// Last desired end-effector pose.
+    pub o_t_ee_d: PoseStamped,
+    /// Last commanded end-effector pose.
+    pub o_t_ee_c: PoseStamped,
+    /// Flange to end effector.
+    pub f_t_ee: PoseStamped,
+    /// End effector to stiffness frame (`header.frame_id`: the end-effector link).
+    pub ee_t_k: PoseStamped,
+    /// Desired end-effector twist.
+    pub o_dp_ee_d: TwistStamped,
+    /// Last commanded end-effector twist.
+    pub o_dp_ee_c: TwistStamped,
+    /// Last commanded end-effector acceleration (`AccelStamped`).
+    pub o_ddp_ee_c: TwistStamped,
+    /// The robot's time (s).
+    pub time: f64,
+    /// Share of control commands that arrived in time (0..1).
+    pub control_command_success_rate: f64,
+    /// [`RobotMode`] as a number.
+    pub robot_mode: u8,
+    /// Errors now.
+    pub current_errors: Errors,
+    /// Errors of the last motion.
+    pub last_motion_errors: Errors,
+}
+
+/// `FrankaRobotState::robot_mode`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RobotMode {
+    /// 0.
+    Other,
+    /// 1: no motion running.
+    Idle,
+    /// 2: a controller commands it.
+    Move,
+    /// 3: hand-guiding.
+    Guiding,
+    /// 4: a reflex stopped it.
+    Reflex,
+    /// 5: the user stop (the external activation device) is pressed.
+    UserStopped,
+    /// 6: recovering from an error.
+    AutomaticErrorRecovery,
+}
+
+impl RobotMode {
+    /// The mode of a message's number (`None` for one franka_msgs does not define).
+    pub fn from_u8(v: u8) -> Option<Self> {
+        use RobotMode::*;
+        Some(match v {
+            0 => Other,
+            1 => Idle,
+            2 => Move,
+            3 => Guiding,
+            4 => Reflex,
+            5 => UserStopped,
+            6 => AutomaticErrorRecovery,
+            _ => return None,
+        })
+    }
+
+    /// Its name (`move`, `user_stopped`, ...).
+    pub fn as_str(self) -> &'static str {
+        use RobotMode::*;
+        match self {
+            Other => "other",
+            Idle => "idle",
+            Move => "move",
+            Guiding => "guiding",
+            Reflex => "reflex",
+            UserStopped => "user_stopped",
+            AutomaticErrorRecovery => "automatic_error_recovery",
+        }
+    }
+
+    /// Whether an episode may run in this mode (idle or moving under a controller).
+    pub fn can_run(self) -> bool {
+        matches!(self, RobotMode::Idle | RobotMode::Move)
+    }
+}
+
+/// Checks a robot state: a known mode, a stamp, a finite measured pose; returns the mode.
+pub fn validate_robot_state(topic: &str, m: &FrankaRobotState) -> Result<RobotMode, Rejected> {
+    check_stamp(topic, &m.header)?;
+    let mode = RobotMode::from_u8(m.robot_mode).ok_or_else(|| {
+        Rejected::field(topic, "robot_mode", format!("{} is not a franka_msgs mode (0..=6)", m.robot_mode))
+    })?;
+    let p = &m.o_t_ee;
+    if let Some(i) = p.position.iter().chain(&p.orientation).position(|v| !v.is_finite()) {
+        return Err(Rejected::field(topic, "o_t_ee.pose", format!("value {i} is not finite")));
+    }
+    Ok(mode)
+}
+
+/// Why a robot state stops an episode (a mode other than idle or move, or an error flag), if it
+/// does.
+pub fn robot_state_stop(mode: RobotMode, m: &FrankaRobotState) -> Option<String> {
+    let errors = m.current_errors.active();
+    match (mode.can_run(), errors.is_empty()) {
+        (true, true) => None,
+        (true, false) => Some(format!("the robot reports errors: {}", errors.join(", "))),
+        (false, true) => Some(format!("the robot is in mode {}", mode.as_str())),
+        (false, false) => Some(format!("the robot is in mode {} (errors: {})", mode.as_str(), errors.join(", "))),
+    }
+}
+
 /// ROS 2 type names `(package, type)` of the messages above.
 pub mod types {
     /// `sensor_msgs/msg/JointState`.
@@ -79,6 +356,27 @@ pub mod types {
     pub const IMAGE: (&str, &str) = ("sensor_msgs", "Image");
     /// `sensor_msgs/msg/CompressedImage`.
     pub const COMPRESSED_IMAGE: (&str, &str) = ("sensor_msgs", "CompressedImage");
+    /// `franka_msgs/msg/FrankaRobotState`.
+    pub const FRANKA_ROBOT_STATE: (&str, &str) = ("franka_msgs", "FrankaRobotState");
+
+    /// The name people read: `sensor_msgs/msg/JointState`.
+    pub fn ros_name((package, name): (&str, &str)) -> String {
+        format!("{package}/msg/{name}")
+    }
+
+    /// The DDS type name on the wire: `sensor_msgs::msg::dds_::JointState_`.
+    pub fn dds_name((package, name): (&str, &str)) -> String {
+        format!("{package}::msg::dds_::{name}_")
+    }
+
+    /// [`ros_name`] of a DDS type name (`pkg::msg::dds_::T_` → `pkg/msg/T`), else the name as it
+    /// is.
+    pub fn ros_name_of_dds(dds: &str) -> String {
+        match dds.split_once("::msg::dds_::") {
+            Some((package, name)) => format!("{package}/msg/{}", name.strip_suffix('_').unwrap_or(name)),
+            None => dds.to_owned(),
+        }
+    }
 }
 
 /// A message that was not accepted.
@@ -274,6 +572,33 @@ pub fn validate_compressed_image(topic: &str, m: &CompressedImage) -> Result<(),
     Ok(())
 }
 
+/// Checks a message's `header.frame_id` is `expected` (`None`: any frame).
+pub fn check_frame(topic: &str, h: &Header, expected: Option<&str>) -> Result<(), Rejected> {
+    match expected {
+        Some(want) if h.frame_id != want => Err(Rejected::field(
+            topic,
+            "header.frame_id",
+            format!("{:?}, expected {want:?} (the frame the configuration names for this topic)", h.frame_id),
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// Checks a stream's stamps do not go back in time: a message stamped before the last accepted
+/// one (`last`, nanoseconds since the epoch; updated when accepted) is rejected.
+pub fn check_order(topic: &str, h: &Header, last: &mut u64) -> Result<(), Rejected> {
+    let t = stamp_nanos(h.stamp);
+    if t < *last {
+        return Err(Rejected::field(
+            topic,
+            "header.stamp",
+            format!("{:.3} ms before the previous message's: out of order", (*last - t) as f64 / 1e6),
+        ));
+    }
+    *last = t;
+    Ok(())
+}
+
 /// A stamp from the system clock (ROS 2 stamps are wall-clock time on a real robot).
 pub fn now_stamp() -> Time {
     let ns = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
@@ -303,6 +628,50 @@ mod tests {
         assert!(matches!(e, Rejected::Field { ref field, .. } if field == "pose.position.z"), "{e}");
         let e = validate_pose("t", &pose([0.0, 0.0, 0.4], [0.0, 0.0, 0.0, 0.0]), &l).unwrap_err();
         assert!(matches!(e, Rejected::Field { ref field, .. } if field == "pose.orientation"), "{e}");
+    }
+
+    #[test]
+    fn frames_and_stamp_order_are_checked() {
+        let mut h = Header { frame_id: "fr3_link0".into(), ..Header::default() };
+        assert!(check_frame("t", &h, Some("fr3_link0")).is_ok());
+        assert!(check_frame("t", &h, None).is_ok());
+        let e = check_frame("t", &h, Some("world")).unwrap_err();
+        assert!(matches!(e, Rejected::Field { ref field, .. } if field == "header.frame_id"), "{e}");
+        let mut last = 0;
+        h.stamp = Time { sec: 10, nanosec: 0 };
+        assert!(check_order("t", &h, &mut last).is_ok());
+        assert!(check_order("t", &h, &mut last).is_ok(), "an equal stamp is in order");
+        h.stamp = Time { sec: 9, nanosec: 999_000_000 };
+        let e = check_order("t", &h, &mut last).unwrap_err();
+        assert!(matches!(e, Rejected::Field { ref field, .. } if field == "header.stamp"), "{e}");
+        assert_eq!(last, 10_000_000_000, "a rejected stamp does not move the last one");
+    }
+
+    #[test]
+    fn robot_states_stop_on_a_reflex_or_an_error() {
+        let mut m = FrankaRobotState { robot_mode: 2, ..FrankaRobotState::default() };
+        m.o_t_ee.orientation = [0.0, 0.0, 0.0, 1.0];
+        let mode = validate_robot_state("t", &m).unwrap();
+        assert_eq!((mode, robot_state_stop(mode, &m)), (RobotMode::Move, None));
+        m.current_errors.first[6] = true;
+        assert_eq!(robot_state_stop(mode, &m).as_deref(), Some("the robot reports errors: joint_reflex"));
+        m.robot_mode = 4;
+        let mode = validate_robot_state("t", &m).unwrap();
+        assert_eq!(robot_state_stop(mode, &m).as_deref(), Some("the robot is in mode reflex (errors: joint_reflex)"));
+        m.robot_mode = 9;
+        assert!(matches!(validate_robot_state("t", &m), Err(Rejected::Field { field, .. }) if field == "robot_mode"));
+        m.current_errors.rest[3] = true;
+        assert_eq!(m.current_errors.active(), ["joint_reflex", "instability_detected"]);
+    }
+
+    #[test]
+    fn type_names_map_between_ros_and_dds() {
+        assert_eq!(types::dds_name(types::JOINT_STATE), "sensor_msgs::msg::dds_::JointState_");
+        assert_eq!(
+            types::ros_name_of_dds(&types::dds_name(types::FRANKA_ROBOT_STATE)),
+            "franka_msgs/msg/FrankaRobotState"
+        );
+        assert_eq!(types::ros_name(types::STRING), "std_msgs/msg/String");
     }
 
     #[test]

@@ -44,9 +44,13 @@ impl OperatorUi {
     pub fn new(dds: &DdsConfig, topics: &Topics, qos: &QosConfig) -> Result<Self, TransportError> {
         let dds = DdsConfig { node_name: "mulligan_console".into(), ..dds.clone() };
         let mut tr = Transport::new(&dds)?;
-        let requests = tr.subscription::<StringMsg>(&topics.reset_request, types::STRING, qos.events.profile())?;
-        let events =
-            Arc::new(Mutex::new(tr.publisher(&topics.operator_events, types::STRING, qos.events.profile())?));
+        let requests =
+            tr.subscription::<StringMsg>(&topics.reset_request, types::STRING, qos.reset_request.profile())?;
+        let events = Arc::new(Mutex::new(tr.publisher(
+            &topics.operator_events,
+            types::STRING,
+            qos.operator_events.profile(),
+        )?));
         let shared = Arc::new(Mutex::new(Shared::default()));
         let running = Arc::new(AtomicBool::new(true));
         let (s, e, r) = (shared.clone(), events.clone(), running.clone());

@@ -10,7 +10,15 @@
 //! stop at once — the last measured pose as
 //! the target, and `stop REASON` on the status topic — and the next [`Robot::step`] returns
 //! [`RobotError::SafetyStop`], so the runner marks the episode aborted and keeps what it
-//! recorded.
+//! recorded. When the configuration names a `robot_state` topic
+//! (`franka_msgs/FrankaRobotState`), that stream is watched too, and a mode other than idle or
+//! move (a reflex, the user stop, hand-guiding) or an error flag stops the episode the same way.
+//!
+//! **Frames and order.** The measured pose and the objects' poses must carry the configured base
+//! frame, each camera's images its configured frame; a message stamped before the last accepted
+//! one on its topic is rejected. **Types on the wire**: DDS matches by topic name alone, so
+//! before each episode the other participants' writers on the topics read are checked against
+//! the expected types (a writer of another type fails the reset with the topic and both types).
 //!
 //! A step: decide who acts (HIL-SERL style: any SpaceMouse input — a twist component above the
 //! deadband, or a button held — seen within [`FrankaConfig::operator_hold`] means the operator;
@@ -41,11 +49,12 @@ use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::{Publisher, Subscription};
 use serde::de::DeserializeOwned;
 
-use crate::config::FrankaConfig;
+use crate::config::{Direction, FrankaConfig};
 use crate::events::{OperatorText, ResetRequest};
 use crate::geom;
 use crate::msg::{
-    self, CompressedImage, Header, Image, JointState, Joy, PoseStamped, Rejected, StringMsg, Twist, types,
+    self, CompressedImage, FrankaRobotState, Header, Image, JointState, Joy, PoseStamped, Rejected, StringMsg, Twist,
+    types,
 };
 use crate::transport::{Transport, TransportError};
 
@@ -91,6 +100,10 @@ struct Shared {
     last_ee: Option<Instant>,
     /// When the last valid arm joint state arrived.
     last_joints: Option<Instant>,
+    /// When the last valid robot state arrived (only watched when the topic is configured).
+    last_robot_state: Option<Instant>,
+    /// Why the last robot state says the robot cannot run, if it does.
+    robot_state_stop: Option<String>,
     twist: Twist,
     twist_active: Option<Instant>,
     buttons: Vec<i32>,
@@ -105,17 +118,30 @@ struct Shared {
 
 impl Shared {
     /// The first robot-state stream with nothing valid for longer than `timeout`, and when it
-    /// last had something (`end-effector pose: last 140 ms ago`); `None` when both are fresh.
-    fn stale(&self, timeout: Duration) -> Option<String> {
-        [("end-effector pose", self.last_ee), ("joint states", self.last_joints)].into_iter().find_map(|(name, at)| {
-            match at {
-                None => Some(format!("{name}: none yet")),
-                Some(t) if t.elapsed() > timeout => {
-                    Some(format!("{name}: last {:.0} ms ago", t.elapsed().as_secs_f64() * 1e3))
-                }
-                Some(_) => None,
+    /// last had something (`end-effector pose: last 140 ms ago`); `None` when all are fresh.
+    /// The robot-state topic counts only when `robot_state` (it is configured).
+    fn stale(&self, timeout: Duration, robot_state: bool) -> Option<String> {
+        let streams = [
+            ("end-effector pose", self.last_ee, true),
+            ("joint states", self.last_joints, true),
+            ("robot state", self.last_robot_state, robot_state),
+        ];
+        streams.into_iter().filter(|s| s.2).find_map(|(name, at, _)| match at {
+            None => Some(format!("{name}: none yet")),
+            Some(t) if t.elapsed() > timeout => {
+                Some(format!("{name}: last {:.0} ms ago", t.elapsed().as_secs_f64() * 1e3))
             }
+            Some(_) => None,
         })
+    }
+}
+
+impl Shared {
+    /// Why the robot must stop now: a stale stream, or a robot state that says it cannot run.
+    fn why_stop(&self, timeout: Duration, robot_state: bool) -> Option<String> {
+        self.stale(timeout, robot_state)
+            .map(|stream| format!("no robot state for longer than {} ms ({stream})", timeout.as_millis()))
+            .or_else(|| self.robot_state_stop.clone())
     }
 }
 
@@ -200,6 +226,7 @@ pub struct FrankaRos2 {
 
 struct Subs {
     joints: Subscription<JointState>,
+    robot_state: Option<Subscription<FrankaRobotState>>,
     ee: Subscription<PoseStamped>,
     gripper: Subscription<JointState>,
     twist: Subscription<Twist>,
@@ -265,6 +292,9 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
         n += 1;
     };
     register(&mut subs.joints);
+    if let Some(s) = &mut subs.robot_state {
+        register(s);
+    }
     register(&mut subs.ee);
     register(&mut subs.gripper);
     register(&mut subs.twist);
@@ -282,6 +312,12 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
     let mut events = Events::with_capacity(64);
     let tick = (c.state_timeout / 4).clamp(Duration::from_millis(1), Duration::from_millis(10));
     let limits = c.limits;
+    let base = Some(c.base_frame.as_str());
+    // The last accepted stamp per stream: the EE pose, the joints, the robot state, then each
+    // object and each camera.
+    let mut order = vec![0u64; 3 + t.objects.len() + t.cameras.len()];
+    let (objects_at, cameras_at) = (3, 3 + t.objects.len());
+    let watch_robot_state = t.robot_state.is_some();
     while running.load(Ordering::Relaxed) {
         if let Err(e) = poll.poll(&mut events, Some(tick))
             && e.kind() != std::io::ErrorKind::Interrupted
@@ -293,6 +329,8 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
         // edge missed between two polls costs at most one tick.
         drain(&subs.ee, &t.ee_pose, &inner, |m| {
             msg::validate_pose(&t.ee_pose, &m, &limits)?;
+            msg::check_frame(&t.ee_pose, &m.header, base)?;
+            msg::check_order(&t.ee_pose, &m.header, &mut order[0])?;
             let now = Instant::now();
             let mut s = inner.lock();
             s.last_ee = Some(now);
@@ -303,6 +341,7 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
         });
         drain(&subs.joints, &t.joint_states, &inner, |m| {
             msg::validate_joint_state(&t.joint_states, &m, &limits)?;
+            msg::check_order(&t.joint_states, &m.header, &mut order[1])?;
             let now = Instant::now();
             let mut s = inner.lock();
             s.last_joints = Some(now);
@@ -311,6 +350,26 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
             inner.changed.notify_all();
             Ok(())
         });
+        if let (Some(sub), Some(topic)) = (&subs.robot_state, &t.robot_state) {
+            drain(sub, topic, &inner, |m| {
+                let mode = msg::validate_robot_state(topic, &m)?;
+                msg::check_order(topic, &m.header, &mut order[2])?;
+                if let Some(want) = &c.end_effector_frame {
+                    msg::check_frame(topic, &m.ee_t_k.header, Some(want)).map_err(|_| {
+                        Rejected::field(
+                            topic,
+                            "ee_t_k.header.frame_id",
+                            format!("{:?}, expected {want:?} (ros2.frames.end_effector)", m.ee_t_k.header.frame_id),
+                        )
+                    })?;
+                }
+                let mut s = inner.lock();
+                s.last_robot_state = Some(Instant::now());
+                s.robot_state_stop = msg::robot_state_stop(mode, &m);
+                inner.changed.notify_all();
+                Ok(())
+            });
+        }
         drain(&subs.gripper, &t.gripper_state, &inner, |m| {
             msg::validate_joint_state(&t.gripper_state, &m, &limits)?;
             let width: f64 = m.position.iter().sum();
@@ -350,8 +409,11 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
         });
         for (i, sub) in subs.objects.iter().enumerate() {
             let topic = &t.objects[i].topic;
+            let last = &mut order[objects_at + i];
             drain(sub, topic, &inner, |m| {
                 msg::validate_pose(topic, &m, &limits)?;
+                msg::check_frame(topic, &m.header, base)?;
+                msg::check_order(topic, &m.header, last)?;
                 let mut s = inner.lock();
                 if let Some(slot) = s.objects.get_mut(i) {
                     *slot = Some(m);
@@ -361,18 +423,24 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
             });
         }
         for (camera, sub) in &subs.raw {
-            let topic = &t.cameras[*camera].topic;
+            let (topic, frame) = (&t.cameras[*camera].topic, t.cameras[*camera].frame.as_deref());
+            let last = &mut order[cameras_at + *camera];
             drain(sub, topic, &inner, |m| {
                 msg::validate_image(topic, &m)?;
+                msg::check_frame(topic, &m.header, frame)?;
+                msg::check_order(topic, &m.header, last)?;
                 let mut s = inner.lock();
                 inner.record(&mut s, Instant::now(), Record::Image { camera: *camera, image: m });
                 Ok(())
             });
         }
         for (camera, sub) in &subs.compressed {
-            let topic = &t.cameras[*camera].topic;
+            let (topic, frame) = (&t.cameras[*camera].topic, t.cameras[*camera].frame.as_deref());
+            let last = &mut order[cameras_at + *camera];
             drain(sub, topic, &inner, |m| {
                 msg::validate_compressed_image(topic, &m)?;
+                msg::check_frame(topic, &m.header, frame)?;
+                msg::check_order(topic, &m.header, last)?;
                 let mut s = inner.lock();
                 inner.record(&mut s, Instant::now(), Record::CompressedImage { camera: *camera, image: m });
                 Ok(())
@@ -381,12 +449,11 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
         // The watchdog.
         let stop = {
             let mut s = inner.lock();
-            let stale = s.stale(c.state_timeout);
+            let stale = s.why_stop(c.state_timeout, watch_robot_state);
             if s.watchdog
                 && s.safety_stop.is_none()
-                && let Some(stream) = stale
+                && let Some(reason) = stale
             {
-                let reason = format!("no robot state for longer than {} ms ({stream})", c.state_timeout.as_millis());
                 s.safety_stop = Some(reason.clone());
                 s.watchdog = false;
                 inner.changed.notify_all();
@@ -414,20 +481,27 @@ impl FrankaRos2 {
                 return Err(FrankaError::Config(format!("camera name {:?} is not [A-Za-z0-9_]+", cam.name)));
             }
         }
+        if let Some((first, second, topic)) = config.topics.duplicate() {
+            return Err(FrankaError::Config(format!("topics.{first} and topics.{second} are both {topic}")));
+        }
         let mut tr = Transport::new(&config.dds)?;
         let t = &config.topics;
         let q = config.qos;
         let subs = Subs {
-            joints: tr.subscription(&t.joint_states, types::JOINT_STATE, q.state.profile())?,
-            ee: tr.subscription(&t.ee_pose, types::POSE_STAMPED, q.state.profile())?,
-            gripper: tr.subscription(&t.gripper_state, types::JOINT_STATE, q.state.profile())?,
-            twist: tr.subscription(&t.spacemouse_twist, types::TWIST, q.teleop.profile())?,
-            joy: tr.subscription(&t.spacemouse_joy, types::JOY, q.teleop.profile())?,
-            events: tr.subscription(&t.operator_events, types::STRING, q.events.profile())?,
+            joints: tr.subscription(&t.joint_states, types::JOINT_STATE, q.joint_states.profile())?,
+            robot_state: match &t.robot_state {
+                Some(topic) => Some(tr.subscription(topic, types::FRANKA_ROBOT_STATE, q.robot_state.profile())?),
+                None => None,
+            },
+            ee: tr.subscription(&t.ee_pose, types::POSE_STAMPED, q.ee_pose.profile())?,
+            gripper: tr.subscription(&t.gripper_state, types::JOINT_STATE, q.gripper_state.profile())?,
+            twist: tr.subscription(&t.spacemouse_twist, types::TWIST, q.spacemouse_twist.profile())?,
+            joy: tr.subscription(&t.spacemouse_joy, types::JOY, q.spacemouse_joy.profile())?,
+            events: tr.subscription(&t.operator_events, types::STRING, q.operator_events.profile())?,
             objects: t
                 .objects
                 .iter()
-                .map(|o| tr.subscription(&o.topic, types::POSE_STAMPED, q.state.profile()))
+                .map(|o| tr.subscription(&o.topic, types::POSE_STAMPED, q.objects.profile()))
                 .collect::<Result<_, _>>()?,
             raw: Vec::new(),
             compressed: Vec::new(),
@@ -435,16 +509,16 @@ impl FrankaRos2 {
         let mut subs = subs;
         for (i, cam) in t.cameras.iter().enumerate() {
             if cam.compressed {
-                subs.compressed.push((i, tr.subscription(&cam.topic, types::COMPRESSED_IMAGE, q.state.profile())?));
+                subs.compressed.push((i, tr.subscription(&cam.topic, types::COMPRESSED_IMAGE, q.cameras.profile())?));
             } else {
-                subs.raw.push((i, tr.subscription(&cam.topic, types::IMAGE, q.state.profile())?));
+                subs.raw.push((i, tr.subscription(&cam.topic, types::IMAGE, q.cameras.profile())?));
             }
         }
         let commands = Commands {
-            target: tr.publisher(&t.ee_target, types::POSE_STAMPED, q.command.profile())?,
-            gripper: tr.publisher(&t.gripper_command, types::JOINT_STATE, q.command.profile())?,
-            reset: tr.publisher(&t.reset_request, types::STRING, q.events.profile())?,
-            status: tr.publisher(&t.status, types::STRING, q.events.profile())?,
+            target: tr.publisher(&t.ee_target, types::POSE_STAMPED, q.ee_target.profile())?,
+            gripper: tr.publisher(&t.gripper_command, types::JOINT_STATE, q.gripper_command.profile())?,
+            reset: tr.publisher(&t.reset_request, types::STRING, q.reset_request.profile())?,
+            status: tr.publisher(&t.status, types::STRING, q.status.profile())?,
         };
         let mut layout: Vec<String> =
             ["ee.x", "ee.y", "ee.z", "ee.qw", "ee.qx", "ee.qy", "ee.qz", "gripper.width", "gripper.command"]
@@ -575,6 +649,30 @@ impl FrankaRos2 {
         outcome
     }
 
+    /// The other participants' writers on the topics this plugin reads whose type is not the
+    /// expected one (DDS would match them by name and hand their bytes to the wrong decoder), as
+    /// one sentence each naming the topic and both types.
+    pub fn wire_problems(&self) -> Vec<String> {
+        let Some(tr) = &self.transport else { return Vec::new() };
+        let mut out = Vec::new();
+        for e in self.inner.config.endpoints().into_iter().filter(|e| e.direction == Direction::Read) {
+            let want = types::dds_name(e.ty);
+            for w in tr.remote_writers(&e.topic) {
+                if w.type_name != want {
+                    out.push(format!(
+                        "topic {} ({}): a writer publishes {}, this plugin reads {}",
+                        e.topic,
+                        e.key,
+                        types::ros_name_of_dds(&w.type_name),
+                        types::ros_name(e.ty)
+                    ));
+                }
+            }
+        }
+        out.dedup();
+        out
+    }
+
     fn snapshot(&self) -> Shared {
         snapshot_of(&self.inner.lock())
     }
@@ -694,6 +792,9 @@ impl Robot for FrankaRos2 {
         })
         .map_err(|e| RobotError::InvalidPlacement(format!("cannot encode the placement: {e}")))?;
         let c = self.inner.config.clone();
+        if let Some(problem) = self.wire_problems().into_iter().next() {
+            return Err(RobotError::Backend(problem));
+        }
         let deadline = Instant::now() + c.reset_timeout;
         // The request is repeated until confirmed: a subscriber that matched late still gets it.
         let mut confirmed = false;
@@ -723,11 +824,18 @@ impl Robot for FrankaRos2 {
                 c.topics.reset_request
             )));
         }
+        let robot_state = c.topics.robot_state.is_some();
         let fresh = self.wait_for(c.reset_timeout.min(Duration::from_secs(10)), |s| {
-            s.stale(c.state_timeout).is_none() && s.ee.is_some() && s.objects.iter().all(Option::is_some)
+            s.stale(c.state_timeout, robot_state).is_none() && s.ee.is_some() && s.objects.iter().all(Option::is_some)
         });
         if !fresh {
-            return Err(RobotError::Backend("no fresh robot state (and object poses) after the reset".into()));
+            let s = self.inner.lock();
+            let why = s.stale(c.state_timeout, robot_state).unwrap_or_else(|| "object poses missing".into());
+            let last = s.rejections.recent.last().map_or(String::new(), |r| format!("; last rejected message: {r}"));
+            return Err(RobotError::Backend(format!("no fresh robot state after the reset ({why}){last}")));
+        }
+        if let Some(reason) = self.inner.lock().robot_state_stop.clone() {
+            return Err(RobotError::Backend(format!("the robot cannot start an episode: {reason}")));
         }
         let now = Instant::now();
         let snapshot = self.snapshot();
@@ -798,7 +906,7 @@ impl Robot for FrankaRos2 {
         let source = self.controller();
         let (action, stale, measured) = {
             let s = self.inner.lock();
-            let stale = s.stale(c.state_timeout);
+            let stale = s.why_stop(c.state_timeout, c.topics.robot_state.is_some());
             let gripper = self.episode.as_ref().map_or(-1.0, |e| e.gripper);
             let action = match source {
                 FrameSource::Human => self.operator_action(&s, gripper),
@@ -812,8 +920,7 @@ impl Robot for FrankaRos2 {
             };
             (action, stale, s.ee.clone())
         };
-        if let Some(stream) = stale {
-            let reason = format!("no robot state for longer than {} ms ({stream})", c.state_timeout.as_millis());
+        if let Some(reason) = stale {
             let hold = self.inner.lock().ee.clone();
             self.inner.command_stop(hold, &reason);
             self.inner.lock().safety_stop = Some(reason.clone());

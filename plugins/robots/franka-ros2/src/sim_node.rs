@@ -77,17 +77,22 @@ pub struct SimNodeConfig {
 impl SimNodeConfig {
     /// Defaults matching [`crate::FrankaConfig::new`].
     pub fn new(dds: DdsConfig) -> Self {
-        let plugin = crate::FrankaConfig::new(dds.clone());
+        SimNodeConfig::matching(&crate::FrankaConfig::new(dds))
+    }
+
+    /// The node a plugin configured as `plugin` talks to: the same domain, topics, QoS, base
+    /// frame and teleoperation scales.
+    pub fn matching(plugin: &crate::FrankaConfig) -> Self {
         SimNodeConfig {
-            dds: DdsConfig { node_name: "mulligan_sim_franka".into(), ..dds },
-            topics: plugin.topics,
+            dds: DdsConfig { node_name: "mulligan_sim_franka".into(), ..plugin.dds.clone() },
+            topics: plugin.topics.clone(),
             qos: plugin.qos,
             sim: SimConfig::default(),
             state_rate: 250.0,
             linear_scale: plugin.linear_scale,
             angular_scale: plugin.angular_scale,
             gripper_open_width: plugin.gripper_open_width,
-            frame_id: plugin.base_frame,
+            frame_id: plugin.base_frame.clone(),
             labels: true,
             schematic_camera: None,
         }
@@ -145,10 +150,7 @@ fn schematic(scene: &Scene, frame: &str) -> Image {
     }
 }
 
-/// The object-pose topic of object `name`.
-pub fn object_topic(name: &str) -> String {
-    format!("/mocap/{name}/pose")
-}
+pub use crate::settings::object_topic;
 
 /// Errors of the node.
 #[derive(Debug, thiserror::Error)]
@@ -234,24 +236,25 @@ pub fn run(config: &SimNodeConfig, stop: &AtomicBool) -> Result<(), SimNodeError
     let mut tr = Transport::new(&config.dds)?;
     let t = &config.topics;
     let q = config.qos;
-    let targets = tr.subscription::<PoseStamped>(&t.ee_target, types::POSE_STAMPED, q.command.profile())?;
-    let grippers = tr.subscription::<JointState>(&t.gripper_command, types::JOINT_STATE, q.command.profile())?;
-    let resets = tr.subscription::<StringMsg>(&t.reset_request, types::STRING, q.events.profile())?;
+    let targets = tr.subscription::<PoseStamped>(&t.ee_target, types::POSE_STAMPED, q.ee_target.profile())?;
+    let grippers =
+        tr.subscription::<JointState>(&t.gripper_command, types::JOINT_STATE, q.gripper_command.profile())?;
+    let resets = tr.subscription::<StringMsg>(&t.reset_request, types::STRING, q.reset_request.profile())?;
     let objects = t
         .objects
         .iter()
-        .map(|o| Ok((o.name.clone(), tr.publisher(&o.topic, types::POSE_STAMPED, q.state.profile())?)))
+        .map(|o| Ok((o.name.clone(), tr.publisher(&o.topic, types::POSE_STAMPED, q.objects.profile())?)))
         .collect::<Result<Vec<_>, TransportError>>()?;
     let pubs = Pubs {
-        ee: tr.publisher(&t.ee_pose, types::POSE_STAMPED, q.state.profile())?,
-        joints: tr.publisher(&t.joint_states, types::JOINT_STATE, q.state.profile())?,
-        gripper: tr.publisher(&t.gripper_state, types::JOINT_STATE, q.state.profile())?,
+        ee: tr.publisher(&t.ee_pose, types::POSE_STAMPED, q.ee_pose.profile())?,
+        joints: tr.publisher(&t.joint_states, types::JOINT_STATE, q.joint_states.profile())?,
+        gripper: tr.publisher(&t.gripper_state, types::JOINT_STATE, q.gripper_state.profile())?,
         objects,
-        events: tr.publisher(&t.operator_events, types::STRING, q.events.profile())?,
-        twist: tr.publisher(&t.spacemouse_twist, types::TWIST, q.teleop.profile())?,
-        joy: tr.publisher(&t.spacemouse_joy, types::JOY, q.teleop.profile())?,
+        events: tr.publisher(&t.operator_events, types::STRING, q.operator_events.profile())?,
+        twist: tr.publisher(&t.spacemouse_twist, types::TWIST, q.spacemouse_twist.profile())?,
+        joy: tr.publisher(&t.spacemouse_joy, types::JOY, q.spacemouse_joy.profile())?,
         camera: match &config.schematic_camera {
-            Some(name) => Some(tr.publisher(&camera_topic(name), types::IMAGE, q.state.profile())?),
+            Some(name) => Some(tr.publisher(&camera_topic(name), types::IMAGE, q.cameras.profile())?),
             None => None,
         },
     };

@@ -1,15 +1,18 @@
 //! The ROS 2 side: one RustDDS participant (domain and interfaces from [`DdsConfig`]), one
 //! ros2-client node whose Spinner runs on its own thread (without it discovery never matches),
-//! and typed publishers and subscriptions by topic name.
+//! and typed publishers and subscriptions by topic name; and what discovery knows of the other
+//! participants' endpoints on a topic (their type and QoS), to tell a lab which ones would never
+//! match.
 
 use std::thread::JoinHandle;
 
-use ros2_client::dds::rustdds::DomainParticipantBuilder;
+use ros2_client::dds::rustdds::policy;
+use ros2_client::dds::rustdds::{DomainParticipant, DomainParticipantBuilder};
 use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use crate::config::DdsConfig;
+use crate::config::{DdsConfig, Durability, Qos, Reliability};
 
 /// What can go wrong setting up ROS 2.
 #[derive(Debug, thiserror::Error)]
@@ -32,8 +35,62 @@ pub enum TransportError {
     },
 }
 
+/// Another participant's reader or writer on a topic, as discovery announced it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RemoteEndpoint {
+    /// Its DDS type name (`sensor_msgs::msg::dds_::JointState_`).
+    pub type_name: String,
+    /// Its reliability (absent in the announcement: DDS's default, reliable for writers and best
+    /// effort for readers).
+    pub reliability: Reliability,
+    /// Its durability (absent: volatile).
+    pub durability: Durability,
+}
+
+fn endpoint(type_name: &str, qos: &ros2_client::dds::rustdds::QosPolicies, writer: bool) -> RemoteEndpoint {
+    RemoteEndpoint {
+        type_name: type_name.to_owned(),
+        reliability: match qos.reliability() {
+            Some(policy::Reliability::Reliable { .. }) => Reliability::Reliable,
+            Some(policy::Reliability::BestEffort) => Reliability::BestEffort,
+            None if writer => Reliability::Reliable,
+            None => Reliability::BestEffort,
+        },
+        durability: match qos.durability() {
+            None | Some(policy::Durability::Volatile) => Durability::Volatile,
+            // Transient and persistent offer at least what transient-local does.
+            Some(_) => Durability::TransientLocal,
+        },
+    }
+}
+
+/// Why a reader asking for `requested` never matches a writer offering `offered` (DDS's
+/// request-offered rules for reliability and durability), naming the setting; `None` when they
+/// match.
+pub fn qos_mismatch(requested: (Reliability, Durability), offered: (Reliability, Durability)) -> Option<String> {
+    if requested.0 == Reliability::Reliable && offered.0 == Reliability::BestEffort {
+        return Some("reliability: the reader asks for reliable, the writer offers best_effort".into());
+    }
+    if requested.1 > offered.1 {
+        return Some(format!(
+            "durability: the reader asks for {}, the writer offers {}",
+            requested.1.as_str(),
+            offered.1.as_str()
+        ));
+    }
+    None
+}
+
+impl Qos {
+    /// Its reliability and durability, as [`qos_mismatch`] takes them.
+    pub fn kinds(self) -> (Reliability, Durability) {
+        (self.reliability, self.durability)
+    }
+}
+
 /// A ROS 2 node and its spinner thread.
 pub struct Transport {
+    participant: DomainParticipant,
     node: Node,
     spinner: Option<JoinHandle<()>>,
 }
@@ -62,7 +119,8 @@ impl Transport {
             builder = builder.with_only_networks(config.only_networks.iter().copied());
         }
         let participant = builder.build().map_err(|e| dds("participant")(format!("{e:?}")))?;
-        let context = Context::from_domain_participant(participant).map_err(|e| dds("context")(format!("{e:?}")))?;
+        let context =
+            Context::from_domain_participant(participant.clone()).map_err(|e| dds("context")(format!("{e:?}")))?;
         let name = NodeName::new(&config.namespace, &config.node_name).map_err(|e| TransportError::Name {
             name: format!("{}/{}", config.namespace, config.node_name),
             reason: format!("{e:?}"),
@@ -79,7 +137,7 @@ impl Transport {
                 }
             })
             .map_err(|e| dds("spinner thread")(e.to_string()))?;
-        Ok(Transport { node, spinner: Some(spinner) })
+        Ok(Transport { participant, node, spinner: Some(spinner) })
     }
 
     /// A publisher of `ty` on `topic`.
@@ -114,6 +172,28 @@ impl Transport {
     pub fn node(&self) -> &Node {
         &self.node
     }
+
+    /// The other participants' writers on `topic` (a ROS 2 name, `/a/b`) discovery knows of.
+    pub fn remote_writers(&self, topic: &str) -> Vec<RemoteEndpoint> {
+        let dds = format!("rt{topic}");
+        self.participant
+            .discovered_writers()
+            .iter()
+            .filter(|w| w.publication_topic_data.topic_name == dds)
+            .map(|w| endpoint(&w.publication_topic_data.type_name, &w.publication_topic_data.qos(), true))
+            .collect()
+    }
+
+    /// The other participants' readers on `topic`.
+    pub fn remote_readers(&self, topic: &str) -> Vec<RemoteEndpoint> {
+        let dds = format!("rt{topic}");
+        self.participant
+            .discovered_readers()
+            .iter()
+            .filter(|r| *r.subscription_topic_data.topic_name() == dds)
+            .map(|r| endpoint(r.subscription_topic_data.type_name(), &r.subscription_topic_data.qos(), false))
+            .collect()
+    }
 }
 
 impl Drop for Transport {
@@ -134,5 +214,15 @@ mod tests {
         assert!(topic_name("/joint_states").is_ok());
         assert!(topic_name("/franka_robot_state_broadcaster/current_pose").is_ok());
         assert!(topic_name("/bad//name").is_err());
+    }
+
+    #[test]
+    fn qos_mismatches_follow_the_request_offered_rules() {
+        use Durability::*;
+        use Reliability::*;
+        assert_eq!(qos_mismatch((BestEffort, Volatile), (Reliable, TransientLocal)), None);
+        assert_eq!(qos_mismatch((Reliable, Volatile), (Reliable, Volatile)), None);
+        assert!(qos_mismatch((Reliable, Volatile), (BestEffort, Volatile)).unwrap().starts_with("reliability:"));
+        assert!(qos_mismatch((BestEffort, TransientLocal), (Reliable, Volatile)).unwrap().starts_with("durability:"));
     }
 }

@@ -29,8 +29,12 @@ fn config(domain_id: u16) -> FrankaConfig {
     let mut c = FrankaConfig::new(DdsConfig::loopback(domain_id));
     c.control_period = Duration::from_millis(50);
     c.reset_timeout = Duration::from_secs(30);
-    c.topics.cameras =
-        vec![CameraTopic { name: "wrist".into(), topic: "/camera/wrist/image_raw".into(), compressed: false }];
+    c.topics.cameras = vec![CameraTopic {
+        name: "wrist".into(),
+        topic: "/camera/wrist/image_raw".into(),
+        compressed: false,
+        frame: Some("wrist".into()),
+    }];
     c
 }
 
@@ -172,7 +176,7 @@ fn lost_robot_state_stops_the_robot_and_aborts_the_episode() {
     if in_netns("lost_robot_state_stops_the_robot_and_aborts_the_episode") {
         return;
     }
-    lost_stream_stops_the_robot(3, "silent", "end-effector pose: last");
+    lost_stream_stops_the_robot(3, "silent", false, "no robot state for longer than 100 ms (end-effector pose: last");
 }
 
 /// Each robot-state stream is watched on its own: live joint states do not cover a dead pose
@@ -182,15 +186,120 @@ fn a_dead_pose_stream_stops_the_robot_though_the_joints_go_on() {
     if in_netns("a_dead_pose_stream_stops_the_robot_though_the_joints_go_on") {
         return;
     }
-    lost_stream_stops_the_robot(4, "silent-pose", "end-effector pose: last");
+    lost_stream_stops_the_robot(
+        4,
+        "silent-pose",
+        false,
+        "no robot state for longer than 100 ms (end-effector pose: last",
+    );
+}
+
+/// With franka_ros2's `robot_state` read, a reflex (mode 4, `joint_reflex`) stops the robot
+/// like a lost stream does, naming the mode and the error.
+#[test]
+fn a_reflex_in_the_robot_state_stops_the_robot() {
+    if in_netns("a_reflex_in_the_robot_state_stops_the_robot") {
+        return;
+    }
+    lost_stream_stops_the_robot(6, "reflex", true, "the robot is in mode reflex (errors: joint_reflex)");
+}
+
+/// `robot check` against a peer publishing franka_ros2's topics with its QoS: ready; the same
+/// with `/joint_states` of the wrong type, or a silent end-effector pose: not ready, saying which
+/// (and a reset refuses the wrong type with the same sentence).
+#[test]
+fn robot_check_finds_franka_ros2_topics_ready_and_says_which_are_wrong_or_silent() {
+    if in_netns("robot_check_finds_franka_ros2_topics_ready_and_says_which_are_wrong_or_silent") {
+        return;
+    }
+    use mulligan_franka_ros2::check::{CheckReport, Status, check};
+    let franka = |d: u16| {
+        let mut c = config(d);
+        c.topics.robot_state = Some("/franka_robot_state_broadcaster/robot_state".into());
+        c.end_effector_frame = Some("fr3_hand_tcp".into());
+        c.topics.objects =
+            vec![mulligan_franka_ros2::config::ObjectTopic { name: "nut".into(), topic: "/mocap/nut/pose".into() }];
+        c
+    };
+    let run = |offset: u16, scenario: &str| -> CheckReport {
+        let d = domain(offset);
+        let args = ["--domain", &d.to_string(), "--scenario", scenario, "--seconds", "20", "--objects", "nut"]
+            .map(String::from);
+        let mut py = Peer::python("franka_peer.py", &args);
+        std::thread::sleep(Duration::from_millis(500));
+        let report = check(&franka(d), Duration::from_secs(3)).expect("check");
+        eprintln!("{scenario}:\n{}", report.table());
+        assert!(py.running(), "the peer ran throughout: {}", py.stderr());
+        report
+    };
+    let row = |r: &CheckReport, key: &str| r.topics.iter().find(|t| t.key == key).cloned().expect(key);
+
+    let ready = run(20, "ready");
+    assert!(ready.ready, "{}", ready.table());
+    for key in
+        ["joint_states", "ee_pose", "robot_state", "objects.nut", "cameras.wrist", "ee_target", "gripper_command"]
+    {
+        let t = row(&ready, key);
+        assert_eq!(t.status, Status::Ok, "{key}: {:?}", t.problems);
+        assert!(t.peers >= 1, "{key}");
+    }
+    let pose = row(&ready, "ee_pose");
+    assert!(pose.rate_hz.is_some_and(|r| r > 50.0), "{pose:?}");
+    assert!(pose.jitter_ms.is_some() && pose.stamp_age_ms.is_some_and(|a| a.abs() < 1000.0), "{pose:?}");
+    assert_eq!(pose.frames, ["fr3_link0"]);
+    assert_eq!(row(&ready, "robot_state").detail.as_deref(), Some("mode move, ee fr3_hand_tcp"));
+    assert_eq!(row(&ready, "cameras.wrist").detail.as_deref(), Some("4x4 mono8"));
+    assert_eq!(row(&ready, "joint_states").detail.as_deref(), Some("7 joints"));
+
+    let wrong = run(21, "wrong-type");
+    assert!(!wrong.ready);
+    let joints = row(&wrong, "joint_states");
+    assert_eq!(joints.status, Status::Fail);
+    assert!(
+        joints.problems.iter().any(|p| p.contains("std_msgs/msg/String") && p.contains("sensor_msgs/msg/JointState")),
+        "{:?}",
+        joints.problems
+    );
+    assert_eq!(row(&wrong, "ee_pose").status, Status::Ok, "only the wrong topic fails");
+
+    let silent = run(22, "silent-check");
+    assert!(!silent.ready);
+    let pose = row(&silent, "ee_pose");
+    assert_eq!(pose.status, Status::Fail);
+    assert!(pose.problems.iter().any(|p| p.starts_with("silent: ") && p.ends_with("no message in 3 s")), "{:?}", pose.problems);
+    assert_eq!(row(&silent, "joint_states").status, Status::Ok);
+}
+
+/// DDS matches topics by name alone: a writer of another type on a topic the plugin reads fails
+/// the reset with one sentence naming the topic and both types, before anything is commanded.
+#[test]
+fn a_topic_of_the_wrong_type_on_the_wire_fails_the_reset() {
+    if in_netns("a_topic_of_the_wrong_type_on_the_wire_fails_the_reset") {
+        return;
+    }
+    let d = domain(23);
+    let py = peer(d, "wrong-type");
+    let mut robot = FrankaRos2::new(config(d)).expect("plugin");
+    std::thread::sleep(Duration::from_secs(2));
+    let err = robot.reset(&placement(), EpisodePurpose::Evaluation).expect_err("the reset fails");
+    let text = err.to_string();
+    assert!(
+        text.contains("topic /joint_states (joint_states): a writer publishes std_msgs/msg/String, this plugin reads sensor_msgs/msg/JointState"),
+        "{text}"
+    );
+    assert!(py.topic("reset").is_empty(), "no reset request went out");
 }
 
 /// The peer's `scenario` silences a stream at target 8: the watchdog stops the robot with a
 /// reason naming the stream (`stream`), the episode is aborted and what was recorded is kept.
-fn lost_stream_stops_the_robot(domain_offset: u16, scenario: &str, stream: &str) {
+fn lost_stream_stops_the_robot(domain_offset: u16, scenario: &str, robot_state: bool, stream: &str) {
     let d = domain(domain_offset);
     let mut py = peer(d, scenario);
-    let mut robot = FrankaRos2::new(config(d)).expect("plugin");
+    let mut c = config(d);
+    if robot_state {
+        c.topics.robot_state = Some("/franka_robot_state_broadcaster/robot_state".into());
+    }
+    let mut robot = FrankaRos2::new(c).expect("plugin");
     let dir = tempfile::tempdir().expect("tempdir");
     let mut store = mulligan_store::Store::open(dir.path().join("c.sqlite")).expect("store");
     let arm = store.add_arm("ours", "mulligan", &serde_json::json!({})).expect("arm");
@@ -227,14 +336,15 @@ fn lost_stream_stops_the_robot(domain_offset: u16, scenario: &str, stream: &str)
             rec.record(t, r).expect("record");
         }
     };
-    let silenced = py.wait_for(Duration::from_secs(1), "silence", |v| v["topic"] == "silenced");
+    let silenced =
+        py.wait_for(Duration::from_secs(1), "silence", |v| v["topic"] == "silenced" || v["topic"] == "reflex");
     assert!(silenced.is_object());
     let RobotError::SafetyStop(reason) = err else { panic!("expected a safety stop, got {err}") };
-    assert!(reason.contains("no robot state for longer than 100 ms") && reason.contains(stream), "{reason}");
+    assert!(reason.contains(stream), "{reason}");
     assert_eq!(robot.safety_stop().as_deref(), Some(reason.as_str()));
     // The stop was commanded: the status and a hold target at the last measured pose.
     let status = py.wait_for(Duration::from_secs(5), "the stop status", |v| v["topic"] == "status");
-    assert!(status["data"].as_str().is_some_and(|s| s.starts_with("stop no robot state")), "{status}");
+    assert!(status["data"].as_str().is_some_and(|s| s.starts_with("stop ") && s.contains(stream)), "{status}");
     let hold = py.topic("target").last().cloned().expect("targets");
     assert_eq!(hold["pos"], serde_json::json!([0.45, 0.0, 0.30]), "hold at the measured pose");
     assert!(matches!(robot.step(Some(&policy)), Err(RobotError::NotRunning(_))), "the episode is over");

@@ -1,10 +1,15 @@
 //! `mulligan-sim-franka`: the simulated Franka node (MuJoCo scene + simulated operator behind
 //! the plugin's ROS 2 topics) as its own process.
 //!
-//! usage: mulligan-sim-franka --domain N [--loopback] [--seed S] [--horizon STEPS]
-//!        [--objects nut,peg] [--seconds T] [--no-labels] [--schematic-camera NAME]
+//! usage: mulligan-sim-franka (--domain N [--loopback] | --ros2 FILE [--domain N]) [--seed S]
+//!        [--horizon STEPS] [--objects nut,peg] [--seconds T] [--no-labels]
+//!        [--schematic-camera NAME]
 //!
-//! `--objects` names the placement's objects whose poses it publishes on `/mocap/NAME/pose`;
+//! `--ros2 FILE` takes the domain, network, topic names, QoS, base frame and teleoperation
+//! scales from a `[ros2]` table (a campaign's TOML, or a file holding just the table's keys), so
+//! the node is the one a campaign with that table drives; `--domain` then overrides its domain.
+//! `--objects` names the placement's objects whose poses it publishes (on `/mocap/NAME/pose`, or
+//! the table's `[ros2.objects]` topics);
 //! `--seconds` ends it after T seconds (default: run until killed); `--no-labels` leaves the
 //! reset confirmations and the outcomes to an operator UI (the console); `--schematic-camera
 //! NAME` publishes a schematic top view on `/camera/NAME/image_raw` (rgb8, 96 × 96).
@@ -15,19 +20,34 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use mulligan_franka_ros2::DdsConfig;
-use mulligan_franka_ros2::config::ObjectTopic;
-use mulligan_franka_ros2::sim_node::{SimNodeConfig, object_topic, run};
+use mulligan_franka_ros2::settings::Ros2Settings;
+use mulligan_franka_ros2::sim_node::{SimNodeConfig, run};
+use serde::Deserialize;
+
+/// The `[ros2]` table of `path`: its `ros2` table when it has one (a campaign's TOML), else the
+/// whole file.
+fn ros2_table(path: &str) -> Result<Ros2Settings, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("--ros2 {path}: {e}"))?;
+    let value: toml::Table = toml::from_str(&text).map_err(|e| format!("--ros2 {path}: {}", e.message()))?;
+    let table = match value.get("ros2") {
+        Some(toml::Value::Table(t)) => t.clone(),
+        Some(_) => return Err(format!("--ros2 {path}: `ros2` is not a table")),
+        None => value,
+    };
+    Ros2Settings::deserialize(table).map_err(|e| format!("--ros2 {path}: ros2: {}", e.message()))
+}
 
 fn parse() -> Result<(SimNodeConfig, Option<f64>), String> {
     let mut args = std::env::args().skip(1);
     let (mut domain, mut loopback, mut seed, mut horizon, mut objects, mut seconds, mut labels) =
         (None, false, 0u64, None, Vec::new(), None, true);
-    let mut camera = None;
+    let (mut camera, mut table) = (None, None);
     while let Some(a) = args.next() {
         let mut value = |name: &str| args.next().ok_or_else(|| format!("{name} needs a value"));
         match a.as_str() {
             "--domain" => domain = Some(value("--domain")?.parse::<u16>().map_err(|e| format!("--domain: {e}"))?),
             "--loopback" => loopback = true,
+            "--ros2" => table = Some(ros2_table(&value("--ros2")?)?),
             "--no-labels" => labels = false,
             "--schematic-camera" => camera = Some(value("--schematic-camera")?),
             "--seed" => seed = value("--seed")?.parse().map_err(|e| format!("--seed: {e}"))?,
@@ -37,16 +57,30 @@ fn parse() -> Result<(SimNodeConfig, Option<f64>), String> {
             other => return Err(format!("unknown argument {other:?}")),
         }
     }
-    let domain = domain.ok_or("--domain is required")?;
-    let dds = if loopback { DdsConfig::loopback(domain) } else { DdsConfig::new(domain) };
-    let mut c = SimNodeConfig::new(dds);
+    let mut c = match table {
+        Some(table) => {
+            let plugin = table.franka(&objects).map_err(|e| format!("--ros2: {e}"))?;
+            let mut c = SimNodeConfig::matching(&plugin);
+            if let Some(d) = domain {
+                c.dds.domain_id = d;
+            }
+            c
+        }
+        None => {
+            let domain = domain.ok_or("--domain (or --ros2) is required")?;
+            let dds = if loopback { DdsConfig::loopback(domain) } else { DdsConfig::new(domain) };
+            let mut c = SimNodeConfig::new(dds);
+            let table = Ros2Settings::default().franka(&objects).map_err(|e| format!("--objects: {e}"))?;
+            c.topics.objects = table.topics.objects;
+            c
+        }
+    };
     c.sim.seed = seed;
     c.labels = labels;
     c.schematic_camera = camera;
     if let Some(h) = horizon {
         c.sim.horizon = h;
     }
-    c.topics.objects = objects.iter().map(|n| ObjectTopic { name: n.clone(), topic: object_topic(n) }).collect();
     Ok((c, seconds))
 }
 

@@ -13,6 +13,14 @@ targets received, so the run does not depend on timing. Scenarios:
   once, then `success` at target 12. Valid state keeps flowing.
 - `silent`: stops publishing robot state at target 8 and keeps reading commands.
 - `silent-pose`: stops publishing the end-effector pose at target 8; the joint states go on.
+- `reflex`: also publishes franka_ros2's `robot_state` (`franka_msgs/FrankaRobotState`, mode
+  move); at target 8 the robot goes into a reflex (mode 4, `joint_reflex` set).
+- `ready`: the topics franka_ros2 publishes, with its publishers' QoS (reliable, volatile:
+  `SystemDefaultsQoS`), `robot_state` in mode move, the tracked objects (`--objects`) on
+  `/mocap/NAME/pose`, and readers of the targets and gripper commands: what `mulligan robot
+  check` should find ready.
+- `wrong-type`: as `ready`, but `/joint_states` carries `std_msgs/String`.
+- `silent-check`: as `ready`, but the end-effector pose's writer never writes.
 
 The caller sets CYCLONEDDS_URI (loopback only). Exits after --seconds.
 """
@@ -49,7 +57,12 @@ def out(obj):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--domain", type=int, required=True)
-    ap.add_argument("--scenario", required=True, choices=["interop", "malformed", "silent", "silent-pose"])
+    ap.add_argument(
+        "--scenario",
+        required=True,
+        choices=["interop", "malformed", "silent", "silent-pose", "reflex", "ready", "wrong-type", "silent-check"],
+    )
+    ap.add_argument("--objects", default="")
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--rate", type=float, default=200.0)
     a = ap.parse_args()
@@ -60,9 +73,21 @@ def main():
     def topic(name, ty):
         return Topic(dp, "rt" + name, ty)
 
-    w_pose = DataWriter(dp, topic("/franka_robot_state_broadcaster/current_pose", m.PoseStamped))
-    w_joints = DataWriter(dp, topic("/joint_states", m.JointState))
-    w_grip = DataWriter(dp, topic("/franka_gripper/joint_states", m.JointState))
+    franka = a.scenario in ("reflex", "ready", "wrong-type", "silent-check")
+    # franka_ros2's broadcasters publish with SystemDefaultsQoS: reliable, volatile.
+    system_default = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10))
+    state_qos = system_default if franka else None
+    w_pose = DataWriter(dp, topic("/franka_robot_state_broadcaster/current_pose", m.PoseStamped), qos=state_qos)
+    wrong = a.scenario == "wrong-type"
+    w_joints = DataWriter(dp, topic("/joint_states", m.String if wrong else m.JointState), qos=state_qos)
+    w_grip = DataWriter(dp, topic("/franka_gripper/joint_states", m.JointState), qos=state_qos)
+    w_robot = (
+        DataWriter(dp, topic("/franka_robot_state_broadcaster/robot_state", m.FrankaRobotState), qos=state_qos)
+        if franka
+        else None
+    )
+    objects = [o for o in a.objects.split(",") if o]
+    w_objects = [DataWriter(dp, topic(f"/mocap/{o}/pose", m.PoseStamped), qos=state_qos) for o in objects]
     w_twist = DataWriter(dp, topic("/spacenav/twist", m.Twist))
     w_joy = DataWriter(dp, topic("/spacenav/joy", m.Joy))
     w_events = DataWriter(dp, topic("/mulligan/operator/events", m.String), qos=reliable)
@@ -78,7 +103,9 @@ def main():
     r_status = DataReader(dp, topic("/mulligan/runner/status", m.String), qos=reliable)
 
     lock = threading.Lock()
-    state = {"pos": [0.45, 0.0, 0.30], "quat": [1.0, 0.0, 0.0, 0.0], "publish": True, "width": 0.08}
+    state = {"pos": [0.45, 0.0, 0.30], "quat": [1.0, 0.0, 0.0, 0.0], "publish": True, "width": 0.08, "mode": 2, "errors": []}
+    if a.scenario == "silent-check":
+        state["pose"] = False
     stop = threading.Event()
 
     def publisher():
@@ -89,10 +116,18 @@ def main():
             with lock:
                 go, pos, quat, width = state["publish"], list(state["pos"]), list(state["quat"]), state["width"]
                 pose_go = state.get("pose", True)
+                mode, errors = state["mode"], list(state["errors"])
             if go:
                 if pose_go:
                     w_pose.write(m.pose_stamped(pos, quat))
-                w_joints.write(m.JointState(header=m.header(), name=JOINTS, position=[0.0, -0.78, 0.0, -2.36, 0.0, 1.57, 0.78], velocity=[0.0] * 7, effort=[]))
+                if wrong:
+                    w_joints.write(m.String(data="not a joint state"))
+                else:
+                    w_joints.write(m.JointState(header=m.header(), name=JOINTS, position=[0.0, -0.78, 0.0, -2.36, 0.0, 1.57, 0.78], velocity=[0.0] * 7, effort=[]))
+                if w_robot is not None:
+                    w_robot.write(m.franka_robot_state(mode, errors, pos=pos))
+                for i, w in enumerate(w_objects):
+                    w.write(m.pose_stamped([0.5, -0.1 + 0.2 * i, 0.02], [0.0, 0.0, 0.0, 1.0]))
                 w_grip.write(m.JointState(header=m.header(), name=["fr3_finger_joint1", "fr3_finger_joint2"], position=[width / 2, width / 2], velocity=[], effort=[]))
                 if k % 20 == 0:
                     w_cam.write(m.Image(header=m.header("wrist"), height=4, width=4, encoding="mono8", is_bigendian=0, step=4, data=[k % 256] * 16))
@@ -154,6 +189,10 @@ def main():
                 with lock:
                     state["publish"] = False
                 out({"topic": "silenced"})
+            elif a.scenario == "reflex" and targets == 8:
+                with lock:
+                    state["mode"], state["errors"] = 4, ["joint_reflex"]
+                out({"topic": "reflex"})
             elif a.scenario == "silent-pose" and targets == 8:
                 # The end-effector pose stream dies; the joint states go on.
                 with lock:

@@ -1,0 +1,69 @@
+//! `mulligan robot check --config F`: is the campaign's robot ready? For `franka-ros2` it joins
+//! the DDS domain as the campaign would (the task's tracked objects, the `[ros2]` table's
+//! topics, QoS and frames) and prints the plugin's readiness table
+//! ([`mulligan_franka_ros2::check`]); `mujoco-sim` runs in this process and is always ready.
+//! Exit status: 0 ready, 1 not ready, 2 a bad configuration.
+
+use std::path::Path;
+use std::time::Duration;
+
+use crate::Failure;
+use crate::campaign::config::{Config, FRANKA_ROS2, MUJOCO_SIM};
+
+/// Runs the check and prints its table (or JSON).
+pub fn run(config: &Path, seconds: f64, json: bool, plugins: &Path, cache: Option<&Path>) -> Result<(), Failure> {
+    if !(seconds.is_finite() && (0.5..=3600.0).contains(&seconds)) {
+        return Err(Failure::Input(format!("--seconds: must be in [0.5, 3600], got {seconds}")));
+    }
+    let text =
+        std::fs::read_to_string(config).map_err(|e| Failure::Input(format!("--config {}: {e}", config.display())))?;
+    let config = Config::parse(&text).map_err(|e| Failure::Input(format!("config: {e}")))?;
+    match config.robot.as_str() {
+        MUJOCO_SIM => {
+            if json {
+                println!("{}", serde_json::json!({"robot": MUJOCO_SIM, "ready": true, "topics": []}));
+            } else {
+                println!("robot {MUJOCO_SIM}: simulated in this process, nothing to connect\n\nready");
+            }
+            Ok(())
+        }
+        FRANKA_ROS2 => {
+            // The objects the campaign would track: those of the task's placements.
+            let host = crate::tasks::load(plugins, &config.task, cache)?;
+            let mut task = host.instantiate().map_err(|e| Failure::Other(e.to_string()))?;
+            let middle: Vec<f64> = host.info().space.dimensions().iter().map(|d| 0.5 * (d.low + d.high)).collect();
+            let placement = task.place(&middle).map_err(|e| Failure::Other(format!("task {}: {e}", config.task)))?;
+            let objects: Vec<String> = placement.objects.iter().map(|o| o.name.clone()).collect();
+            let franka = config
+                .ros2
+                .clone()
+                .unwrap_or_default()
+                .franka(&objects)
+                .map_err(|e| Failure::Input(format!("config: {e}")))?;
+            if !json {
+                eprintln!(
+                    "listening {seconds:.0} s on DDS domain {} for the {} topics of {:?}…",
+                    franka.dds.domain_id,
+                    franka.endpoints().len(),
+                    config.name
+                );
+            }
+            let report = mulligan_franka_ros2::check::check(&franka, Duration::from_secs_f64(seconds))
+                .map_err(|e| Failure::Other(format!("the Franka over ROS 2: {e}")))?;
+            if json {
+                let text = serde_json::to_string_pretty(&report).map_err(|e| Failure::Other(e.to_string()))?;
+                println!("{text}");
+            } else {
+                print!("{}", report.table());
+            }
+            if report.ready {
+                Ok(())
+            } else {
+                let failed = report.topics.iter().filter(|t| t.status == mulligan_franka_ros2::check::Status::Fail);
+                let keys: Vec<&str> = failed.map(|t| t.key.as_str()).collect();
+                Err(Failure::Other(format!("not ready: {}", keys.join(", "))))
+            }
+        }
+        other => Err(Failure::Input(format!("robot: {other:?} is not available"))),
+    }
+}
