@@ -3,7 +3,9 @@
 //! supervised episodes, one of them a counterfactual demonstration when the operator asks for
 //! one) driven through ROS 2 against the simulated Franka node (`mulligan-sim-franka`) in its
 //! own process, on its own DDS domain, bound to loopback, in a private network namespace where
-//! `unshare -n` is permitted. It checks the run completes, that every episode of every purpose
+//! `unshare -n` is permitted, with topic names, QoS, frames and teleoperation scales that are not
+//! the defaults (the node started from the campaign's own `[ros2]` table); first `mulligan robot
+//! check` with mismatching QoS must name the topics and the settings. It checks the run completes, that every episode of every purpose
 //! was recorded through ROS 2 (robot state and commands in each MCAP; demonstrations all human,
 //! evaluations all policy, collection with human frames: the simulated operator took over
 //! through the SpaceMouse topics), and that every MCAP reads back in Python
@@ -89,7 +91,32 @@ control_period_ms = 20
 state_timeout_ms = 500
 reset_timeout_s = 30
 base_frame = "table"
+
+# Not franka_ros2's names, QoS or scales: the node is started from this same table.
+[ros2.topics]
+ee_pose = "/lab/franka/ee_pose"
+joint_states = "/lab/franka/joint_states"
+ee_target = "/lab/controller/target"
+
+[ros2.qos.ee_pose]
+depth = 4
+
+[ros2.qos.ee_target]
+durability = "transient_local"
+
+[ros2.teleop]
+linear_scale = 0.02
+angular_scale = 0.08
 "#
+    )
+}
+
+/// `config` with the QoS a lab might get wrong: a reliable reader of the best-effort pose, a
+/// volatile writer of the target the controller reads transient-local.
+fn mismatching(domain: u16) -> String {
+    config(domain).replace("[ros2.qos.ee_pose]\ndepth = 4", "[ros2.qos.ee_pose]\nreliability = \"reliable\"").replace(
+        "[ros2.qos.ee_target]\ndurability = \"transient_local\"",
+        "[ros2.qos.ee_target]\ndurability = \"volatile\"",
     )
 }
 
@@ -100,15 +127,36 @@ fn a_campaign_round_runs_through_ros2_against_the_simulated_franka_node() {
     }
     let t0 = Instant::now();
     let d = domain(40);
-    let mut cmd = Command::new(sim_franka());
-    cmd.args(["--domain", &d.to_string(), "--loopback", "--seed", "7", "--horizon", &HORIZON.to_string()]);
-    cmd.args(["--objects", "nut,peg", "--seconds", "170"]);
-    let mut node = Peer::spawn(cmd, "mulligan-sim-franka");
-    node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
-
     let tmp = tempfile::tempdir().expect("tempdir");
     let cfg = tmp.path().join("campaign.toml");
     std::fs::write(&cfg, config(d)).expect("write the config");
+    let mut cmd = Command::new(sim_franka());
+    cmd.arg("--ros2").arg(&cfg).args(["--seed", "7", "--horizon", &HORIZON.to_string()]);
+    cmd.args(["--objects", "nut,peg", "--seconds", "180"]);
+    let mut node = Peer::spawn(cmd, "mulligan-sim-franka");
+    node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
+
+    // `robot check` with QoS the node does not offer or accept names the topic and the setting.
+    let bad = tmp.path().join("mismatching.toml");
+    std::fs::write(&bad, mismatching(d)).expect("write the mismatching config");
+    let out = Command::new(env!("CARGO_BIN_EXE_mulligan"))
+        .args(["robot", "check", "--seconds", "3", "--config"])
+        .arg(&bad)
+        .env("MULLIGAN_PLUGINS", built("MULLIGAN_PLUGINS", "plugins"))
+        .env("XDG_CACHE_HOME", std::env::temp_dir().join("mulligan-campaign-test-cache"))
+        .output()
+        .expect("mulligan robot check");
+    let table = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "not ready:\n{table}\n{stderr}");
+    for needle in [
+        "FAIL ee_pose (/lab/franka/ee_pose): QoS incompatible, this topic never receives from it: reliability: the reader asks for reliable, the writer offers best_effort (set ros2.qos.ee_pose.reliability)",
+        "FAIL ee_target (/lab/controller/target): QoS incompatible, this topic never reaches it: durability: the reader asks for transient_local, the writer offers volatile (set ros2.qos.ee_target.durability)",
+        "NOT READY: 2 topic(s) failed",
+    ] {
+        assert!(table.contains(needle), "{needle}\nnot in:\n{table}");
+    }
+    assert!(stderr.contains("not ready: ee_pose, ee_target"), "{stderr}");
     let dir = tmp.path().join("campaign");
     let mut run = Command::new(env!("CARGO_BIN_EXE_mulligan"))
         .args(["campaign", "run", "--progress", "json", "--dir"])

@@ -448,6 +448,31 @@ mod tests {
         assert!(value.get("ros2").is_none());
     }
 
+    /// The commented `[ros2]` table of the default configuration, uncommented, is valid and says
+    /// the plugin's real defaults.
+    #[test]
+    fn the_documented_ros2_table_holds_the_defaults() {
+        let start = DEFAULT.find("# [ros2]\n").expect("the documented table");
+        let table: String =
+            DEFAULT[start..].lines().map(|l| l.strip_prefix("# ").unwrap_or(l)).collect::<Vec<_>>().join("\n");
+        let c = franka(&table).unwrap();
+        let f = c.ros2.unwrap().franka(&["nut".to_owned()]).unwrap();
+        let d = FrankaConfig::new(DdsConfig::new(0));
+        let mut topics = d.topics.clone();
+        topics.robot_state = Some("/franka_robot_state_broadcaster/robot_state".into());
+        assert_eq!((&f.topics.joint_states, &f.topics.status), (&topics.joint_states, &topics.status));
+        assert_eq!(f.topics.all()[..11], topics.all()[..11]);
+        assert_eq!(f.qos, d.qos);
+        assert_eq!(
+            (f.linear_scale, f.angular_scale, f.deadband, f.operator_hold),
+            (d.linear_scale, d.angular_scale, d.deadband, d.operator_hold)
+        );
+        assert_eq!(
+            (f.control_period, f.state_timeout, f.reset_timeout, &f.base_frame),
+            (d.control_period, d.state_timeout, d.reset_timeout, &d.base_frame)
+        );
+    }
+
     #[test]
     fn a_ros2_table_sets_the_plugin() {
         let c = franka(

@@ -67,7 +67,7 @@ enum Kind {
     Sim,
     /// The plugin (boxed: it is large) with the objects it tracks, once created.
     Ros2 {
-        config: super::config::Ros2Config,
+        config: Box<super::config::Ros2Config>,
         plugin: Option<Box<(FrankaRos2, Vec<String>)>>,
     },
 }
@@ -77,7 +77,7 @@ impl Robots {
     pub fn new(config: &Config) -> Result<Self, Failure> {
         let kind = match config.robot.as_str() {
             MUJOCO_SIM => Kind::Sim,
-            FRANKA_ROS2 => Kind::Ros2 { config: config.ros2.clone().unwrap_or_default(), plugin: None },
+            FRANKA_ROS2 => Kind::Ros2 { config: Box::new(config.ros2.clone().unwrap_or_default()), plugin: None },
             other => return Err(Failure::Input(format!("robot: {other:?} is not available"))),
         };
         Ok(Robots { horizon: config.horizon_steps, kind })

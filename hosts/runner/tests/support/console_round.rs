@@ -105,17 +105,18 @@ pub struct Running {
 /// with `budget` demonstrations and collection episodes per arm and `evaluation` states.
 pub fn start(budget: u32, evaluation: u32, arms: &str, domain_offset: u16, seconds: u64) -> Running {
     let d = domain(domain_offset);
-    let mut node = Command::new(sim_franka());
-    node.args(["--domain", &d.to_string(), "--loopback", "--seed", "3", "--horizon", &HORIZON.to_string()]);
-    node.args(["--objects", "nut,peg", "--seconds", &(seconds + 30).to_string(), "--no-labels"]);
-    node.args(["--schematic-camera", "top"]);
-    let mut node = Peer::spawn(node, "mulligan-sim-franka");
-    node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
     let tmp = tempfile::tempdir().expect("tempdir");
     let cfg = tmp.path().join("campaign.toml");
     let text = config(d, budget, evaluation)
         .replace(r#"arms = ["hg-dagger", "hg-dagger+mulligan"]"#, &format!("arms = {arms}"));
     std::fs::write(&cfg, text).expect("write the config");
+    // The node takes its domain, topics and frames from the campaign's [ros2] table.
+    let mut node = Command::new(sim_franka());
+    node.arg("--ros2").arg(&cfg).args(["--seed", "3", "--horizon", &HORIZON.to_string()]);
+    node.args(["--objects", "nut,peg", "--seconds", &(seconds + 30).to_string(), "--no-labels"]);
+    node.args(["--schematic-camera", "top"]);
+    let mut node = Peer::spawn(node, "mulligan-sim-franka");
+    node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
     let dir = tmp.path().join("campaign");
     let (campaign, url) = resume(&dir, Some(&cfg));
     Running { campaign, url, dir, node, tmp }

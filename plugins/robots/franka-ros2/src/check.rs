@@ -167,9 +167,12 @@ trait Probe {
     fn drain(&mut self, stats: &mut Stats);
 }
 
+/// Validates a message and says what it shows.
+type Reader<M> = Box<dyn Fn(&M) -> Result<Sample, Rejected>>;
+
 struct Typed<M> {
     sub: Subscription<M>,
-    read: Box<dyn Fn(&M) -> Result<Sample, Rejected>>,
+    read: Reader<M>,
     topic: String,
 }
 

@@ -27,6 +27,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use mulligan_core::rng::mix64;
+use mulligan_core::task::{PlacedObject, Placement, Pose};
 use mulligan_mujoco_sim::expert::{Expert, Style};
 use mulligan_mujoco_sim::operator::Gate;
 use mulligan_mujoco_sim::scene::{ObjectRole, SceneSpec};
@@ -176,6 +177,53 @@ struct Scene {
     operator_was_active: bool,
 }
 
+impl Scene {
+    /// The scene of episode `episode` at `placement`.
+    fn new(
+        config: &SimNodeConfig,
+        placement: &Placement,
+        purpose: EpisodePurpose,
+        episode: u64,
+    ) -> Result<Self, SimNodeError> {
+        let spec = SceneSpec::from_placement(placement).map_err(|e| SimNodeError::Sim(e.to_string()))?;
+        let sim = Sim::new(&spec).map_err(|e| SimNodeError::Sim(e.to_string()))?;
+        let seed = mix64(config.sim.seed ^ mix64(episode));
+        Ok(Scene {
+            sim,
+            roles: spec.names.clone(),
+            purpose,
+            episode,
+            step: 0,
+            stages: Stages::default(),
+            expert: Expert::new(Style::sample(seed)),
+            gate: Gate::new(config.sim.gate, [spec.nut.x, spec.nut.y]),
+            done: false,
+            operator_was_active: false,
+        })
+    }
+
+    /// Before the first reset, the robot at home and the tracked objects (the first as the
+    /// square nut, the second as its peg) at fixed poses, so the node publishes a state as a
+    /// powered-on robot does (`mulligan robot check` sees it); it ignores targets. `None` unless
+    /// two objects are tracked.
+    fn idle(config: &SimNodeConfig) -> Result<Option<Self>, SimNodeError> {
+        let [nut, peg] = &config.topics.objects[..] else { return Ok(None) };
+        let object = |name: &str, kind: &str, x: f64, y: f64| PlacedObject {
+            name: name.to_owned(),
+            kind: kind.to_owned(),
+            pose: Pose { x, y, z: 0.0, yaw: 0.0 },
+            height: 0.0,
+            outlines: Vec::new(),
+        };
+        let placement = Placement {
+            objects: vec![object(&nut.name, "square-nut", -0.1, 0.1), object(&peg.name, "square-peg", 0.1, -0.1)],
+        };
+        let mut scene = Scene::new(config, &placement, EpisodePurpose::Evaluation, 0)?;
+        scene.done = true;
+        Ok(Some(scene))
+    }
+}
+
 struct Pubs {
     ee: Publisher<PoseStamped>,
     joints: Publisher<JointState>,
@@ -259,7 +307,7 @@ pub fn run(config: &SimNodeConfig, stop: &AtomicBool) -> Result<(), SimNodeError
         },
     };
     let limits = msg::Limits::default();
-    let mut scene: Option<Scene> = None;
+    let mut scene = Scene::idle(config)?;
     let mut gripper = -1.0;
     let period = Duration::from_secs_f64(1.0 / config.state_rate.max(1.0));
     let mut next_state = Instant::now();
@@ -274,22 +322,8 @@ pub fn run(config: &SimNodeConfig, stop: &AtomicBool) -> Result<(), SimNodeError
             };
             if scene.as_ref().is_none_or(|s| s.episode != req.episode) {
                 let purpose = req.purpose().map_err(SimNodeError::Sim)?;
-                let spec = SceneSpec::from_placement(&req.placement).map_err(|e| SimNodeError::Sim(e.to_string()))?;
-                let sim = Sim::new(&spec).map_err(|e| SimNodeError::Sim(e.to_string()))?;
-                let seed = mix64(config.sim.seed ^ mix64(req.episode));
                 gripper = -1.0;
-                scene = Some(Scene {
-                    sim,
-                    roles: spec.names.clone(),
-                    purpose,
-                    episode: req.episode,
-                    step: 0,
-                    stages: Stages::default(),
-                    expert: Expert::new(Style::sample(seed)),
-                    gate: Gate::new(config.sim.gate, [spec.nut.x, spec.nut.y]),
-                    done: false,
-                    operator_was_active: false,
-                });
+                scene = Some(Scene::new(config, &req.placement, purpose, req.episode)?);
             }
             if let Some(s) = &mut scene {
                 pubs.state(s, &config.frame_id);

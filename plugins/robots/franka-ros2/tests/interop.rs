@@ -266,7 +266,11 @@ fn robot_check_finds_franka_ros2_topics_ready_and_says_which_are_wrong_or_silent
     assert!(!silent.ready);
     let pose = row(&silent, "ee_pose");
     assert_eq!(pose.status, Status::Fail);
-    assert!(pose.problems.iter().any(|p| p.starts_with("silent: ") && p.ends_with("no message in 3 s")), "{:?}", pose.problems);
+    assert!(
+        pose.problems.iter().any(|p| p.starts_with("silent: ") && p.ends_with("no message in 3 s")),
+        "{:?}",
+        pose.problems
+    );
     assert_eq!(row(&silent, "joint_states").status, Status::Ok);
 }
 

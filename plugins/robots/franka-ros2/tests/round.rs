@@ -178,7 +178,7 @@ fn a_small_round_through_ros2_against_the_simulated_franka_node() {
     let mut config = FrankaConfig::new(DdsConfig::loopback(d));
     config.control_period = Duration::from_millis(20);
     config.reset_timeout = Duration::from_secs(30);
-    config.base_frame = "table".into();
+    // The node publishes in its (default) base frame; the plugin checks the poses carry it.
     config.topics.objects =
         ["nut", "peg"].iter().map(|n| ObjectTopic { name: (*n).into(), topic: object_topic(n) }).collect();
     let mut robot = FrankaRos2::new(config).expect("plugin");
