@@ -199,6 +199,45 @@ fn bad_input_exits_2_with_one_line_naming_the_field() {
     }
 }
 
+/// `mulligan robot check` on a simulated campaign is ready at once; its bad input (the
+/// `[ros2]` table's, the flags') exits 2 with one line naming the key.
+#[test]
+fn robot_check_is_ready_on_the_simulator_and_names_bad_keys() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let default = String::from_utf8(mulligan(&["campaign", "config"], "").stdout).expect("utf-8");
+    let write = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).expect("write");
+        p.to_string_lossy().into_owned()
+    };
+    let sim = write("sim.toml", &default);
+    let out = mulligan(&["robot", "check", "--config", &sim], "");
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("mujoco-sim") && text.trim_end().ends_with("ready"), "{text}");
+    let franka = default.replacen("robot = \"mujoco-sim\"", "robot = \"franka-ros2\"", 1);
+    for (table, expect) in [
+        ("[ros2.qos.ee_pose]\nreliability = \"reliabel\"\n", "ros2.qos.ee_pose.reliability"),
+        ("[ros2.qos.ee_pose]\ndurability = \"persistent\"\n", "ros2.qos.ee_pose.durability"),
+        ("[ros2.topics]\nee_target = \"/joint_states\"\n", "ros2.topics.ee_target"),
+        ("[ros2.topics]\njoint_state = \"/js\"\n", "ros2.topics.joint_state"),
+        ("[ros2.teleop]\ndeadband = -1.0\n", "ros2.teleop.deadband"),
+    ] {
+        let bad = write("bad.toml", &format!("{franka}\n{table}"));
+        let out = mulligan(&["robot", "check", "--config", &bad], "");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{table}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains(expect), "{table}: {err} should name {expect}");
+    }
+    let out = mulligan(&["robot", "check", "--config", &sim, "--seconds", "0"], "");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--seconds"));
+    let out = mulligan(&["robot", "check", "--config", "/nonexistent/campaign.toml"], "");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/campaign.toml"));
+}
+
 #[test]
 fn a_missing_component_is_a_clear_error() {
     let out = Command::new(env!("CARGO_BIN_EXE_mulligan"))
