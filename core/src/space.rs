@@ -20,6 +20,7 @@ pub const MAX_DIMENSIONS: usize = sobol_burley::NUM_DIMENSIONS as usize;
 /// One dimension of a reset space.
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct Dimension {
     /// Unique name, e.g. `nut_x`.
     pub name: String,
@@ -62,6 +63,7 @@ pub struct ResetSpace {
 /// The serialized form of a [`ResetSpace`].
 #[cfg(feature = "serde")]
 #[derive(serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 struct RawSpace {
     dimensions: Vec<Dimension>,
 }

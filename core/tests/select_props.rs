@@ -377,6 +377,38 @@ fn promotion_order_cap_and_duplicates() {
     assert_eq!(plan.iter().filter(|p| p.reason == PickReason::CoverageFill).count(), 6);
 }
 
+/// 2·10^5 failures, half of them repeats, all promotable: promotion deduplicates in O(n log n)
+/// (it took minutes with a pairwise scan), keeps evaluation order within a stage, and treats
+/// `-0.0` as `0.0`.
+#[test]
+fn many_promoted_failures_are_deduplicated_fast_and_in_order() {
+    let s = space3();
+    let n = 200_000u32;
+    let x = |i: u32| -0.1 + 0.2 * f64::from(i % (n / 2)) / f64::from(n);
+    let evaluation: Vec<Outcome> =
+        (0..n).map(|i| Outcome { state: vec![x(i), 0.0, 0.0], success: false, failed_stage: Some(0) }).collect();
+    let cfg = SelectConfig { budget: n, promotion_cap: n, candidates: n, seed: 1, ..Default::default() };
+    let t = std::time::Instant::now();
+    let plan = select_initial_states(
+        &s,
+        &[] as &[Vec<f64>],
+        &evaluation,
+        &[],
+        &SelectConfig { budget: n / 2, promotion_cap: n / 2, ..cfg },
+    )
+    .unwrap();
+    eprintln!("{n} failures promoted in {:?}", t.elapsed());
+    let promoted: Vec<u32> = plan.iter().filter_map(|p| p.evaluation_index).collect();
+    assert_eq!(promoted, (0..n / 2).collect::<Vec<_>>(), "each distinct state once, first occurrence first");
+    let zeros = vec![
+        Outcome { state: vec![0.0, 0.0, 0.0], success: false, failed_stage: Some(0) },
+        Outcome { state: vec![-0.0, 0.0, 0.0], success: false, failed_stage: Some(0) },
+    ];
+    let cfg = SelectConfig { budget: 2, promotion_cap: 2, candidates: 16, seed: 1, ..Default::default() };
+    let plan = select_initial_states(&s, &[] as &[Vec<f64>], &zeros, &[], &cfg).unwrap();
+    assert_eq!(plan.iter().filter_map(|p| p.evaluation_index).collect::<Vec<_>>(), [0]);
+}
+
 #[test]
 fn plain_fill_from_nothing_starts_at_candidate_zero_and_spreads() {
     let s = space3();

@@ -48,6 +48,7 @@ mod fill;
 pub mod hardness;
 mod index;
 
+use alloc::collections::BTreeSet;
 use alloc::format;
 use alloc::vec::Vec;
 
@@ -62,6 +63,7 @@ pub const MAX_CANDIDATES: u32 = 1 << 24;
 /// One evaluation (or history) episode: where it started and how it ended.
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct Outcome {
     /// The initial state, in physical units.
     pub state: Vec<f64>,
@@ -72,10 +74,12 @@ pub struct Outcome {
     pub failed_stage: Option<u32>,
 }
 
-/// Settings of one selection (with feature `serde`, missing fields take the defaults).
+/// Settings of one selection. With feature `serde`, `budget`, `promotion_cap`, `candidates` and
+/// `seed` are required (a missing seed must not silently become 0), the hardness settings default
+/// to the paper's plain fill, and an unknown key (`bugdet`) is an error, as in the Python host.
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-#[cfg_attr(feature = "serde", serde(default))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct SelectConfig {
     /// M: how many initial states to return.
     pub budget: u32,
@@ -86,9 +90,16 @@ pub struct SelectConfig {
     /// The Sobol seed of the candidate set (one per round: see [`crate::sobol::derive_seed`]).
     pub seed: u32,
     /// 0 for the paper's plain fill; > 0 weights candidates toward failures in `history`.
+    #[cfg_attr(feature = "serde", serde(default))]
     pub hardness_bias: f64,
     /// Kernel bandwidth of the hardness estimate, in normalized units (default 0.2).
+    #[cfg_attr(feature = "serde", serde(default = "default_bandwidth"))]
     pub hardness_bandwidth: f64,
+}
+
+#[cfg(feature = "serde")]
+fn default_bandwidth() -> f64 {
+    SelectConfig::default().hardness_bandwidth
 }
 
 impl Default for SelectConfig {
@@ -262,12 +273,15 @@ fn promote_failures(evaluation: &[Outcome], cap: u32) -> Vec<Pick> {
         .collect();
     failures.sort_unstable(); // (stage, index): stage order, then evaluation order
     let mut plan: Vec<Pick> = Vec::new();
+    // The states already promoted, by their bits: O(log n) per failure, so 10^5 failures take
+    // milliseconds rather than the minutes a pairwise scan took.
+    let mut seen: BTreeSet<Vec<u64>> = BTreeSet::new();
     for (_, i) in failures {
         if plan.len() == cap as usize {
             break;
         }
         let state = &evaluation[i].state;
-        if plan.iter().any(|p| same_state(&p.state, state)) {
+        if !seen.insert(state_key(state)) {
             continue;
         }
         plan.push(Pick {
@@ -280,9 +294,10 @@ fn promote_failures(evaluation: &[Outcome], cap: u32) -> Vec<Pick> {
     plan
 }
 
-/// Exact equality of two states (bitwise on values, so `0.0` and `-0.0` count as the same).
-fn same_state(a: &[f64], b: &[f64]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x == y)
+/// A state's identity for exact deduplication: its values' bits, with `-0.0` as `0.0` (the two
+/// compare equal; states are finite, checked before).
+fn state_key(state: &[f64]) -> Vec<u64> {
+    state.iter().map(|&v| if v == 0.0 { 0 } else { v.to_bits() }).collect()
 }
 
 /// Records a counterfactual demonstration from the initial state of `plan[at]`: the CF pick is

@@ -22,6 +22,7 @@
 //! # Ok::<(), mulligan_host::HostError>(())
 //! ```
 
+pub mod fs;
 mod planner;
 mod runtime;
 pub mod task;

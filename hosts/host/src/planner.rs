@@ -33,7 +33,7 @@ impl PlannerHost {
     pub fn from_file(path: impl AsRef<Path>, cache: Option<&Path>, limits: Limits) -> Result<Self, HostError> {
         let path = path.as_ref();
         let name = path.file_name().map_or_else(|| "planner".into(), |n| n.to_string_lossy().into_owned());
-        let bytes = std::fs::read(path).map_err(|e| HostError::Load {
+        let bytes = crate::fs::read_bounded(path, crate::fs::MAX_COMPONENT_BYTES).map_err(|e| HostError::Load {
             component: name.clone(),
             message: format!("reading {}: {e}", path.display()),
         })?;

@@ -71,8 +71,33 @@ pub(crate) fn fresh<B>(
     Ok(Sandbox::new(store, bindings))
 }
 
+/// The first bytes of a cache file: this format, then the artifact's sha256, then the artifact.
+const CACHE_MAGIC: &[u8; 8] = b"MULCWAS1";
+
+/// Why a cache file without [`CACHE_MAGIC`] is not used.
+const OLD_FORMAT: &str = "not a Mulligan cache file (or one of an older format)";
+
+/// The artifact inside a cache file's bytes, if they are whole: the magic, and a sha256 that
+/// matches (a truncated, flipped or foreign file is refused before wasmtime sees it).
+fn verified_artifact(file: &[u8]) -> Result<&[u8], &'static str> {
+    let rest = file.strip_prefix(CACHE_MAGIC).ok_or(OLD_FORMAT)?;
+    if rest.len() < 32 {
+        return Err("truncated");
+    }
+    let (hash, artifact) = rest.split_at(32);
+    if Sha256::digest(artifact).as_slice() != hash {
+        return Err("its checksum does not match (corrupted)");
+    }
+    Ok(artifact)
+}
+
 /// Compiles `bytes`, or loads the artifact compiled earlier by an engine with the same
 /// configuration. The key is the component's sha256 and the engine's compatibility hash.
+///
+/// The cache is never trusted blindly: a file is deserialized only when its checksum matches
+/// (wasmtime then checks the engine version and configuration itself); anything else is logged
+/// as a warning, recompiled and replaced. Files are written whole or not at all (a temporary
+/// file, fsynced, renamed into place).
 fn cached_component(engine: &Engine, bytes: &[u8], dir: &Path, name: &str) -> Result<Component, HostError> {
     let mut hasher = std::collections::hash_map::DefaultHasher::new();
     engine.precompile_compatibility_hash().hash(&mut hasher);
@@ -80,13 +105,22 @@ fn cached_component(engine: &Engine, bytes: &[u8], dir: &Path, name: &str) -> Re
     let path: PathBuf = dir.join(format!("{key}-{:016x}.cwasm", hasher.finish()));
     // Read into memory rather than mapping the file: a mapped file rewritten by another process
     // would fault this one.
-    if let Ok(artifact) = std::fs::read(&path) {
-        // SAFETY: the file is one this function wrote (below, by an atomic rename) for exactly
-        // these bytes and this engine configuration; the cache folder is the caller's own, not
-        // untrusted input. An artifact that fails to load is recompiled and replaced.
-        if let Ok(c) = unsafe { Component::deserialize(engine, &artifact) } {
-            return Ok(c);
-        }
+    match crate::fs::read_bounded(&path, crate::fs::MAX_COMPONENT_BYTES * 8) {
+        Ok(file) => match verified_artifact(&file) {
+            // SAFETY: the artifact is byte for byte one this function serialized (its sha256,
+            // written beside it, matches) for exactly these component bytes and this engine
+            // configuration, whose compatibility wasmtime checks again while loading.
+            Ok(artifact) => match unsafe { Component::deserialize(engine, artifact) } {
+                Ok(c) => return Ok(c),
+                Err(e) => log::warn!("component cache {}: cannot load ({e}); recompiling", path.display()),
+            },
+            // A file from before the checksum (an upgrade) is replaced quietly; one that is
+            // damaged is worth a warning.
+            Err(why @ OLD_FORMAT) => log::debug!("component cache {}: {why}; recompiling", path.display()),
+            Err(why) => log::warn!("component cache {}: {why}; recompiling", path.display()),
+        },
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => log::warn!("component cache {}: {e}; recompiling", path.display()),
     }
     let component = Component::new(engine, bytes)
         .map_err(|e| HostError::Load { component: name.into(), message: format!("compiling: {e:#}") })?;
@@ -95,9 +129,11 @@ fn cached_component(engine: &Engine, bytes: &[u8], dir: &Path, name: &str) -> Re
         .map_err(|e| HostError::Load { component: name.into(), message: format!("serializing: {e:#}") })?;
     let cache_error = |source| HostError::Cache { path: path.clone(), source };
     std::fs::create_dir_all(dir).map_err(cache_error)?;
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    std::fs::write(&tmp, artifact).map_err(cache_error)?;
-    std::fs::rename(&tmp, &path).map_err(cache_error)?;
+    let mut file = Vec::with_capacity(CACHE_MAGIC.len() + 32 + artifact.len());
+    file.extend_from_slice(CACHE_MAGIC);
+    file.extend_from_slice(&Sha256::digest(&artifact));
+    file.extend_from_slice(&artifact);
+    crate::fs::write_atomically(&path, &file).map_err(cache_error)?;
     Ok(component)
 }
 
@@ -146,5 +182,25 @@ impl<B> Sandbox<B> {
                 HostError::Trap { component: component.into(), function, message: format!("{e:#}") }
             }
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_whole_cache_files_yield_an_artifact() {
+        let artifact = b"artifact bytes".as_slice();
+        let mut file = CACHE_MAGIC.to_vec();
+        file.extend_from_slice(&Sha256::digest(artifact));
+        file.extend_from_slice(artifact);
+        assert_eq!(verified_artifact(&file), Ok(artifact));
+        let mut flipped = file.clone();
+        *flipped.last_mut().unwrap() ^= 1;
+        assert!(verified_artifact(&flipped).is_err());
+        assert!(verified_artifact(&file[..file.len() - 1]).is_err());
+        assert!(verified_artifact(&file[..20]).is_err());
+        assert!(verified_artifact(artifact).is_err(), "an unwrapped artifact (an older cache)");
     }
 }

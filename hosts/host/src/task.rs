@@ -51,8 +51,12 @@ impl Manifest {
         let path = dir.join(MANIFEST);
         let name = dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned());
         let err = |message: String| HostError::Manifest { plugin: name.clone(), path: path.clone(), message };
-        let text = std::fs::read_to_string(&path).map_err(|e| err(format!("cannot read: {e}")))?;
+        let bytes = crate::fs::read_bounded(&path, 64 << 10).map_err(|e| err(format!("cannot read: {e}")))?;
+        let text = String::from_utf8(bytes).map_err(|e| err(format!("not UTF-8: {e}")))?;
         let m: Manifest = toml::from_str(&text).map_err(|e| err(e.message().to_owned()))?;
+        if !valid_id(&m.id) {
+            return Err(err(format!("id: {:?} is not a plugin id ([A-Za-z0-9_-]+, at most 64)", m.id)));
+        }
         if m.wit != TASK_WIT {
             return Err(err(format!("wit: the plugin implements {:?}, this host supports {TASK_WIT:?}", m.wit)));
         }
@@ -65,6 +69,12 @@ impl Manifest {
         }
         Ok(m)
     }
+}
+
+/// Whether `id` can name a plugin: `[A-Za-z0-9_-]+`, so `plugins/ID` is a folder inside the
+/// plugins folder (no `..`, no `/`).
+pub fn valid_id(id: &str) -> bool {
+    !id.is_empty() && id.len() <= 64 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
 }
 
 /// The plugin folders under `plugins` (every sub-folder with a `plugin.toml`), sorted by name.
@@ -103,13 +113,23 @@ impl TaskHost {
         let path = dir.join(&manifest.component);
         let err =
             |message: String| HostError::Manifest { plugin: manifest.id.clone(), path: dir.join(MANIFEST), message };
-        let bytes = std::fs::read(&path).map_err(|e| err(format!("component: cannot read {}: {e}", path.display())))?;
+        let bytes = crate::fs::read_bounded(&path, crate::fs::MAX_COMPONENT_BYTES)
+            .map_err(|e| err(format!("component: cannot read {}: {e}", path.display())))?;
         let sha = runtime::sha256_hex(&bytes);
         if !sha.eq_ignore_ascii_case(&manifest.sha256) {
             return Err(err(format!(
                 "sha256: {} has sha256 {sha}, the manifest says {} (rebuild with `cargo xtask build-components`)",
                 path.display(),
                 manifest.sha256
+            )));
+        }
+        // The folder is the id the runner looks plugins up by: a folder holding another task's
+        // manifest would load (and draw the cards of) that other task.
+        let folder = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        if folder != manifest.id {
+            return Err(err(format!(
+                "id: the manifest says {:?} but the plugin's folder is {folder:?} (a plugin lives in a folder named by its id)",
+                manifest.id
             )));
         }
         let host = Self::from_bytes(&bytes, &manifest.id, cache, limits)?;

@@ -110,7 +110,10 @@ fn manifests_are_checked_before_loading() {
     let cases = [
         (good.replace("mulligan:task@0.1.0", "mulligan:task@9.0.0"), "wit:"),
         (good.replace("version = \"0.1.0\"", "version = \"0.2.0\""), "id/version:"),
-        (good.replace("id = \"thread-nut\"", "id = \"square-broad\""), "id/version:"),
+        (
+            good.replace("id = \"thread-nut\"", "id = \"square-broad\""),
+            "id: the manifest says \"square-broad\" but the plugin's folder is \"thread-nut\"",
+        ),
         (good.replace("component = \"thread-nut.wasm\"", "component = \"../thread-nut.wasm\""), "component:"),
         (good.replace("component = \"thread-nut.wasm\"", "component = \"missing.wasm\""), "component: cannot read"),
         (good.lines().filter(|l| !l.starts_with("sha256")).collect::<Vec<_>>().join("\n"), "sha256"),
@@ -122,8 +125,50 @@ fn manifests_are_checked_before_loading() {
         let e = manifest_error(&dir);
         assert!(e.contains(expected), "{expected:?} not in {e:?}\nmanifest:\n{text}");
     }
+    std::fs::write(&manifest, &good).unwrap();
+    // A whole plugin in a folder named otherwise: the runner would look it up by the folder.
+    let other = tmp.path().join("square-broad");
+    std::fs::rename(&dir, &other).unwrap();
+    assert!(
+        manifest_error(&other)
+            .contains("id: the manifest says \"thread-nut\" but the plugin's folder is \"square-broad\"")
+    );
+    std::fs::rename(&other, &dir).unwrap();
+    // A component file that is a FIFO (reading it would block for good) or a folder.
+    std::fs::remove_file(&wasm).unwrap();
+    assert!(std::process::Command::new("mkfifo").arg(&wasm).status().unwrap().success());
+    let e = manifest_error(&dir);
+    assert!(e.contains("component: cannot read") && e.contains("not a regular file"), "{e}");
+    std::fs::remove_file(&wasm).unwrap();
+    std::fs::remove_file(&manifest).unwrap();
+    assert!(std::process::Command::new("mkfifo").arg(&manifest).status().unwrap().success());
+    assert!(manifest_error(&dir).contains("not a regular file"));
     std::fs::remove_file(&manifest).unwrap();
     assert!(manifest_error(&dir).contains("cannot read"));
+}
+
+/// The compiled-component cache is verified before wasmtime deserializes it: a flipped byte or a
+/// truncated file is recompiled (and replaced), never executed.
+#[test]
+fn a_corrupted_component_cache_is_recompiled_not_run() {
+    let cache = tempfile::tempdir().unwrap();
+    let dir = common::plugins_dir().join("square-broad");
+    let first = TaskHost::from_dir(&dir, Some(cache.path()), Limits::TASK).unwrap();
+    let files: Vec<_> = std::fs::read_dir(cache.path()).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let good = std::fs::read(&files[0]).unwrap();
+    let state = [0.0, 0.0, 0.0, 0.2, 0.0];
+    let want = first.instantiate().unwrap().place(&state).unwrap();
+    let mut flipped = good.clone();
+    let middle = flipped.len() / 2;
+    flipped[middle] ^= 0x40;
+    for broken in [flipped, good[..good.len() / 3].to_vec(), b"garbage".to_vec(), Vec::new()] {
+        std::fs::write(&files[0], &broken).unwrap();
+        let host = TaskHost::from_dir(&dir, Some(cache.path()), Limits::TASK).expect("recompiled");
+        assert_eq!(host.instantiate().unwrap().place(&state).unwrap(), want);
+        assert_eq!(std::fs::read(&files[0]).unwrap(), good, "the cache file is replaced by a good one");
+    }
+    assert_eq!(std::fs::read_dir(cache.path()).unwrap().count(), 1, "no temporary files left");
 }
 
 fn misbehaving() -> TaskHost {

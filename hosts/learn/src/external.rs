@@ -6,8 +6,10 @@
 //! (D_all with the D_h row index, `.npy` columns + `manifest.json`, format `mulligan-dataset` v1)
 //! into `<work_dir>/data`, writes the job manifest `<work_dir>/train.json` (format
 //! `mulligan-train` v1, below), runs the command with `sh -c` in `work_dir` with
-//! `MULLIGAN_TRAIN_MANIFEST` naming the manifest (stdout and stderr go to `<work_dir>/train.log`),
-//! and then checks the ONNX files it wrote against the contract and the round's sizes.
+//! `MULLIGAN_TRAIN_MANIFEST` naming the manifest (stdout and stderr go to `<work_dir>/train.log`,
+//! bounded), in its own process group with a timeout and a parent-death signal
+//! ([`crate::supervise`]), and then checks the ONNX files it wrote against the contract and the
+//! round's sizes.
 //!
 //! `train.json`: `format`, `version`, `contract` (model contract version), `round`, `seed`,
 //! `horizon` (H), `exec_horizon` (h), `observation_dim`, `action_dim`, `frames`, `d_h_frames`,
@@ -15,7 +17,7 @@
 //! write) and `critic` (path, or null when the round deploys the actor alone).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::time::Duration;
 
 use mulligan_store::Store;
 use mulligan_store::store::Episode;
@@ -23,6 +25,7 @@ use serde_json::json;
 
 use crate::contract::{self, ActorSpec, ContractError, CriticSpec, Dims};
 use crate::onnx::{OnnxError, signature_from_bytes};
+use crate::supervise::Ended;
 
 /// Errors of an external training run.
 #[derive(Debug, thiserror::Error)]
@@ -98,6 +101,8 @@ pub struct ExternalJob {
     pub exec_horizon: usize,
     /// Whether a critic is expected (false: actor-only round).
     pub critic: bool,
+    /// How long the command may run before its whole process group is killed.
+    pub timeout: Duration,
 }
 
 /// What the trainer returned, checked.
@@ -200,24 +205,20 @@ pub fn run_external(
     let text = serde_json::to_string_pretty(&manifest).unwrap_or_default();
     std::fs::write(&manifest_path, text).map_err(io(&manifest_path, "write"))?;
     let log_path = work_dir.join("train.log");
-    let log = std::fs::File::create(&log_path).map_err(io(&log_path, "create"))?;
-    let log2 = log.try_clone().map_err(io(&log_path, "open"))?;
-    let status = Command::new("sh")
-        .arg("-c")
-        .arg(&job.command)
-        .current_dir(&work_dir)
-        .env("MULLIGAN_TRAIN_MANIFEST", &manifest_path)
-        .stdin(Stdio::null())
-        .stdout(log)
-        .stderr(log2)
-        .status()
-        .map_err(io(Path::new("sh"), "start"))?;
-    if !status.success() {
-        return Err(ExternalError::Command {
-            command: job.command.clone(),
-            status: status.to_string(),
-            log_tail: tail(&log_path),
-        });
+    let env = [("MULLIGAN_TRAIN_MANIFEST", manifest_path.as_os_str())];
+    let ended = crate::supervise::run(&job.command, &work_dir, &env, &log_path, job.timeout)
+        .map_err(io(Path::new("sh"), "run"))?;
+    let failed =
+        |status: String| ExternalError::Command { command: job.command.clone(), status, log_tail: tail(&log_path) };
+    match ended {
+        Ended::Exited(status) if status.success() => {}
+        Ended::Exited(status) => return Err(failed(status.to_string())),
+        Ended::TimedOut => {
+            return Err(failed(format!(
+                "ran past its timeout of {} s (train.timeout_minutes) and was killed with its process group",
+                job.timeout.as_secs()
+            )));
+        }
     }
     let want = Dims { obs_dim, act_dim, horizon: job.horizon, exec_horizon: job.exec_horizon };
     let load = |model: &'static str, path: &Path| -> Result<Vec<u8>, ExternalError> {

@@ -26,6 +26,7 @@ pub mod onnx;
 pub mod policy;
 pub mod rng;
 pub mod runtime;
+pub mod supervise;
 pub mod train;
 
 pub use contract::{ActorSpec, ContractError, CriticSpec, Dims};

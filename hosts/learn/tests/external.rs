@@ -5,6 +5,7 @@
 mod common;
 
 use std::path::Path;
+use std::time::Duration;
 
 use mulligan_core::episode::{EpisodePurpose, FrameSource};
 use mulligan_learn::contract::Dims;
@@ -78,7 +79,15 @@ fn models(dir: &Path, act_dim: usize) -> (Vec<u8>, Vec<u8>) {
 }
 
 fn job(command: String) -> ExternalJob {
-    ExternalJob { command, round: 1, seed: 7, horizon: 4, exec_horizon: 2, critic: true }
+    ExternalJob {
+        command,
+        round: 1,
+        seed: 7,
+        horizon: 4,
+        exec_horizon: 2,
+        critic: true,
+        timeout: Duration::from_secs(120),
+    }
 }
 
 #[test]

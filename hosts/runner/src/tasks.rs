@@ -24,6 +24,11 @@ pub fn plugins_dir(flag: Option<PathBuf>) -> Result<PathBuf, Failure> {
 
 /// Loads the plugin `id` from `plugins`; an unknown id lists the installed ones.
 pub fn load(plugins: &Path, id: &str, cache: Option<&Path>) -> Result<TaskHost, Failure> {
+    if !mulligan_host::task::valid_id(id) {
+        return Err(Failure::Input(format!(
+            "task: {id:?} is not a plugin id (letters, digits, - and _; `mulligan tasks` lists them)"
+        )));
+    }
     let dir = plugins.join(id);
     if !dir.join(mulligan_host::task::MANIFEST).is_file() {
         let installed: Vec<String> = discover(plugins)

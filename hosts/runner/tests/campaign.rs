@@ -326,4 +326,42 @@ fn an_external_trainer_trains_every_arm_and_round_on_its_own_data() {
     .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("model contract") && err.contains("actor.onnx"), "{err}");
+
+    // A trainer whose models cannot act (NaN weights) stops the campaign at training, keeps no
+    // model, and once fixed the same campaign resumes to the end.
+    let flag = tmp.path().join("diverge");
+    std::fs::write(&flag, "").unwrap();
+    let nan = text.replace(
+        &format!("'{}'\"", trainer.display()),
+        &format!("'{}' '--nan-while={}'\"", trainer.display(), flag.display()),
+    );
+    let cfg = tmp.path().join("nan.toml");
+    std::fs::write(&cfg, &nan).unwrap();
+    let dir = tmp.path().join("nan");
+    let run = || {
+        command(&[
+            "campaign",
+            "run",
+            "--dir",
+            dir.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+            "--progress",
+            "quiet",
+        ])
+        .output()
+        .unwrap()
+    };
+    let out = run();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("cannot act") && err.contains("were not kept"), "{err}");
+    let kept: Vec<_> = std::fs::read_dir(dir.join("models"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().extension().is_some_and(|x| x == "onnx"))
+        .collect();
+    assert!(kept.is_empty(), "{kept:?}");
+    std::fs::remove_file(&flag).unwrap();
+    ok(run());
 }

@@ -185,6 +185,27 @@ fn bad_input_exits_2_with_one_line_naming_the_field() {
             "discounts",
         ),
         (vec!["stats", "mcnemar"], "not json", "request"),
+        // Misspelled or missing keys inside the request are errors, not defaults.
+        (
+            vec!["select"],
+            r#"{"space":{"dimensions":[{"name":"x","unit":"m","low":0,"high":1,"periodic":false}]},"config":{"bugdet":2,"budget":2,"promotion_cap":0,"candidates":16,"seed":1}}"#,
+            "bugdet",
+        ),
+        (
+            vec!["select"],
+            r#"{"space":{"dimensions":[{"name":"x","unit":"m","low":0,"high":1,"periodic":false}]},"config":{"budget":2,"promotion_cap":0,"candidates":16}}"#,
+            "seed",
+        ),
+        (
+            vec!["sobol"],
+            r#"{"space":{"dimensions":[{"name":"x","unit":"m","low":0,"high":1,"periodic":false,"peridoic":true}]},"seed":1,"count":2}"#,
+            "peridoic",
+        ),
+        (
+            vec!["select"],
+            r#"{"space":{"dimensions":[{"name":"x","unit":"m","low":0,"high":1,"periodic":false}]},"evaluation":[{"state":[0.5],"success":false,"failed_stgae":1}],"config":{"budget":2,"promotion_cap":0,"candidates":16,"seed":1}}"#,
+            "failed_stgae",
+        ),
     ] {
         for native in [false, true] {
             let mut a = if native { vec!["--native"] } else { vec![] };

@@ -133,9 +133,9 @@ pub fn episode_summary(store: &Store, id: EpisodeId, blind: bool) -> Result<Stri
     };
     let _ = writeln!(s, "mcap           {}", path.display());
     let _ = writeln!(s, "               {file_state}");
-    let summary = std::fs::read(&path).ok().and_then(|b| mcap::Summary::read(&b).ok().flatten());
+    let summary = std::fs::read(&path).map(|b| mcap::Summary::read(&b));
     match summary {
-        Some(sum) => {
+        Ok(Ok(Some(sum))) => {
             let counts = sum.stats.as_ref().map(|st| st.channel_message_counts.clone()).unwrap_or_default();
             let mut topics: Vec<(String, u64)> =
                 sum.channels.values().map(|c| (c.topic.clone(), counts.get(&c.id).copied().unwrap_or(0))).collect();
@@ -144,9 +144,14 @@ pub fn episode_summary(store: &Store, id: EpisodeId, blind: bool) -> Result<Stri
                 let _ = writeln!(s, "  {n:>8}  {topic}");
             }
         }
-        None => {
+        Ok(Ok(None)) => {
             let _ = writeln!(s, "               (no summary section: the recording did not finish)");
         }
+        // Not an unfinished recording: bytes that are not MCAP where MCAP should be.
+        Ok(Err(e)) => {
+            let _ = writeln!(s, "               (not a readable MCAP file: damaged or altered: {e})");
+        }
+        Err(_) => {}
     }
     Ok(s)
 }

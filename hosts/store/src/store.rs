@@ -7,7 +7,8 @@
 //! - Every row read back is validated (types, enum names, JSON, hashes, invariants); a bad row is
 //!   a [`StoreError::Corrupt`] naming its table, column and id, never a panic.
 //! - [`Store::open`] is for the campaign's single writer: it takes an exclusive lock (`flock`)
-//!   on the lock file `<database>.lock` next to the database, held until the [`Store`] is
+//!   on the lock file `<database>.lock` next to the database (and on the database file, so a
+//!   deleted lock file lets no second writer in), held until the [`Store`] is
 //!   dropped (the OS releases it when the process dies, even by SIGKILL), so a second writer,
 //!   in this process or another, gets [`StoreError::Locked`] naming the database and the lock
 //!   file. It then marks episodes left `in_flight` by a crashed run as `aborted`
@@ -572,7 +573,7 @@ pub struct Store {
     aborted_on_open: Vec<EpisodeId>,
     quarantined_on_open: Vec<Quarantined>,
     /// The writer's lock (`None` when read-only); released when dropped.
-    _lock: Option<File>,
+    _lock: Option<(File, File)>,
 }
 
 /// An orphaned episode file that [`Store::open`] moved to quarantine
@@ -596,7 +597,7 @@ pub fn lock_path(path: &Path) -> PathBuf {
 
 /// Takes the exclusive writer lock of the database at `path` (without waiting) and writes this
 /// process's id into the lock file (for the error message of the next writer).
-fn lock_writer(path: &Path) -> Result<File> {
+fn lock_writer(path: &Path) -> Result<(File, File)> {
     let lock = lock_path(path);
     let io = |op| {
         let (path, lock) = (path.to_path_buf(), lock.clone());
@@ -619,10 +620,28 @@ fn lock_writer(path: &Path) -> Result<File> {
         }
         Err(TryLockError::Error(e)) => return Err(io("lock")(e)),
     }
+    // The database file itself is locked too: a lock file deleted (or replaced) while its
+    // writer runs would otherwise let a second writer in. (`flock` and SQLite's own `fcntl`
+    // byte-range locks are independent on local file systems.)
+    let db = File::options()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(path)
+        .map_err(io("open the database"))?;
+    match db.try_lock() {
+        Ok(()) => {}
+        Err(TryLockError::WouldBlock) => {
+            let holder = ", by a writer whose lock file was deleted or replaced".to_owned();
+            return Err(StoreError::Locked { path: path.to_path_buf(), lock, holder });
+        }
+        Err(TryLockError::Error(e)) => return Err(io("lock the database")(e)),
+    }
     file.set_len(0).map_err(io("truncate"))?;
     file.seek(SeekFrom::Start(0)).map_err(io("seek"))?;
     file.write_all(format!("pid {}\n", std::process::id()).as_bytes()).map_err(io("write"))?;
-    Ok(file)
+    Ok((file, db))
 }
 
 impl Store {
@@ -660,6 +679,16 @@ impl Store {
         let store = Store { conn, path, aborted_on_open: Vec::new(), quarantined_on_open: Vec::new(), _lock: None };
         store.conn.busy_timeout(Duration::from_secs(5)).map_err(store.sql("set busy_timeout"))?;
         let found = store.schema_version()?;
+        if found == 0 {
+            // No schema at all: an empty file, or a database that is not a campaign store.
+            return Err(invalid(
+                "schema version",
+                format!(
+                    "{} is not a Mulligan campaign store (it has no schema: an empty file, or another database)",
+                    store.path.display()
+                ),
+            ));
+        }
         if found != i64::from(SCHEMA_VERSION) {
             if found > i64::from(SCHEMA_VERSION) {
                 return Err(StoreError::TooNew { path: store.path.clone(), found, supported: SCHEMA_VERSION });

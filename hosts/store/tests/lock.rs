@@ -44,6 +44,23 @@ fn expect_locked(db: &Path, result: Result<Store, StoreError>) -> String {
     }
 }
 
+/// Deleting the lock file while its writer runs lets no second writer in: the database file is
+/// locked too.
+#[test]
+fn a_deleted_lock_file_does_not_admit_a_second_writer() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("campaign.sqlite");
+    let mut writer = Store::open(&db).unwrap();
+    std::fs::remove_file(lock_path(&db)).unwrap();
+    let msg = expect_locked(&db, Store::open(&db));
+    assert!(msg.contains("lock file was deleted or replaced"), "{msg}");
+    writer.add_arm("ours", "m", &json!({})).unwrap();
+    drop(writer);
+    // Once the writer is gone the campaign opens again.
+    let reopened = Store::open(&db).unwrap();
+    assert_eq!(reopened.arms().unwrap().len(), 1);
+}
+
 #[test]
 fn a_second_writer_in_the_same_process_is_refused_and_readers_still_work() {
     let dir = tempfile::tempdir().unwrap();

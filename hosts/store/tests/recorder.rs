@@ -684,8 +684,16 @@ fn reports_list_and_show_episodes() {
     let path = c.store.episode(id).unwrap().mcap_path;
     let mut bytes = std::fs::read(&path).unwrap();
     bytes[20] ^= 0xff;
-    std::fs::write(&path, bytes).unwrap();
+    std::fs::write(&path, &bytes).unwrap();
     assert!(episode_summary(&c.store, id, false).unwrap().contains("MISMATCH"));
+    // A finished recording whose footer was altered (the summary's offset, the most significant
+    // byte of the footer's `summary_start`) is not called unfinished.
+    let n = bytes.len();
+    bytes[n - 21] ^= 0x7f;
+    std::fs::write(&path, &bytes).unwrap();
+    let shown = episode_summary(&c.store, id, false).unwrap();
+    assert!(shown.contains("MISMATCH") && shown.contains("not a readable MCAP file"), "{shown}");
+    assert!(!shown.contains("did not finish"), "{shown}");
 }
 
 #[test]

@@ -399,4 +399,9 @@ fn read_only_open_beside_the_writer_changes_nothing() {
     let missing = f.path.with_file_name("missing.sqlite");
     assert!(Store::open_read_only(&missing).is_err());
     assert!(!missing.exists());
+    // An empty file is not a campaign store (not one "to migrate").
+    let empty = f.path.with_file_name("empty.sqlite");
+    std::fs::write(&empty, b"").unwrap();
+    let e = Store::open_read_only(&empty).map(drop).expect_err("an empty file is refused").to_string();
+    assert!(e.contains("is not a Mulligan campaign store") && !e.contains("migrate"), "{e}");
 }

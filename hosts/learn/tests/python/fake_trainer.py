@@ -5,7 +5,8 @@ Reads the job manifest named by MULLIGAN_TRAIN_MANIFEST and the round's data exp
 writes an actor and a critic in the model contract with the `onnx` package: the actor predicts
 noise = 0.5 * noisy_action, the critic scores Q = -mean((a - mean action of D_h)^2). With
 `--break KEY=VALUE` it overwrites one metadata entry, so the test can check that a mismatched model
-is refused (the test must be able to fail).
+is refused (the test must be able to fail); with `--nan-while=PATH` the actor's weight is NaN while
+the file PATH exists (a trainer that diverged, fixed by removing the file).
 """
 
 import json
@@ -43,10 +44,13 @@ def main():
         "mulligan.clip_sample_range": "1.0", "mulligan.set_alpha_to_one": "true", "mulligan.steps_offset": "0",
         "mulligan.action_low": json.dumps(low.tolist()), "mulligan.action_high": json.dumps(high.tolist())})
     critic_meta = dict(common, **{"mulligan.role": "critic"})
+    half = 0.5
     for arg in sys.argv[1:]:
         if arg.startswith("--break="):
             key, value = arg[len("--break="):].split("=", 1)
             actor_meta[key] = value
+        if arg.startswith("--nan-while=") and os.path.exists(arg[len("--nan-while="):]):
+            half = float("nan")
     f = TensorProto.FLOAT
     actor = model(
         [helper.make_node("Mul", ["noisy_action", "half"], ["noise"])],
@@ -54,7 +58,7 @@ def main():
          helper.make_tensor_value_info("noisy_action", f, ["batch", h, a]),
          helper.make_tensor_value_info("timestep", TensorProto.INT64, ["batch"])],
         [helper.make_tensor_value_info("noise", f, ["batch", h, a])],
-        [helper.make_tensor("half", f, [], [0.5])], actor_meta)
+        [helper.make_tensor("half", f, [], [half])], actor_meta)
     centre = demo.mean(axis=0).astype(np.float32).reshape(1, 1, a)
     critic = model(
         [helper.make_node("Sub", ["action", "centre"], ["d"]),

@@ -163,7 +163,14 @@ pub struct TrainConfig {
     /// built-in trainer's settings above are then unused.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub command: Option<String>,
+    /// How long one run of `command` may take before it is killed with its process group
+    /// (minutes, 1..=10080; default [`DEFAULT_TRAIN_TIMEOUT_MINUTES`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timeout_minutes: Option<u64>,
 }
+
+/// The external trainer's default timeout: 12 hours.
+pub const DEFAULT_TRAIN_TIMEOUT_MINUTES: u64 = 720;
 
 /// The robots a campaign can run on.
 pub const ROBOTS: [&str; 2] = [MUJOCO_SIM, FRANKA_ROS2];
@@ -277,6 +284,12 @@ impl Config {
         if self.name.trim().is_empty() {
             return Err(bad("name", "must not be empty"));
         }
+        if !mulligan_host::task::valid_id(&self.task) {
+            return Err(bad(
+                "task",
+                format!("{:?} is not a plugin id (letters, digits, - and _; `mulligan tasks` lists them)", self.task),
+            ));
+        }
         if !ROBOTS.contains(&self.robot.as_str()) {
             return Err(bad(
                 "robot",
@@ -315,6 +328,14 @@ impl Config {
         positive("budget", u64::from(self.budget), 10_000)?;
         positive("evaluation", u64::from(self.evaluation), 10_000)?;
         positive("candidates", u64::from(self.candidates), 1 << 22)?;
+        // Caught here, not after a round of episodes: the coverage fill picks up to `budget`
+        // states among the candidates.
+        if self.candidates < self.budget {
+            return Err(bad(
+                "candidates",
+                format!("must be at least budget ({}) to fill a round, got {}", self.budget, self.candidates),
+            ));
+        }
         positive("horizon_steps", self.horizon_steps, 100_000)?;
         if self.promotion_cap > self.budget {
             return Err(bad(
@@ -336,6 +357,12 @@ impl Config {
         positive("train.batch", t.batch as u64, 65_536)?;
         if t.hidden.is_empty() || t.hidden.iter().any(|&h| h == 0 || h > 4096) {
             return Err(bad("train.hidden", "needs 1 or more layers of 1..=4096 units"));
+        }
+        if let Some(m) = t.timeout_minutes {
+            if t.command.is_none() {
+                return Err(bad("train.timeout_minutes", "is for an external train.command only"));
+            }
+            positive("train.timeout_minutes", m, 10_080)?;
         }
         if let Some(command) = &t.command {
             if command.trim().is_empty() {
@@ -406,6 +433,9 @@ mod tests {
             Config::parse(&DEFAULT.replacen(from, to, 1)).unwrap_err().field
         };
         assert_eq!(with("rounds = ", "rounds = 0 #"), "rounds");
+        assert_eq!(with("candidates = 4096", "candidates = 39"), "candidates");
+        assert_eq!(with("task = \"square-broad\"", "task = \"../../tmp/evil\""), "task");
+        assert_eq!(with("task = \"square-broad\"", "task = \"\""), "task");
         assert_eq!(with("arms = [", "arms = [\"dagger\", "), "arms[0]");
         assert_eq!(with("best_of_n = ", "best_of_n = 0 #"), "policy.best_of_n");
         assert_eq!(with("robot = \"mujoco-sim\"", "robot = \"franka\""), "robot");
@@ -417,6 +447,12 @@ mod tests {
         assert_eq!(Config::parse(&external).unwrap().train.command.as_deref(), Some("python train.py"));
         let with_baseline = external.replacen("arms = [", "arms = [\"filtered-bc\", ", 1);
         assert_eq!(Config::parse(&with_baseline).unwrap_err().field, "train.command");
+        let timeout = |m: &str| {
+            let text = DEFAULT.replacen("hidden = [128, 128]", &format!("hidden = [128, 128]\n{m}"), 1);
+            Config::parse(&text).map_err(|e| e.field)
+        };
+        assert_eq!(timeout("timeout_minutes = 5").unwrap_err(), "train.timeout_minutes", "no command");
+        assert_eq!(timeout("command = \"t\"\ntimeout_minutes = 0").unwrap_err(), "train.timeout_minutes");
     }
 
     /// The default configuration on the Franka over ROS 2, with `ros2` appended.

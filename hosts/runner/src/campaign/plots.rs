@@ -26,6 +26,23 @@ const COLOURS: [RGBColor; 8] = [
 /// (resvg maps a bare `sans-serif` to a family that may not be installed, and draws no text).
 const FONT: &str = "DejaVu Sans, Arial, sans-serif";
 
+/// Writes a chart as `out/NAME.svg` and `out/NAME.png` (each whole or not at all).
+pub fn save(
+    out: &std::path::Path,
+    name: &str,
+    svg: &str,
+    fonts: &std::sync::Arc<resvg::usvg::fontdb::Database>,
+) -> Result<(), Failure> {
+    let write = |file: String, bytes: &[u8]| {
+        mulligan_host::fs::write_atomically(&out.join(&file), bytes)
+            .map_err(|e| Failure::Other(format!("writing {file}: {e}")))
+    };
+    write(format!("{name}.svg"), svg.as_bytes())?;
+    let png = crate::card::render_at(svg, 1.5, fonts).map_err(Failure::Other)?;
+    let bytes = png.encode_png().map_err(|e| Failure::Other(format!("encoding {name}.png: {e}")))?;
+    write(format!("{name}.png"), &bytes)
+}
+
 fn failed(e: impl std::fmt::Display) -> Failure {
     Failure::Other(format!("drawing a plot: {e}"))
 }

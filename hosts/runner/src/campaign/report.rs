@@ -14,6 +14,7 @@ use std::path::Path;
 
 use mulligan_core::episode::EpisodePurpose;
 use mulligan_core::stats;
+use mulligan_host::fs::write_atomically;
 use mulligan_store::store::{Episode, EpisodeStatus, Store};
 use serde_json::{Value, json};
 
@@ -129,11 +130,7 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
     let fonts = crate::card::fonts();
     let mut html = String::new();
     let mut summary = BTreeMap::<String, Value>::new();
-    let save = |name: &str, svg: &str| -> Result<(), Failure> {
-        std::fs::write(out.join(format!("{name}.svg")), svg).map_err(|e| other(format!("writing {name}.svg: {e}")))?;
-        let png = crate::card::render_at(svg, 1.5, &fonts).map_err(Failure::Other)?;
-        png.save_png(out.join(format!("{name}.png"))).map_err(|e| other(format!("writing {name}.png: {e}")))
-    };
+    let save = |name: &str, svg: &str| plots::save(out, name, svg, &fonts);
 
     // Success per round per arm (Wilson z = 1), and the failure rate on a log scale.
     let mut success = Vec::new();
@@ -374,9 +371,17 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
     }
     html += "</table><h2>Failure and coverage maps</h2><p>First two reset dimensions; green = success, red = failure, blue = collected initial state.</p>";
     html += &maps;
-    std::fs::write(out.join("index.html"), html).map_err(|e| other(format!("writing index.html: {e}")))?;
-    let summary = json!({ "campaign": d.name, "task": d.task, "rounds": d.rounds, "seed": config.seed, "budget": config.budget, "evaluation": config.evaluation, "results": summary });
-    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary).map_err(other)?)
+    write_atomically(&out.join("index.html"), html.as_bytes())
+        .map_err(|e| other(format!("writing index.html: {e}")))?;
+    // The whole configuration but its name and seed: what `campaign compare` requires the
+    // campaigns it pools to share.
+    let mut shared = serde_json::to_value(&config).map_err(other)?;
+    if let Some(m) = shared.as_object_mut() {
+        m.remove("name");
+        m.remove("seed");
+    }
+    let summary = json!({ "campaign": d.name, "task": d.task, "rounds": d.rounds, "seed": config.seed, "budget": config.budget, "evaluation": config.evaluation, "config": shared, "results": summary });
+    write_atomically(&out.join("summary.json"), serde_json::to_string_pretty(&summary).map_err(other)?.as_bytes())
         .map_err(|e| other(format!("writing summary.json: {e}")))?;
     Ok(())
 }

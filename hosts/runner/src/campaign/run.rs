@@ -21,7 +21,7 @@ use mulligan_core::episode::{EpisodePurpose, FrameSource};
 use mulligan_core::rng::SplitMix64;
 use mulligan_core::select::{Outcome, Pick as CorePick, PickReason, SelectConfig};
 use mulligan_core::sobol::Purpose;
-use mulligan_core::task::{EventKind, StageEvent, TaskInfo};
+use mulligan_core::task::{EventKind, StageEvent, TaskInfo, TaskOutcome};
 use mulligan_host::{Planner, TaskHost};
 use mulligan_learn::{Actor, Critic, Policy, PolicyConfig, Runtime, SessionOptions};
 use mulligan_robot::{Action, OperatorEvent};
@@ -606,6 +606,17 @@ impl<'h> Campaign<'h> {
                     write_model(&critic_path, &critic)?;
                 }
             }
+            // Models that cannot act (NaN weights: a diverged or broken trainer) are not kept, so
+            // a resumed campaign trains again instead of failing every episode the same way.
+            if let Err(e) = probe_models(runtime, &actor_path, need_critic.then_some(critic_path.as_path())) {
+                for f in &files {
+                    let _ = std::fs::remove_file(f);
+                }
+                return Err(other(format!(
+                    "the models trained for round {round}, arm {} cannot act ({e}); they were not kept: fix the training (a diverged run, NaN weights) and resume",
+                    method.as_str()
+                )));
+            }
             let sha = fingerprint(&files).ok_or_else(|| other("cannot read back the models just written"))?;
             match stored {
                 // Training is deterministic: files that were lost or damaged come back the same.
@@ -780,11 +791,16 @@ impl<'h> Campaign<'h> {
                         )
                         .map_err(other)?;
                         for e in &s.events {
-                            let stage = self
-                                .info
-                                .stages
-                                .get(e.stage as usize)
-                                .map_or_else(|| e.stage.to_string(), |st| st.name.clone());
+                            // Stage indices can come from the network (a robot's operator
+                            // events): one the task does not have is dropped, not judged.
+                            let Some(stage) = self.info.stages.get(e.stage as usize).map(|st| st.name.clone()) else {
+                                log::warn!(
+                                    "ignored an event of stage {} (the task has {} stages)",
+                                    e.stage,
+                                    self.info.stages.len()
+                                );
+                                continue;
+                            };
                             let event = if e.kind == EventKind::Reached {
                                 StageEventKind::Complete
                             } else {
@@ -812,7 +828,7 @@ impl<'h> Campaign<'h> {
                                     )
                                 }
                                 OperatorEvent::Outcome(o) => {
-                                    labelled = Some(o);
+                                    labelled = valid_label(o, self.info.stages.len()).or(labelled);
                                     Ok(())
                                 }
                             }
@@ -851,7 +867,9 @@ impl<'h> Campaign<'h> {
                                 robot.label_timeout().as_secs_f64()
                             )));
                         }
-                        labelled = robot.wait_for_outcome(std::time::Duration::from_millis(100));
+                        labelled = robot
+                            .wait_for_outcome(std::time::Duration::from_millis(100))
+                            .and_then(|o| valid_label(o, self.info.stages.len()));
                     }
                     for op in robot.take_operator_events() {
                         if let OperatorEvent::CounterfactualRequested { time } = op {
@@ -1011,10 +1029,37 @@ fn raw_png(image: &mulligan_store::cdr::Image) -> Option<Vec<u8>> {
     resvg::tiny_skia::Pixmap::from_vec(rgba, size)?.encode_png().ok()
 }
 
+/// Loads the models just written and makes one decision with them on a zero observation (the
+/// critic reranking two samples when there is one): an error if either gives non-finite values.
+fn probe_models(runtime: &Runtime, actor: &Path, critic: Option<&Path>) -> Result<(), String> {
+    let options = SessionOptions::default();
+    let actor = Actor::load(runtime, actor, &options).map_err(|e| e.to_string())?;
+    let obs = vec![0.0; actor.spec().dims.obs_dim];
+    let critic = critic.map(|c| Critic::load(runtime, c, &options)).transpose().map_err(|e| e.to_string())?;
+    let samples = if critic.is_some() { 2 } else { 1 };
+    let mut policy =
+        Policy::new(actor, critic, &PolicyConfig { samples, inference_steps: 2 }).map_err(|e| e.to_string())?;
+    let d = policy.act(&obs, 0).map_err(|e| e.to_string())?;
+    match d.samples.iter().chain(&d.q).find(|v| !v.is_finite()) {
+        Some(v) => Err(format!("a decision on a zero observation holds {v}")),
+        None => Ok(()),
+    }
+}
+
+/// An operator's label, if its failed stage is one the task has (`stages` of them); a label
+/// naming another stage (it can come from the network) is dropped with a warning.
+fn valid_label(o: TaskOutcome, stages: usize) -> Option<TaskOutcome> {
+    match o.failed_stage {
+        Some(s) if s as usize >= stages => {
+            log::warn!("ignored an outcome label `failure {s}` (the task has {stages} stages, 0..{stages})");
+            None
+        }
+        _ => Some(o),
+    }
+}
+
 fn write_model(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
-    let tmp = path.with_extension("onnx.tmp");
-    std::fs::write(&tmp, bytes).map_err(|e| other(format!("cannot write {}: {e}", tmp.display())))?;
-    std::fs::rename(&tmp, path).map_err(|e| other(format!("cannot write {}: {e}", path.display())))
+    mulligan_host::fs::write_atomically(path, bytes).map_err(|e| other(format!("cannot write {}: {e}", path.display())))
 }
 
 /// Fisher–Yates with the core's seeded generator.

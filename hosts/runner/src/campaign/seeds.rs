@@ -11,6 +11,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use mulligan_core::stats;
+use mulligan_host::fs::write_atomically;
 use serde_json::{Value, json};
 
 use super::config::Method;
@@ -42,7 +43,52 @@ fn read(dir: &Path) -> Result<Seed, Failure> {
             return Err(Failure::Input(format!("{}: `{key}` is missing", path.display())));
         }
     }
+    check_results(&summary)
+        .map_err(|(field, problem)| Failure::Input(format!("{}: {field}: {problem}", path.display())))?;
     Ok(Seed { dir: dir.to_path_buf(), summary })
+}
+
+/// Checks what `compare` reads of a summary: every success rate a number in [0, 1] (or null,
+/// an arm not evaluated), every discordant count a non-negative integer.
+fn check_results(summary: &Value) -> Result<(), (String, String)> {
+    let arms =
+        summary["results"]["arms"].as_object().ok_or(("results.arms".to_owned(), "is not an object".to_owned()))?;
+    for (arm, rows) in arms {
+        let rows = rows.as_array().ok_or((format!("results.arms.{arm}"), "is not a list".to_owned()))?;
+        for (i, r) in rows.iter().enumerate() {
+            let field = format!("results.arms.{arm}[{i}]");
+            if r["round"].as_u64().is_none() {
+                return Err((format!("{field}.round"), format!("{} is not a round number", r["round"])));
+            }
+            let rate = &r["evaluation"]["rate"];
+            if !rate.is_null() && !rate.as_f64().is_some_and(|v| (0.0..=1.0).contains(&v)) {
+                return Err((format!("{field}.evaluation.rate"), format!("{rate} is not a rate in [0, 1]")));
+            }
+        }
+    }
+    for (i, p) in summary["results"]["paired_mcnemar"].as_array().into_iter().flatten().enumerate() {
+        for key in ["a_only", "b_only"] {
+            if !p[key].is_null() && p[key].as_u64().is_none() {
+                return Err((format!("results.paired_mcnemar[{i}].{key}"), format!("{} is not a count", p[key])));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The first key at which two configurations differ (`train.actor_steps`), if any.
+fn first_difference(a: &Value, b: &Value, at: &str) -> Option<String> {
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+            keys.into_iter().find_map(|k| {
+                let path = if at.is_empty() { k.clone() } else { format!("{at}.{k}") };
+                first_difference(x.get(k).unwrap_or(&Value::Null), y.get(k).unwrap_or(&Value::Null), &path)
+            })
+        }
+        _ if a == b => None,
+        _ => Some(at.to_owned()),
+    }
 }
 
 /// The evaluation success rate of `arm` at `round` in `seed`, if it was evaluated.
@@ -83,6 +129,21 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<(), Failure> {
                     first[key]
                 )));
             }
+        }
+    }
+    // Summaries since the configuration went into them: the whole configuration but the seed
+    // and the name must agree, or the seeds are not replicates of one experiment.
+    for s in &seeds[1..] {
+        if let (Some(a), Some(b)) = (first.get("config"), s.summary.get("config"))
+            && let Some(key) = first_difference(a, b, "")
+        {
+            return Err(Failure::Input(format!(
+                "{}: the configuration differs from {}'s at `{key}` ({} against {}): compare pools seeds of one configuration",
+                s.dir.display(),
+                seeds[0].dir.display(),
+                key.split('.').try_fold(b, |v, k| v.get(k)).unwrap_or(&Value::Null),
+                key.split('.').try_fold(a, |v, k| v.get(k)).unwrap_or(&Value::Null),
+            )));
         }
     }
     let mut seen = BTreeMap::new();
@@ -155,9 +216,7 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<(), Failure> {
         false,
         0.0,
     )?;
-    std::fs::write(out.join("success.svg"), &svg).map_err(|e| other(format!("writing success.svg: {e}")))?;
-    let png = crate::card::render_at(&svg, 1.5, &crate::card::fonts()).map_err(Failure::Other)?;
-    png.save_png(out.join("success.png")).map_err(|e| other(format!("writing success.png: {e}")))?;
+    super::plots::save(out, "success", &svg, &crate::card::fonts())?;
 
     let f = |v: &Value| v.as_f64().map_or("–".to_string(), |x| if x.is_nan() { "–".into() } else { format!("{x:.3}") });
     let seed_list: Vec<String> = seeds.iter().map(|s| s.summary["seed"].to_string()).collect();
@@ -200,11 +259,12 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<(), Failure> {
         );
     }
     html += "</table>";
-    std::fs::write(out.join("index.html"), html).map_err(|e| other(format!("writing index.html: {e}")))?;
+    write_atomically(&out.join("index.html"), html.as_bytes())
+        .map_err(|e| other(format!("writing index.html: {e}")))?;
     let dirs: Vec<String> = seeds.iter().map(|s| s.dir.display().to_string()).collect();
     let summary = json!({ "task": first["task"], "rounds": rounds, "budget": first["budget"], "evaluation": first["evaluation"],
         "seeds": seed_list, "campaigns": dirs, "arms": per_arm, "paired": paired });
-    std::fs::write(out.join("compare.json"), serde_json::to_string_pretty(&summary).map_err(other)?)
+    write_atomically(&out.join("compare.json"), serde_json::to_string_pretty(&summary).map_err(other)?.as_bytes())
         .map_err(|e| other(format!("writing compare.json: {e}")))
 }
 
@@ -277,6 +337,34 @@ mod tests {
         let same = tmp.path().join("again");
         std::fs::create_dir_all(same.join("report")).unwrap();
         std::fs::copy(a.join("report/summary.json"), same.join("report/summary.json")).unwrap();
-        assert!(err(&[a, same]).contains("seed 1"));
+        assert!(err(&[a.clone(), same]).contains("seed 1"));
+        // Rates that are not rates, counts that are not counts.
+        for (from, to, field) in [
+            ("\"rate\":0.4", "\"rate\":7.5", "results.arms.hg-dagger[1].evaluation.rate"),
+            ("\"rate\":0.4", "\"rate\":-3", "results.arms.hg-dagger[1].evaluation.rate"),
+            ("\"rate\":0.4", "\"rate\":\"high\"", "results.arms.hg-dagger[1].evaluation.rate"),
+            ("\"a_only\":0", "\"a_only\":-1", "results.paired_mcnemar[0].a_only"),
+        ] {
+            let c = campaign(tmp.path(), 9, [[0.2, 0.4], [0.3, 0.6]], [0, 0]);
+            let text = std::fs::read_to_string(c.join("report/summary.json")).unwrap();
+            assert!(text.contains(from), "{text}");
+            std::fs::write(c.join("report/summary.json"), text.replacen(from, to, 1)).unwrap();
+            let e = err(&[a.clone(), c]);
+            assert!(e.contains(field), "{field} not in {e}");
+        }
+        // Campaigns of different configurations.
+        let with_config = |seed: u64, steps: u64| {
+            let c = campaign(tmp.path(), seed, [[0.2, 0.4], [0.3, 0.6]], [0, 0]);
+            let mut v: Value =
+                serde_json::from_str(&std::fs::read_to_string(c.join("report/summary.json")).unwrap()).unwrap();
+            v["config"] = json!({ "arms": ["hg-dagger"], "train": { "actor_steps": steps, "batch": 256 } });
+            std::fs::write(c.join("report/summary.json"), v.to_string()).unwrap();
+            c
+        };
+        let (x, y) = (with_config(11, 6000), with_config(12, 3000));
+        let e = err(&[x.clone(), y]);
+        assert!(e.contains("`train.actor_steps` (3000 against 6000)"), "{e}");
+        let z = with_config(13, 6000);
+        assert!(compare(&[x, z], &out).is_ok());
     }
 }

@@ -69,6 +69,9 @@ pub fn job(command: &str, config: &Config, round: u32, seed: u64, critic: bool) 
         horizon: config.policy.horizon,
         exec_horizon: config.policy.exec_horizon,
         critic,
+        timeout: std::time::Duration::from_secs(
+            60 * config.train.timeout_minutes.unwrap_or(super::config::DEFAULT_TRAIN_TIMEOUT_MINUTES),
+        ),
     }
 }
 
@@ -81,6 +84,10 @@ pub fn external(
     job: &ExternalJob,
     progress: &mut Progress,
 ) -> Result<(Vec<u8>, Option<Vec<u8>>), Failure> {
+    // A run cut short (the runner killed) may have left its trainer running: stop it first.
+    if mulligan_learn::supervise::kill_leftover(work) {
+        progress.note(&format!("stopped the trainer an earlier run left in {}", work.display()));
+    }
     if work.exists() {
         std::fs::remove_dir_all(work).map_err(|e| other(format!("cannot empty {}: {e}", work.display())))?;
     }
