@@ -363,5 +363,5 @@ fn an_external_trainer_trains_every_arm_and_round_on_its_own_data() {
         .collect();
     assert!(kept.is_empty(), "{kept:?}");
     std::fs::remove_file(&flag).unwrap();
-    ok(run());
+    ok(command(&["campaign", "run", "--dir", dir.to_str().unwrap(), "--progress", "quiet"]).output().unwrap());
 }
