@@ -1077,3 +1077,18 @@ pub fn uniform_states(info: &TaskInfo, seed: u64, count: u32) -> Vec<Vec<f64>> {
         .map(|_| info.space.dimensions().iter().map(|d| d.low + rng.next_f64() * (d.high - d.low)).collect())
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn labels_naming_a_stage_the_task_lacks_are_dropped() {
+        let failure = |s| TaskOutcome { success: false, failed_stage: Some(s), score: 0.0 };
+        let success = TaskOutcome { success: true, failed_stage: None, score: 1.0 };
+        assert_eq!(valid_label(success, 2), Some(success));
+        assert_eq!(valid_label(failure(1), 2), Some(failure(1)));
+        assert_eq!(valid_label(failure(2), 2), None);
+        assert_eq!(valid_label(failure(u32::MAX), 2), None);
+    }
+}
