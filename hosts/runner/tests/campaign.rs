@@ -265,6 +265,34 @@ fn bad_configurations_exit_2_naming_the_field() {
     assert!(own.join("campaign.sqlite").exists());
 }
 
+/// A crash part way through `campaign new` leaves no campaign (the store is made under another
+/// name and renamed into place); the next `campaign new` replaces the leftover and makes the
+/// whole campaign.
+#[test]
+fn a_campaign_is_created_whole_or_not_at_all() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("c");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = tmp.path().join("c.toml");
+    std::fs::write(&cfg, TINY).unwrap();
+    // What a crash between two arms leaves: a partial store under its temporary name.
+    std::fs::write(dir.join("campaign.sqlite.creating"), b"a store cut short").unwrap();
+    let status = command(&["campaign", "status", "--dir", dir.to_str().unwrap()]).output().unwrap();
+    assert!(!status.status.success(), "no campaign yet");
+    ok(command(&["campaign", "new", "--dir", dir.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+        .output()
+        .unwrap());
+    let left: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .filter(|n| n.contains("creating"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+    let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+    let arms = store.arms().unwrap();
+    assert_eq!(arms.len(), 1 + 5, "the base demonstrations and the five arms: {arms:?}");
+}
+
 #[test]
 fn an_external_trainer_trains_every_arm_and_round_on_its_own_data() {
     let tmp = tempfile::tempdir().unwrap();

@@ -89,14 +89,41 @@ pub fn create(dir: &Path, config: &Config, text: &str) -> Result<(), Failure> {
             toml.display()
         )));
     }
-    std::fs::write(&toml, text).map_err(|e| other(format!("cannot write campaign.toml: {e}")))?;
-    let mut store = Store::open(&db).map_err(other)?;
-    let value = serde_json::to_value(config).map_err(other)?;
-    store.init_campaign(&config.name, &config.task, &value).map_err(other)?;
-    store.add_arm(BASE_ARM, "base-demos", &json!({})).map_err(other)?;
-    for arm in &config.arms {
-        store.add_arm(arm, arm, &json!({})).map_err(other)?;
+    mulligan_host::fs::write_atomically(&toml, text.as_bytes())
+        .map_err(|e| other(format!("cannot write campaign.toml: {e}")))?;
+    // The store is made whole under another name and renamed into place: a crash part way (say
+    // between two arms) leaves no campaign with fewer arms, only a file the next try replaces.
+    let mut partial = db.clone().into_os_string();
+    partial.push(".creating");
+    let partial = PathBuf::from(partial);
+    let remove = |p: &Path| match std::fs::remove_file(p) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(other(format!("cannot remove {}: {e}", p.display()))),
+        _ => Ok(()),
+    };
+    remove(&partial)?;
+    {
+        let mut store = Store::open(&partial).map_err(other)?;
+        let value = serde_json::to_value(config).map_err(other)?;
+        store.init_campaign(&config.name, &config.task, &value).map_err(other)?;
+        store.add_arm(BASE_ARM, "base-demos", &json!({})).map_err(other)?;
+        for arm in &config.arms {
+            store.add_arm(arm, arm, &json!({})).map_err(other)?;
+        }
+        // Closing the last connection checkpoints the write-ahead log into the file.
     }
+    let side = |suffix: &str| {
+        let mut p = partial.clone().into_os_string();
+        p.push(suffix);
+        PathBuf::from(p)
+    };
+    // With the last connection closed SQLite has checkpointed and removed its log; a log left
+    // would hold rows the renamed file lacks.
+    if side("-wal").exists() {
+        return Err(other(format!("{} kept its write-ahead log after closing", partial.display())));
+    }
+    remove(&side("-shm"))?;
+    std::fs::rename(&partial, &db).map_err(|e| other(format!("cannot create {}: {e}", db.display())))?;
+    remove(&mulligan_store::store::lock_path(&partial))?;
     Ok(())
 }
 
