@@ -46,9 +46,23 @@ pub(crate) fn compile(bytes: &[u8], name: &str, cache: Option<&Path>) -> Result<
     Ok((engine, component))
 }
 
-/// A store with the memory limit and the fuel of one call.
+/// The most core instances (and memories, and tables) one component instance may hold.
+pub const MAX_INSTANCES: usize = 16;
+/// The most elements a table may grow to.
+pub const MAX_TABLE_ELEMENTS: usize = 1 << 16;
+
+/// A store with the memory limit, the caps above and the fuel of one call.
 pub(crate) fn new_store(engine: &Engine, limits: &Limits, name: &str) -> Result<Store<StoreLimits>, HostError> {
-    let store_limits = StoreLimitsBuilder::new().memory_size(limits.memory_bytes).trap_on_grow_failure(true).build();
+    // Besides the memory: caps on what an instance may create (our components need one or two of
+    // each), so a malicious one cannot make thousands of tables or instances.
+    let store_limits = StoreLimitsBuilder::new()
+        .memory_size(limits.memory_bytes)
+        .instances(MAX_INSTANCES)
+        .memories(MAX_INSTANCES)
+        .tables(MAX_INSTANCES)
+        .table_elements(MAX_TABLE_ELEMENTS)
+        .trap_on_grow_failure(true)
+        .build();
     let mut store = Store::new(engine, store_limits);
     store.limiter(|l| l);
     store

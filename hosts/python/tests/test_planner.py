@@ -187,3 +187,24 @@ def test_shared_between_threads(planner: Planner) -> None:
     with ThreadPoolExecutor(max_workers=4) as pool:
         got = list(pool.map(lambda seed: planner.sobol(space, seed, 0, 64).tolist(), range(16)))
     assert got == expected
+
+
+def test_default_limits_are_the_rust_hosts(planner: Planner) -> None:
+    """A planner made with no arguments is limited as the Rust host is (fuel and memory), so a
+    runaway request stops in both; ``None`` lifts a limit."""
+    import re
+    from pathlib import Path
+
+    from mulligan_planner import planner as p
+
+    runtime = (Path(__file__).resolve().parents[2] / "host" / "src" / "runtime.rs").read_text()
+    found = re.search(r"fuel_per_call: ([0-9_]+), memory_bytes: (\d+) << (\d+)", runtime)
+    assert found, "Limits::default() moved"
+    fuel, memory, shift = found.groups()
+    assert p.DEFAULT_FUEL == int(fuel.replace("_", ""))
+    assert p.DEFAULT_MEMORY_LIMIT == int(memory) << int(shift)
+    default = Planner(planner.path)
+    assert (default._fuel, default._memory_limit) == (p.DEFAULT_FUEL, p.DEFAULT_MEMORY_LIMIT)
+    unlimited = Planner(planner.path, fuel=None, memory_limit=None)
+    assert (unlimited._fuel, unlimited._memory_limit) == (None, None)
+    assert unlimited.wilson(3, 4, 1.0) == default.wilson(3, 4, 1.0)

@@ -111,23 +111,31 @@ def find_component() -> Path:
     )
 
 
+#: Fuel per call by default: the Rust host's (``Limits::default()``), far above any legitimate call.
+DEFAULT_FUEL = 200_000_000_000
+#: Linear memory by default: the Rust host's, 2 GiB.
+DEFAULT_MEMORY_LIMIT = 2 << 30
+
+
 class Planner:
     """The Mulligan planner component, loaded once and called with Python values.
 
     Args:
         path: the component file; by default :func:`find_component`.
-        fuel: if given, each call may execute at most this much wasmtime fuel (roughly one unit
-            per wasm instruction); running out raises :class:`PlannerTrap`.
-        memory_limit: if given, the most bytes of linear memory the instance may use;
-            exceeding it inside a call raises :class:`PlannerTrap`.
+        fuel: each call may execute at most this much wasmtime fuel (roughly one unit per wasm
+            instruction); running out raises :class:`PlannerTrap`. The default is the Rust
+            host's, :data:`DEFAULT_FUEL`; ``None`` takes the limit away.
+        memory_limit: the most bytes of linear memory the instance may use; exceeding it inside a
+            call raises :class:`PlannerTrap`. Default :data:`DEFAULT_MEMORY_LIMIT`; ``None``:
+            no limit.
     """
 
     def __init__(
         self,
         path: StrPath | None = None,
         *,
-        fuel: int | None = None,
-        memory_limit: int | None = None,
+        fuel: int | None = DEFAULT_FUEL,
+        memory_limit: int | None = DEFAULT_MEMORY_LIMIT,
     ) -> None:
         self._path = Path(path) if path is not None else find_component()
         if fuel is not None and (isinstance(fuel, bool) or not isinstance(fuel, int) or fuel <= 0):
