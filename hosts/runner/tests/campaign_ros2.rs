@@ -157,6 +157,11 @@ fn a_campaign_round_runs_through_ros2_against_the_simulated_franka_node() {
         assert!(table.contains(needle), "{needle}\nnot in:\n{table}");
     }
     assert!(stderr.contains("not ready: ee_pose, ee_target"), "{stderr}");
+    // A second writer on the pose topic sends NaN poses throughout: each is rejected and
+    // counted in its episode's report, and the campaign goes on.
+    let noise_args = ["--domain", &d.to_string(), "--topic", "/lab/franka/ee_pose", "--rate", "20", "--seconds", "170"];
+    let mut noise = Peer::python("noisy_peer.py", &noise_args.map(String::from));
+    noise.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
     let dir = tmp.path().join("campaign");
     let mut run = Command::new(env!("CARGO_BIN_EXE_mulligan"))
         .args(["campaign", "run", "--progress", "json", "--dir"])
@@ -190,6 +195,12 @@ fn a_campaign_round_runs_through_ros2_against_the_simulated_franka_node() {
     eprintln!("campaign done in {:?}", t0.elapsed());
     assert!(node.running(), "the sim node is still up: {}", node.stderr());
 
+    let reports: Vec<Value> =
+        log.lines().filter_map(|l| serde_json::from_str::<Value>(l).ok()).filter(|v| v["event"] == "episode").collect();
+    let rejected: u64 = reports.iter().filter_map(|v| v["episode"]["robot_rejected"].as_u64()).sum();
+    assert!(rejected > 0, "the NaN poses were counted in the episodes' reports: {reports:?}");
+    assert!(log.contains("the robot plugin rejected") && log.contains("not finite (NaN)"), "{log}");
+    drop(noise);
     let store = Store::open_read_only(dir.join("campaign.sqlite")).expect("store");
     let episodes = store.episodes().expect("episodes");
     let mut purposes = BTreeMap::new();

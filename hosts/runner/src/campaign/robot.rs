@@ -52,6 +52,23 @@ pub trait EpisodeRobot: Robot {
     fn label_timeout(&self) -> Duration {
         Duration::from_secs(600)
     }
+
+    /// What the robot's side refused or lost during this episode.
+    fn health(&self) -> RobotHealth {
+        RobotHealth::default()
+    }
+}
+
+/// Messages a robot plugin rejected (undecodable, out of range, wrong frame, out of order) and
+/// records it dropped (nobody took them in time) during one episode.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RobotHealth {
+    /// Messages rejected.
+    pub rejected: u64,
+    /// Robot-state and camera records dropped before the recorder took them.
+    pub dropped_records: u64,
+    /// The last rejection, for people.
+    pub last_rejection: Option<String>,
 }
 
 /// The simulator records nothing besides its steps.
@@ -107,7 +124,8 @@ impl Robots {
                         tracked.join(", ")
                     )));
                 }
-                Ok(Box::new(Ros2Episode { robot, horizon }))
+                let before = (robot.rejections().count, robot.dropped_records());
+                Ok(Box::new(Ros2Episode { robot, horizon, before }))
             }
         }
     }
@@ -117,6 +135,8 @@ impl Robots {
 struct Ros2Episode<'a> {
     robot: &'a mut FrankaRos2,
     horizon: u64,
+    /// The plugin's rejection and dropped-record counts when the episode began.
+    before: (u64, u64),
 }
 
 impl Robot for Ros2Episode<'_> {
@@ -177,5 +197,15 @@ impl EpisodeRobot for Ros2Episode<'_> {
 
     fn label_timeout(&self) -> Duration {
         self.robot.reset_timeout()
+    }
+
+    fn health(&self) -> RobotHealth {
+        let r = self.robot.rejections();
+        let rejected = r.count.saturating_sub(self.before.0);
+        RobotHealth {
+            rejected,
+            dropped_records: self.robot.dropped_records().saturating_sub(self.before.1),
+            last_rejection: (rejected > 0).then(|| r.recent.last().map(ToString::to_string)).flatten(),
+        }
     }
 }

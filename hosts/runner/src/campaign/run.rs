@@ -914,6 +914,16 @@ impl<'h> Campaign<'h> {
             // The robot holds still; what it handed over since the last step is recorded too.
             let stopped = robot.stop().map_err(other);
             let rest = robot.take_records().into_iter().try_for_each(|(t, r)| rec.record(t, r)).map_err(other);
+            let health = robot.health();
+            if health.rejected > 0 || health.dropped_records > 0 {
+                log::warn!(
+                    "{} episode: the robot plugin rejected {} message(s) (last: {}) and dropped {} record(s)",
+                    purpose.as_str(),
+                    health.rejected,
+                    health.last_rejection.as_deref().unwrap_or("-"),
+                    health.dropped_records
+                );
+            }
             if let Err(e) = result.and(stopped).and(rest) {
                 let (Failure::Input(why) | Failure::Other(why)) = &e;
                 let _ = rec.abort(&mut self.store, why);
@@ -981,6 +991,8 @@ impl<'h> Campaign<'h> {
                 interventions: recording.interventions,
                 counterfactual_requested: cf,
                 wall_s,
+                robot_rejected: health.rejected,
+                robot_dropped_records: health.dropped_records,
             });
         }
     }
@@ -1006,6 +1018,16 @@ pub struct EpisodeReport {
     pub counterfactual_requested: bool,
     /// Wall-clock seconds.
     pub wall_s: f64,
+    /// Messages the robot plugin rejected during the episode (left out of the JSON when 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub robot_rejected: u64,
+    /// Records the robot plugin dropped during the episode (left out when 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub robot_dropped_records: u64,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 fn purpose_name<S: serde::Serializer>(p: &EpisodePurpose, s: S) -> Result<S::Ok, S::Error> {

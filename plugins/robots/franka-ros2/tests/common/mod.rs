@@ -55,7 +55,8 @@ pub struct Peer {
 impl Peer {
     /// Starts `python tests/python/SCRIPT ARGS` with the loopback Cyclone config.
     pub fn python(script: &str, args: &[String]) -> Peer {
-        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python");
+        // This module's own folder, also when another crate's tests include it.
+        let dir = root().join("plugins/robots/franka-ros2/tests/python");
         let mut cmd = Command::new(python());
         cmd.arg("-u").arg(dir.join(script)).args(args).current_dir(&dir).env("CYCLONEDDS_URI", CYCLONE_LOOPBACK);
         Peer::spawn(cmd, script)
