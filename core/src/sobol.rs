@@ -18,8 +18,14 @@ use alloc::vec::Vec;
 use crate::error::{Error, Result};
 use crate::space::ResetSpace;
 
-/// The most values (points × dimensions) one call may produce: 2^26 (512 MiB of `f64`).
-pub const MAX_VALUES: u64 = 1 << 26;
+/// The most values (points × dimensions) one call may produce: 2^22 (32 MiB of `f64`).
+///
+/// One policy for limits: every cap of the core is set so that any request within the caps
+/// completes in seconds both natively and in the planner component under its default fuel and
+/// memory (`mulligan_host::Limits::default()`), with the same result; a request beyond a cap is
+/// the same typed error both ways, at once. (At 2^26 values the component ran out of fuel while
+/// the native call ran for minutes.)
+pub const MAX_VALUES: u64 = 1 << 22;
 
 /// Checks a `skip`/`count` request against the sequence length and [`MAX_VALUES`].
 fn check_request(dims: usize, skip: u32, count: u32) -> Result<()> {

@@ -346,6 +346,19 @@ fn bad_inputs_are_typed_errors_naming_the_field() {
         select_initial_states(&wide, &Vec::<Vec<f64>>::new(), &[], &[], &big).unwrap_err().field(),
         "config.candidates"
     );
+    // Work a call could not finish in seconds (in the component: before its fuel runs out) is
+    // refused at once, natively as in the component.
+    let huge = SelectConfig { budget: 70_000, promotion_cap: 0, candidates: 70_000, ..cfg.clone() };
+    let t = std::time::Instant::now();
+    assert_eq!(
+        select_initial_states(&s, &Vec::<Vec<f64>>::new(), &[], &[], &huge).unwrap_err().field(),
+        "config.budget"
+    );
+    assert!(t.elapsed() < std::time::Duration::from_secs(5), "refused before any work");
+    let many =
+        vec![Outcome { state: ok.clone(), success: true, failed_stage: None }; mulligan_core::select::MAX_STATES + 1];
+    assert_eq!(select_initial_states(&s, &Vec::<Vec<f64>>::new(), &many, &[], &cfg).unwrap_err().field(), "evaluation");
+    assert_eq!(select_initial_states(&s, &Vec::<Vec<f64>>::new(), &[], &many, &cfg).unwrap_err().field(), "history");
     let plan = select_initial_states(&s, std::slice::from_ref(&ok), &[], &[], &cfg).unwrap();
     assert_eq!(replace_with_counterfactual(&plan, 99).unwrap_err().field(), "at");
     assert_eq!(replace_with_counterfactual(&plan, 4).unwrap_err().field(), "at");

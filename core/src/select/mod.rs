@@ -60,6 +60,19 @@ pub use index::IndexStrategy;
 /// The most candidates one selection may use: 2^24.
 pub const MAX_CANDIDATES: u32 = 1 << 24;
 
+/// The most candidate values (candidates × dimensions) one selection may hold: 2^26.
+pub const MAX_CANDIDATE_VALUES: u64 = 1 << 26;
+
+/// The most fill work (coverage-fill picks × candidates: the fill updates every candidate's
+/// distance once per pick) one selection may ask for: 2^32 (the paper's M = 100 over C = 10^6
+/// is 10^8).
+/// Beyond it a request would run for minutes natively and out of fuel in the component (see
+/// [`crate::sobol::MAX_VALUES`] for the policy).
+pub const MAX_FILL_WORK: u64 = 1 << 32;
+
+/// The most states in each of `collected`, `evaluation` and `history`: 2^20.
+pub const MAX_STATES: usize = 1 << 20;
+
 /// One evaluation (or history) episode: where it started and how it ended.
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -185,15 +198,19 @@ pub fn select_initial_states_using<S: AsRef<[f64]>>(
 ) -> Result<Vec<Pick>> {
     check_config(config)?;
     let d = space.len();
-    if config.candidates as u64 * d as u64 > crate::sobol::MAX_VALUES {
+    if config.candidates as u64 * d as u64 > MAX_CANDIDATE_VALUES {
         return Err(Error::input(
             "config.candidates",
             format!(
-                "{} candidates × {d} dimensions exceeds the limit of {} values",
-                config.candidates,
-                crate::sobol::MAX_VALUES
+                "{} candidates × {d} dimensions exceeds the limit of {MAX_CANDIDATE_VALUES} values",
+                config.candidates
             ),
         ));
+    }
+    for (name, n) in [("collected", collected.len()), ("evaluation", evaluation.len()), ("history", history.len())] {
+        if n > MAX_STATES {
+            return Err(Error::input(name, format!("{n} states exceed the limit of {MAX_STATES}")));
+        }
     }
     let mut fixed = Vec::with_capacity((collected.len() + config.promotion_cap as usize) * d);
     for (i, s) in collected.iter().enumerate() {
@@ -207,6 +224,15 @@ pub fn select_initial_states_using<S: AsRef<[f64]>>(
         space.to_unit_into(&p.state, "evaluation", &mut fixed)?;
     }
     let fill = config.budget as usize - plan.len();
+    if fill as u64 * u64::from(config.candidates) > MAX_FILL_WORK {
+        return Err(Error::input(
+            "config.budget",
+            format!(
+                "{fill} coverage-fill picks over {} candidates exceed the limit of {MAX_FILL_WORK} on picks × candidates",
+                config.candidates
+            ),
+        ));
+    }
     let weights = hardness::Weights::new(space, history, config.hardness_bias, config.hardness_bandwidth)?;
     let picks = fill::farthest_points(space, &fixed, config.candidates, config.seed, fill, &weights, strategy);
     plan.extend(picks.into_iter().map(|(candidate, unit)| Pick {
@@ -240,6 +266,7 @@ fn check_config(c: &SelectConfig) -> Result<()> {
             format!("{} exceeds the maximum of {MAX_CANDIDATES}", c.candidates),
         ));
     }
+
     if !(c.hardness_bias.is_finite() && c.hardness_bias >= 0.0) {
         return Err(Error::input("config.hardness_bias", format!("must be finite and ≥ 0, got {}", c.hardness_bias)));
     }

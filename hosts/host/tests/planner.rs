@@ -200,7 +200,8 @@ fn fuel_and_memory_limits_stop_a_call_and_the_next_call_works() {
     let small_memory =
         PlannerHost::from_file(component_path(), None, Limits { memory_bytes: 16 << 20, ..Limits::default() }).unwrap();
     let mut planner = small_memory.instantiate().unwrap();
-    match planner.sobol(&space, 1, 0, 4_000_000) {
+    // 800 000 points × 5 dimensions: within the core's cap of 2^22 values, 32 MB > 16 MiB.
+    match planner.sobol(&space, 1, 0, 800_000) {
         Err(HostError::Trap { function: "sobol", message, .. }) => {
             assert!(message.contains("memory") || message.contains("grow"), "{message}")
         }

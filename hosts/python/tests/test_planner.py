@@ -98,7 +98,7 @@ def test_memory_limit_traps(planner: Planner) -> None:
     limited = Planner(planner.path, memory_limit=4 << 20)
     space = [{"name": "x", "low": 0.0, "high": 1.0}, {"name": "y", "low": 0.0, "high": 1.0}]
     with pytest.raises(PlannerTrap):
-        limited.sobol(space, 1, 0, 4_000_000)  # 64 MB of points
+        limited.sobol(space, 1, 0, 2_000_000)  # 32 MB of points, within the cap of 2^22 values
     assert limited.sobol(space, 1, 0, 4).shape == (4, 2)
 
 

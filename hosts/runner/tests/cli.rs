@@ -122,6 +122,16 @@ fn native_and_component_print_the_same_bytes() {
     }
 }
 
+/// The largest Sobol request the caps allow (2^22 values) gives the same bytes natively and in
+/// the component, under the component's default limits.
+#[test]
+fn the_largest_allowed_sobol_request_is_the_same_both_ways() {
+    let request = r#"{"space":{"dimensions":[{"name":"a","unit":"","low":0,"high":1,"periodic":false},{"name":"b","unit":"","low":0,"high":1,"periodic":true},{"name":"c","unit":"","low":-1,"high":1,"periodic":false},{"name":"d","unit":"","low":0,"high":6,"periodic":true}]},"seed":3,"count":1048576}"#;
+    let out = both(&["sobol"], request);
+    assert_eq!(out.lines().count(), 1);
+    assert!(out.len() > 40_000_000, "{} bytes", out.len());
+}
+
 #[test]
 fn every_help_example_runs() {
     let help =
@@ -185,6 +195,17 @@ fn bad_input_exits_2_with_one_line_naming_the_field() {
             "discounts",
         ),
         (vec!["stats", "mcnemar"], "not json", "request"),
+        // Beyond the caps: the same error at once, natively and in the component (one policy).
+        (
+            vec!["sobol"],
+            r#"{"space":{"dimensions":[{"name":"x","unit":"m","low":0,"high":1,"periodic":false}]},"seed":1,"count":4194305}"#,
+            "count",
+        ),
+        (
+            vec!["select"],
+            r#"{"space":{"dimensions":[{"name":"x","unit":"m","low":0,"high":1,"periodic":false}]},"config":{"budget":70000,"promotion_cap":0,"candidates":70000,"seed":1}}"#,
+            "config.budget",
+        ),
         // Misspelled or missing keys inside the request are errors, not defaults.
         (
             vec!["select"],
