@@ -87,9 +87,11 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     let cfg = config(tmp.path());
     let straight = tmp.path().join("straight");
     let s = straight.to_str().unwrap();
+    let t0 = std::time::Instant::now();
     ok(command(&["campaign", "run", "--dir", s, "--config", cfg.to_str().unwrap(), "--progress", "quiet"])
         .output()
         .unwrap());
+    let straight_ms = t0.elapsed().as_millis() as u64;
     let status = ok(command(&["campaign", "status", "--dir", s]).output().unwrap());
     assert!(status.contains("round 0: 3/3 demonstrations"), "{status}");
     assert!(status.contains("round 2: hil-idql+mulligan") && status.contains("evaluation   4/4"), "{status}");
@@ -182,7 +184,55 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     let status = ok(command(&["campaign", "status", "--dir", r]).output().unwrap());
     assert!(!status.contains("round 2:"), "killed too late: {status}");
     ok(command(&["campaign", "run", "--dir", r, "--progress", "quiet"]).output().unwrap());
-    assert_eq!(fingerprint(&resumed), fingerprint(&straight), "a resumed campaign must end where a straight one does");
+    let want = fingerprint(&straight);
+    assert_eq!(fingerprint(&resumed), want, "a resumed campaign must end where a straight one does");
+
+    // Soak: killed (SIGKILL) again and again at random moments (seeded: the same moments each
+    // run of the test), half the runs with the console up, resumed each time: it ends with the
+    // same plans and outcomes as the straight run.
+    let soak = tmp.path().join("soak");
+    let sk = soak.to_str().unwrap();
+    let mut rng = mulligan_core::rng::SplitMix64::new(20261217);
+    let mut kills = 0;
+    loop {
+        let mut args = vec!["campaign", "run", "--dir", sk, "--progress", "quiet"];
+        // `--config` until the campaign exists (a kill can come while it is being created).
+        if !soak.join("campaign.sqlite").exists() {
+            args.extend(["--config", cfg.to_str().unwrap()]);
+        }
+        if rng.below(2) == 1 {
+            args.extend(["--console", "127.0.0.1:0"]);
+        }
+        let mut child = command(&args).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+        let stderr = child.stderr.take().unwrap();
+        let log = std::thread::spawn(move || std::io::read_to_string(stderr).unwrap_or_default());
+        // Between 5% and 30% of a straight run: several kills on a fast machine as on a slow one.
+        let wait = straight_ms / 20 + rng.below(straight_ms / 4);
+        let deadline = std::time::Instant::now() + std::time::Duration::from_millis(wait);
+        let ended = loop {
+            if let Some(status) = child.try_wait().unwrap() {
+                break Some(status);
+            }
+            if std::time::Instant::now() > deadline {
+                child.kill().unwrap();
+                child.wait().unwrap();
+                break None;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        };
+        let log = log.join().unwrap();
+        match ended {
+            Some(status) => {
+                assert!(status.success(), "a resumed run failed after {kills} kills:\n{log}");
+                break;
+            }
+            None => kills += 1,
+        }
+        assert!(kills < 60, "the soak never finished");
+    }
+    assert!(kills >= 3, "only {kills} kills: the soak did not interrupt the campaign");
+    eprintln!("soak: finished after {kills} kills");
+    assert_eq!(fingerprint(&soak), want, "a campaign killed {kills} times must end where a straight one does");
 }
 
 /// A finished evaluation row of the last round (the failure maps' data) whose stored initial state is `[]` (a damaged or hand-edited store)
