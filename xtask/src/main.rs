@@ -17,6 +17,9 @@
 //! - `cargo xtask campaign [ARGS]` — `setup`, `build-components`, then the main job: `mulligan
 //!   campaign run --dir target/campaign ARGS` (a small simulated SQUARE-BROAD campaign on the
 //!   embedded defaults; rerun it to resume, delete the folder to start over).
+//! - `cargo xtask fuzz [--runs N] [TARGET...]` — the fuzz targets of `tests/fuzz` under
+//!   libFuzzer (nightly, cargo-fuzz), 10^6 executions each by default, then their corpus
+//!   minimised; `cargo xtask test` replays that corpus on stable.
 //! - `cargo xtask test` — `setup`, `build-components`, the bare-target (`no_std`) build of the
 //!   core, every test of the workspace (with `MULLIGAN_COMPONENTS` naming the components'
 //!   folder, `MULLIGAN_PLANNER_WASM` the planner, `MULLIGAN_PLUGINS` the task plugins' folder,
@@ -71,9 +74,10 @@ fn main() -> ExitCode {
         Some("build-components") => setup_rust().and_then(|()| build_components()).map(|_| ()),
         Some("test") => setup().and_then(|()| test()),
         Some("campaign") => setup_core().and_then(|()| campaign(&args[1..])),
+        Some("fuzz") => fuzz(&args[1..]),
         Some("help") | None => {
             println!(
-                "usage: cargo xtask <command>\n  setup             install the Rust targets and the Python test venv (.venv)\n  build-components  build the WebAssembly components into target/components/\n  test              setup, build-components, then the whole test suite\n  campaign [ARGS]   setup, build-components, then `mulligan campaign run --dir target/campaign ARGS`\n                    (the embedded small SQUARE-BROAD campaign unless ARGS say otherwise)"
+                "usage: cargo xtask <command>\n  setup             install the Rust targets and the Python test venv (.venv)\n  build-components  build the WebAssembly components into target/components/\n  test              setup, build-components, then the whole test suite\n  campaign [ARGS]   setup, build-components, then `mulligan campaign run --dir target/campaign ARGS`\n                    (the embedded small SQUARE-BROAD campaign unless ARGS say otherwise)\n  fuzz [--runs N] [TARGET...]\n                    run the fuzz targets under libFuzzer (nightly, cargo-fuzz; default 10^6\n                    executions each, every target), then minimise their corpus"
             );
             Ok(())
         }
@@ -86,6 +90,46 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// `cargo xtask fuzz [--runs N] [TARGET...]`: each fuzz target of `tests/fuzz` (all by default)
+/// under libFuzzer with the nightly toolchain for N executions (default 10^6), starting from and
+/// adding to its corpus, which is then minimised (`cargo fuzz cmin`). Installs cargo-fuzz if
+/// it is missing. The normal test suite replays that corpus on stable
+/// (`tests/fuzz-targets`).
+fn fuzz(args: &[String]) -> Result<(), String> {
+    let mut runs = 1_000_000u64;
+    let mut targets = Vec::new();
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--runs" => {
+                let v = it.next().ok_or("--runs needs a number")?;
+                runs = v.parse().map_err(|e| format!("--runs {v:?}: {e}"))?;
+            }
+            t => targets.push(t.to_owned()),
+        }
+    }
+    if targets.is_empty() {
+        let dir = root().join("tests/fuzz/fuzz_targets");
+        let entries = std::fs::read_dir(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        targets =
+            entries.filter_map(|e| e.ok()?.path().file_stem().map(|s| s.to_string_lossy().into_owned())).collect();
+        targets.sort();
+    }
+    let nightly = || {
+        let mut c = Command::new("cargo");
+        c.current_dir(root()).arg("+nightly");
+        c
+    };
+    if !nightly().args(["fuzz", "--version"]).output().is_ok_and(|o| o.status.success()) {
+        run(nightly().args(["install", "cargo-fuzz", "--locked"]))?;
+    }
+    for t in &targets {
+        run(nightly().args(["fuzz", "run", t, "--fuzz-dir", "tests/fuzz", "-O", "--", &format!("-runs={runs}")]))?;
+        run(nightly().args(["fuzz", "cmin", t, "--fuzz-dir", "tests/fuzz", "-O"]))?;
+    }
+    Ok(())
 }
 
 /// Runs a command, echoing it, and fails with its exit status.

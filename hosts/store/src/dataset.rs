@@ -12,13 +12,13 @@
 //! ends by truncation), and the current stage (the latest stage entered at or before the step).
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use mulligan_core::episode::{FrameSource, d_h_mask, sparse_rewards};
 use serde_json::Value;
 
 use crate::recorder::file_sha256;
-use crate::store::{Episode, EpisodeId, EpisodeStatus, Store, StoreError};
+use crate::store::{Episode, EpisodeId, EpisodeOutcome, EpisodeStatus, Store, StoreError};
 
 /// Errors reading a training set.
 #[derive(Debug, thiserror::Error)]
@@ -111,12 +111,24 @@ pub fn episode_frames(store: &Store, ep: &Episode) -> Result<Vec<Frame>> {
             found: sha,
         });
     }
-    let bad = |what: String| DatasetError::Bad { episode, path: path.clone(), what };
-    let bytes = std::fs::read(&path).map_err(|e| bad(format!("read: {e}")))?;
+    let bytes = std::fs::read(&path).map_err(|e| DatasetError::Bad {
+        episode,
+        path: path.clone(),
+        what: format!("read: {e}"),
+    })?;
+    frames_of_recording(&bytes, episode, &path, &fin.outcome)
+}
+
+/// The frames of the recording `bytes` (an episode's MCAP file, `path` in errors) of episode
+/// `episode`, whose stored outcome is `o`: every frame's observation and action, checked
+/// against the frame counts the store holds. Any bytes give frames or a typed error, never a
+/// panic (a fuzz target, `tests/fuzz`).
+pub fn frames_of_recording(bytes: &[u8], episode: EpisodeId, path: &Path, o: &EpisodeOutcome) -> Result<Vec<Frame>> {
+    let bad = |what: String| DatasetError::Bad { episode, path: path.to_path_buf(), what };
     let mut observations: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     let mut actions: Vec<(u64, FrameSource, Vec<f64>)> = Vec::new();
     let mut stages: Vec<(u64, String)> = Vec::new();
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| bad(format!("not an MCAP file: {e}")))?;
+    let stream = mcap::MessageStream::new(bytes).map_err(|e| bad(format!("not an MCAP file: {e}")))?;
     for (i, m) in stream.enumerate() {
         let m = m.map_err(|e| bad(format!("message {i}: {e}")))?;
         let topic = m.channel.topic.as_str();
@@ -143,7 +155,6 @@ pub fn episode_frames(store: &Store, ep: &Episode) -> Result<Vec<Frame>> {
             }
         }
     }
-    let o = &fin.outcome;
     let human = actions.iter().filter(|a| a.1 == FrameSource::Human).count() as u64;
     if actions.len() as u64 != o.frames || human != o.human_frames {
         return Err(bad(format!(
