@@ -126,7 +126,12 @@ fn fuzz(args: &[String]) -> Result<(), String> {
         run(nightly().args(["install", "cargo-fuzz", "--locked"]))?;
     }
     for t in &targets {
-        run(nightly().args(["fuzz", "run", t, "--fuzz-dir", "tests/fuzz", "-O", "--", &format!("-runs={runs}")]))?;
+        // `-malloc_limit_mb`: the `mcap` crate allocates a string's declared length (a u32, up
+        // to 4 GiB) before it reads it; that memory is never touched, so it is let through,
+        // and any larger allocation is still a finding.
+        let limits = ["-rss_limit_mb=4096", "-malloc_limit_mb=4400"];
+        let runs = format!("-runs={runs}");
+        run(nightly().args(["fuzz", "run", t, "--fuzz-dir", "tests/fuzz", "-O", "--", &runs]).args(limits))?;
         run(nightly().args(["fuzz", "cmin", t, "--fuzz-dir", "tests/fuzz", "-O"]))?;
     }
     Ok(())

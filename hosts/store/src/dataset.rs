@@ -128,10 +128,8 @@ pub fn frames_of_recording(bytes: &[u8], episode: EpisodeId, path: &Path, o: &Ep
     let mut observations: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     let mut actions: Vec<(u64, FrameSource, Vec<f64>)> = Vec::new();
     let mut stages: Vec<(u64, String)> = Vec::new();
-    let stream = mcap::MessageStream::new(bytes).map_err(|e| bad(format!("not an MCAP file: {e}")))?;
-    for (i, m) in stream.enumerate() {
-        let m = m.map_err(|e| bad(format!("message {i}: {e}")))?;
-        let topic = m.channel.topic.as_str();
+    for m in crate::mcap_reader::messages(bytes).map_err(bad)? {
+        let topic = m.topic.as_str();
         if !matches!(topic, "/mulligan/observation" | "/mulligan/action" | "/mulligan/stage") {
             continue;
         }

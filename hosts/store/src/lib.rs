@@ -49,6 +49,7 @@ pub mod dataset;
 pub mod export;
 /// The recorder's MCAP writer; public only for the recorder bench (not a stable API).
 #[doc(hidden)]
+pub mod mcap_reader;
 pub mod mcap_writer;
 pub mod recorder;
 pub mod report;
