@@ -247,6 +247,9 @@ fn probe(tr: &mut Transport, config: &FrankaConfig, e: &Endpoint) -> Result<Box<
     let limits = config.limits;
     let topic = e.topic.clone();
     let base = config.base_frame.clone();
+    // A camera's configured frame, as the plugin checks it.
+    let camera_frame =
+        config.topics.cameras.iter().find(|c| format!("cameras.{}", c.name) == e.key).and_then(|c| c.frame.clone());
     let header =
         |h: &msg::Header| Sample { stamp: Some(h.stamp), frame: Some(h.frame_id.clone()), ..Sample::default() };
     match e.ty {
@@ -263,15 +266,17 @@ fn probe(tr: &mut Transport, config: &FrankaConfig, e: &Endpoint) -> Result<Box<
             let ee = config.end_effector_frame.clone();
             typed(tr, e, move |m: &FrankaRobotState| {
                 let mode = msg::validate_robot_state(&topic, m)?;
-                let mut blocking = msg::robot_state_stop(mode, m);
-                if let Some(want) = &ee
-                    && m.ee_t_k.header.frame_id != *want
-                {
-                    blocking = Some(format!(
-                        "the end effector is {:?} (ee_t_k), the configuration says {want:?} (ros2.end_effector_frame)",
-                        m.ee_t_k.header.frame_id
-                    ));
+                // Like the plugin: a robot state naming another end effector is rejected.
+                if let Some(want) = &ee {
+                    msg::check_frame(&topic, &m.ee_t_k.header, Some(want)).map_err(|_| {
+                        Rejected::field(
+                            &topic,
+                            "ee_t_k.header.frame_id",
+                            format!("{:?}, expected {want:?} (ros2.end_effector_frame)", m.ee_t_k.header.frame_id),
+                        )
+                    })?;
                 }
+                let blocking = msg::robot_state_stop(mode, m);
                 let detail = format!("mode {}, ee {}", mode.as_str(), m.ee_t_k.header.frame_id);
                 Ok(Sample { detail: Some(detail), blocking, ..header(&m.header) })
             })
@@ -287,11 +292,13 @@ fn probe(tr: &mut Transport, config: &FrankaConfig, e: &Endpoint) -> Result<Box<
         types::STRING => typed(tr, e, |_: &StringMsg| Ok(Sample::default())),
         types::COMPRESSED_IMAGE => typed(tr, e, move |m: &CompressedImage| {
             msg::validate_compressed_image(&topic, m)?;
+            msg::check_frame(&topic, &m.header, camera_frame.as_deref())?;
             let size = encoded_size(&m.data).map_or(String::new(), |(w, h)| format!(" {w}x{h}"));
             Ok(Sample { detail: Some(format!("{}{size}", m.format)), ..header(&m.header) })
         }),
         _ => typed(tr, e, move |m: &Image| {
             msg::validate_image(&topic, m)?;
+            msg::check_frame(&topic, &m.header, camera_frame.as_deref())?;
             Ok(Sample { detail: Some(format!("{}x{} {}", m.width, m.height, m.encoding)), ..header(&m.header) })
         }),
     }

@@ -359,7 +359,7 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
                         Rejected::field(
                             topic,
                             "ee_t_k.header.frame_id",
-                            format!("{:?}, expected {want:?} (ros2.frames.end_effector)", m.ee_t_k.header.frame_id),
+                            format!("{:?}, expected {want:?} (ros2.end_effector_frame)", m.ee_t_k.header.frame_id),
                         )
                     })?;
                 }

@@ -44,7 +44,42 @@ pub struct RemoteEndpoint {
     /// effort for readers).
     pub reliability: Reliability,
     /// Its durability (absent: volatile).
-    pub durability: Durability,
+    pub durability: DurabilityKind,
+}
+
+/// A durability as DDS ranks them (a reader matches writers of its kind or stronger); the
+/// plugin's own endpoints use the first two ([`Durability`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum DurabilityKind {
+    /// Volatile.
+    Volatile,
+    /// Transient local.
+    TransientLocal,
+    /// Transient.
+    Transient,
+    /// Persistent.
+    Persistent,
+}
+
+impl DurabilityKind {
+    /// Its name (`transient_local`, ...).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DurabilityKind::Volatile => "volatile",
+            DurabilityKind::TransientLocal => "transient_local",
+            DurabilityKind::Transient => "transient",
+            DurabilityKind::Persistent => "persistent",
+        }
+    }
+}
+
+impl From<Durability> for DurabilityKind {
+    fn from(d: Durability) -> Self {
+        match d {
+            Durability::Volatile => DurabilityKind::Volatile,
+            Durability::TransientLocal => DurabilityKind::TransientLocal,
+        }
+    }
 }
 
 fn endpoint(type_name: &str, qos: &ros2_client::dds::rustdds::QosPolicies, writer: bool) -> RemoteEndpoint {
@@ -57,9 +92,10 @@ fn endpoint(type_name: &str, qos: &ros2_client::dds::rustdds::QosPolicies, write
             None => Reliability::BestEffort,
         },
         durability: match qos.durability() {
-            None | Some(policy::Durability::Volatile) => Durability::Volatile,
-            // Transient and persistent offer at least what transient-local does.
-            Some(_) => Durability::TransientLocal,
+            None | Some(policy::Durability::Volatile) => DurabilityKind::Volatile,
+            Some(policy::Durability::TransientLocal) => DurabilityKind::TransientLocal,
+            Some(policy::Durability::Transient) => DurabilityKind::Transient,
+            Some(policy::Durability::Persistent) => DurabilityKind::Persistent,
         },
     }
 }
@@ -67,7 +103,12 @@ fn endpoint(type_name: &str, qos: &ros2_client::dds::rustdds::QosPolicies, write
 /// Why a reader asking for `requested` never matches a writer offering `offered` (DDS's
 /// request-offered rules for reliability and durability), naming the setting; `None` when they
 /// match.
-pub fn qos_mismatch(requested: (Reliability, Durability), offered: (Reliability, Durability)) -> Option<String> {
+/// (Deadline, liveliness and ownership are not compared: the plugin sets none of them, and a
+/// reader or writer that does is reported as silent rather than explained.)
+pub fn qos_mismatch(
+    requested: (Reliability, DurabilityKind),
+    offered: (Reliability, DurabilityKind),
+) -> Option<String> {
     if requested.0 == Reliability::Reliable && offered.0 == Reliability::BestEffort {
         return Some("reliability: the reader asks for reliable, the writer offers best_effort".into());
     }
@@ -83,8 +124,8 @@ pub fn qos_mismatch(requested: (Reliability, Durability), offered: (Reliability,
 
 impl Qos {
     /// Its reliability and durability, as [`qos_mismatch`] takes them.
-    pub fn kinds(self) -> (Reliability, Durability) {
-        (self.reliability, self.durability)
+    pub fn kinds(self) -> (Reliability, DurabilityKind) {
+        (self.reliability, self.durability.into())
     }
 }
 
@@ -218,11 +259,16 @@ mod tests {
 
     #[test]
     fn qos_mismatches_follow_the_request_offered_rules() {
-        use Durability::*;
+        use DurabilityKind::*;
         use Reliability::*;
         assert_eq!(qos_mismatch((BestEffort, Volatile), (Reliable, TransientLocal)), None);
         assert_eq!(qos_mismatch((Reliable, Volatile), (Reliable, Volatile)), None);
         assert!(qos_mismatch((Reliable, Volatile), (BestEffort, Volatile)).unwrap().starts_with("reliability:"));
         assert!(qos_mismatch((BestEffort, TransientLocal), (Reliable, Volatile)).unwrap().starts_with("durability:"));
+        // A remote reader asking for transient (stronger than transient-local) is not matched
+        // by the plugin's transient-local writer.
+        let m = qos_mismatch((Reliable, Transient), (Reliable, TransientLocal)).unwrap();
+        assert!(m.contains("transient,") && m.contains("transient_local"), "{m}");
+        assert_eq!(qos_mismatch((Reliable, TransientLocal), (Reliable, Persistent)), None);
     }
 }

@@ -206,7 +206,7 @@ fn a_reflex_in_the_robot_state_stops_the_robot() {
 
 /// `robot check` against a peer publishing franka_ros2's topics with its QoS: ready; the same
 /// with `/joint_states` of the wrong type, or a silent end-effector pose: not ready, saying which
-/// (and a reset refuses the wrong type with the same sentence).
+/// (and a reset refuses the wrong type too: see the next test).
 #[test]
 fn robot_check_finds_franka_ros2_topics_ready_and_says_which_are_wrong_or_silent() {
     if in_netns("robot_check_finds_franka_ros2_topics_ready_and_says_which_are_wrong_or_silent") {
