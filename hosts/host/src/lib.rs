@@ -77,6 +77,17 @@ pub enum HostError {
         /// The per-call limit.
         limit: u64,
     },
+    /// The call took longer by the clock than its limit (a loaded machine, or a host call that
+    /// blocked); the instance is replaced before the next call.
+    #[error("component {component}: {function}: took longer than its limit of {limit:?} per call")]
+    OutOfTime {
+        /// Which component.
+        component: String,
+        /// Which exported function.
+        function: &'static str,
+        /// The per-call clock limit.
+        limit: std::time::Duration,
+    },
     /// The call trapped (e.g. over the memory limit); the instance is replaced before the next call.
     #[error("component {component}: {function}: trapped: {message}")]
     Trap {

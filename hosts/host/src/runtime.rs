@@ -1,9 +1,10 @@
-//! What every hosted component shares: the engine configuration (fuel), the per-call
-//! [`Limits`], the cache of precompiled artifacts, and [`Sandbox`], which runs one export under
-//! the limits and replaces the instance after a trap.
+//! What every hosted component shares: the engine configuration (fuel and a wall clock), the
+//! per-call [`Limits`], the cache of precompiled artifacts, and [`Sandbox`], which runs one
+//! export under the limits and replaces the instance after a trap.
 
 use std::hash::{Hash, Hasher};
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use sha2::{Digest, Sha256};
 use wasmtime::component::Component;
@@ -18,27 +19,54 @@ pub struct Limits {
     pub fuel_per_call: u64,
     /// The most linear memory the instance may grow to, in bytes.
     pub memory_bytes: usize,
+    /// The longest one call may take by the clock (a backstop behind the fuel, which bounds the
+    /// work but not a machine too loaded to do it), measured in [`TICK`]s.
+    pub wall_time_per_call: Duration,
 }
 
 impl Default for Limits {
-    /// 2·10^11 fuel (minutes of work: far above any legitimate call) and 2 GiB of memory.
+    /// 2·10^11 fuel (minutes of work: far above any legitimate call), 2 GiB of memory, and
+    /// 30 minutes by the clock.
     fn default() -> Self {
-        Self { fuel_per_call: 200_000_000_000, memory_bytes: 2 << 30 }
+        Self { fuel_per_call: 200_000_000_000, memory_bytes: 2 << 30, wall_time_per_call: Duration::from_secs(1800) }
     }
 }
 
 impl Limits {
-    /// The defaults for task plugins, whose calls are small: 10^9 fuel (about a second) and
-    /// 256 MiB of memory.
-    pub const TASK: Limits = Limits { fuel_per_call: 1_000_000_000, memory_bytes: 256 << 20 };
+    /// The defaults for task plugins, whose calls are small: 10^9 fuel (about a second),
+    /// 256 MiB of memory and a minute by the clock.
+    pub const TASK: Limits =
+        Limits { fuel_per_call: 1_000_000_000, memory_bytes: 256 << 20, wall_time_per_call: Duration::from_secs(60) };
+
+    /// The clock limit in ticks of the engine's epoch (at least one).
+    fn ticks(&self) -> u64 {
+        (self.wall_time_per_call.as_millis() / TICK.as_millis()).max(1).try_into().unwrap_or(u64::MAX)
+    }
 }
 
-/// An engine that meters fuel, and `bytes` compiled by it (through the cache if there is one).
+/// How often an engine's epoch advances: the resolution of [`Limits::wall_time_per_call`].
+pub const TICK: Duration = Duration::from_millis(50);
+
+/// An engine that meters fuel and is interrupted by its epoch, and `bytes` compiled by it
+/// (through the cache if there is one). A thread advances the engine's epoch every [`TICK`]
+/// while the engine lives.
 pub(crate) fn compile(bytes: &[u8], name: &str, cache: Option<&Path>) -> Result<(Engine, Component), HostError> {
     let load_error = |message: String| HostError::Load { component: name.into(), message };
     let mut config = Config::new();
     config.consume_fuel(true);
+    config.epoch_interruption(true);
     let engine = Engine::new(&config).map_err(|e| load_error(format!("engine: {e}")))?;
+    let weak = engine.weak();
+    std::thread::Builder::new()
+        .name(format!("{name} clock"))
+        .spawn(move || {
+            while let Some(engine) = weak.upgrade() {
+                engine.increment_epoch();
+                drop(engine);
+                std::thread::sleep(TICK);
+            }
+        })
+        .map_err(|e| load_error(format!("starting its clock: {e}")))?;
     let component = match cache {
         Some(dir) => cached_component(&engine, bytes, dir, name)?,
         None => Component::new(&engine, bytes).map_err(|e| load_error(format!("compiling: {e:#}")))?,
@@ -51,7 +79,7 @@ pub const MAX_INSTANCES: usize = 16;
 /// The most elements a table may grow to.
 pub const MAX_TABLE_ELEMENTS: usize = 1 << 16;
 
-/// A store with the memory limit, the caps above and the fuel of one call.
+/// A store with the memory limit, the caps above, and the fuel and time of one call.
 pub(crate) fn new_store(engine: &Engine, limits: &Limits, name: &str) -> Result<Store<StoreLimits>, HostError> {
     // Besides the memory: caps on what an instance may create (our components need one or two of
     // each), so a malicious one cannot make thousands of tables or instances.
@@ -68,6 +96,7 @@ pub(crate) fn new_store(engine: &Engine, limits: &Limits, name: &str) -> Result<
     store
         .set_fuel(limits.fuel_per_call)
         .map_err(|e| HostError::Load { component: name.into(), message: format!("fuel: {e}") })?;
+    store.set_epoch_deadline(limits.ticks());
     Ok(store)
 }
 
@@ -168,9 +197,9 @@ impl<B> Sandbox<B> {
         Self { store, bindings, poisoned: false }
     }
 
-    /// Runs `f` with a full tank of fuel, on a fresh instance (from `fresh`) if the last call
-    /// trapped. A trap or running out of fuel becomes a [`HostError`] naming `component` and
-    /// `function`, and marks this instance for replacement.
+    /// Runs `f` with a full tank of fuel and the whole clock limit, on a fresh instance (from
+    /// `fresh`) if the last call trapped. A trap, running out of fuel or out of time becomes a
+    /// [`HostError`] naming `component` and `function`, and marks this instance for replacement.
     pub(crate) fn call<T>(
         &mut self,
         component: &str,
@@ -187,13 +216,18 @@ impl<B> Sandbox<B> {
             function,
             message: format!("setting fuel: {e}"),
         })?;
+        self.store.set_epoch_deadline(limits.ticks());
         f(&self.bindings, &mut self.store).map_err(|e| {
             // A trapped instance cannot be entered again: replace it before the next call.
             self.poisoned = true;
-            if matches!(e.downcast_ref::<Trap>(), Some(Trap::OutOfFuel)) {
-                HostError::OutOfFuel { component: component.into(), function, limit: limits.fuel_per_call }
-            } else {
-                HostError::Trap { component: component.into(), function, message: format!("{e:#}") }
+            match e.downcast_ref::<Trap>() {
+                Some(Trap::OutOfFuel) => {
+                    HostError::OutOfFuel { component: component.into(), function, limit: limits.fuel_per_call }
+                }
+                Some(Trap::Interrupt) => {
+                    HostError::OutOfTime { component: component.into(), function, limit: limits.wall_time_per_call }
+                }
+                _ => HostError::Trap { component: component.into(), function, message: format!("{e:#}") },
             }
         })
     }
@@ -216,5 +250,92 @@ mod tests {
         assert!(verified_artifact(&file[..file.len() - 1]).is_err());
         assert!(verified_artifact(&file[..20]).is_err());
         assert!(verified_artifact(artifact).is_err(), "an unwrapped artifact (an older cache)");
+    }
+}
+
+/// A hostile component against the store's caps and the clock: hand-written components (WAT)
+/// that try to exceed each cap, or never return.
+#[cfg(test)]
+mod hostile {
+    use wasmtime::component::{Instance, Linker};
+
+    use super::*;
+
+    /// `text` compiled as the hosts compile, and instantiated in a store made as theirs are.
+    fn instantiate(text: &str, limits: &Limits) -> Result<Sandbox<Instance>, HostError> {
+        let bytes = wat::parse_str(text).expect("valid WAT");
+        let (engine, component) = compile(&bytes, "hostile", None)?;
+        fresh(&engine, limits, "hostile", |store| Linker::new(&engine).instantiate(store, &component))
+    }
+
+    /// Calls the component's `run: func() -> s32`.
+    fn run(sandbox: &mut Sandbox<Instance>, limits: &Limits) -> Result<i32, HostError> {
+        let never =
+            || -> Result<Sandbox<Instance>, HostError> { unreachable!("the first call is on a fresh instance") };
+        sandbox.call("hostile", "run", limits, never, |instance, store| {
+            let run = instance.get_typed_func::<(), (i32,)>(&mut *store, "run")?;
+            let (value,) = run.call(&mut *store, ())?;
+            Ok(value)
+        })
+    }
+
+    /// A component whose `run` lifts `body` (a core function returning i32) of a module with
+    /// `items` besides it, instantiated `instances` times.
+    fn component(items: &str, body: &str, instances: usize) -> String {
+        let copies: String = (0..instances).map(|i| format!("(core instance $i{i} (instantiate $m))\n")).collect();
+        format!(
+            "(component
+               (core module $m {items} (func (export \"run\") (result i32) {body}))
+               {copies}
+               (func (export \"run\") (result s32) (canon lift (core func $i0 \"run\"))))"
+        )
+    }
+
+    #[test]
+    fn a_well_behaved_component_runs() {
+        let limits = Limits::TASK;
+        let mut sandbox = instantiate(&component("", "(i32.const 7)", MAX_INSTANCES), &limits).unwrap();
+        assert_eq!(run(&mut sandbox, &limits).unwrap(), 7);
+    }
+
+    #[test]
+    fn more_instances_than_the_cap_are_refused() {
+        let e = instantiate(&component("", "(i32.const 7)", MAX_INSTANCES + 1), &Limits::TASK).err().expect("refused");
+        assert!(matches!(&e, HostError::Load { message, .. } if message.contains("resource limit exceeded")), "{e}");
+    }
+
+    #[test]
+    fn more_tables_or_memories_than_the_cap_are_refused() {
+        for item in ["(table 1 funcref)", "(memory 1)"] {
+            assert!(instantiate(&component(&item.repeat(MAX_INSTANCES), "(i32.const 7)", 1), &Limits::TASK).is_ok());
+            let items = item.repeat(MAX_INSTANCES + 1);
+            let e = instantiate(&component(&items, "(i32.const 7)", 1), &Limits::TASK).err().expect("refused");
+            assert!(matches!(&e, HostError::Load { message, .. } if message.contains("count too high")), "{item}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_table_grown_past_the_cap_traps() {
+        let limits = Limits::TASK;
+        let grow = |n: usize| format!("(table.grow 0 (ref.null func) (i32.const {n}))");
+        let mut sandbox =
+            instantiate(&component("(table 1 funcref)", &grow(MAX_TABLE_ELEMENTS - 1), 1), &limits).unwrap();
+        assert_eq!(run(&mut sandbox, &limits).unwrap(), 1, "grown to the cap (the old size is returned)");
+        let mut sandbox = instantiate(&component("(table 1 funcref)", &grow(MAX_TABLE_ELEMENTS), 1), &limits).unwrap();
+        let e = run(&mut sandbox, &limits).unwrap_err();
+        assert!(matches!(&e, HostError::Trap { function: "run", .. }), "{e}");
+    }
+
+    #[test]
+    fn an_endless_call_with_fuel_to_spare_is_stopped_by_the_clock() {
+        let limits = Limits { fuel_per_call: u64::MAX, wall_time_per_call: Duration::from_millis(300), ..Limits::TASK };
+        let spin = "(loop $l (br $l)) (i32.const 0)";
+        let mut sandbox = instantiate(&component("", spin, 1), &limits).unwrap();
+        let started = std::time::Instant::now();
+        let e = run(&mut sandbox, &limits).unwrap_err();
+        assert!(matches!(&e, HostError::OutOfTime { function: "run", .. }), "{e}");
+        assert!(e.to_string().contains("took longer than its limit of 300ms"), "{e}");
+        // Stopped by the clock, not by something else much later (a generous bound: shared machines).
+        assert!(started.elapsed() < Duration::from_secs(60), "{:?}", started.elapsed());
     }
 }

@@ -173,7 +173,7 @@ fn a_corrupted_component_cache_is_recompiled_not_run() {
 
 fn misbehaving() -> TaskHost {
     let bytes = std::fs::read(common::component("test-misbehaving-task")).unwrap();
-    let limits = Limits { fuel_per_call: 200_000_000, memory_bytes: 64 << 20 };
+    let limits = Limits { fuel_per_call: 200_000_000, memory_bytes: 64 << 20, ..Limits::TASK };
     TaskHost::from_bytes(&bytes, "test-misbehaving", None, limits).unwrap()
 }
 

@@ -102,11 +102,23 @@ def test_memory_limit_traps(planner: Planner) -> None:
     assert limited.sobol(space, 1, 0, 4).shape == (4, 2)
 
 
+def test_timeout_traps(planner: Planner) -> None:
+    """A call with fuel to spare is stopped by the clock, and the planner carries on."""
+    limited = Planner(planner.path, fuel=None, timeout=0.01)
+    space = [{"name": "x", "low": 0.0, "high": 1.0}, {"name": "y", "low": 0.0, "high": 1.0}]
+    with pytest.raises(PlannerTrap) as raised:
+        limited.sobol(space, 1, 0, 2_000_000)  # seconds of work; the limit is one tick
+    assert raised.value.cause == "took longer than its limit of 0.01 s per call"
+    assert limited.sobol(space, 1, 0, 4).shape == (4, 2)
+
+
 def test_limits_are_checked() -> None:
     with pytest.raises(TypeError, match="fuel"):
         Planner(fuel=0)
     with pytest.raises(TypeError, match="memory_limit"):
         Planner(memory_limit=1.5)  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="timeout"):
+        Planner(timeout=float("nan"))
 
 
 def test_integers_out_of_range_are_not_truncated(planner: Planner) -> None:
@@ -198,13 +210,20 @@ def test_default_limits_are_the_rust_hosts(planner: Planner) -> None:
     from mulligan_planner import planner as p
 
     runtime = (Path(__file__).resolve().parents[2] / "host" / "src" / "runtime.rs").read_text()
-    found = re.search(r"fuel_per_call: ([0-9_]+), memory_bytes: (\d+) << (\d+)", runtime)
+    found = re.search(
+        r"fuel_per_call: ([0-9_]+), memory_bytes: (\d+) << (\d+), wall_time_per_call: Duration::from_secs\((\d+)\)",
+        runtime,
+    )
     assert found, "Limits::default() moved"
-    fuel, memory, shift = found.groups()
+    fuel, memory, shift, seconds = found.groups()
     assert p.DEFAULT_FUEL == int(fuel.replace("_", ""))
     assert p.DEFAULT_MEMORY_LIMIT == int(memory) << int(shift)
+    assert p.DEFAULT_TIMEOUT == int(seconds)
+    tick = re.search(r"pub const TICK: Duration = Duration::from_millis\((\d+)\);", runtime)
+    assert tick and p.TICK_SECONDS == int(tick.group(1)) / 1000
     default = Planner(planner.path)
-    assert (default._fuel, default._memory_limit) == (p.DEFAULT_FUEL, p.DEFAULT_MEMORY_LIMIT)
-    unlimited = Planner(planner.path, fuel=None, memory_limit=None)
-    assert (unlimited._fuel, unlimited._memory_limit) == (None, None)
+    limits = (default._fuel, default._memory_limit, default._timeout)
+    assert limits == (p.DEFAULT_FUEL, p.DEFAULT_MEMORY_LIMIT, p.DEFAULT_TIMEOUT)
+    unlimited = Planner(planner.path, fuel=None, memory_limit=None, timeout=None)
+    assert (unlimited._fuel, unlimited._memory_limit, unlimited._timeout) == (None, None, None)
     assert unlimited.wilson(3, 4, 1.0) == default.wilson(3, 4, 1.0)

@@ -46,7 +46,7 @@ class PlannerTrap(RuntimeError):
     """The component trapped (or wasmtime failed) while running ``function``.
 
     A trap is a bug in the component or a limit set on the :class:`~mulligan_planner.Planner`
-    (fuel, memory) being hit; it is never the answer to a bad argument. The instance that
+    (fuel, memory, time) being hit; it is never the answer to a bad argument. The instance that
     trapped is discarded and a fresh one is created on the next call.
 
     Attributes:

@@ -25,8 +25,10 @@ A ``Planner`` is safe to share between threads (calls are serialised by a lock).
 
 from __future__ import annotations
 
+import math
 import os
 import threading
+import weakref
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal, Union, cast
@@ -115,6 +117,17 @@ def find_component() -> Path:
 DEFAULT_FUEL = 200_000_000_000
 #: Linear memory by default: the Rust host's, 2 GiB.
 DEFAULT_MEMORY_LIMIT = 2 << 30
+#: Seconds one call may take by the clock by default: the Rust host's, 30 minutes.
+DEFAULT_TIMEOUT = 1800.0
+#: How often the engine's epoch advances (the Rust host's ``runtime::TICK``): the resolution of
+#: the timeout.
+TICK_SECONDS = 0.05
+
+
+def _run_clock(engine: wasmtime.Engine, stop: threading.Event) -> None:
+    """Advance ``engine``'s epoch every :data:`TICK_SECONDS` until ``stop`` is set."""
+    while not stop.wait(TICK_SECONDS):
+        engine.increment_epoch()
 
 
 class Planner:
@@ -128,6 +141,9 @@ class Planner:
         memory_limit: the most bytes of linear memory the instance may use; exceeding it inside a
             call raises :class:`PlannerTrap`. Default :data:`DEFAULT_MEMORY_LIMIT`; ``None``:
             no limit.
+        timeout: the most seconds one call may take by the clock (a backstop behind the fuel),
+            to :data:`TICK_SECONDS`; exceeding it raises :class:`PlannerTrap`. Default
+            :data:`DEFAULT_TIMEOUT`, the Rust host's; ``None``: no limit.
     """
 
     def __init__(
@@ -136,6 +152,7 @@ class Planner:
         *,
         fuel: int | None = DEFAULT_FUEL,
         memory_limit: int | None = DEFAULT_MEMORY_LIMIT,
+        timeout: float | None = DEFAULT_TIMEOUT,
     ) -> None:
         self._path = Path(path) if path is not None else find_component()
         if fuel is not None and (isinstance(fuel, bool) or not isinstance(fuel, int) or fuel <= 0):
@@ -144,12 +161,29 @@ class Planner:
             isinstance(memory_limit, bool) or not isinstance(memory_limit, int) or memory_limit <= 0
         ):
             raise TypeError(f"memory_limit: expected a positive int or None, got {memory_limit!r}")
+        if timeout is not None and (
+            isinstance(timeout, bool)
+            or not isinstance(timeout, (int, float))
+            or not math.isfinite(timeout)
+            or timeout <= 0
+        ):
+            raise TypeError(f"timeout: expected a positive number of seconds or None, got {timeout!r}")
         self._fuel = fuel
         self._memory_limit = memory_limit
+        self._timeout = timeout
         config = wasmtime.Config()
         if fuel is not None:
             config.consume_fuel = True
+        if timeout is not None:
+            config.epoch_interruption = True
         self._engine = wasmtime.Engine(config)
+        if timeout is not None:
+            # The clock holds the engine, not the planner: it stops when the planner is collected.
+            stop = threading.Event()
+            threading.Thread(
+                target=_run_clock, args=(self._engine, stop), name="mulligan planner clock", daemon=True
+            ).start()
+            weakref.finalize(self, stop.set)
         self._component = Component.from_file(self._engine, self._path)
         self._linker = Linker(self._engine)
         self._lock = threading.RLock()
@@ -171,6 +205,7 @@ class Planner:
         store = wasmtime.Store(self._engine)
         if self._memory_limit is not None:
             store.set_limits(memory_size=self._memory_limit)
+        self._set_deadline(store)
         instance: Instance = self._linker.instantiate(store, self._component)
         funcs: dict[str, Func] = {}
         for interface, names in _FUNCTIONS.items():
@@ -190,6 +225,11 @@ class Planner:
         self._store = store
         self._funcs = funcs
 
+    def _set_deadline(self, store: wasmtime.Store) -> None:
+        """Give ``store`` the whole timeout, in ticks of the engine's epoch (at least one)."""
+        if self._timeout is not None:
+            store.set_epoch_deadline(max(1, math.floor(self._timeout / TICK_SECONDS)))
+
     def _call(self, function: str, *args: Any) -> Any:
         """Call ``interface.function``; unwrap its ``result`` or raise."""
         with self._lock:
@@ -203,13 +243,18 @@ class Planner:
             try:
                 if self._fuel is not None:
                     store.set_fuel(self._fuel)
+                self._set_deadline(store)
                 result = func(store, *args)
             except (wasmtime.Trap, wasmtime.WasmtimeError) as trap:
                 # A trapped instance refuses every later call ("cannot enter component
                 # instance"): drop it and start afresh next time.
                 self._store = None
                 self._funcs = {}
-                raise PlannerTrap(function, str(trap)) from trap
+                detail = str(trap)
+                # wasmtime-py raises the component's traps as WasmtimeError: known by the message.
+                if detail.rstrip().endswith("wasm trap: interrupt"):
+                    detail += f"\ntook longer than its limit of {self._timeout} s per call"
+                raise PlannerTrap(function, detail) from trap
         if isinstance(result, Variant):
             problem = result.payload
             kind = cast(ErrorKind, result.tag)
