@@ -417,6 +417,12 @@ pub mod shapes {
     }
 }
 
+/// Whether `id` can name a task (and its plugin): `[A-Za-z0-9_-]+`, at most 64 bytes, so
+/// `plugins/ID` is a folder inside the plugins folder (no `..`, no `/`).
+pub fn valid_id(id: &str) -> bool {
+    !id.is_empty() && id.len() <= 64 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -49,7 +49,7 @@ placement = {"objects": [{"name": "nut", "kind": "square-nut", "pose": {"x": 0.0
                           "height": 0.01, "outlines": []}]}
 write("operator_text", "reset", json.dumps({"episode": 3, "purpose": "evaluation", "placement": placement}))
 
-default = open("hosts/runner/src/campaign/default.toml").read()
+default = open("hosts/campaign/src/default.toml").read()
 table = default[default.index("# [ros2]\n"):]
 write("ros2_settings", "documented", "\n".join(l[2:] if l.startswith("# ") else l for l in table.splitlines())
       .replace("[ros2]\n", "", 1).replace("[ros2.", "["))
@@ -73,7 +73,15 @@ for info in infos:
         "info": info, "events": [{"stage": 0, "kind": "reached", "time": 1.0}],
         "outcome": {"success": False, "failed_stage": 1, "score": 0.5}}))
 
+write("campaign_config", "default", default)
+write("campaign_config", "seeds", open("hosts/runner/campaigns/square-broad-seeds/campaign.toml").read())
+write("campaign_config", "franka", default.replace('robot = "mujoco-sim"', 'robot = "franka-ros2"') +
+      '\n[ros2]\ndomain_id = 7\n[ros2.topics]\nee_pose = "/fr3/pose"\n')
+
 if len(sys.argv) > 1:
+    summary = f"{sys.argv[1]}/report/summary.json"
+    if os.path.exists(summary):
+        write("campaign_summary", "campaign", open(summary).read())
     for i, path in enumerate(sorted(glob.glob(f"{sys.argv[1]}/episodes/**/*.mcap", recursive=True))[:4]):
         write("episode_recording", f"ep{i}", bytes([80]) + open(path, "rb").read())
 print("seeds written under", OUT)

@@ -71,11 +71,7 @@ impl Manifest {
     }
 }
 
-/// Whether `id` can name a plugin: `[A-Za-z0-9_-]+`, so `plugins/ID` is a folder inside the
-/// plugins folder (no `..`, no `/`).
-pub fn valid_id(id: &str) -> bool {
-    !id.is_empty() && id.len() <= 64 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
-}
+pub use mulligan_core::task::valid_id;
 
 /// The plugin folders under `plugins` (every sub-folder with a `plugin.toml`), sorted by name.
 pub fn discover(plugins: &Path) -> Result<Vec<PathBuf>, HostError> {

@@ -1,4 +1,5 @@
-//! A bounded reader of the messages in an episode's MCAP file, for the training data: the
+//! A bounded reader of the messages in an episode's MCAP file, for the training data and for
+//! `mulligan show`'s message counts: the
 //! records framed and the channel and message records parsed here, every length checked
 //! against the bytes that are really there before anything is allocated, each chunk
 //! decompressed into at most [`MAX_CHUNK_BYTES`] (and at most 1024 times its compressed size),
@@ -6,7 +7,7 @@
 //!
 //! Fuzzing found that the `mcap` crate's readers allocate the sizes a file declares (a chunk's
 //! uncompressed size, a string's length) before checking them: a damaged or crafted file asked
-//! for 2^61 bytes and aborted the process. So they are not used to read training data.
+//! for 2^61 bytes and aborted the process. So they are not used to read episode files.
 
 use std::collections::BTreeMap;
 
@@ -82,14 +83,20 @@ impl<'a> Cursor<'a> {
     }
 }
 
+/// What a read hands on: a channel (its topic), then each message (its topic, sequence, data).
+trait Visit {
+    fn channel(&mut self, topic: &str);
+    fn message(&mut self, topic: &str, sequence: u32, data: &[u8]);
+}
+
 /// Reads the records of `body` (the whole file's after its magic, or one chunk's), handing the
-/// channel and message records on and decompressing chunks when `top` (in a chunk, a chunk is
-/// an error).
+/// channel and message records to `out` and decompressing chunks when `top` (in a chunk, a
+/// chunk is an error).
 fn read_records(
     body: &[u8],
     top: bool,
     channels: &mut BTreeMap<u16, String>,
-    out: &mut Vec<Message>,
+    out: &mut impl Visit,
 ) -> Result<(), String> {
     let mut c = Cursor { b: body };
     while let Some((op, rec)) = c.record()? {
@@ -100,6 +107,7 @@ fn read_records(
                 let _schema = r.u16("channel schema id")?;
                 let topic = r.string("channel topic")?;
                 channels.insert(id, topic.to_owned());
+                out.channel(topic);
             }
             OP_MESSAGE => {
                 let channel = r.u16("message channel id")?;
@@ -107,7 +115,7 @@ fn read_records(
                 let _log_time = r.u64("message log time")?;
                 let _publish_time = r.u64("message publish time")?;
                 let topic = channels.get(&channel).ok_or_else(|| format!("a message on unknown channel {channel}"))?;
-                out.push(Message { topic: topic.clone(), sequence, data: r.b.to_vec() });
+                out.message(topic, sequence, r.b);
             }
             OP_CHUNK if !top => return Err("a chunk inside a chunk".into()),
             OP_CHUNK => {
@@ -145,12 +153,41 @@ fn read_records(
     if top { Err("no data end or footer: the file is cut short".into()) } else { Ok(()) }
 }
 
+fn read(bytes: &[u8], out: &mut impl Visit) -> Result<(), String> {
+    let body = bytes.strip_prefix(MAGIC).ok_or("not an MCAP file (no magic)")?;
+    read_records(body, true, &mut BTreeMap::new(), out)
+}
+
+impl Visit for Vec<Message> {
+    fn channel(&mut self, _: &str) {}
+
+    fn message(&mut self, topic: &str, sequence: u32, data: &[u8]) {
+        self.push(Message { topic: topic.to_owned(), sequence, data: data.to_vec() });
+    }
+}
+
+impl Visit for BTreeMap<String, u64> {
+    fn channel(&mut self, topic: &str) {
+        self.entry(topic.to_owned()).or_insert(0);
+    }
+
+    fn message(&mut self, topic: &str, _: u32, _: &[u8]) {
+        *self.entry(topic.to_owned()).or_insert(0) += 1;
+    }
+}
+
 /// The messages of the MCAP file `bytes`, in file order.
 pub fn messages(bytes: &[u8]) -> Result<Vec<Message>, String> {
-    let body = bytes.strip_prefix(MAGIC).ok_or("not an MCAP file (no magic)")?;
-    let mut channels = BTreeMap::new();
     let mut out = Vec::new();
-    read_records(body, true, &mut channels, &mut out)?;
+    read(bytes, &mut out)?;
+    Ok(out)
+}
+
+/// How many messages each topic of the MCAP file `bytes` holds (every channel's topic, zero
+/// included), without keeping their data.
+pub fn topic_counts(bytes: &[u8]) -> Result<BTreeMap<String, u64>, String> {
+    let mut out = BTreeMap::new();
+    read(bytes, &mut out)?;
     Ok(out)
 }
 
@@ -203,6 +240,11 @@ mod tests {
         let inner = channel_and_message();
         let ok = file(&[chunk(inner.len() as u64, "", &inner)]);
         assert_eq!(messages(&ok).unwrap(), [Message { topic: "/tx".into(), sequence: 7, data: b"hi".to_vec() }]);
+        let mut unused = vec![2, 0, 0, 0];
+        unused.extend(5u32.to_le_bytes());
+        unused.extend(b"/idle");
+        let counted = file(&[record(OP_CHANNEL, &unused), chunk(inner.len() as u64, "", &inner)]);
+        assert_eq!(topic_counts(&counted).unwrap(), BTreeMap::from([("/idle".into(), 0), ("/tx".into(), 1)]));
         // What fuzzing found: a chunk that claims 2^61 bytes. Refused before any allocation.
         let huge = file(&[chunk(1 << 61, "zstd", &inner)]);
         assert!(messages(&huge).unwrap_err().contains("claims"), "{:?}", messages(&huge));

@@ -133,21 +133,18 @@ pub fn episode_summary(store: &Store, id: EpisodeId, blind: bool) -> Result<Stri
     };
     let _ = writeln!(s, "mcap           {}", path.display());
     let _ = writeln!(s, "               {file_state}");
-    let summary = std::fs::read(&path).map(|b| mcap::Summary::read(&b));
-    match summary {
-        Ok(Ok(Some(sum))) => {
-            let counts = sum.stats.as_ref().map(|st| st.channel_message_counts.clone()).unwrap_or_default();
-            let mut topics: Vec<(String, u64)> =
-                sum.channels.values().map(|c| (c.topic.clone(), counts.get(&c.id).copied().unwrap_or(0))).collect();
-            topics.sort();
-            for (topic, n) in topics {
+    // Counted by the store's bounded reader: a crafted file cannot make `show` allocate what it
+    // declares.
+    match std::fs::read(&path).map(|b| crate::mcap_reader::topic_counts(&b)) {
+        Ok(Ok(counts)) => {
+            for (topic, n) in counts {
                 let _ = writeln!(s, "  {n:>8}  {topic}");
             }
         }
-        Ok(Ok(None)) => {
-            let _ = writeln!(s, "               (no summary section: the recording did not finish)");
+        Ok(Err(e)) if ep.finished.is_none() => {
+            let _ = writeln!(s, "               (the recording did not finish: {e})");
         }
-        // Not an unfinished recording: bytes that are not MCAP where MCAP should be.
+        // A finished recording is never called unfinished: its bytes were changed.
         Ok(Err(e)) => {
             let _ = writeln!(s, "               (not a readable MCAP file: damaged or altered: {e})");
         }

@@ -686,10 +686,9 @@ fn reports_list_and_show_episodes() {
     bytes[20] ^= 0xff;
     std::fs::write(&path, &bytes).unwrap();
     assert!(episode_summary(&c.store, id, false).unwrap().contains("MISMATCH"));
-    // A finished recording whose footer was altered (the summary's offset, the most significant
-    // byte of the footer's `summary_start`) is not called unfinished.
-    let n = bytes.len();
-    bytes[n - 21] ^= 0x7f;
+    // A finished recording whose records were altered (the most significant byte of the first
+    // record's length, after the 8-byte magic and its opcode) is not called unfinished.
+    bytes[16] ^= 0x7f;
     std::fs::write(&path, &bytes).unwrap();
     let shown = episode_summary(&c.store, id, false).unwrap();
     assert!(shown.contains("MISMATCH") && shown.contains("not a readable MCAP file"), "{shown}");

@@ -14,7 +14,9 @@
 //!   is small, through Sobol and the selection;
 //! - [`task_output`]: what a task plugin returns (its description, a placement, an outcome),
 //!   through the host's validation;
-//! - [`episode_recording`]: an episode's MCAP bytes, read into training frames.
+//! - [`episode_recording`]: an episode's MCAP bytes, read into training frames;
+//! - [`campaign_config`]: a `campaign.toml`, checked, then stored and read back as the store does;
+//! - [`campaign_summary`]: a `report/summary.json`, as `mulligan campaign compare` reads it.
 
 use mulligan_core::select::{Outcome, SelectConfig};
 use mulligan_core::space::ResetSpace;
@@ -28,13 +30,15 @@ use serde::de::DeserializeOwned;
 pub type Target = fn(&[u8]);
 
 /// The targets by name, as `tests/fuzz/fuzz_targets/NAME.rs` and the corpus folders name them.
-pub const TARGETS: [(&str, Target); 6] = [
+pub const TARGETS: [(&str, Target); 8] = [
     ("ros2_message", ros2_message),
     ("operator_text", operator_text),
     ("ros2_settings", ros2_settings),
     ("planner_request", planner_request),
     ("task_output", task_output),
     ("episode_recording", episode_recording),
+    ("campaign_config", campaign_config),
+    ("campaign_summary", campaign_summary),
 ];
 
 fn decode<T: DeserializeOwned>(data: &[u8]) -> Option<T> {
@@ -198,6 +202,26 @@ pub fn episode_recording(data: &[u8]) {
     };
     let path = std::path::Path::new("fuzz.mcap");
     let _ = mulligan_store::dataset::frames_of_recording(bytes, mulligan_store::store::EpisodeId(1), path, &outcome);
+}
+
+/// A campaign configuration. One that is accepted must come back the same when it is written out
+/// as TOML and read again (the store keeps it as TOML, and a resumed campaign reads it back).
+pub fn campaign_config(data: &[u8]) {
+    let Ok(text) = std::str::from_utf8(data) else { return };
+    let Ok(config) = mulligan_campaign::config::Config::parse(text) else { return };
+    let stored = toml::to_string(&config).expect("an accepted configuration serializes");
+    match mulligan_campaign::config::Config::parse(&stored) {
+        Ok(again) => assert_eq!(again, config, "{text:?} -> {stored:?}"),
+        Err(e) => panic!("{text:?} was accepted but its stored form is not: {e}\n{stored}"),
+    }
+}
+
+/// A campaign summary: checked; an accepted one agrees with itself on its configuration.
+pub fn campaign_summary(data: &[u8]) {
+    let Ok(text) = std::str::from_utf8(data) else { return };
+    if let Ok(summary) = mulligan_campaign::summary::parse(text) {
+        assert_eq!(mulligan_campaign::summary::first_difference(&summary, &summary, ""), None);
+    }
 }
 
 #[cfg(test)]

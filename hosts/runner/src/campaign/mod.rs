@@ -3,7 +3,7 @@
 //! simulation or on the Franka over ROS 2 ([`robot`]), and one report over several seeds'
 //! campaigns ([`seeds`]).
 
-pub mod config;
+pub use mulligan_campaign::config;
 pub mod plots;
 pub mod progress;
 pub mod report;

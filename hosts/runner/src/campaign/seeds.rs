@@ -10,6 +10,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use mulligan_campaign::summary::{self, first_difference};
 use mulligan_core::stats;
 use mulligan_host::fs::write_atomically;
 use serde_json::{Value, json};
@@ -36,59 +37,8 @@ fn read(dir: &Path) -> Result<Seed, Failure> {
             dir.display()
         ))
     })?;
-    let summary: Value =
-        serde_json::from_str(&text).map_err(|e| Failure::Input(format!("{}: not JSON: {e}", path.display())))?;
-    for key in ["task", "rounds", "budget", "evaluation", "seed", "results"] {
-        if summary.get(key).is_none() {
-            return Err(Failure::Input(format!("{}: `{key}` is missing", path.display())));
-        }
-    }
-    check_results(&summary)
-        .map_err(|(field, problem)| Failure::Input(format!("{}: {field}: {problem}", path.display())))?;
+    let summary = summary::parse(&text).map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
     Ok(Seed { dir: dir.to_path_buf(), summary })
-}
-
-/// Checks what `compare` reads of a summary: every success rate a number in [0, 1] (or null,
-/// an arm not evaluated), every discordant count a non-negative integer.
-fn check_results(summary: &Value) -> Result<(), (String, String)> {
-    let arms =
-        summary["results"]["arms"].as_object().ok_or(("results.arms".to_owned(), "is not an object".to_owned()))?;
-    for (arm, rows) in arms {
-        let rows = rows.as_array().ok_or((format!("results.arms.{arm}"), "is not a list".to_owned()))?;
-        for (i, r) in rows.iter().enumerate() {
-            let field = format!("results.arms.{arm}[{i}]");
-            if r["round"].as_u64().is_none() {
-                return Err((format!("{field}.round"), format!("{} is not a round number", r["round"])));
-            }
-            let rate = &r["evaluation"]["rate"];
-            if !rate.is_null() && !rate.as_f64().is_some_and(|v| (0.0..=1.0).contains(&v)) {
-                return Err((format!("{field}.evaluation.rate"), format!("{rate} is not a rate in [0, 1]")));
-            }
-        }
-    }
-    for (i, p) in summary["results"]["paired_mcnemar"].as_array().into_iter().flatten().enumerate() {
-        for key in ["a_only", "b_only"] {
-            if !p[key].is_null() && p[key].as_u64().is_none() {
-                return Err((format!("results.paired_mcnemar[{i}].{key}"), format!("{} is not a count", p[key])));
-            }
-        }
-    }
-    Ok(())
-}
-
-/// The first key at which two configurations differ (`train.actor_steps`), if any.
-fn first_difference(a: &Value, b: &Value, at: &str) -> Option<String> {
-    match (a, b) {
-        (Value::Object(x), Value::Object(y)) => {
-            let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
-            keys.into_iter().find_map(|k| {
-                let path = if at.is_empty() { k.clone() } else { format!("{at}.{k}") };
-                first_difference(x.get(k).unwrap_or(&Value::Null), y.get(k).unwrap_or(&Value::Null), &path)
-            })
-        }
-        _ if a == b => None,
-        _ => Some(at.to_owned()),
-    }
 }
 
 /// The evaluation success rate of `arm` at `round` in `seed`, if it was evaluated.

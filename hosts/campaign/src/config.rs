@@ -1,0 +1,563 @@
+//! The campaign configuration (`campaign.toml`): the task and robot, the arms, Alg. 1's sizes
+//! (rounds R, budget M, evaluation size K, promotion cap m_f, candidates C), the policy and
+//! training settings, the seed, and for the Franka over ROS 2 its `[ros2]` table. Every field is
+//! checked with an error naming it; the embedded default is a small SQUARE-BROAD campaign that
+//! runs in minutes on two cores.
+
+use serde::{Deserialize, Serialize};
+
+/// The embedded default configuration (what `mulligan campaign run` uses without `--config`).
+pub const DEFAULT: &str = include_str!("default.toml");
+
+/// One method under comparison (Sec. 4 of the paper).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Method {
+    /// HG-DAgger: BC actor, i.i.d. uniform initial states, operator corrections.
+    #[serde(rename = "hg-dagger")]
+    HgDagger,
+    /// HG-DAgger with Mulligan's initial states (Alg. 2) and counterfactual demos.
+    #[serde(rename = "hg-dagger+mulligan")]
+    HgDaggerMulligan,
+    /// HiL-IDQL: BC actor reranked by an IQL critic (best-of-N), uniform initial states.
+    #[serde(rename = "hil-idql")]
+    HilIdql,
+    /// HiL-IDQL with Mulligan's initial states and counterfactual demos.
+    #[serde(rename = "hil-idql+mulligan")]
+    HilIdqlMulligan,
+    /// The ablation of counterfactual demos: HG-DAgger with Mulligan's initial states (Alg. 2)
+    /// but no counterfactual demonstrations; the operator's requests for one are recorded and
+    /// not acted on, so every episode of the budget runs from an Alg. 2 pick.
+    #[serde(rename = "hg-dagger+mulligan-no-cf")]
+    HgDaggerMulliganNoCf,
+    /// Autonomous self-imitation: no operator; BC on the demonstrations and every one of its
+    /// own rollouts, uniform initial states.
+    #[serde(rename = "self-imitation")]
+    SelfImitation,
+    /// Autonomous filtered BC: no operator; BC on the demonstrations and its own successful
+    /// rollouts, uniform initial states.
+    #[serde(rename = "filtered-bc")]
+    FilteredBc,
+    /// Autonomous batch-online IDQL: no operator; the actor by BC on the demonstrations, the
+    /// critic on every rollout, best-of-N reranking; uniform initial states.
+    #[serde(rename = "batch-online-idql")]
+    BatchOnlineIdql,
+}
+
+/// Which frames an arm's actor imitates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Imitate {
+    /// D_h: the human frames of successful episodes.
+    HumanFrames,
+    /// Every frame of every episode (self-imitation).
+    Everything,
+    /// Every frame of the successful episodes (filtered BC).
+    Successes,
+}
+
+impl Method {
+    /// Every method, in report order.
+    pub const ALL: [Method; 8] = [
+        Method::HgDagger,
+        Method::HgDaggerMulligan,
+        Method::HilIdql,
+        Method::HilIdqlMulligan,
+        Method::HgDaggerMulliganNoCf,
+        Method::SelfImitation,
+        Method::FilteredBc,
+        Method::BatchOnlineIdql,
+    ];
+
+    /// The paired comparisons (A, B) the reports make on shared evaluation states: Mulligan
+    /// against uniform initial states with the same learner; the critic's reranking against
+    /// the actor alone with the same initial states; and the counterfactual demos' ablation
+    /// (full Mulligan against Alg. 2 states without them, and those states against uniform).
+    pub const COMPARISONS: [(Method, Method); 6] = [
+        (Method::HgDaggerMulligan, Method::HgDagger),
+        (Method::HilIdqlMulligan, Method::HilIdql),
+        (Method::HilIdql, Method::HgDagger),
+        (Method::HilIdqlMulligan, Method::HgDaggerMulligan),
+        (Method::HgDaggerMulligan, Method::HgDaggerMulliganNoCf),
+        (Method::HgDaggerMulliganNoCf, Method::HgDagger),
+    ];
+
+    /// The stable name, as in the configuration.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Method::HgDagger => "hg-dagger",
+            Method::HgDaggerMulligan => "hg-dagger+mulligan",
+            Method::HilIdql => "hil-idql",
+            Method::HilIdqlMulligan => "hil-idql+mulligan",
+            Method::HgDaggerMulliganNoCf => "hg-dagger+mulligan-no-cf",
+            Method::SelfImitation => "self-imitation",
+            Method::FilteredBc => "filtered-bc",
+            Method::BatchOnlineIdql => "batch-online-idql",
+        }
+    }
+
+    /// The method named `name`.
+    pub fn parse(name: &str) -> Option<Method> {
+        Method::ALL.into_iter().find(|m| m.as_str() == name)
+    }
+
+    /// Whether it chooses its collection's initial states with Alg. 2 (else i.i.d. uniform).
+    pub fn mulligan_states(self) -> bool {
+        matches!(self, Method::HgDaggerMulligan | Method::HilIdqlMulligan | Method::HgDaggerMulliganNoCf)
+    }
+
+    /// Whether it records the counterfactual demonstrations the operator asks for.
+    pub fn counterfactual_demos(self) -> bool {
+        matches!(self, Method::HgDaggerMulligan | Method::HilIdqlMulligan)
+    }
+
+    /// Whether it trains a critic and reranks the actor's samples with it.
+    pub fn critic(self) -> bool {
+        matches!(self, Method::HilIdql | Method::HilIdqlMulligan | Method::BatchOnlineIdql)
+    }
+
+    /// Whether its rollouts run without an operator (the autonomous baselines).
+    pub fn autonomous(self) -> bool {
+        matches!(self, Method::SelfImitation | Method::FilteredBc | Method::BatchOnlineIdql)
+    }
+
+    /// Which frames its actor imitates.
+    pub fn imitates(self) -> Imitate {
+        match self {
+            Method::SelfImitation => Imitate::Everything,
+            Method::FilteredBc => Imitate::Successes,
+            _ => Imitate::HumanFrames,
+        }
+    }
+}
+
+/// The policy at deployment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyConfig {
+    /// N: actor samples reranked by the critic (critic arms, from `rerank_from_round`).
+    pub best_of_n: usize,
+    /// The first round whose critic arms rerank; earlier rounds deploy the actor alone.
+    pub rerank_from_round: u32,
+    /// H: the action chunk's length.
+    pub horizon: usize,
+    /// h: how many of a chunk's actions are executed before the next query.
+    pub exec_horizon: usize,
+    /// DDIM inference steps.
+    pub ddim_steps: usize,
+}
+
+/// Training.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Actor (BC) steps per round.
+    pub actor_steps: usize,
+    /// Critic (IQL) steps per round.
+    pub critic_steps: usize,
+    /// Minibatch size.
+    pub batch: usize,
+    /// Hidden layer widths of both networks.
+    pub hidden: Vec<usize>,
+    /// An external trainer instead of the built-in one (`hosts/learn/MODELS.md`, "External
+    /// trainers"): a shell command run per arm and round in `models/train/<round>-<arm>/` on that
+    /// arm's training data; its models are checked against the contract before they deploy. The
+    /// built-in trainer's settings above are then unused.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<String>,
+    /// How long one run of `command` may take before it is killed with its process group
+    /// (minutes, 1..=10080; default [`DEFAULT_TRAIN_TIMEOUT_MINUTES`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timeout_minutes: Option<u64>,
+}
+
+/// The external trainer's default timeout: 12 hours.
+pub const DEFAULT_TRAIN_TIMEOUT_MINUTES: u64 = 720;
+
+/// The robots a campaign can run on.
+pub const ROBOTS: [&str; 2] = [MUJOCO_SIM, FRANKA_ROS2];
+/// The MuJoCo simulator with its simulated operator (`mulligan-mujoco-sim`).
+pub const MUJOCO_SIM: &str = "mujoco-sim";
+/// The Franka over ROS 2 (`mulligan-franka-ros2`), configured by the `[ros2]` table.
+pub const FRANKA_ROS2: &str = "franka-ros2";
+
+/// The `[ros2]` table (`robot = "franka-ros2"` only): the plugin's own schema
+/// ([`mulligan_franka_ros2::settings`]), checked key by key there.
+pub use mulligan_franka_ros2::settings::Ros2Settings as Ros2Config;
+
+/// A campaign.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Its name.
+    pub name: String,
+    /// The task plugin's id.
+    pub task: String,
+    /// The robot: one of [`ROBOTS`].
+    pub robot: String,
+    /// The campaign seed: every random choice derives from it.
+    pub seed: u64,
+    /// The arms, by method name.
+    pub arms: Vec<String>,
+    /// R: rounds after round 0.
+    pub rounds: u32,
+    /// M: episodes per round per arm (and round 0's demonstrations).
+    pub budget: u32,
+    /// K: evaluation states per round, shared by every arm.
+    pub evaluation: u32,
+    /// m_f: at most this many failures promoted per round.
+    pub promotion_cap: u32,
+    /// C: Sobol candidates for the coverage fill.
+    pub candidates: u32,
+    /// Hardness bias of the coverage fill (0 = plain farthest-point).
+    pub hardness_bias: f64,
+    /// Control steps before an episode is cut off.
+    pub horizon_steps: u64,
+    /// The policy.
+    pub policy: PolicyConfig,
+    /// Training.
+    pub train: TrainConfig,
+    /// The Franka over ROS 2 (`robot = "franka-ros2"` only; absent = its defaults).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ros2: Option<Ros2Config>,
+}
+
+/// A configuration error: the field and what is wrong with it.
+pub type ConfigError = crate::FieldError;
+
+fn bad(field: &str, problem: impl Into<String>) -> ConfigError {
+    ConfigError { field: field.into(), problem: problem.into() }
+}
+
+impl From<mulligan_franka_ros2::settings::SettingsError> for ConfigError {
+    fn from(e: mulligan_franka_ros2::settings::SettingsError) -> Self {
+        ConfigError { field: e.field, problem: e.problem }
+    }
+}
+
+/// The dotted key (`policy.best_of_n`) of the `key = value` line holding byte `at` of `text`.
+fn key_at(text: &str, at: usize) -> Option<String> {
+    let before = text.get(..at)?;
+    let start = before.rfind('\n').map_or(0, |i| i + 1);
+    let line = text[start..].lines().next()?;
+    let key = line.split('=').next()?.trim();
+    if key.is_empty() || key.starts_with('[') || !line.contains('=') {
+        return None;
+    }
+    let headers = before[..start].lines().map(str::trim);
+    let section = headers.clone().rev().find(|l| l.starts_with('[')).and_then(|header| {
+        if let Some(array) = header.strip_prefix("[[").and_then(|h| h.split("]]").next()) {
+            // An array of tables: the index is how many of its headers came before.
+            let index = headers.filter(|l| *l == header).count().saturating_sub(1);
+            Some(format!("{}[{index}]", array.trim()))
+        } else {
+            header.strip_prefix('[').and_then(|h| h.split(']').next()).map(|h| h.trim().to_owned())
+        }
+    });
+    Some(match section {
+        Some(s) => format!("{s}.{key}"),
+        None => key.to_owned(),
+    })
+}
+
+impl Config {
+    /// Parses and checks a TOML configuration.
+    pub fn parse(text: &str) -> Result<Config, ConfigError> {
+        let config: Config = toml::from_str(text).map_err(|e| {
+            let field = e.span().and_then(|span| key_at(text, span.start)).unwrap_or_else(|| {
+                // Missing or unknown fields are named in the message (`name`).
+                e.message().split('`').nth(1).unwrap_or("config").to_owned()
+            });
+            bad(&field, e.message().trim().replace('\n', " "))
+        })?;
+        config.check()?;
+        Ok(config)
+    }
+
+    /// Checks every field.
+    pub fn check(&self) -> Result<(), ConfigError> {
+        if self.name.trim().is_empty() {
+            return Err(bad("name", "must not be empty"));
+        }
+        if !mulligan_core::task::valid_id(&self.task) {
+            return Err(bad(
+                "task",
+                format!("{:?} is not a plugin id (letters, digits, - and _; `mulligan tasks` lists them)", self.task),
+            ));
+        }
+        if !ROBOTS.contains(&self.robot.as_str()) {
+            return Err(bad(
+                "robot",
+                format!("{:?} is not available; the robots are: {}", self.robot, ROBOTS.join(", ")),
+            ));
+        }
+        match &self.ros2 {
+            Some(_) if self.robot != FRANKA_ROS2 => {
+                return Err(bad(
+                    "ros2",
+                    format!("is for robot = {FRANKA_ROS2:?} only (this campaign's is {:?})", self.robot),
+                ));
+            }
+            Some(ros2) => ros2.check()?,
+            None => {}
+        }
+        if self.arms.is_empty() {
+            return Err(bad("arms", "needs at least one arm"));
+        }
+        for (i, arm) in self.arms.iter().enumerate() {
+            if Method::parse(arm).is_none() {
+                let known: Vec<&str> = Method::ALL.iter().map(|m| m.as_str()).collect();
+                return Err(bad(
+                    &format!("arms[{i}]"),
+                    format!("unknown method {arm:?} (known: {})", known.join(", ")),
+                ));
+            }
+            if self.arms[..i].contains(arm) {
+                return Err(bad(&format!("arms[{i}]"), format!("{arm:?} is listed twice")));
+            }
+        }
+        let positive = |field: &str, v: u64, max: u64| {
+            if v == 0 || v > max { Err(bad(field, format!("must be in 1..={max}, got {v}"))) } else { Ok(()) }
+        };
+        positive("rounds", u64::from(self.rounds), 100)?;
+        positive("budget", u64::from(self.budget), 10_000)?;
+        positive("evaluation", u64::from(self.evaluation), 10_000)?;
+        positive("candidates", u64::from(self.candidates), 1 << 22)?;
+        // Caught here, not after a round of episodes: the coverage fill picks up to `budget`
+        // states among the candidates.
+        if self.candidates < self.budget {
+            return Err(bad(
+                "candidates",
+                format!("must be at least budget ({}) to fill a round, got {}", self.budget, self.candidates),
+            ));
+        }
+        positive("horizon_steps", self.horizon_steps, 100_000)?;
+        if self.promotion_cap > self.budget {
+            return Err(bad(
+                "promotion_cap",
+                format!("must not exceed budget ({}), got {}", self.budget, self.promotion_cap),
+            ));
+        }
+        if !(self.hardness_bias.is_finite() && self.hardness_bias >= 0.0) {
+            return Err(bad("hardness_bias", format!("must be finite and >= 0, got {}", self.hardness_bias)));
+        }
+        let p = &self.policy;
+        positive("policy.best_of_n", p.best_of_n as u64, 4096)?;
+        positive("policy.horizon", p.horizon as u64, 256)?;
+        positive("policy.exec_horizon", p.exec_horizon as u64, p.horizon as u64)?;
+        positive("policy.ddim_steps", p.ddim_steps as u64, 1000)?;
+        let t = &self.train;
+        positive("train.actor_steps", t.actor_steps as u64, 1_000_000)?;
+        positive("train.critic_steps", t.critic_steps as u64, 1_000_000)?;
+        positive("train.batch", t.batch as u64, 65_536)?;
+        if t.hidden.is_empty() || t.hidden.iter().any(|&h| h == 0 || h > 4096) {
+            return Err(bad("train.hidden", "needs 1 or more layers of 1..=4096 units"));
+        }
+        if let Some(m) = t.timeout_minutes {
+            if t.command.is_none() {
+                return Err(bad("train.timeout_minutes", "is for an external train.command only"));
+            }
+            positive("train.timeout_minutes", m, 10_080)?;
+        }
+        if let Some(command) = &t.command {
+            if command.trim().is_empty() {
+                return Err(bad("train.command", "must not be empty (leave it out for the built-in trainer)"));
+            }
+            if let Some(arm) = self.arms.iter().find(|a| Method::parse(a).is_some_and(|m| m.autonomous())) {
+                return Err(bad(
+                    "train.command",
+                    format!(
+                        "{arm:?} chooses the frames its actor imitates itself, which an external trainer's data export does not carry; run the autonomous baselines with the built-in trainer"
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::net::IpAddr;
+    use std::time::Duration;
+
+    use mulligan_franka_ros2::{DdsConfig, FrankaConfig};
+
+    use super::*;
+
+    #[test]
+    fn the_default_is_valid() {
+        let c = Config::parse(DEFAULT).unwrap();
+        assert_eq!(c.task, "square-broad");
+        assert!(c.arms.iter().all(|a| Method::parse(a).is_some()) && c.arms.len() >= 2);
+    }
+
+    #[test]
+    fn the_committed_seed_study_is_valid() {
+        let c = Config::parse(include_str!("../../runner/campaigns/square-broad-seeds/campaign.toml")).unwrap();
+        let methods: Vec<Method> = c.arms.iter().filter_map(|a| Method::parse(a)).collect();
+        assert_eq!(methods.len(), 5, "{:?}", c.arms);
+        assert!(methods.iter().all(|m| !m.autonomous()), "{:?}", c.arms);
+        // Every comparison the report makes has both of its arms.
+        for (a, b) in Method::COMPARISONS {
+            assert!(methods.contains(&a) && methods.contains(&b), "{a:?} against {b:?}");
+        }
+    }
+
+    #[test]
+    fn every_method_round_trips_its_name_and_the_ablation_differs_from_mulligan_only_in_cf_demos() {
+        for m in Method::ALL {
+            assert_eq!(Method::parse(m.as_str()), Some(m));
+            let toml: String = toml::to_string(&std::collections::BTreeMap::from([("m", m)])).unwrap();
+            assert_eq!(toml.trim(), format!("m = {:?}", m.as_str()));
+        }
+        let (full, ablation) = (Method::HgDaggerMulligan, Method::HgDaggerMulliganNoCf);
+        assert!(full.mulligan_states() && ablation.mulligan_states());
+        assert!(full.counterfactual_demos() && !ablation.counterfactual_demos());
+        assert_eq!(
+            (full.critic(), full.autonomous(), full.imitates()),
+            (ablation.critic(), ablation.autonomous(), ablation.imitates())
+        );
+        assert!(!Method::HgDagger.mulligan_states() && !Method::HgDagger.counterfactual_demos());
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let with = |from: &str, to: &str| {
+            assert!(DEFAULT.contains(from), "{from}");
+            Config::parse(&DEFAULT.replacen(from, to, 1)).unwrap_err().field
+        };
+        assert_eq!(with("rounds = ", "rounds = 0 #"), "rounds");
+        assert_eq!(with("candidates = 4096", "candidates = 39"), "candidates");
+        assert_eq!(with("task = \"square-broad\"", "task = \"../../tmp/evil\""), "task");
+        assert_eq!(with("task = \"square-broad\"", "task = \"\""), "task");
+        assert_eq!(with("arms = [", "arms = [\"dagger\", "), "arms[0]");
+        assert_eq!(with("best_of_n = ", "best_of_n = 0 #"), "policy.best_of_n");
+        assert_eq!(with("robot = \"mujoco-sim\"", "robot = \"franka\""), "robot");
+        assert_eq!(with("seed = ", "sed = 1\nseed = "), "sed");
+        assert_eq!(with("best_of_n = 8", "best_of_n = -1"), "policy.best_of_n");
+        assert_eq!(with("hidden = [128, 128]", "hidden = \"wide\""), "train.hidden");
+        assert_eq!(with("hidden = [128, 128]", "hidden = [128, 128]\ncommand = \" \""), "train.command");
+        let external = DEFAULT.replacen("hidden = [128, 128]", "hidden = [128, 128]\ncommand = \"python train.py\"", 1);
+        assert_eq!(Config::parse(&external).unwrap().train.command.as_deref(), Some("python train.py"));
+        let with_baseline = external.replacen("arms = [", "arms = [\"filtered-bc\", ", 1);
+        assert_eq!(Config::parse(&with_baseline).unwrap_err().field, "train.command");
+        let timeout = |m: &str| {
+            let text = DEFAULT.replacen("hidden = [128, 128]", &format!("hidden = [128, 128]\n{m}"), 1);
+            Config::parse(&text).map_err(|e| e.field)
+        };
+        assert_eq!(timeout("timeout_minutes = 5").unwrap_err(), "train.timeout_minutes", "no command");
+        assert_eq!(timeout("command = \"t\"\ntimeout_minutes = 0").unwrap_err(), "train.timeout_minutes");
+    }
+
+    /// The default configuration on the Franka over ROS 2, with `ros2` appended.
+    fn franka(ros2: &str) -> Result<Config, ConfigError> {
+        let text = DEFAULT.replacen("robot = \"mujoco-sim\"", "robot = \"franka-ros2\"", 1);
+        Config::parse(&format!("{text}\n{ros2}"))
+    }
+
+    #[test]
+    fn franka_ros2_takes_its_defaults_without_a_ros2_table() {
+        let c = franka("").unwrap();
+        assert_eq!((c.robot.as_str(), &c.ros2), (FRANKA_ROS2, &None));
+        let objects = ["nut".to_owned(), "peg".to_owned()];
+        let f = Ros2Config::default().franka(&objects).unwrap();
+        let defaults = FrankaConfig::new(DdsConfig::new(0));
+        assert_eq!(
+            (f.dds.clone(), f.control_period, f.state_timeout),
+            (defaults.dds.clone(), defaults.control_period, defaults.state_timeout)
+        );
+        assert_eq!(
+            (f.reset_timeout, f.table_in_base, &f.base_frame),
+            (defaults.reset_timeout, defaults.table_in_base, &defaults.base_frame)
+        );
+        let topics: Vec<(&str, &str)> = f.topics.objects.iter().map(|o| (o.name.as_str(), o.topic.as_str())).collect();
+        assert_eq!(topics, [("nut", "/mocap/nut/pose"), ("peg", "/mocap/peg/pose")]);
+        assert!(f.topics.cameras.is_empty());
+        // The stored form of a campaign without the table is unchanged.
+        let value = serde_json::to_value(Config::parse(DEFAULT).unwrap()).unwrap();
+        assert!(value.get("ros2").is_none());
+    }
+
+    /// The commented `[ros2]` table of the default configuration, uncommented, is valid and says
+    /// the plugin's real defaults.
+    #[test]
+    fn the_documented_ros2_table_holds_the_defaults() {
+        let start = DEFAULT.find("# [ros2]\n").expect("the documented table");
+        let table: String =
+            DEFAULT[start..].lines().map(|l| l.strip_prefix("# ").unwrap_or(l)).collect::<Vec<_>>().join("\n");
+        let c = franka(&table).unwrap();
+        let f = c.ros2.unwrap().franka(&["nut".to_owned()]).unwrap();
+        let d = FrankaConfig::new(DdsConfig::new(0));
+        let mut topics = d.topics.clone();
+        topics.robot_state = Some("/franka_robot_state_broadcaster/robot_state".into());
+        assert_eq!((&f.topics.joint_states, &f.topics.status), (&topics.joint_states, &topics.status));
+        assert_eq!(f.topics.all()[..11], topics.all()[..11]);
+        assert_eq!(f.qos, d.qos);
+        assert_eq!(
+            (f.linear_scale, f.angular_scale, f.deadband, f.operator_hold),
+            (d.linear_scale, d.angular_scale, d.deadband, d.operator_hold)
+        );
+        assert_eq!(
+            (f.control_period, f.state_timeout, f.reset_timeout, &f.base_frame),
+            (d.control_period, d.state_timeout, d.reset_timeout, &d.base_frame)
+        );
+    }
+
+    #[test]
+    fn a_ros2_table_sets_the_plugin() {
+        let c = franka(
+            "[ros2]\ndomain_id = 42\nloopback = true\ncontrol_period_ms = 20\nstate_timeout_ms = 500\n\
+             reset_timeout_s = 30\ntable_in_base = [0.5, 0.0, -0.1]\nbase_frame = \"table\"\n\
+             [ros2.objects]\npeg = \"/tracker/peg\"\n\
+             [[ros2.cameras]]\nname = \"wrist\"\ntopic = \"/wrist/image_raw/compressed\"\ncompressed = true\n\
+             [[ros2.cameras]]\nname = \"front\"\ntopic = \"/front/image_raw\"\n",
+        )
+        .unwrap();
+        let ros2 = c.ros2.clone().unwrap();
+        let f = ros2.franka(&["nut".to_owned(), "peg".to_owned()]).unwrap();
+        assert_eq!(f.dds, DdsConfig::loopback(42));
+        assert_eq!((f.control_period, f.state_timeout), (Duration::from_millis(20), Duration::from_millis(500)));
+        assert_eq!(
+            (f.reset_timeout, f.table_in_base, f.base_frame.as_str()),
+            (Duration::from_secs(30), [0.5, 0.0, -0.1], "table")
+        );
+        let topics: Vec<(&str, &str)> = f.topics.objects.iter().map(|o| (o.name.as_str(), o.topic.as_str())).collect();
+        assert_eq!(topics, [("nut", "/mocap/nut/pose"), ("peg", "/tracker/peg")]);
+        let cams: Vec<(&str, bool)> = f.topics.cameras.iter().map(|c| (c.name.as_str(), c.compressed)).collect();
+        assert_eq!(cams, [("wrist", true), ("front", false)]);
+        // It survives the store's JSON round trip.
+        let back: Config = serde_json::from_value(serde_json::to_value(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+        let f = franka("[ros2]\ninterfaces = [\"10.0.0.2\", \"::1\"]\n").unwrap().ros2.unwrap().franka(&[]).unwrap();
+        assert_eq!(f.dds.only_networks, ["10.0.0.2".parse::<IpAddr>().unwrap(), "::1".parse().unwrap()]);
+    }
+
+    #[test]
+    fn ros2_errors_name_the_key() {
+        let field = |ros2: &str| franka(ros2).unwrap_err().field;
+        assert_eq!(Config::parse(&format!("{DEFAULT}\n[ros2]\ndomain_id = 1\n")).unwrap_err().field, "ros2");
+        assert_eq!(field("[ros2]\ndomain_id = 233\n"), "ros2.domain_id");
+        assert_eq!(field("[ros2]\ndomain_id = -1\n"), "ros2.domain_id");
+        assert_eq!(field("[ros2]\ndomian_id = 1\n"), "ros2.domian_id");
+        assert_eq!(field("[ros2]\nloopback = \"yes\"\n"), "ros2.loopback");
+        assert_eq!(field("[ros2]\ninterfaces = [\"127.0.0.1\", \"eth0\"]\n"), "ros2.interfaces[1]");
+        assert_eq!(field("[ros2]\nloopback = true\ninterfaces = [\"127.0.0.1\"]\n"), "ros2.interfaces");
+        assert_eq!(field("[ros2]\ncontrol_period_ms = 0\n"), "ros2.control_period_ms");
+        assert_eq!(field("[ros2]\nstate_timeout_ms = 100000\n"), "ros2.state_timeout_ms");
+        assert_eq!(field("[ros2]\nreset_timeout_s = 0\n"), "ros2.reset_timeout_s");
+        assert_eq!(field("[ros2]\ntable_in_base = [0.0, 0.0, nan]\n"), "ros2.table_in_base[2]");
+        assert_eq!(field("[ros2]\ntable_in_base = [0.0, 0.0]\n"), "ros2.table_in_base");
+        assert_eq!(field("[ros2]\nbase_frame = \"\"\n"), "ros2.base_frame");
+        assert_eq!(field("[ros2.objects]\nnut = \"mocap/nut\"\n"), "ros2.objects.nut");
+        assert_eq!(field("[ros2.objects]\nnut = \"/mocap//nut\"\n"), "ros2.objects.nut");
+        assert_eq!(field("[ros2.objects]\nnut = 3\n"), "ros2.objects.nut");
+        assert_eq!(field("[[ros2.cameras]]\nname = \"wrist cam\"\ntopic = \"/w\"\n"), "ros2.cameras[0].name");
+        let two = "[[ros2.cameras]]\nname = \"w\"\ntopic = \"/w\"\n[[ros2.cameras]]\n";
+        assert_eq!(field(&format!("{two}name = \"w\"\ntopic = \"/v\"\n")), "ros2.cameras[1].name");
+        assert_eq!(field(&format!("{two}name = \"v\"\ntopic = \"v\"\n")), "ros2.cameras[1].topic");
+        assert_eq!(field(&format!("{two}name = \"v\"\ntopic = \"/v\"\nfps = 30\n")), "ros2.cameras[1].fps");
+        assert_eq!(field("[ros2.qos.ee_pose]\nreliability = \"reliabel\"\n"), "ros2.qos.ee_pose.reliability");
+        assert_eq!(field("[ros2.topics]\nee_target = \"/joint_states\"\n"), "ros2.topics.ee_target");
+        let unknown = Ros2Config { objects: Some([("cube".to_owned(), "/c".to_owned())].into()), ..Default::default() };
+        assert_eq!(unknown.franka(&["nut".to_owned()]).unwrap_err().field, "ros2.objects.cube");
+    }
+}
