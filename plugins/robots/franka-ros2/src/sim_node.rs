@@ -18,6 +18,11 @@
 //!   the plugin's [`crate::FrankaConfig::linear_scale`] / `angular_scale`) and a `Joy` with the
 //!   gripper button held (left = close, right = open); on hand-back a zero twist and no buttons.
 //!   Evaluation episodes are hands-off.
+//! - **Command timeout**: once an episode's command stream has started, a gap longer than
+//!   [`SimNodeConfig::command_timeout`] stops the arm for the rest of the episode, as a real
+//!   controller's command timeout does: later targets are ignored (and logged) until the next
+//!   reset, so a runner killed mid-episode, or one that stalls, never moves the arm on a stale
+//!   stream.
 //! - **Without labels** ([`SimNodeConfig::labels`] `false`, `--no-labels`): no reset
 //!   confirmations, stage events, outcomes or counterfactual requests: an operator UI answers
 //!   the reset requests and labels the outcomes, as it must on a Franka with no stage detection.
@@ -73,7 +78,14 @@ pub struct SimNodeConfig {
     /// position, the gripper's (darker when lower) — not a rendering of the scene. It gives a
     /// console or a recorder a camera stream to show; `None`: no camera.
     pub schematic_camera: Option<String>,
+    /// The longest gap between two end-effector targets of an episode before the node stops
+    /// the arm until the next reset; `None`: no timeout.
+    pub command_timeout: Option<Duration>,
 }
+
+/// [`SimNodeConfig::command_timeout`] by default: 2 s, a hundred control periods (a loaded
+/// machine's pauses stay below it; a dead runner's gap does not).
+pub const COMMAND_TIMEOUT: Duration = Duration::from_secs(2);
 
 impl SimNodeConfig {
     /// Defaults matching [`crate::FrankaConfig::new`].
@@ -96,6 +108,7 @@ impl SimNodeConfig {
             frame_id: plugin.base_frame.clone(),
             labels: true,
             schematic_camera: None,
+            command_timeout: Some(COMMAND_TIMEOUT),
         }
     }
 }
@@ -175,6 +188,10 @@ struct Scene {
     gate: Gate,
     done: bool,
     operator_was_active: bool,
+    /// When the last target of this episode was applied (`None` before the first).
+    last_target: Option<Instant>,
+    /// The command stream stopped for longer than the timeout: the arm holds until a reset.
+    timed_out: bool,
 }
 
 impl Scene {
@@ -199,6 +216,8 @@ impl Scene {
             gate: Gate::new(config.sim.gate, [spec.nut.x, spec.nut.y]),
             done: false,
             operator_was_active: false,
+            last_target: None,
+            timed_out: false,
         })
     }
 
@@ -340,11 +359,27 @@ pub fn run(config: &SimNodeConfig, stop: &AtomicBool) -> Result<(), SimNodeError
                 gripper = (1.0 - 2.0 * w / config.gripper_open_width).clamp(-1.0, 1.0);
             }
         }
+        if let (Some(s), Some(timeout)) = (&mut scene, config.command_timeout)
+            && !s.done
+            && !s.timed_out
+            && s.last_target.is_some_and(|at| at.elapsed() > timeout)
+        {
+            s.timed_out = true;
+            log::warn!(
+                "sim node: no command for {timeout:?} in episode {}: the arm stops until the next reset",
+                s.episode
+            );
+        }
         while let Ok(Some((m, _))) = targets.take() {
             let Some(s) = &mut scene else { continue };
+            if s.timed_out {
+                log::warn!("sim node: a target after the command timeout of episode {} ignored", s.episode);
+                continue;
+            }
             if s.done || msg::validate_pose(&t.ee_target, &m, &limits).is_err() {
                 continue;
             }
+            s.last_target = Some(Instant::now());
             let (tp, tq) = s.sim.target();
             let cmd_q = geom::normalize(geom::from_ros(m.orientation));
             let action = Action {

@@ -262,3 +262,57 @@ fn a_small_round_through_ros2_against_the_simulated_franka_node() {
     }
     eprintln!("round done in {:?}", t0.elapsed());
 }
+
+/// The node's command timeout, as a real controller's: a command stream that stops mid-episode
+/// (a runner killed, or stalled) stops the arm until the next reset; later targets are ignored,
+/// and the next episode moves again.
+#[test]
+fn a_command_stream_that_stops_stops_the_arm_until_the_next_reset() {
+    if in_netns("a_command_stream_that_stops_stops_the_arm_until_the_next_reset") {
+        return;
+    }
+    let d = domain(11);
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_mulligan-sim-franka"));
+    cmd.args(["--domain", &d.to_string(), "--loopback", "--seed", "7", "--horizon", "300", "--objects", "nut,peg"]);
+    cmd.args(["--seconds", "60", "--command-timeout", "0.5"]);
+    let mut node = Peer::spawn(cmd, "mulligan-sim-franka");
+    node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
+    let mut config = FrankaConfig::new(DdsConfig::loopback(d));
+    config.control_period = Duration::from_millis(20);
+    config.reset_timeout = Duration::from_secs(30);
+    config.topics.objects =
+        ["nut", "peg"].iter().map(|n| ObjectTopic { name: (*n).into(), topic: object_topic(n) }).collect();
+    let mut robot = FrankaRos2::new(config).expect("plugin");
+    let placement = {
+        use mulligan_task_sdk::Task;
+        let info = mulligan_task_square::SquareNarrow::describe();
+        let state = mulligan_core::sobol::sobol(&info.space, 5, 0, 1).expect("sobol").remove(0);
+        mulligan_task_square::SquareNarrow::place(&state).expect("place")
+    };
+    let up = Action { delta_pos: [0.0, 0.0, 0.01], delta_rot: [0.0; 3], gripper: -1.0 };
+    // The EE's height after `n` steps up (the latest state the plugin holds).
+    let rise = |robot: &mut FrankaRos2, n: usize| {
+        let mut z = f64::NAN;
+        for _ in 0..n {
+            z = robot.step(Some(&up)).expect("step").observation.values[2];
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        robot.step(Some(&Action { delta_pos: [0.0; 3], ..up })).expect("step").observation.values[2]
+    };
+    for episode in 0..2 {
+        let start = robot.reset(&placement, EpisodePurpose::Evaluation).expect("reset").values[2];
+        let moved = rise(&mut robot, 5);
+        assert!(moved > start + 0.01, "episode {episode}: the arm moves on targets: {start} -> {moved}");
+        // The runner pauses longer than the node's timeout: the arm stops for this episode.
+        std::thread::sleep(Duration::from_millis(900));
+        let after = rise(&mut robot, 5);
+        assert!(
+            (after - moved).abs() < 1e-3,
+            "episode {episode}: targets after the timeout moved it: {moved} -> {after}"
+        );
+        robot.stop().expect("stop");
+    }
+    drop(robot);
+    let log = node.stderr();
+    assert!(log.contains("no command for 500ms in episode") && log.contains("ignored"), "{log}");
+}

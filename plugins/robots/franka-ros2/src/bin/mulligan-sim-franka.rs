@@ -3,7 +3,7 @@
 //!
 //! usage: mulligan-sim-franka (--domain N [--loopback] | --ros2 FILE [--domain N]) [--seed S]
 //!        [--horizon STEPS] [--objects nut,peg] [--seconds T] [--no-labels]
-//!        [--schematic-camera NAME]
+//!        [--schematic-camera NAME] [--command-timeout SECONDS]
 //!
 //! `--ros2 FILE` takes the domain, network, topic names, QoS, base frame and teleoperation
 //! scales from a `[ros2]` table (a campaign's TOML, or a file holding just the table's keys), so
@@ -12,7 +12,9 @@
 //! the table's `[ros2.objects]` topics);
 //! `--seconds` ends it after T seconds (default: run until killed); `--no-labels` leaves the
 //! reset confirmations and the outcomes to an operator UI (the console); `--schematic-camera
-//! NAME` publishes a schematic top view on `/camera/NAME/image_raw` (rgb8, 96 × 96).
+//! NAME` publishes a schematic top view on `/camera/NAME/image_raw` (rgb8, 96 × 96);
+//! `--command-timeout` is the longest gap between an episode's targets before the arm stops
+//! until the next reset (default 2 s; 0: none). Warnings go to standard error.
 
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -41,7 +43,7 @@ fn parse() -> Result<(SimNodeConfig, Option<f64>), String> {
     let mut args = std::env::args().skip(1);
     let (mut domain, mut loopback, mut seed, mut horizon, mut objects, mut seconds, mut labels) =
         (None, false, 0u64, None, Vec::new(), None, true);
-    let (mut camera, mut table) = (None, None);
+    let (mut camera, mut table, mut timeout) = (None, None, Some(mulligan_franka_ros2::sim_node::COMMAND_TIMEOUT));
     while let Some(a) = args.next() {
         let mut value = |name: &str| args.next().ok_or_else(|| format!("{name} needs a value"));
         match a.as_str() {
@@ -53,6 +55,14 @@ fn parse() -> Result<(SimNodeConfig, Option<f64>), String> {
             "--seed" => seed = value("--seed")?.parse().map_err(|e| format!("--seed: {e}"))?,
             "--horizon" => horizon = Some(value("--horizon")?.parse().map_err(|e| format!("--horizon: {e}"))?),
             "--objects" => objects = value("--objects")?.split(',').map(str::to_owned).collect(),
+            "--command-timeout" => {
+                let v: f64 = value("--command-timeout")?.parse().map_err(|e| format!("--command-timeout: {e}"))?;
+                timeout = match v {
+                    0.0 => None,
+                    v if v.is_finite() && v > 0.0 => Some(Duration::from_secs_f64(v)),
+                    _ => return Err(format!("--command-timeout: {v} is not a number of seconds (0: none)")),
+                };
+            }
             "--seconds" => seconds = Some(value("--seconds")?.parse().map_err(|e| format!("--seconds: {e}"))?),
             other => return Err(format!("unknown argument {other:?}")),
         }
@@ -78,13 +88,34 @@ fn parse() -> Result<(SimNodeConfig, Option<f64>), String> {
     c.sim.seed = seed;
     c.labels = labels;
     c.schematic_camera = camera;
+    c.command_timeout = timeout;
     if let Some(h) = horizon {
         c.sim.horizon = h;
     }
     Ok((c, seconds))
 }
 
+/// Warnings and errors on standard error, one line each.
+struct Stderr;
+
+impl log::Log for Stderr {
+    fn enabled(&self, metadata: &log::Metadata) -> bool {
+        metadata.level() <= log::Level::Warn && metadata.target().starts_with("mulligan")
+    }
+
+    fn log(&self, record: &log::Record) {
+        if self.enabled(record.metadata()) {
+            eprintln!("mulligan-sim-franka: {}: {}", record.level(), record.args());
+        }
+    }
+
+    fn flush(&self) {}
+}
+
 fn main() -> ExitCode {
+    if log::set_logger(&Stderr).is_ok() {
+        log::set_max_level(log::LevelFilter::Warn);
+    }
     let (config, seconds) = match parse() {
         Ok(c) => c,
         Err(e) => {
