@@ -235,6 +235,85 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     assert_eq!(fingerprint(&soak), want, "a campaign killed {kills} times must end where a straight one does");
 }
 
+/// The trainer's process group while one runs in `dir` (`models/train/JOB/train.pid`: its id
+/// and start time), if that process is still the one recorded.
+fn running_trainer(dir: &Path) -> Option<i32> {
+    for job in std::fs::read_dir(dir.join("models/train")).ok()?.flatten() {
+        let Ok(text) = std::fs::read_to_string(job.path().join("train.pid")) else { continue };
+        let mut fields = text.split_whitespace();
+        let (Some(Ok(pgid)), Some(started)) = (fields.next().map(str::parse::<i32>), fields.next()) else { continue };
+        // Field 22 of /proc/PID/stat (after the command name in parentheses) is the start time.
+        let stat = std::fs::read_to_string(format!("/proc/{pgid}/stat")).unwrap_or_default();
+        let now = stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().nth(19).map(str::to_owned));
+        if now.as_deref() == Some(started) {
+            return Some(pgid);
+        }
+    }
+    None
+}
+
+/// Soak of a campaign with an external trainer: the trainer's whole process group, or the runner
+/// while a trainer runs, killed (SIGKILL) at random moments of training (seeded), resumed each
+/// time: it ends with the plans and outcomes of the run never interrupted (`want`), and every
+/// trainer run killed is run again rather than its partial output used.
+fn trainer_soak(tmp: &Path, cfg: &Path, want: &str) {
+    let dir = tmp.join("trainer-soak");
+    let d = dir.to_str().unwrap();
+    let mut rng = mulligan_core::rng::SplitMix64::new(20261218);
+    let (mut trainer_kills, mut runner_kills) = (0, 0);
+    for attempt in 0.. {
+        assert!(attempt < 40, "the trainer soak never finished");
+        let mut args = vec!["campaign", "run", "--dir", d, "--progress", "quiet"];
+        if !dir.join("campaign.sqlite").exists() {
+            args.extend(["--config", cfg.to_str().unwrap()]);
+        }
+        let mut child = command(&args).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+        let stderr = child.stderr.take().unwrap();
+        let log = std::thread::spawn(move || std::io::read_to_string(stderr).unwrap_or_default());
+        // Six kills at most, then the run is let finish.
+        let kill_at = (trainer_kills + runner_kills < 6).then(|| std::time::Duration::from_millis(rng.below(600)));
+        let mut seen: Option<std::time::Instant> = None;
+        let ended = loop {
+            if let Some(status) = child.try_wait().unwrap() {
+                break status;
+            }
+            if let Some(at) = kill_at
+                && let Some(pgid) = running_trainer(&dir)
+            {
+                let since = *seen.get_or_insert_with(std::time::Instant::now);
+                if since.elapsed() >= at {
+                    if rng.below(3) == 0 {
+                        child.kill().unwrap();
+                        runner_kills += 1;
+                    } else if Command::new("kill")
+                        .args(["-s", "KILL", "--", &format!("-{pgid}")])
+                        .status()
+                        .unwrap()
+                        .success()
+                    {
+                        trainer_kills += 1;
+                    }
+                    break child.wait().unwrap();
+                }
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        };
+        let log = log.join().unwrap();
+        if ended.success() {
+            break;
+        }
+        // A killed trainer fails its run, naming the signal; nothing else may fail it.
+        assert!(
+            ended.code().is_none() || log.contains("signal: 9 (SIGKILL)"),
+            "attempt {attempt} failed otherwise:\n{log}"
+        );
+    }
+    assert!(trainer_kills >= 2 && runner_kills >= 1, "{trainer_kills} trainer and {runner_kills} runner kills");
+    eprintln!("trainer soak: {trainer_kills} trainer and {runner_kills} runner kills");
+    assert!(running_trainer(&dir).is_none(), "a trainer outlived the soak");
+    assert_eq!(fingerprint(&dir), want, "a campaign whose training was killed must end where a straight one does");
+}
+
 /// A finished evaluation row of the last round (the failure maps' data) whose stored initial state is `[]` (a damaged or hand-edited store)
 /// is left off the report's maps instead of stopping the report.
 fn stored_state_that_is_no_state_is_left_off_the_maps(tmp: &Path, straight: &Path) {
@@ -381,6 +460,7 @@ fn an_external_trainer_trains_every_arm_and_round_on_its_own_data() {
     }
     let status = ok(command(&["campaign", "status", "--dir", d]).output().unwrap());
     assert!(status.contains("round 2: hil-idql+mulligan") && status.contains("evaluation   4/4"), "{status}");
+    trainer_soak(tmp.path(), &cfg, &fingerprint(&dir));
 
     // A trainer that fails stops the campaign with its output, exit status 1.
     let broken = text.replace(
