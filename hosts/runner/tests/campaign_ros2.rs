@@ -5,7 +5,9 @@
 //! own process, on its own DDS domain, bound to loopback, in a private network namespace where
 //! `unshare -n` is permitted, with topic names, QoS, frames and teleoperation scales that are not
 //! the defaults (the node started from the campaign's own `[ros2]` table); first `mulligan robot
-//! check` with mismatching QoS must name the topics and the settings. It checks the run completes, that every episode of every purpose
+//! check` with mismatching QoS must name the topics and the settings. The node is killed once
+//! mid-campaign and restarted; the run that loses it is resumed. It checks the run completes
+//! (what the loss interrupted aborted and run again from its initial state), that every episode of every purpose
 //! was recorded through ROS 2 (robot state and commands in each MCAP; demonstrations all human,
 //! evaluations all policy, collection with human frames: the simulated operator took over
 //! through the SpaceMouse topics), and that every MCAP reads back in Python
@@ -130,10 +132,13 @@ fn a_campaign_round_runs_through_ros2_against_the_simulated_franka_node() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let cfg = tmp.path().join("campaign.toml");
     std::fs::write(&cfg, config(d)).expect("write the config");
-    let mut cmd = Command::new(sim_franka());
-    cmd.arg("--ros2").arg(&cfg).args(["--seed", "7", "--horizon", &HORIZON.to_string()]);
-    cmd.args(["--objects", "nut,peg", "--seconds", "180"]);
-    let mut node = Peer::spawn(cmd, "mulligan-sim-franka");
+    let node_command = || {
+        let mut cmd = Command::new(sim_franka());
+        cmd.arg("--ros2").arg(&cfg).args(["--seed", "7", "--horizon", &HORIZON.to_string()]);
+        cmd.args(["--objects", "nut,peg", "--seconds", "240"]);
+        cmd
+    };
+    let mut node = Peer::spawn(node_command(), "mulligan-sim-franka");
     node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
 
     // `robot check` with QoS the node does not offer or accept names the topic and the setting.
@@ -159,42 +164,88 @@ fn a_campaign_round_runs_through_ros2_against_the_simulated_franka_node() {
     assert!(stderr.contains("not ready: ee_pose, ee_target"), "{stderr}");
     // A second writer on the pose topic sends NaN poses throughout: each is rejected and
     // counted in its episode's report, and the campaign goes on.
-    let noise_args = ["--domain", &d.to_string(), "--topic", "/lab/franka/ee_pose", "--rate", "20", "--seconds", "170"];
+    let noise_args = ["--domain", &d.to_string(), "--topic", "/lab/franka/ee_pose", "--rate", "20", "--seconds", "230"];
     let mut noise = Peer::python("noisy_peer.py", &noise_args.map(String::from));
     noise.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
+    // The simulated Franka node is killed once at a seeded random moment after a few episodes
+    // (mid-episode, most likely) and started again 1.5 s later, as a lab restarts a crashed
+    // robot node. An episode the loss interrupts is stopped by the plugin's watchdog and
+    // aborted, the run exits naming the stop, and the resumed run does it again from its
+    // initial state; a loss between episodes only delays the next reset.
     let dir = tmp.path().join("campaign");
-    let mut run = Command::new(env!("CARGO_BIN_EXE_mulligan"))
-        .args(["campaign", "run", "--progress", "json", "--dir"])
-        .arg(&dir)
-        .arg("--config")
-        .arg(&cfg)
-        .env("MULLIGAN_PLUGINS", built("MULLIGAN_PLUGINS", "plugins"))
-        .env("MULLIGAN_PLANNER_WASM", built("MULLIGAN_COMPONENTS", "components").join("planner.wasm"))
-        .env("XDG_CACHE_HOME", std::env::temp_dir().join("mulligan-campaign-test-cache"))
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start mulligan campaign run");
-    // Bounded: the campaign is killed (and the test fails) after 150 s.
-    let stderr = run.stderr.take().expect("piped stderr");
-    let log = std::thread::spawn(move || std::io::read_to_string(stderr).unwrap_or_default());
-    let deadline = Instant::now() + Duration::from_secs(150);
-    let status = loop {
-        if let Some(status) = run.try_wait().expect("wait for the campaign") {
-            break Some(status);
+    let mut rng = mulligan_core::rng::SplitMix64::new(20261219);
+    let kill_after = 3 + rng.below(2) as usize;
+    let kill_delay = Duration::from_millis(100 + rng.below(900));
+    let mut killed = false;
+    let mut log = String::new();
+    // Bounded: the campaign is killed (and the test fails) after 200 s in all.
+    let deadline = Instant::now() + Duration::from_secs(200);
+    let mut status = None;
+    for attempt in 0..3 {
+        let mut run = Command::new(env!("CARGO_BIN_EXE_mulligan"));
+        run.args(["campaign", "run", "--progress", "json", "--dir"]).arg(&dir);
+        if !dir.join("campaign.sqlite").exists() {
+            run.arg("--config").arg(&cfg);
         }
-        if Instant::now() > deadline {
-            let _ = run.kill();
-            let _ = run.wait();
-            break None;
+        let mut run = run
+            .env("MULLIGAN_PLUGINS", built("MULLIGAN_PLUGINS", "plugins"))
+            .env("MULLIGAN_PLANNER_WASM", built("MULLIGAN_COMPONENTS", "components").join("planner.wasm"))
+            .env("XDG_CACHE_HOME", std::env::temp_dir().join("mulligan-campaign-test-cache"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start mulligan campaign run");
+        let lines = std::sync::Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+        let reader = {
+            let (lines, stderr) = (lines.clone(), run.stderr.take().expect("piped stderr"));
+            std::thread::spawn(move || {
+                use std::io::BufRead;
+                for line in std::io::BufReader::new(stderr).lines().map_while(Result::ok) {
+                    lines.lock().expect("lines").push(line);
+                }
+            })
+        };
+        let mut reached: Option<Instant> = None;
+        let ended = loop {
+            if let Some(status) = run.try_wait().expect("wait for the campaign") {
+                break Some(status);
+            }
+            if Instant::now() > deadline {
+                let _ = run.kill();
+                let _ = run.wait();
+                break None;
+            }
+            let episodes = lines.lock().expect("lines").iter().filter(|l| l.contains("\"event\":\"episode\"")).count();
+            if !killed && attempt == 0 && episodes >= kill_after {
+                if reached.get_or_insert_with(Instant::now).elapsed() >= kill_delay {
+                    drop(node);
+                    killed = true;
+                    eprintln!("killed the node after {episodes} episodes at {:?}", t0.elapsed());
+                    std::thread::sleep(Duration::from_millis(1500));
+                    node = Peer::spawn(node_command(), "mulligan-sim-franka");
+                    node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
+                }
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        reader.join().expect("the log reader");
+        let text = lines.lock().expect("lines").join("\n");
+        log.push_str(&text);
+        log.push('\n');
+        match ended {
+            Some(s) if s.success() => {
+                status = Some(s);
+                break;
+            }
+            // Only the node's loss may fail a run, and it says so.
+            Some(s) if killed => {
+                assert!(text.contains("safety stop") || text.contains("reset"), "attempt {attempt} failed ({s}) otherwise:\n{text}");
+                eprintln!("attempt {attempt} ended ({s}) after the node's loss; resuming");
+            }
+            _ => break,
         }
-        std::thread::sleep(Duration::from_millis(100));
-    };
-    let log = log.join().unwrap_or_default();
-    assert!(status.is_some_and(|s| s.success()), "the campaign failed ({status:?}):\n{log}\nnode:\n{}", node.stderr());
-    eprintln!("campaign done in {:?}", t0.elapsed());
-    assert!(node.running(), "the sim node is still up: {}", node.stderr());
-
+    }
+    assert!(killed, "the node was never killed: the campaign ended first\n{log}");
     let reports: Vec<Value> =
         log.lines().filter_map(|l| serde_json::from_str::<Value>(l).ok()).filter(|v| v["event"] == "episode").collect();
     let rejected: u64 = reports.iter().filter_map(|v| v["episode"]["robot_rejected"].as_u64()).sum();
@@ -202,10 +253,20 @@ fn a_campaign_round_runs_through_ros2_against_the_simulated_franka_node() {
     assert!(log.contains("the robot plugin rejected") && log.contains("not finite (NaN)"), "{log}");
     drop(noise);
     let store = Store::open_read_only(dir.join("campaign.sqlite")).expect("store");
-    let episodes = store.episodes().expect("episodes");
+    let all = store.episodes().expect("episodes");
+    let (episodes, aborted): (Vec<_>, Vec<_>) = all.iter().cloned().partition(|e| e.status == EpisodeStatus::Finished);
+    // What the node's loss interrupted was aborted and run again from the same initial state
+    // (of the same pick), nothing else was lost.
+    for a in &aborted {
+        assert_eq!(a.status, EpisodeStatus::Aborted, "{a:?}");
+        let again = episodes.iter().any(|e| {
+            e.id.0 > a.id.0 && e.purpose == a.purpose && e.pick == a.pick && e.initial_state == a.initial_state
+        });
+        assert!(again, "aborted episode {a:?} was not run again:\n{all:?}");
+    }
+    eprintln!("{} episode(s) aborted by the node's loss and run again", aborted.len());
     let mut purposes = BTreeMap::new();
     for e in &episodes {
-        assert_eq!(e.status, EpisodeStatus::Finished, "{e:?}");
         *purposes.entry(e.purpose.as_str()).or_insert(0) += 1;
     }
     // Round 0's demonstrations, the evaluation, and the collection: a counterfactual
