@@ -126,10 +126,10 @@ fn fuzz(args: &[String]) -> Result<(), String> {
         run(nightly().args(["install", "cargo-fuzz", "--locked"]))?;
     }
     for t in &targets {
-        // `-malloc_limit_mb`: the `mcap` crate allocates a string's declared length (a u32, up
-        // to 4 GiB) before it reads it; that memory is never touched, so it is let through,
-        // and any larger allocation is still a finding.
-        let limits = ["-rss_limit_mb=4096", "-malloc_limit_mb=4400"];
+        // libFuzzer's default caps, stated: no input may make a target hold 2 GiB, or ask for it in
+        // one allocation (no target reads episode files with the `mcap` crate any more, whose
+        // readers reserved a string's declared length).
+        let limits = ["-rss_limit_mb=2048", "-malloc_limit_mb=2048"];
         let runs = format!("-runs={runs}");
         run(nightly().args(["fuzz", "run", t, "--fuzz-dir", "tests/fuzz", "-O", "--", &runs]).args(limits))?;
         run(nightly().args(["fuzz", "cmin", t, "--fuzz-dir", "tests/fuzz", "-O"]))?;

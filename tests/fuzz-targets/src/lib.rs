@@ -249,4 +249,65 @@ mod tests {
         }
         eprintln!("{total} corpus inputs replayed");
     }
+
+    /// The short fuzz run of the normal test suite (stable Rust, no coverage guidance): for each
+    /// target, seeded random mutations of its corpus (bits flipped, bytes set, inserted and
+    /// deleted, a cut, a slice repeated), each run through the target. The same inputs every
+    /// run; `cargo xtask fuzz` is the real, coverage-guided fuzzing.
+    #[test]
+    fn seeded_mutations_of_the_corpus_run_without_a_panic() {
+        const PER_TARGET: usize = 5000;
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fuzz/corpus");
+        let mut rng = mulligan_core::rng::SplitMix64::new(20261217);
+        for (name, target) in super::TARGETS {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(root.join(name))
+                .expect("a corpus folder")
+                .map(|e| e.expect("an entry").path())
+                .collect();
+            files.sort();
+            for _ in 0..PER_TARGET {
+                let mut input = std::fs::read(&files[rng.below(files.len() as u64) as usize]).expect("a corpus file");
+                for _ in 0..=rng.below(4) {
+                    mutate(&mut input, &mut rng);
+                }
+                target(&input);
+            }
+        }
+    }
+
+    fn mutate(input: &mut Vec<u8>, rng: &mut mulligan_core::rng::SplitMix64) {
+        let at = |rng: &mut mulligan_core::rng::SplitMix64, len: usize| rng.below(len.max(1) as u64) as usize;
+        let byte = |rng: &mut mulligan_core::rng::SplitMix64| rng.below(256) as u8;
+        match rng.below(6) {
+            0 if !input.is_empty() => {
+                let i = at(rng, input.len());
+                input[i] ^= 1 << rng.below(8);
+            }
+            1 if !input.is_empty() => {
+                let i = at(rng, input.len());
+                // Bytes that matter to parsers more often than not.
+                input[i] = [0, 0xff, 0x7f, 0x80, b'"', b'[', b'=', b'\n', byte(rng)][rng.below(9) as usize];
+            }
+            2 => {
+                let i = at(rng, input.len() + 1);
+                let b = byte(rng);
+                input.insert(i.min(input.len()), b);
+            }
+            3 if !input.is_empty() => {
+                let i = at(rng, input.len());
+                input.remove(i);
+            }
+            4 => {
+                let i = at(rng, input.len() + 1);
+                input.truncate(i);
+            }
+            _ if !input.is_empty() => {
+                let (i, n) = (at(rng, input.len()), 1 + rng.below(16) as usize);
+                let slice: Vec<u8> = input[i..(i + n).min(input.len())].to_vec();
+                let j = at(rng, input.len());
+                input.splice(j..j, slice);
+            }
+            _ => input.push(byte(rng)),
+        }
+    }
 }
