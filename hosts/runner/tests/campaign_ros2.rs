@@ -216,15 +216,17 @@ fn a_campaign_round_runs_through_ros2_against_the_simulated_franka_node() {
                 break None;
             }
             let episodes = lines.lock().expect("lines").iter().filter(|l| l.contains("\"event\":\"episode\"")).count();
-            if !killed && attempt == 0 && episodes >= kill_after {
-                if reached.get_or_insert_with(Instant::now).elapsed() >= kill_delay {
-                    drop(node);
-                    killed = true;
-                    eprintln!("killed the node after {episodes} episodes at {:?}", t0.elapsed());
-                    std::thread::sleep(Duration::from_millis(1500));
-                    node = Peer::spawn(node_command(), "mulligan-sim-franka");
-                    node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
-                }
+            if !killed
+                && attempt == 0
+                && episodes >= kill_after
+                && reached.get_or_insert_with(Instant::now).elapsed() >= kill_delay
+            {
+                drop(node);
+                killed = true;
+                eprintln!("killed the node after {episodes} episodes at {:?}", t0.elapsed());
+                std::thread::sleep(Duration::from_millis(1500));
+                node = Peer::spawn(node_command(), "mulligan-sim-franka");
+                node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
             }
             std::thread::sleep(Duration::from_millis(20));
         };
@@ -239,13 +241,19 @@ fn a_campaign_round_runs_through_ros2_against_the_simulated_franka_node() {
             }
             // Only the node's loss may fail a run, and it says so.
             Some(s) if killed => {
-                assert!(text.contains("safety stop") || text.contains("reset"), "attempt {attempt} failed ({s}) otherwise:\n{text}");
+                assert!(
+                    text.contains("safety stop") || text.contains("reset"),
+                    "attempt {attempt} failed ({s}) otherwise:\n{text}"
+                );
                 eprintln!("attempt {attempt} ended ({s}) after the node's loss; resuming");
             }
             _ => break,
         }
     }
     assert!(killed, "the node was never killed: the campaign ended first\n{log}");
+    assert!(status.is_some_and(|s| s.success()), "the campaign failed ({status:?}):\n{log}\nnode:\n{}", node.stderr());
+    eprintln!("campaign done in {:?}", t0.elapsed());
+    assert!(node.running(), "the sim node is still up: {}", node.stderr());
     let reports: Vec<Value> =
         log.lines().filter_map(|l| serde_json::from_str::<Value>(l).ok()).filter(|v| v["event"] == "episode").collect();
     let rejected: u64 = reports.iter().filter_map(|v| v["episode"]["robot_rejected"].as_u64()).sum();

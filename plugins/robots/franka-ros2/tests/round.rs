@@ -290,11 +290,10 @@ fn a_command_stream_that_stops_stops_the_arm_until_the_next_reset() {
         mulligan_task_square::SquareNarrow::place(&state).expect("place")
     };
     let up = Action { delta_pos: [0.0, 0.0, 0.01], delta_rot: [0.0; 3], gripper: -1.0 };
-    // The EE's height after `n` steps up (the latest state the plugin holds).
+    // The EE's height after `n` steps up and a pause (the latest state the plugin holds).
     let rise = |robot: &mut FrankaRos2, n: usize| {
-        let mut z = f64::NAN;
         for _ in 0..n {
-            z = robot.step(Some(&up)).expect("step").observation.values[2];
+            robot.step(Some(&up)).expect("step");
         }
         std::thread::sleep(Duration::from_millis(100));
         robot.step(Some(&Action { delta_pos: [0.0; 3], ..up })).expect("step").observation.values[2]
