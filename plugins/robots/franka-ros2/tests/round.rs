@@ -153,6 +153,23 @@ fn episode(
     (sources, events, done.kind, path, expected)
 }
 
+/// The simulated Franka node on domain `d` in its own process (seed 7, a horizon of 300 steps,
+/// the nut and the peg tracked; `args` besides), ready, and the plugin that drives it.
+fn node_and_plugin(d: u16, args: &[&str]) -> (Peer, FrankaRos2) {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_mulligan-sim-franka"));
+    cmd.args(["--domain", &d.to_string(), "--loopback", "--seed", "7", "--horizon", "300", "--objects", "nut,peg"]);
+    cmd.args(args);
+    let mut node = Peer::spawn(cmd, "mulligan-sim-franka");
+    node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
+    let mut config = FrankaConfig::new(DdsConfig::loopback(d));
+    config.control_period = Duration::from_millis(20);
+    config.reset_timeout = Duration::from_secs(30);
+    // The node publishes in its (default) base frame; the plugin checks the poses carry it.
+    config.topics.objects =
+        ["nut", "peg"].iter().map(|n| ObjectTopic { name: (*n).into(), topic: object_topic(n) }).collect();
+    (node, FrankaRos2::new(config).expect("plugin"))
+}
+
 /// Evaluation: hover above the start (no grasp) until the horizon.
 fn hover(_: &Observation) -> Action {
     Action { delta_pos: [0.0; 3], delta_rot: [0.0; 3], gripper: -1.0 }
@@ -169,19 +186,7 @@ fn a_small_round_through_ros2_against_the_simulated_franka_node() {
         return;
     }
     let t0 = Instant::now();
-    let d = domain(10);
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_mulligan-sim-franka"));
-    cmd.args(["--domain", &d.to_string(), "--loopback", "--seed", "7", "--horizon", "300", "--objects", "nut,peg"]);
-    cmd.args(["--seconds", "120"]);
-    let mut node = Peer::spawn(cmd, "mulligan-sim-franka");
-    node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
-    let mut config = FrankaConfig::new(DdsConfig::loopback(d));
-    config.control_period = Duration::from_millis(20);
-    config.reset_timeout = Duration::from_secs(30);
-    // The node publishes in its (default) base frame; the plugin checks the poses carry it.
-    config.topics.objects =
-        ["nut", "peg"].iter().map(|n| ObjectTopic { name: (*n).into(), topic: object_topic(n) }).collect();
-    let mut robot = FrankaRos2::new(config).expect("plugin");
+    let (mut node, mut robot) = node_and_plugin(domain(10), &["--seconds", "120"]);
 
     let dir = tempfile::tempdir().expect("tempdir");
     let mut store = Store::open(dir.path().join("campaign.sqlite")).expect("store");
@@ -271,18 +276,7 @@ fn a_command_stream_that_stops_stops_the_arm_until_the_next_reset() {
     if in_netns("a_command_stream_that_stops_stops_the_arm_until_the_next_reset") {
         return;
     }
-    let d = domain(11);
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_mulligan-sim-franka"));
-    cmd.args(["--domain", &d.to_string(), "--loopback", "--seed", "7", "--horizon", "300", "--objects", "nut,peg"]);
-    cmd.args(["--seconds", "60", "--command-timeout", "0.5"]);
-    let mut node = Peer::spawn(cmd, "mulligan-sim-franka");
-    node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
-    let mut config = FrankaConfig::new(DdsConfig::loopback(d));
-    config.control_period = Duration::from_millis(20);
-    config.reset_timeout = Duration::from_secs(30);
-    config.topics.objects =
-        ["nut", "peg"].iter().map(|n| ObjectTopic { name: (*n).into(), topic: object_topic(n) }).collect();
-    let mut robot = FrankaRos2::new(config).expect("plugin");
+    let (node, mut robot) = node_and_plugin(domain(11), &["--seconds", "60", "--command-timeout", "0.5"]);
     let placement = {
         use mulligan_task_sdk::Task;
         let info = mulligan_task_square::SquareNarrow::describe();
