@@ -4,6 +4,9 @@
 //! campaigns ([`seeds`]).
 
 pub use mulligan_campaign::config;
+pub mod episode;
+pub mod models;
+pub mod plan;
 pub mod plots;
 pub mod progress;
 pub mod report;
@@ -152,11 +155,9 @@ pub fn command(
         }
         Action::Verify => {
             need(exists, dir)?;
-            let stored = stored_config(dir)?;
-            let task = crate::tasks::load(plugins, &stored.task, cache)?;
             let planner_host =
                 PlannerHost::from_file(planner, cache, Limits::default()).map_err(|e| Failure::Other(e.to_string()))?;
-            let text = verify::verify(dir, &task, &planner_host)?;
+            let text = verify::verify(dir, &planner_host)?;
             crate::print_text(&text)
         }
     }

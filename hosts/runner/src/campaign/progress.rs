@@ -5,7 +5,7 @@
 use std::io::Write;
 use std::time::Instant;
 
-use super::run::EpisodeReport;
+use mulligan_core::episode::EpisodePurpose;
 
 /// How progress is shown.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -140,4 +140,40 @@ impl Progress {
             Mode::Quiet => {}
         }
     }
+}
+
+/// What one episode did, for progress and logs.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct EpisodeReport {
+    /// What it was run for.
+    #[serde(serialize_with = "purpose_name")]
+    pub purpose: EpisodePurpose,
+    /// Whether the task was completed.
+    pub success: bool,
+    /// The stage it failed at.
+    pub failed_stage: Option<String>,
+    /// Frames.
+    pub frames: u64,
+    /// Human frames.
+    pub human_frames: u64,
+    /// Take-overs.
+    pub interventions: u64,
+    /// The operator asked for a counterfactual demonstration.
+    pub counterfactual_requested: bool,
+    /// Wall-clock seconds.
+    pub wall_s: f64,
+    /// Messages the robot plugin rejected during the episode (left out of the JSON when 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub robot_rejected: u64,
+    /// Records the robot plugin dropped during the episode (left out when 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub robot_dropped_records: u64,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
+}
+
+fn purpose_name<S: serde::Serializer>(p: &EpisodePurpose, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(p.as_str())
 }

@@ -1,0 +1,255 @@
+//! Plans: what the campaign decides before it acts. A plan's inputs are one typed record,
+//! [`PlanInputs`] (stored as JSON tagged by `function`), and [`PlanInputs::compute`] turns them
+//! into the plan's picks: the run calls it to make a plan, `campaign verify` calls the same
+//! function, through the planner component and natively, to recompute every stored plan.
+//!
+//! The campaign's own plans (round 0's and each evaluation's Sobol blocks, each arm's
+//! collection plan: Alg. 2 for the Mulligan arms, i.i.d. uniform states for the others) are made
+//! here too, once each: a plan already stored for its round, arm and purpose is used as it is.
+
+use mulligan_core::episode::EpisodePurpose;
+use mulligan_core::rng::SplitMix64;
+use mulligan_core::select::{Outcome, Pick as CorePick, SelectConfig};
+use mulligan_core::sobol::Purpose;
+use mulligan_core::space::ResetSpace;
+use mulligan_host::Planner;
+use mulligan_store::store::{ArmId, NewPick, NewPlan, Plan, RoundId};
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+
+use super::config::Method;
+use super::run::Campaign;
+use crate::Failure;
+
+fn other(e: impl std::fmt::Display) -> Failure {
+    Failure::Other(e.to_string())
+}
+
+/// The inputs of one planner run, as stored with its plan.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "function", rename_all = "snake_case", deny_unknown_fields)]
+pub enum PlanInputs {
+    /// A scrambled Sobol block (round 0's demonstrations, an evaluation).
+    Sobol {
+        /// The task's reset space.
+        space: ResetSpace,
+        /// The Sobol seed.
+        seed: u32,
+        /// Points skipped.
+        skip: u32,
+        /// Points drawn.
+        count: u32,
+    },
+    /// I.i.d. uniform states (the non-Mulligan arms' collection).
+    Uniform {
+        /// The task's reset space.
+        space: ResetSpace,
+        /// The generator's seed.
+        seed: u64,
+        /// States drawn.
+        count: u32,
+    },
+    /// Alg. 2 (a Mulligan arm's collection).
+    SelectInitialStates {
+        /// The task's reset space.
+        space: ResetSpace,
+        /// The states the arm has collected at.
+        collected: Vec<Vec<f64>>,
+        /// This round's evaluation outcomes.
+        evaluation: Vec<Outcome>,
+        /// Earlier rounds' evaluation outcomes.
+        history: Vec<Outcome>,
+        /// Budget, promotion cap, candidates, seed, hardness bias.
+        config: SelectConfig,
+    },
+}
+
+impl PlanInputs {
+    /// Whether the planner component computes this plan (Sobol, Alg. 2); uniform states are
+    /// drawn by the runner itself.
+    pub fn hosted(&self) -> bool {
+        !matches!(self, PlanInputs::Uniform { .. })
+    }
+
+    /// The plan's picks: through the planner component when `planner` is given, else natively
+    /// (`mulligan_core`). Either way the same picks, bit for bit.
+    pub fn compute(&self, planner: Option<&mut Planner>) -> Result<Vec<NewPick>, Failure> {
+        Ok(match (self, planner) {
+            (PlanInputs::Sobol { space, seed, skip, count }, Some(p)) => {
+                indexed(p.sobol(space, *seed, *skip, *count).map_err(other)?, "sobol")
+            }
+            (PlanInputs::Sobol { space, seed, skip, count }, None) => {
+                indexed(mulligan_core::sobol::sobol(space, *seed, *skip, *count).map_err(other)?, "sobol")
+            }
+            (PlanInputs::Uniform { space, seed, count }, _) => uniform_states(space, *seed, *count)
+                .into_iter()
+                .map(|s| NewPick {
+                    reason: "uniform".into(),
+                    candidate_index: None,
+                    evaluation_index: None,
+                    initial_state: json!(s),
+                })
+                .collect(),
+            (PlanInputs::SelectInitialStates { space, collected, evaluation, history, config }, planner) => {
+                let picks = match planner {
+                    Some(p) => p.select_initial_states(space, collected, evaluation, history, config).map_err(other)?,
+                    None => mulligan_core::select::select_initial_states(space, collected, evaluation, history, config)
+                        .map_err(other)?,
+                };
+                picks.into_iter().map(new_pick).collect()
+            }
+        })
+    }
+}
+
+/// Sobol points as picks, each with its index in the block.
+fn indexed(states: Vec<Vec<f64>>, reason: &str) -> Vec<NewPick> {
+    states
+        .into_iter()
+        .enumerate()
+        .map(|(i, s)| NewPick {
+            reason: reason.into(),
+            candidate_index: Some(i as u64),
+            evaluation_index: None,
+            initial_state: json!(s),
+        })
+        .collect()
+}
+
+/// One of Alg. 2's picks as stored.
+fn new_pick(p: CorePick) -> NewPick {
+    NewPick {
+        reason: p.reason.as_str().into(),
+        candidate_index: p.candidate_index.map(u64::from),
+        evaluation_index: p.evaluation_index.map(u64::from),
+        initial_state: json!(p.state),
+    }
+}
+
+/// `count` i.i.d. uniform states of `space` from `seed`.
+pub fn uniform_states(space: &ResetSpace, seed: u64, count: u32) -> Vec<Vec<f64>> {
+    let mut rng = SplitMix64::new(seed);
+    (0..count).map(|_| space.dimensions().iter().map(|d| d.low + rng.next_f64() * (d.high - d.low)).collect()).collect()
+}
+
+impl Campaign<'_> {
+    /// The newest plan of `round` for `arm` (`None` = shared) and `purpose`.
+    pub(crate) fn find_plan(
+        &self,
+        round: RoundId,
+        arm: Option<ArmId>,
+        purpose: EpisodePurpose,
+    ) -> Result<Option<Plan>, Failure> {
+        Ok(self
+            .store
+            .plans(round)
+            .map_err(other)?
+            .into_iter()
+            .filter(|p| p.arm == arm && p.purpose == purpose)
+            .max_by_key(|p| p.id.0))
+    }
+
+    /// The initial states of a plan's picks, in order.
+    pub(crate) fn states_of(plan: &Plan) -> Result<Vec<Vec<f64>>, Failure> {
+        plan.picks
+            .iter()
+            .map(|p| {
+                serde_json::from_value(p.pick.initial_state.clone())
+                    .map_err(|e| other(format!("plan {}: {e}", plan.id.0)))
+            })
+            .collect()
+    }
+
+    /// The plan of `round`, `arm` and `purpose` if one is stored, else the one `inputs` make
+    /// (stored before it is returned).
+    fn plan(
+        &mut self,
+        round: RoundId,
+        arm: Option<ArmId>,
+        purpose: EpisodePurpose,
+        inputs: impl FnOnce(&mut Self) -> Result<PlanInputs, Failure>,
+    ) -> Result<Plan, Failure> {
+        if let Some(p) = self.find_plan(round, arm, purpose)? {
+            return Ok(p);
+        }
+        let inputs = inputs(self)?;
+        let picks = inputs.compute(Some(&mut self.planner))?;
+        let inputs = serde_json::to_value(&inputs).map_err(other)?;
+        let id = self.store.add_plan(&NewPlan { round, arm, purpose, inputs, picks }).map_err(other)?.0;
+        self.store.plan(id).map_err(other)
+    }
+
+    /// A Sobol block of `count` states from `seed` (round 0's demonstrations, an evaluation).
+    pub(crate) fn sobol_plan(
+        &mut self,
+        round: RoundId,
+        arm: Option<ArmId>,
+        purpose: EpisodePurpose,
+        seed: u32,
+        count: u32,
+    ) -> Result<Plan, Failure> {
+        self.plan(round, arm, purpose, |c| Ok(PlanInputs::Sobol { space: c.info.space.clone(), seed, skip: 0, count }))
+    }
+
+    /// Alg. 1's analyze step for one arm: its collection plan for `round`. A Mulligan arm's
+    /// comes from Alg. 2 over its collected states and its evaluation outcomes (this round's and
+    /// the history); the others' are i.i.d. uniform states.
+    pub(crate) fn collection_plan(
+        &mut self,
+        rid: RoundId,
+        round: u32,
+        arm: ArmId,
+        method: Method,
+    ) -> Result<Plan, Failure> {
+        self.plan(rid, Some(arm), EpisodePurpose::Collection, |c| {
+            let m = c.config.budget;
+            let space = c.info.space.clone();
+            if !method.mulligan_states() {
+                let seed = u64::from(c.seed(Purpose::Uniform, round)?) ^ c.arm_key(arm);
+                return Ok(PlanInputs::Uniform { space, seed, count: m });
+            }
+            let collected: Vec<Vec<f64>> = c
+                .data_episodes(arm, round)?
+                .iter()
+                .filter(|e| e.purpose != EpisodePurpose::Evaluation)
+                .map(|e| serde_json::from_value(e.initial_state.clone()).map_err(other))
+                .collect::<Result<_, _>>()?;
+            let (evaluation, history) = c.evaluation_outcomes(arm, round)?;
+            let config = SelectConfig {
+                budget: m,
+                promotion_cap: c.config.promotion_cap,
+                candidates: c.config.candidates,
+                seed: c.seed(Purpose::Candidates, round)?,
+                hardness_bias: c.config.hardness_bias,
+                ..SelectConfig::default()
+            };
+            Ok(PlanInputs::SelectInitialStates { space, collected, evaluation, history, config })
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The stored form is the one plans were stored in before this type (`json!` with a
+    /// `function` key), so existing campaigns still verify and resume.
+    #[test]
+    fn inputs_are_stored_tagged_by_function() {
+        let space: ResetSpace = serde_json::from_value(json!({"dimensions": [
+            {"name": "x", "unit": "m", "low": 0.0, "high": 1.0, "periodic": false}
+        ]}))
+        .unwrap();
+        let sobol = PlanInputs::Sobol { space: space.clone(), seed: 7, skip: 0, count: 4 };
+        let stored = json!({ "function": "sobol", "space": space, "seed": 7, "skip": 0, "count": 4 });
+        assert_eq!(serde_json::to_value(&sobol).unwrap(), stored);
+        assert_eq!(serde_json::from_value::<PlanInputs>(stored).unwrap(), sobol);
+        let uniform = json!({ "function": "uniform", "space": space, "seed": 9, "count": 2 });
+        let read: PlanInputs = serde_json::from_value(uniform.clone()).unwrap();
+        assert_eq!(serde_json::to_value(&read).unwrap(), uniform);
+        assert!(!read.hosted());
+        assert_eq!(read.compute(None).unwrap().len(), 2);
+        let unknown = json!({ "function": "sobel", "space": space, "seed": 7, "skip": 0, "count": 4 });
+        assert!(serde_json::from_value::<PlanInputs>(unknown).is_err());
+    }
+}
