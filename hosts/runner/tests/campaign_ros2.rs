@@ -242,7 +242,7 @@ fn a_campaign_round_runs_through_ros2_against_the_simulated_franka_node() {
             // Only the node's loss may fail a run, and it says so.
             Some(s) if killed => {
                 assert!(
-                    text.contains("safety stop") || text.contains("reset"),
+                    ["safety stop", "stopped for safety", "reset"].iter().any(|w| text.contains(w)),
                     "attempt {attempt} failed ({s}) otherwise:\n{text}"
                 );
                 eprintln!("attempt {attempt} ended ({s}) after the node's loss; resuming");

@@ -372,11 +372,14 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
         }
         drain(&subs.gripper, &t.gripper_state, &inner, |m| {
             msg::validate_joint_state(&t.gripper_state, &m, &limits)?;
+            // Finger encoders read a little below zero when the fingers touch (a simulated
+            // gripper's contacts too): within a millimetre that is a closed gripper.
+            const SLACK: f64 = 0.001;
             let width: f64 = m.position.iter().sum();
-            if !(0.0..=0.2).contains(&width) {
+            if !(-SLACK..=0.2 + SLACK).contains(&width) {
                 return Err(Rejected::field(&t.gripper_state, "position", format!("width {width} m outside [0, 0.2]")));
             }
-            inner.lock().gripper_width = Some(width);
+            inner.lock().gripper_width = Some(width.clamp(0.0, 0.2));
             Ok(())
         });
         drain(&subs.twist, &t.spacemouse_twist, &inner, |m| {
