@@ -172,8 +172,35 @@ pub struct TrainConfig {
 /// The external trainer's default timeout: 12 hours.
 pub const DEFAULT_TRAIN_TIMEOUT_MINUTES: u64 = 720;
 
-/// The robots a campaign can run on.
-pub const ROBOTS: [&str; 2] = [MUJOCO_SIM, FRANKA_ROS2];
+/// The robot a campaign runs on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Robot {
+    /// The MuJoCo simulator with its simulated operator, one seeded sim per episode.
+    #[serde(rename = "mujoco-sim")]
+    MujocoSim,
+    /// The Franka over ROS 2 (the `[ros2]` table), one DDS participant for the whole run.
+    #[serde(rename = "franka-ros2")]
+    FrankaRos2,
+}
+
+impl Robot {
+    /// Every robot.
+    pub const ALL: [Robot; 2] = [Robot::MujocoSim, Robot::FrankaRos2];
+
+    /// The stable name, as in the configuration.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Robot::MujocoSim => MUJOCO_SIM,
+            Robot::FrankaRos2 => FRANKA_ROS2,
+        }
+    }
+}
+
+impl std::fmt::Display for Robot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
 /// The MuJoCo simulator with its simulated operator (`mulligan-mujoco-sim`).
 pub const MUJOCO_SIM: &str = "mujoco-sim";
 /// The Franka over ROS 2 (`mulligan-franka-ros2`), configured by the `[ros2]` table.
@@ -191,12 +218,12 @@ pub struct Config {
     pub name: String,
     /// The task plugin's id.
     pub task: String,
-    /// The robot: one of [`ROBOTS`].
-    pub robot: String,
+    /// The robot.
+    pub robot: Robot,
     /// The campaign seed: every random choice derives from it.
     pub seed: u64,
-    /// The arms, by method name.
-    pub arms: Vec<String>,
+    /// The arms, by method (named as [`Method::as_str`] names them).
+    pub arms: Vec<Method>,
     /// R: rounds after round 0.
     pub rounds: u32,
     /// M: episodes per round per arm (and round 0's demonstrations).
@@ -252,9 +279,30 @@ fn key_at(text: &str, at: usize) -> Option<String> {
             header.strip_prefix('[').and_then(|h| h.split(']').next()).map(|h| h.trim().to_owned())
         }
     });
+    // Inside an inline array on the line (`arms = ["a", "b"]`): which element. (A span that
+    // starts at the bracket is the whole array's.)
+    let value_at = start + line.find('=').map_or(line.len(), |i| i + 1);
+    let open = line
+        .get(value_at - start..)
+        .filter(|v| v.trim_start().starts_with('['))
+        .map(|v| value_at + v.find('[').unwrap_or(0));
+    let key = match open {
+        Some(open) if at > open => {
+            let (mut commas, mut quoted) = (0, false);
+            for c in text.get(open + 1..at).unwrap_or("").chars() {
+                match c {
+                    '"' => quoted = !quoted,
+                    ',' if !quoted => commas += 1,
+                    _ => {}
+                }
+            }
+            format!("{key}[{commas}]")
+        }
+        _ => key.to_owned(),
+    };
     Some(match section {
         Some(s) => format!("{s}.{key}"),
-        None => key.to_owned(),
+        None => key,
     })
 }
 
@@ -283,17 +331,11 @@ impl Config {
                 format!("{:?} is not a plugin id (letters, digits, - and _; `mulligan tasks` lists them)", self.task),
             ));
         }
-        if !ROBOTS.contains(&self.robot.as_str()) {
-            return Err(bad(
-                "robot",
-                format!("{:?} is not available; the robots are: {}", self.robot, ROBOTS.join(", ")),
-            ));
-        }
         match &self.ros2 {
-            Some(_) if self.robot != FRANKA_ROS2 => {
+            Some(_) if self.robot != Robot::FrankaRos2 => {
                 return Err(bad(
                     "ros2",
-                    format!("is for robot = {FRANKA_ROS2:?} only (this campaign's is {:?})", self.robot),
+                    format!("is for robot = {FRANKA_ROS2:?} only (this campaign's is {:?})", self.robot.as_str()),
                 ));
             }
             Some(ros2) => ros2.check()?,
@@ -303,15 +345,8 @@ impl Config {
             return Err(bad("arms", "needs at least one arm"));
         }
         for (i, arm) in self.arms.iter().enumerate() {
-            if Method::parse(arm).is_none() {
-                let known: Vec<&str> = Method::ALL.iter().map(|m| m.as_str()).collect();
-                return Err(bad(
-                    &format!("arms[{i}]"),
-                    format!("unknown method {arm:?} (known: {})", known.join(", ")),
-                ));
-            }
             if self.arms[..i].contains(arm) {
-                return Err(bad(&format!("arms[{i}]"), format!("{arm:?} is listed twice")));
+                return Err(bad(&format!("arms[{i}]"), format!("{:?} is listed twice", arm.as_str())));
             }
         }
         let positive = |field: &str, v: u64, max: u64| {
@@ -361,7 +396,7 @@ impl Config {
             if command.trim().is_empty() {
                 return Err(bad("train.command", "must not be empty (leave it out for the built-in trainer)"));
             }
-            if let Some(arm) = self.arms.iter().find(|a| Method::parse(a).is_some_and(|m| m.autonomous())) {
+            if let Some(arm) = self.arms.iter().find(|m| m.autonomous()).map(|m| m.as_str()) {
                 return Err(bad(
                     "train.command",
                     format!(
@@ -387,13 +422,13 @@ mod tests {
     fn the_default_is_valid() {
         let c = Config::parse(DEFAULT).unwrap();
         assert_eq!(c.task, "square-broad");
-        assert!(c.arms.iter().all(|a| Method::parse(a).is_some()) && c.arms.len() >= 2);
+        assert!(c.arms.len() >= 2 && c.robot == Robot::MujocoSim);
     }
 
     #[test]
     fn the_committed_seed_study_is_valid() {
         let c = Config::parse(include_str!("../../runner/campaigns/square-broad-seeds/campaign.toml")).unwrap();
-        let methods: Vec<Method> = c.arms.iter().filter_map(|a| Method::parse(a)).collect();
+        let methods = c.arms.clone();
         assert_eq!(methods.len(), 5, "{:?}", c.arms);
         assert!(methods.iter().all(|m| !m.autonomous()), "{:?}", c.arms);
         // Every comparison the report makes has both of its arms.

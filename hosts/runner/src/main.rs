@@ -392,6 +392,12 @@ pub(crate) enum Failure {
     Other(String),
 }
 
+/// A failure that is not bad input, from any error's message (the one helper every module of
+/// the runner uses).
+pub(crate) fn other(e: impl std::fmt::Display) -> Failure {
+    Failure::Other(e.to_string())
+}
+
 impl From<HostError> for Failure {
     fn from(e: HostError) -> Self {
         match e {

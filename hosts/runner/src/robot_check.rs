@@ -8,7 +8,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use crate::Failure;
-use crate::campaign::config::{Config, FRANKA_ROS2, MUJOCO_SIM};
+use crate::campaign::config::{Config, MUJOCO_SIM, Robot};
 
 /// Runs the check and prints its table (or JSON).
 pub fn run(config: &Path, seconds: f64, json: bool, plugins: &Path, cache: Option<&Path>) -> Result<(), Failure> {
@@ -18,8 +18,8 @@ pub fn run(config: &Path, seconds: f64, json: bool, plugins: &Path, cache: Optio
     let text =
         std::fs::read_to_string(config).map_err(|e| Failure::Input(format!("--config {}: {e}", config.display())))?;
     let config = Config::parse(&text).map_err(|e| Failure::Input(format!("config: {e}")))?;
-    match config.robot.as_str() {
-        MUJOCO_SIM => {
+    match config.robot {
+        Robot::MujocoSim => {
             if json {
                 println!("{}", serde_json::json!({"robot": MUJOCO_SIM, "ready": true, "topics": []}));
             } else {
@@ -27,7 +27,7 @@ pub fn run(config: &Path, seconds: f64, json: bool, plugins: &Path, cache: Optio
             }
             Ok(())
         }
-        FRANKA_ROS2 => {
+        Robot::FrankaRos2 => {
             // The objects the campaign would track: those of the task's placements.
             let host = crate::tasks::load(plugins, &config.task, cache)?;
             let mut task = host.instantiate().map_err(|e| Failure::Other(e.to_string()))?;
@@ -64,6 +64,5 @@ pub fn run(config: &Path, seconds: f64, json: bool, plugins: &Path, cache: Optio
                 Err(Failure::Other(format!("not ready: {}", keys.join(", "))))
             }
         }
-        other => Err(Failure::Input(format!("robot: {other:?} is not available"))),
     }
 }

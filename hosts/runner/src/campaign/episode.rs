@@ -14,12 +14,8 @@ use serde_json::json;
 
 use super::progress::EpisodeReport;
 use super::run::Campaign;
-use crate::Failure;
 use crate::console::{Console, EpisodeSetup, Frame};
-
-fn other(e: impl std::fmt::Display) -> Failure {
-    Failure::Other(e.to_string())
-}
+use crate::{Failure, other};
 
 /// Who may act in an episode besides the policy.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -72,13 +68,8 @@ impl Campaign<'_> {
             // what the episode is (round, arm's method, purpose, the pick's position in its plan), not
             // from how many episodes ran before (so a resumed campaign reruns an episode exactly) nor
             // from store row ids (so an arm's episodes do not depend on the other arms).
-            let episode_seed = mulligan_core::rng::mix64(
-                self.config.seed
-                    ^ self.arm_key(arm)
-                    ^ mulligan_core::rng::mix64(
-                        (u64::from(round) << 40) ^ u64::from(pick.position) ^ ((purpose as u64) << 60),
-                    ),
-            );
+            let episode_seed =
+                super::run::salt::episode(self.config.seed, self.arm_key(arm), round, pick.position, purpose as u64);
             let robot_purpose = match purpose {
                 EpisodePurpose::Collection if !supervised => EpisodePurpose::Evaluation,
                 p => p,

@@ -171,7 +171,7 @@ fn live_console(
     undo: std::time::Duration,
 ) -> Result<crate::console::Console, Failure> {
     use crate::console::Console;
-    if config.robot == config::FRANKA_ROS2 {
+    if config.robot == config::Robot::FrankaRos2 {
         let franka =
             config.ros2.clone().unwrap_or_default().franka(&[]).map_err(|e| Failure::Input(format!("config: {e}")))?;
         let ui = mulligan_franka_ros2::operator_ui::OperatorUi::new(&franka.dds, &franka.topics, &franka.qos)

@@ -12,11 +12,7 @@ use mulligan_store::store::{ArmId, Episode, RoundId};
 use super::config::{Imitate, Method};
 use super::progress::Progress;
 use super::run::Campaign;
-use crate::Failure;
-
-fn other(e: impl std::fmt::Display) -> Failure {
-    Failure::Other(e.to_string())
-}
+use crate::{Failure, other};
 
 impl Campaign<'_> {
     /// Trains one round's models on `episodes`: with the configuration's external `train.command`
@@ -82,7 +78,7 @@ impl Campaign<'_> {
             if round == 1 {
                 // Every arm branches from the same checkpoint: the base demonstrations' models,
                 // trained once (the seed does not depend on the arm), from data read once.
-                let seed = self.config.seed ^ (1 << 16);
+                let seed = super::run::salt::training(self.config.seed, 1, 0);
                 if self.shared.is_none() {
                     let episodes = self.data_episodes(arm, round)?;
                     // With a critic if any arm has one.
@@ -99,7 +95,7 @@ impl Campaign<'_> {
                 }
             } else {
                 let episodes = self.data_episodes(arm, round)?;
-                let seed = self.config.seed ^ (u64::from(round) << 16) ^ self.arm_key(arm);
+                let seed = super::run::salt::training(self.config.seed, round, self.arm_key(arm));
                 let (actor, critic) =
                     self.fit(&episodes, &stem, round, seed, method.imitates(), need_critic, progress)?;
                 write_model(&actor_path, &actor)?;

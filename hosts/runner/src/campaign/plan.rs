@@ -19,11 +19,7 @@ use serde_json::json;
 
 use super::config::Method;
 use super::run::Campaign;
-use crate::Failure;
-
-fn other(e: impl std::fmt::Display) -> Failure {
-    Failure::Other(e.to_string())
-}
+use crate::{Failure, other};
 
 /// The inputs of one planner run, as stored with its plan.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

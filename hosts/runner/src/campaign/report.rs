@@ -20,11 +20,7 @@ use serde_json::{Value, json};
 
 use super::config::Method;
 use super::plots;
-use crate::Failure;
-
-fn other(e: impl std::fmt::Display) -> Failure {
-    Failure::Other(e.to_string())
-}
+use crate::{Failure, other};
 
 /// Everything read from the store, by arm name and round index.
 struct Data {

@@ -20,7 +20,7 @@ use mulligan_mujoco_sim::{SimConfig, SimRobot};
 use mulligan_robot::{Action, EpisodePurpose, FrameSource, Observation, OperatorEvent, Robot, RobotError, Step};
 use mulligan_store::recorder::{Camera, Record};
 
-use super::config::{Config, FRANKA_ROS2, MUJOCO_SIM};
+use super::config::{self, Config};
 use crate::Failure;
 
 /// A robot for one episode: the [`Robot`] trait, and what the runner records besides the steps.
@@ -92,10 +92,11 @@ enum Kind {
 impl Robots {
     /// The robots `config` asks for; nothing is connected yet.
     pub fn new(config: &Config) -> Result<Self, Failure> {
-        let kind = match config.robot.as_str() {
-            MUJOCO_SIM => Kind::Sim,
-            FRANKA_ROS2 => Kind::Ros2 { config: Box::new(config.ros2.clone().unwrap_or_default()), plugin: None },
-            other => return Err(Failure::Input(format!("robot: {other:?} is not available"))),
+        let kind = match config.robot {
+            config::Robot::MujocoSim => Kind::Sim,
+            config::Robot::FrankaRos2 => {
+                Kind::Ros2 { config: Box::new(config.ros2.clone().unwrap_or_default()), plugin: None }
+            }
         };
         Ok(Robots { horizon: config.horizon_steps, kind })
     }

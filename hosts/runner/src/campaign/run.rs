@@ -35,15 +35,11 @@ use super::config::{Config, Method};
 use super::episode::{EpisodeSpec, Supervision};
 use super::progress::Progress;
 use super::robot::Robots;
-use crate::Failure;
 use crate::console::Console;
+use crate::{Failure, other};
 
 /// The pseudo-arm that owns round 0's demonstrations (every arm's data includes them).
 pub const BASE_ARM: &str = "base";
-
-fn other(e: impl std::fmt::Display) -> Failure {
-    Failure::Other(e.to_string())
-}
 
 /// A campaign opened for running.
 pub struct Campaign<'h> {
@@ -108,7 +104,7 @@ pub fn create(dir: &Path, config: &Config, text: &str) -> Result<(), Failure> {
         store.init_campaign(&config.name, &config.task, &value).map_err(other)?;
         store.add_arm(BASE_ARM, "base-demos", &json!({})).map_err(other)?;
         for arm in &config.arms {
-            store.add_arm(arm, arm, &json!({})).map_err(other)?;
+            store.add_arm(arm.as_str(), arm.as_str(), &json!({})).map_err(other)?;
         }
         // Closing the last connection checkpoints the write-ahead log into the file.
     }
@@ -148,7 +144,15 @@ impl<'h> Campaign<'h> {
         for arm in store.arms().map_err(other)? {
             if arm.name == BASE_ARM {
                 base = Some(arm.id);
-            } else if let Some(m) = Method::parse(&arm.method) {
+            } else {
+                // An arm this version does not know is an error, not skipped: its episodes would
+                // silently leave the campaign.
+                let m = Method::parse(&arm.method).ok_or_else(|| {
+                    other(format!(
+                        "the store's arm {:?} runs method {:?}, which this version of mulligan does not know",
+                        arm.name, arm.method
+                    ))
+                })?;
                 arms.push((arm.id, m));
             }
         }
@@ -326,7 +330,7 @@ impl<'h> Campaign<'h> {
         let block = match self.store.evaluation_blocks(rid).map_err(other)?.into_iter().next() {
             Some(b) => b.id,
             None => {
-                let mut rng = SplitMix64::new(u64::from(seed) ^ 0xb11d);
+                let mut rng = SplitMix64::new(u64::from(seed) ^ salt::BLINDING);
                 let mut labels: Vec<String> =
                     (0..self.arms.len()).map(|i| format!("method-{}", (b'A' + i as u8) as char)).collect();
                 shuffle(&mut labels, &mut rng);
@@ -338,7 +342,7 @@ impl<'h> Campaign<'h> {
         // One shuffled, interleaved list over every arm and state.
         let mut order: Vec<(usize, usize)> =
             (0..self.arms.len()).flat_map(|a| (0..states.len()).map(move |k| (a, k))).collect();
-        shuffle(&mut order, &mut SplitMix64::new(u64::from(seed) ^ 0x0de7));
+        shuffle(&mut order, &mut SplitMix64::new(u64::from(seed) ^ salt::ORDER));
         progress.phase(round, "evaluate", order.len());
         self.ui(|c| c.phase(round, "evaluate", order.len()));
         for (a, k) in order {
@@ -489,6 +493,32 @@ impl<'h> Campaign<'h> {
             i += 1;
         }
         Ok(())
+    }
+}
+
+/// The salts that keep the campaign's seeded streams apart, beside the planner's
+/// [`Purpose`]s (which seed the Sobol blocks, the candidates and the uniform states). Their values
+/// are part of every stored campaign's results: changing one changes what a campaign does.
+pub(crate) mod salt {
+    /// XORed into a round's evaluation seed: the blinding labels' permutation.
+    pub const BLINDING: u64 = 0xb11d;
+    /// XORed into a round's evaluation seed: the interleaved order of the evaluation episodes.
+    pub const ORDER: u64 = 0x0de7;
+
+    /// The training seed of `round`'s models from the campaign seed: round 1's shared
+    /// checkpoint takes no arm part (`arm_key` 0), later rounds the arm's [`Campaign::arm_key`].
+    ///
+    /// [`Campaign::arm_key`]: super::Campaign::arm_key
+    pub fn training(campaign_seed: u64, round: u32, arm_key: u64) -> u64 {
+        campaign_seed ^ (u64::from(round) << 16) ^ arm_key
+    }
+
+    /// An episode's seed (the operator's variation and the policy's noise): from the campaign
+    /// seed and what the episode is (the arm's key, round, purpose, the pick's position in its
+    /// plan), not from how many episodes ran before nor from store row ids.
+    pub fn episode(campaign_seed: u64, arm_key: u64, round: u32, position: u32, purpose: u64) -> u64 {
+        use mulligan_core::rng::mix64;
+        mix64(campaign_seed ^ arm_key ^ mix64((u64::from(round) << 40) ^ u64::from(position) ^ (purpose << 60)))
     }
 }
 

@@ -16,11 +16,7 @@ use mulligan_host::fs::write_atomically;
 use serde_json::{Value, json};
 
 use super::config::Method;
-use crate::Failure;
-
-fn other(e: impl std::fmt::Display) -> Failure {
-    Failure::Other(e.to_string())
-}
+use crate::{Failure, other};
 
 /// One campaign's summary, as `report::write` wrote it.
 struct Seed {

@@ -13,11 +13,7 @@ use mulligan_store::store::{Episode, Store};
 
 use super::config::Config;
 use super::progress::Progress;
-use crate::Failure;
-
-fn other(e: impl std::fmt::Display) -> Failure {
-    Failure::Other(e.to_string())
-}
+use crate::{Failure, other};
 
 /// The training set of `episodes` (finished episodes of the store).
 pub fn training_set(store: &Store, episodes: &[Episode]) -> Result<TrainingSet, Failure> {

@@ -8,19 +8,12 @@ use mulligan_host::PlannerHost;
 use mulligan_store::store::{NewPick, Plan, Store};
 
 use super::plan::PlanInputs;
-use crate::Failure;
-
-fn other(e: impl std::fmt::Display) -> Failure {
-    Failure::Other(e.to_string())
-}
+use crate::{Failure, other};
 
 /// The plan's picks recomputed from its stored inputs by the function the run made it with
 /// ([`PlanInputs::compute`]): through the planner component and natively where the component
 /// computes it, natively only for uniform states.
-fn recompute(
-    plan: &Plan,
-    planner: &mut mulligan_host::Planner,
-) -> Result<Vec<(&'static str, Vec<NewPick>)>, Failure> {
+fn recompute(plan: &Plan, planner: &mut mulligan_host::Planner) -> Result<Vec<(&'static str, Vec<NewPick>)>, Failure> {
     let inputs: PlanInputs = serde_json::from_value(plan.inputs.clone())
         .map_err(|e| Failure::Other(format!("plan {}: its stored inputs cannot be read: {e}", plan.id.0)))?;
     let mut out = Vec::new();
