@@ -27,10 +27,10 @@ mod planner;
 mod runtime;
 pub mod task;
 
-/// The Rust examples of the repository README, compiled and run as doctests.
+/// The Rust examples of `docs/hosting.md`, compiled and run as doctests.
 #[cfg(doctest)]
-#[doc = include_str!("../../../README.md")]
-struct ReadmeExamples;
+#[doc = include_str!("../../../docs/hosting.md")]
+struct HostingExamples;
 
 pub use planner::{Planner, PlannerHost};
 pub use runtime::Limits;

@@ -294,8 +294,8 @@ fn a_missing_component_is_a_clear_error() {
 
 #[test]
 fn the_readme_command_line_examples_run() {
-    let readme = std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../README.md")).unwrap();
-    let section = readme.split("**The command line**").nth(1).expect("README has a command-line example");
+    let readme = std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../docs/hosting.md")).unwrap();
+    let section = readme.split("**The command line**").nth(1).expect("docs/hosting.md has a command-line example");
     let block = section.split("```sh\n").nth(1).and_then(|b| b.split("```").next()).expect("a sh block");
     let bin_dir = PathBuf::from(env!("CARGO_BIN_EXE_mulligan")).parent().unwrap().to_path_buf();
     let path = format!("{}:{}", bin_dir.display(), std::env::var("PATH").unwrap_or_default());
