@@ -44,7 +44,7 @@
 //! # }
 //! ```
 
-pub mod cdr;
+pub use mulligan_payload::cdr;
 pub mod dataset;
 pub mod export;
 /// The recorder's MCAP writer; public only for the recorder bench (not a stable API).

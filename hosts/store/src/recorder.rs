@@ -88,10 +88,9 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use sha2::{Digest, Sha256};
 
-use crate::cdr::{
-    COMPRESSED_IMAGE_SCHEMA, CompressedImage, IMAGE_SCHEMA, Image, JOINT_STATE_SCHEMA, JointState, POSE_STAMPED_SCHEMA,
-    PoseStamped,
-};
+pub use mulligan_payload::record::{Camera, Record, StageEventKind};
+
+use crate::cdr::{COMPRESSED_IMAGE_SCHEMA, IMAGE_SCHEMA, JOINT_STATE_SCHEMA, POSE_STAMPED_SCHEMA};
 use crate::mcap_writer::McapWriter;
 use crate::store::{EpisodeId, EpisodeOutcome, NewEpisode, Store, StoreError, hex};
 
@@ -197,26 +196,6 @@ pub struct RecorderOptions {
     pub on_file_created: Option<fn(&Path)>,
 }
 
-/// A camera stream.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Camera {
-    /// Its name (`[A-Za-z0-9_]+`), part of the topic.
-    pub name: String,
-    /// Whether it records `CompressedImage` (else `Image`).
-    pub compressed: bool,
-}
-
-impl Camera {
-    /// The camera's topic.
-    pub fn topic(&self) -> String {
-        if self.compressed {
-            format!("/camera/{}/image_raw/compressed", self.name)
-        } else {
-            format!("/camera/{}/image_raw", self.name)
-        }
-    }
-}
-
 impl Default for RecorderOptions {
     fn default() -> Self {
         RecorderOptions {
@@ -250,95 +229,6 @@ pub struct EpisodeHeader {
     pub episode_id: i64,
     /// What the episode is run for.
     pub purpose: String,
-}
-
-/// A stage event's type.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum StageEventKind {
-    /// The stage started.
-    Enter,
-    /// The stage was completed.
-    Complete,
-    /// The stage failed.
-    Fail,
-}
-
-/// One record for the episode file. `step` is the control step (frame index).
-#[derive(Clone, Debug, PartialEq)]
-pub enum Record {
-    /// The observation vector the policy saw.
-    Observation {
-        /// Frame.
-        step: u64,
-        /// Values.
-        values: Vec<f64>,
-    },
-    /// The executed action and who produced it (one per frame: this is what counts frames).
-    Action {
-        /// Frame.
-        step: u64,
-        /// Human or policy.
-        source: FrameSource,
-        /// Values.
-        values: Vec<f64>,
-    },
-    /// The policy's proposed action chunk and the best-of-N scores of its candidates.
-    ActionChunk {
-        /// Frame.
-        step: u64,
-        /// The chosen chunk, one action per row.
-        chunk: Vec<Vec<f64>>,
-        /// Scores of the N candidates.
-        bon_scores: Vec<f64>,
-        /// Index of the chosen candidate.
-        chosen: u32,
-    },
-    /// A task stage event.
-    Stage {
-        /// Frame.
-        step: u64,
-        /// Stage name.
-        stage: String,
-        /// What happened.
-        event: StageEventKind,
-    },
-    /// The operator took over (`start = true`) or handed back.
-    Intervention {
-        /// Frame.
-        step: u64,
-        /// Start or stop.
-        start: bool,
-    },
-    /// Marks the point from which a counterfactual demonstration starts.
-    Counterfactual {
-        /// Frame.
-        step: u64,
-        /// Free text.
-        note: String,
-    },
-    /// Robot joint state.
-    JointState(JointState),
-    /// End-effector pose (measured).
-    Pose(PoseStamped),
-    /// Commanded end-effector target.
-    PoseCommand(PoseStamped),
-    /// Gripper command (see the module docs for the JointState convention).
-    GripperCommand(JointState),
-    /// A raw frame of camera `camera` (index into [`RecorderOptions::cameras`]).
-    Image {
-        /// Camera index.
-        camera: usize,
-        /// The frame.
-        image: Image,
-    },
-    /// A compressed frame of camera `camera`.
-    CompressedImage {
-        /// Camera index.
-        camera: usize,
-        /// The frame.
-        image: CompressedImage,
-    },
 }
 
 const TOPICS: usize = 11;

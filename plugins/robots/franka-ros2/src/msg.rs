@@ -2,7 +2,7 @@
 //!
 //! The recorded ones (`sensor_msgs/JointState`, `geometry_msgs/PoseStamped`, `sensor_msgs/Image`,
 //! `sensor_msgs/CompressedImage`, `std_msgs/Header`, `builtin_interfaces/Time`) are the store's
-//! ([`mulligan_store::cdr`]), whose serde derives follow the ROS 2 field order; the ones only
+//! ([`mulligan_payload::cdr`]), whose serde derives follow the ROS 2 field order; the ones only
 //! the plugin reads (`geometry_msgs/Twist`, `sensor_msgs/Joy`, `std_msgs/String`) are here.
 //!
 //! Every message from the network goes through a `validate_*` function before anything uses it:
@@ -11,7 +11,7 @@
 
 use serde::{Deserialize, Serialize};
 
-pub use mulligan_store::cdr::{CompressedImage, Header, Image, JointState, PoseStamped, Time};
+pub use mulligan_payload::cdr::{CompressedImage, Header, Image, JointState, PoseStamped, Time};
 
 /// `geometry_msgs/Vector3`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]

@@ -39,12 +39,11 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use mulligan_core::task::{Placement, StageEvent, TaskOutcome};
+use mulligan_payload::record::{Camera, Record};
 use mulligan_robot::{
     Action, EpisodePurpose, FrameSource, MAX_DELTA_POS, MAX_DELTA_ROT, Observation, OperatorEvent, Robot, RobotError,
     Step,
 };
-use mulligan_store::Record;
-use mulligan_store::recorder::Camera;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::{Publisher, Subscription};
 use serde::de::DeserializeOwned;
