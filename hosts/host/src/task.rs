@@ -29,7 +29,7 @@ pub const TASK_WIT: &str = "mulligan:task@0.1.0";
 pub const MANIFEST: &str = "plugin.toml";
 
 /// A plugin's manifest, `plugin.toml` in its folder.
-#[derive(Clone, Debug, PartialEq, Eq, serde::Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Manifest {
     /// The task id; must equal the id the component describes.
@@ -72,6 +72,48 @@ impl Manifest {
 }
 
 pub use mulligan_core::task::valid_id;
+
+impl Manifest {
+    /// The manifest's text, as `plugin.toml` holds it.
+    pub fn to_toml(&self) -> String {
+        let fields = toml::to_string(self).unwrap_or_default();
+        format!("# Written by `mulligan tasks install`; the host checks the sha256 before loading.\n{fields}")
+    }
+}
+
+/// Installs the task plugin component `component` into `plugins`: loads it (the WIT world, and
+/// a description every check accepts, as any load does), then writes `plugins/ID/ID.wasm` and
+/// its manifest with the id and version the component describes and the file's sha256, each
+/// file whole or not at all. A plugin of that id already there is replaced. Returns the
+/// manifest and the plugin's folder.
+pub fn install(component: &Path, plugins: &Path) -> Result<(Manifest, PathBuf), HostError> {
+    let name =
+        component.file_name().map_or_else(|| component.display().to_string(), |n| n.to_string_lossy().into_owned());
+    let load_error = |message: String| HostError::Load { component: name.clone(), message };
+    let bytes = crate::fs::read_bounded(component, crate::fs::MAX_COMPONENT_BYTES)
+        .map_err(|e| load_error(format!("reading {}: {e}", component.display())))?;
+    let host = TaskHost::from_bytes(&bytes, &name, None, Limits::TASK)?;
+    let info = host.info();
+    let dir = plugins.join(&info.id);
+    let manifest = Manifest {
+        id: info.id.clone(),
+        version: info.version.clone(),
+        wit: TASK_WIT.to_owned(),
+        component: format!("{}.wasm", info.id),
+        sha256: runtime::sha256_hex(&bytes),
+    };
+    let write_error = |path: &Path, e: std::io::Error| HostError::Manifest {
+        plugin: manifest.id.clone(),
+        path: path.to_path_buf(),
+        message: format!("cannot write: {e}"),
+    };
+    std::fs::create_dir_all(&dir).map_err(|e| write_error(&dir, e))?;
+    let file = dir.join(&manifest.component);
+    crate::fs::write_atomically(&file, &bytes).map_err(|e| write_error(&file, e))?;
+    let path = dir.join(MANIFEST);
+    crate::fs::write_atomically(&path, manifest.to_toml().as_bytes()).map_err(|e| write_error(&path, e))?;
+    Ok((manifest, dir))
+}
 
 /// The plugin folders under `plugins` (every sub-folder with a `plugin.toml`), sorted by name.
 pub fn discover(plugins: &Path) -> Result<Vec<PathBuf>, HostError> {

@@ -127,12 +127,17 @@ enum Command {
         #[arg(long, value_name = "S")]
         seconds: Option<f64>,
     },
-    /// Lists the installed task plugins with their reset spaces, stages and metrics.
-    #[command(after_help = "Example:\n  mulligan tasks\n  mulligan tasks --json")]
+    /// Lists the installed task plugins with their reset spaces, stages and metrics; `tasks
+    /// install` installs one.
+    #[command(
+        after_help = "Example:\n  mulligan tasks\n  mulligan tasks --json\n  mulligan tasks install target/wasm32-wasip2/release/my_task.wasm"
+    )]
     Tasks {
         /// Print the descriptions as JSON.
         #[arg(long)]
         json: bool,
+        #[command(subcommand)]
+        action: Option<TasksCommand>,
     },
     /// Draws operator reset cards: a to-scale top view of the table with every object at its
     /// pose, for one initial state or for every episode of a plan.
@@ -192,6 +197,22 @@ struct ConsoleArgs {
     /// Seconds an outcome label can be undone before it is sent.
     #[arg(long, value_name = "S", default_value_t = 3.0, requires = "console")]
     undo_seconds: f64,
+}
+
+#[derive(Subcommand)]
+enum TasksCommand {
+    /// Installs a task plugin component into the plugins folder: loads it (its WIT world and
+    /// description checked as any load checks them), then writes `ID/ID.wasm` and its manifest
+    /// `ID/plugin.toml` (the id and version it describes, its sha256). An installed plugin of the
+    /// same id is replaced.
+    #[command(
+        after_help = "Example:\n  mulligan tasks install target/wasm32-wasip2/release/my_task.wasm\n  mulligan tasks install ../my-task/  # a folder with one .wasm, or with a plugin.toml"
+    )]
+    Install {
+        /// The component (`.wasm`), or a folder holding it (its `plugin.toml`'s component, or its
+        /// one `.wasm` file).
+        path: PathBuf,
+    },
 }
 
 #[derive(Subcommand)]
@@ -573,7 +594,12 @@ fn run(cli: Cli) -> Result<(), Failure> {
         return robot_check::run(config, *seconds, *json, &plugins, cache_dir().as_deref());
     }
     match cli.command {
-        Command::Tasks { json } => return tasks::list(&tasks::plugins_dir(cli.plugins)?, json, cache_dir().as_deref()),
+        Command::Tasks { json, action: None } => {
+            return tasks::list(&tasks::plugins_dir(cli.plugins)?, json, cache_dir().as_deref());
+        }
+        Command::Tasks { json, action: Some(TasksCommand::Install { path }) } => {
+            return tasks::install(&path, &tasks::plugins_dir(cli.plugins)?, json);
+        }
         Command::Card { task, state, plan, round, out, dpi } => {
             let request = tasks::CardRequest { task, state, plan, round, out, dpi };
             return tasks::cards(&tasks::plugins_dir(cli.plugins)?, request, cache_dir().as_deref());

@@ -45,6 +45,58 @@ pub fn load(plugins: &Path, id: &str, cache: Option<&Path>) -> Result<TaskHost, 
     TaskHost::from_dir(&dir, cache, Limits::TASK).map_err(|e| Failure::Other(e.to_string()))
 }
 
+/// `mulligan tasks install PATH`: `path` (a component, or a folder holding one) installed into
+/// `plugins`; prints what was installed where (as JSON with `json`).
+pub fn install(path: &Path, plugins: &Path, json: bool) -> Result<(), Failure> {
+    let component = component_in(path)?;
+    std::fs::create_dir_all(plugins)
+        .map_err(|e| Failure::Other(format!("--plugins {}: cannot create it: {e}", plugins.display())))?;
+    let (manifest, dir) = mulligan_host::task::install(&component, plugins).map_err(|e| match e {
+        // A component that is not a valid task plugin is bad input; a write that failed is not.
+        mulligan_host::HostError::Manifest { .. } => Failure::Other(e.to_string()),
+        other => Failure::Input(format!("{}: {other}", component.display())),
+    })?;
+    if json {
+        return crate::print(&serde_json::json!({
+            "id": manifest.id, "version": manifest.version, "sha256": manifest.sha256, "dir": dir,
+        }));
+    }
+    crate::print_text(&format!(
+        "installed {} {} into {} (sha256 {})\n",
+        manifest.id,
+        manifest.version,
+        dir.display(),
+        manifest.sha256
+    ))
+}
+
+/// The component `path` names: the file itself, or in a folder its `plugin.toml`'s component,
+/// else its one `.wasm` file.
+fn component_in(path: &Path) -> Result<PathBuf, Failure> {
+    let bad = |why: String| Failure::Input(format!("{}: {why}", path.display()));
+    let meta = std::fs::metadata(path).map_err(|e| bad(e.to_string()))?;
+    if meta.is_file() {
+        return Ok(path.to_path_buf());
+    }
+    if !meta.is_dir() {
+        return Err(bad("not a file or a folder".into()));
+    }
+    if path.join(mulligan_host::task::MANIFEST).is_file() {
+        let manifest = mulligan_host::task::Manifest::read(path).map_err(|e| bad(e.to_string()))?;
+        return Ok(path.join(manifest.component));
+    }
+    let mut wasm: Vec<PathBuf> = std::fs::read_dir(path)
+        .map_err(|e| bad(e.to_string()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "wasm") && p.is_file())
+        .collect();
+    match wasm.len() {
+        1 => Ok(wasm.remove(0)),
+        0 => Err(bad("holds no plugin.toml and no .wasm file".into())),
+        n => Err(bad(format!("holds {n} .wasm files and no plugin.toml: name the component"))),
+    }
+}
+
 /// `mulligan tasks`: every installed plugin, with its space and stages (text, or JSON).
 pub fn list(plugins: &Path, json: bool, cache: Option<&Path>) -> Result<(), Failure> {
     let mut infos = Vec::new();

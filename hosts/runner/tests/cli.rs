@@ -294,7 +294,8 @@ fn a_missing_component_is_a_clear_error() {
 
 #[test]
 fn the_readme_command_line_examples_run() {
-    let readme = std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../docs/hosting.md")).unwrap();
+    let readme =
+        std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../docs/hosting.md")).unwrap();
     let section = readme.split("**The command line**").nth(1).expect("docs/hosting.md has a command-line example");
     let block = section.split("```sh\n").nth(1).and_then(|b| b.split("```").next()).expect("a sh block");
     let bin_dir = PathBuf::from(env!("CARGO_BIN_EXE_mulligan")).parent().unwrap().to_path_buf();
@@ -313,4 +314,49 @@ fn the_readme_command_line_examples_run() {
         ran += 1;
     }
     assert!(ran >= 2);
+}
+
+#[test]
+fn tasks_install_writes_the_manifest_and_refuses_what_is_not_a_task_plugin() {
+    let built = std::env::var_os("MULLIGAN_PLUGINS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/plugins"));
+    let tmp = tempfile::tempdir().expect("tempdir");
+    // A component built elsewhere, under another name: the id comes from its description.
+    let wasm = tmp.path().join("my_task.wasm");
+    std::fs::copy(built.join("square-narrow/square-narrow.wasm"), &wasm).expect("copy the built plugin");
+    let plugins = tmp.path().join("plugins");
+    let p = plugins.to_str().expect("utf-8");
+    let out = mulligan(&["tasks", "install", wasm.to_str().expect("utf-8"), "--plugins", p], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).starts_with("installed square-narrow 0.1.0 into"));
+    let manifest = std::fs::read_to_string(plugins.join("square-narrow/plugin.toml")).expect("the manifest");
+    let sha = mulligan_store::store::sha256_hex(&std::fs::read(&wasm).expect("read"));
+    assert!(manifest.contains(&format!("sha256 = \"{sha}\"")) && manifest.contains("wit = \"mulligan:task@0.1.0\""));
+    // It loads as any plugin does; installing again (from its folder) replaces it.
+    let listed = mulligan(&["tasks", "--json", "--plugins", p], "");
+    let infos: serde_json::Value = serde_json::from_slice(&listed.stdout).expect("json");
+    assert_eq!(infos[0]["id"], "square-narrow", "{infos}");
+    let again =
+        mulligan(&["tasks", "install", plugins.join("square-narrow").to_str().expect("utf-8"), "--plugins", p], "");
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    // Not task plugins: exit 2, one line naming the file and what is wrong; nothing installed.
+    let components = component().parent().expect("the components folder").to_path_buf();
+    let garbage = tmp.path().join("garbage.wasm");
+    std::fs::write(&garbage, b"\0asm not really").expect("write");
+    for (file, why) in [
+        (components.join("planner.wasm"), "planner.wasm"),
+        (components.join("test-bad-describe-task.wasm"), "stages[1].name"),
+        (garbage.clone(), "garbage.wasm"),
+        (tmp.path().join("missing.wasm"), "missing.wasm"),
+        (tmp.path().to_path_buf(), "holds 2 .wasm files"),
+    ] {
+        let out = mulligan(&["tasks", "install", file.to_str().expect("utf-8"), "--plugins", p], "");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}: {err}", file.display());
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains(why), "{}: {err}", file.display());
+    }
+    let installed: Vec<_> = std::fs::read_dir(&plugins).expect("plugins").collect();
+    assert_eq!(installed.len(), 1, "only square-narrow: {installed:?}");
 }
