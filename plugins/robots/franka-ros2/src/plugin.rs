@@ -182,6 +182,32 @@ impl Inner {
     }
 
     /// Commands a stop: the last measured pose as the target, `stop REASON` on the status topic.
+    /// The one safety decision, taken by the read loop between messages and by every step: while
+    /// an episode runs (the watchdog armed) and a robot-state stream has gone stale or the robot
+    /// state says it cannot run, record the reason once, disarm, and command the stop (the last
+    /// measured pose as the target, `stop REASON` on the status topic). Returns the reason the
+    /// robot is stopped for, if it is.
+    fn trip_if_unsafe(&self) -> Option<String> {
+        let c = &self.config;
+        let (hold, reason) = {
+            let mut s = self.lock();
+            if let Some(reason) = &s.safety_stop {
+                return Some(reason.clone());
+            }
+            if !s.watchdog {
+                return None;
+            }
+            let reason = s.why_stop(c.state_timeout, c.topics.robot_state.is_some())?;
+            s.safety_stop = Some(reason.clone());
+            s.watchdog = false;
+            self.changed.notify_all();
+            (s.ee.clone(), reason)
+        };
+        log::error!("safety stop: {reason}");
+        self.command_stop(hold, &reason);
+        Some(reason)
+    }
+
     fn command_stop(&self, hold: Option<PoseStamped>, reason: &str) {
         let cmd = self.commands.lock().unwrap_or_else(PoisonError::into_inner);
         if let Some(mut p) = hold {
@@ -200,8 +226,8 @@ struct Episode {
     purpose: EpisodePurpose,
     start: Instant,
     step: u64,
-    target_pos: [f64; 3],
-    target_quat: [f64; 4],
+    /// The last target commanded (at reset, the measured pose): what `stop` holds.
+    last_target: PoseStamped,
     gripper: f64,
     source: FrameSource,
     done: bool,
@@ -316,7 +342,6 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
     // object and each camera.
     let mut order = vec![0u64; 3 + t.objects.len() + t.cameras.len()];
     let (objects_at, cameras_at) = (3, 3 + t.objects.len());
-    let watch_robot_state = t.robot_state.is_some();
     while running.load(Ordering::Relaxed) {
         if let Err(e) = poll.poll(&mut events, Some(tick))
             && e.kind() != std::io::ErrorKind::Interrupted
@@ -449,25 +474,7 @@ fn read_loop(inner: Arc<Inner>, mut subs: Subs, running: Arc<AtomicBool>) {
             });
         }
         // The watchdog.
-        let stop = {
-            let mut s = inner.lock();
-            let stale = s.why_stop(c.state_timeout, watch_robot_state);
-            if s.watchdog
-                && s.safety_stop.is_none()
-                && let Some(reason) = stale
-            {
-                s.safety_stop = Some(reason.clone());
-                s.watchdog = false;
-                inner.changed.notify_all();
-                Some((s.ee.clone(), reason))
-            } else {
-                None
-            }
-        };
-        if let Some((hold, reason)) = stop {
-            log::error!("safety stop: {reason}");
-            inner.command_stop(hold, &reason);
-        }
+        inner.trip_if_unsafe();
     }
 }
 
@@ -753,6 +760,42 @@ impl FrankaRos2 {
 }
 
 /// The parts of the shared state an observation reads.
+/// The commands for `action` from the `measured` end-effector pose, stamped `stamp`: the target
+/// is the measured pose moved by the delta (as HIL-SERL does: no wind-up when the arm is
+/// blocked), clamped to the workspace box, in the base frame; the gripper command's width is the
+/// action's −1 (open) … +1 (closed) scaled to the open width, with the configured force. Pure:
+/// no DDS, no clock.
+pub(crate) fn compose_command(
+    c: &FrankaConfig,
+    measured: &PoseStamped,
+    action: &Action,
+    stamp: msg::Time,
+) -> (PoseStamped, JointState) {
+    let (ws, o) = (c.limits.workspace, c.table_in_base);
+    // In the table frame, as the policy sees it, then back to the base frame.
+    let mut target_pos = [0.0; 3];
+    for i in 0..3 {
+        let measured_pos = measured.position[i] - o[i];
+        target_pos[i] = (measured_pos + action.delta_pos[i]).clamp(ws[i][0] - o[i], ws[i][1] - o[i]);
+    }
+    let measured_quat = geom::from_ros(measured.orientation);
+    let target_quat = geom::normalize(geom::mul(geom::axis_angle(action.delta_rot), measured_quat));
+    let header = Header { stamp, frame_id: c.base_frame.clone() };
+    let target = PoseStamped {
+        header: header.clone(),
+        position: [target_pos[0] + o[0], target_pos[1] + o[1], target_pos[2] + o[2]],
+        orientation: geom::to_ros(target_quat),
+    };
+    let gripper = JointState {
+        header,
+        name: vec!["gripper".into()],
+        position: vec![c.gripper_open_width * (1.0 - action.gripper) / 2.0],
+        velocity: Vec::new(),
+        effort: vec![c.gripper_force],
+    };
+    (target, gripper)
+}
+
 fn snapshot_of(s: &Shared) -> Shared {
     Shared { ee: s.ee.clone(), gripper_width: s.gripper_width, objects: s.objects.clone(), ..Shared::default() }
 }
@@ -843,7 +886,6 @@ impl Robot for FrankaRos2 {
         let snapshot = self.snapshot();
         let ee = snapshot.ee.clone().ok_or(RobotError::Backend("no end-effector pose".into()))?;
         let obs = self.observation_from(&snapshot, 0.0, -1.0)?;
-        let (target_pos, target_quat) = (self.table_pos(ee.position), geom::from_ros(ee.orientation));
         {
             let mut s = self.inner.lock();
             s.texts.clear();
@@ -854,8 +896,10 @@ impl Robot for FrankaRos2 {
             purpose,
             start: now,
             step: 0,
-            target_pos,
-            target_quat,
+            last_target: PoseStamped {
+                header: Header { stamp: ee.header.stamp, frame_id: c.base_frame.clone() },
+                ..ee
+            },
             gripper: -1.0,
             source: if purpose_is_teleop(purpose) { FrameSource::Human } else { FrameSource::Policy },
             done: false,
@@ -902,13 +946,12 @@ impl Robot for FrankaRos2 {
         if done {
             return Err(RobotError::NotRunning("the episode is over; reset first"));
         }
-        if let Some(reason) = self.safety_stop() {
+        if let Some(reason) = self.inner.trip_if_unsafe() {
             return Err(self.abort_for_safety(reason));
         }
         let source = self.controller();
-        let (action, stale, measured) = {
+        let (action, measured) = {
             let s = self.inner.lock();
-            let stale = s.why_stop(c.state_timeout, c.topics.robot_state.is_some());
             let gripper = self.episode.as_ref().map_or(-1.0, |e| e.gripper);
             let action = match source {
                 FrameSource::Human => self.operator_action(&s, gripper),
@@ -920,42 +963,14 @@ impl Robot for FrankaRos2 {
                     None => return Err(RobotError::NoPolicyAction { step: index }),
                 },
             };
-            (action, stale, s.ee.clone())
+            (action, s.ee.clone())
         };
-        if let Some(reason) = stale {
-            let hold = self.inner.lock().ee.clone();
-            self.inner.command_stop(hold, &reason);
-            self.inner.lock().safety_stop = Some(reason.clone());
-            return Err(self.abort_for_safety(reason));
-        }
         let measured = measured.ok_or(RobotError::Backend("no end-effector pose".into()))?;
-        let measured_pos = self.table_pos(measured.position);
         let ep = self.episode.as_mut().ok_or(RobotError::NotRunning("no episode"))?;
-        let ws = c.limits.workspace;
-        let o = c.table_in_base;
-        // The target is the measured pose moved by the delta (as HIL-SERL does: no wind-up when
-        // the arm is blocked), clamped to the workspace box (base frame; kept in the table frame).
-        for i in 0..3 {
-            ep.target_pos[i] = (measured_pos[i] + action.delta_pos[i]).clamp(ws[i][0] - o[i], ws[i][1] - o[i]);
-        }
-        let measured_quat = geom::from_ros(measured.orientation);
-        ep.target_quat = geom::normalize(geom::mul(geom::axis_angle(action.delta_rot), measured_quat));
         ep.gripper = action.gripper;
         let stamp = msg::now_stamp();
-        let header = Header { stamp, frame_id: c.base_frame.clone() };
-        let target = PoseStamped {
-            header: header.clone(),
-            position: [ep.target_pos[0] + o[0], ep.target_pos[1] + o[1], ep.target_pos[2] + o[2]],
-            orientation: geom::to_ros(ep.target_quat),
-        };
-        let width = c.gripper_open_width * (1.0 - ep.gripper) / 2.0;
-        let gripper = JointState {
-            header,
-            name: vec!["gripper".into()],
-            position: vec![width],
-            velocity: Vec::new(),
-            effort: vec![c.gripper_force],
-        };
+        let (target, gripper) = compose_command(&c, &measured, &action, stamp);
+        ep.last_target = target.clone();
         // Never publish what would be rejected on the way in.
         msg::validate_pose(&c.topics.ee_target, &target, &c.limits)
             .map_err(|r| RobotError::InvalidAction(r.to_string()))?;
@@ -1049,13 +1064,8 @@ impl Robot for FrankaRos2 {
             return Ok(());
         }
         ep.done = true;
-        let c = &self.inner.config;
-        let o = c.table_in_base;
-        let hold = PoseStamped {
-            header: Header { stamp: msg::now_stamp(), frame_id: c.base_frame.clone() },
-            position: [ep.target_pos[0] + o[0], ep.target_pos[1] + o[1], ep.target_pos[2] + o[2]],
-            orientation: geom::to_ros(ep.target_quat),
-        };
+        let mut hold = ep.last_target.clone();
+        hold.header.stamp = msg::now_stamp();
         self.inner.lock().watchdog = false;
         let cmd = self.inner.commands.lock().unwrap_or_else(PoisonError::into_inner);
         cmd.target.publish(hold).map_err(|e| RobotError::Backend(format!("hold target: {e:?}")))?;
@@ -1077,6 +1087,36 @@ impl Drop for FrankaRos2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn commands_are_the_measured_pose_moved_by_the_action_and_clamped_to_the_workspace() {
+        let mut c = FrankaConfig::new(crate::DdsConfig::loopback(0));
+        c.table_in_base = [0.5, 0.0, 0.1];
+        let measured = PoseStamped {
+            header: Header { stamp: msg::Time { sec: 1, nanosec: 0 }, frame_id: c.base_frame.clone() },
+            position: [0.4, 0.0, 0.3],
+            orientation: [0.0, 0.0, 0.0, 1.0],
+        };
+        let stamp = msg::Time { sec: 7, nanosec: 5 };
+        let action = Action { delta_pos: [0.01, -0.02, 0.0], delta_rot: [0.0, 0.0, 0.1], gripper: 1.0 };
+        let (target, gripper) = compose_command(&c, &measured, &action, stamp);
+        let want = [0.41, -0.02, 0.3];
+        assert!(target.position.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12), "{:?}", target.position);
+        // A yaw of 0.1 rad about the base's z (ROS order x, y, z, w).
+        let q = target.orientation;
+        let (s, w) = (0.05f64.sin(), 0.05f64.cos());
+        assert!((q[0].abs() + q[1].abs() + (q[2] - s).abs() + (q[3] - w).abs()) < 1e-12, "{q:?}");
+        assert_eq!((target.header.stamp, target.header.frame_id.as_str()), (stamp, c.base_frame.as_str()));
+        // Closed: width 0, with the configured force; open: the open width.
+        assert_eq!((gripper.position[0], gripper.effort[0], gripper.header.stamp), (0.0, c.gripper_force, stamp));
+        let open = Action { gripper: -1.0, ..action };
+        assert_eq!(compose_command(&c, &measured, &open, stamp).1.position[0], c.gripper_open_width);
+        // Past the workspace box (base frame, z at most 2 m): clamped, not extrapolated.
+        let high = PoseStamped { position: [0.4, 0.0, 1.99], ..measured.clone() };
+        let up = Action { delta_pos: [0.0, 0.0, 0.05], ..action };
+        let (target, _) = compose_command(&c, &high, &up, stamp);
+        assert!((target.position[2] - c.limits.workspace[2][1]).abs() < 1e-12, "{:?}", target.position);
+    }
 
     #[test]
     fn a_flood_of_operator_texts_keeps_the_newest_and_drops_the_oldest() {
