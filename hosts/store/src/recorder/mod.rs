@@ -74,6 +74,11 @@
 //! to create the file before creating it, so a kill after the file exists but before its row
 //! does leaves an orphan that the next [`Store::open`] moves to `quarantine/` beside the file and
 //! logs (see [`Store::quarantined_on_open`]); nothing is deleted.
+//!
+//! This module is the [`Recorder`] (its API, options and errors); beside it are the channel
+//! table (`channels`), the queue to the writer thread (`queue`), the writer thread itself
+//! (`writer`) and the records' hand-written encoder (`encode`). The record types are the payload
+//! crate's ([`mulligan_payload::record`]).
 
 use std::fs::File;
 use std::io::{BufWriter, Read};
@@ -93,6 +98,18 @@ pub use mulligan_payload::record::{Camera, Record, StageEventKind};
 use crate::cdr::{COMPRESSED_IMAGE_SCHEMA, IMAGE_SCHEMA, JOINT_STATE_SCHEMA, POSE_STAMPED_SCHEMA};
 use crate::mcap_writer::McapWriter;
 use crate::store::{EpisodeId, EpisodeOutcome, NewEpisode, Store, StoreError, hex};
+
+// The recorder's parts; each sees this module's names (`use super::*`).
+mod channels;
+mod encode;
+mod queue;
+mod writer;
+
+pub use channels::TOPIC_NAMES;
+use channels::*;
+use encode::*;
+use queue::*;
+use writer::*;
 
 /// Errors of the recorder.
 #[derive(Debug, thiserror::Error)]
@@ -231,95 +248,6 @@ pub struct EpisodeHeader {
     pub purpose: String,
 }
 
-const TOPICS: usize = 11;
-const T_HEADER: usize = 0;
-const T_OBS: usize = 1;
-const T_ACTION: usize = 2;
-const T_CHUNK: usize = 3;
-const T_STAGE: usize = 4;
-const T_INTERVENTION: usize = 5;
-const T_CF: usize = 6;
-const T_JOINTS: usize = 7;
-const T_POSE: usize = 8;
-const T_POSE_CMD: usize = 9;
-const T_GRIPPER_CMD: usize = 10;
-
-/// The fixed topics, by channel slot (camera topics follow).
-pub const TOPIC_NAMES: [&str; TOPICS] = [
-    "/mulligan/header",
-    "/mulligan/observation",
-    "/mulligan/action",
-    "/mulligan/action_chunk",
-    "/mulligan/stage",
-    "/mulligan/intervention",
-    "/mulligan/counterfactual",
-    "/robot/joint_states",
-    "/robot/ee_pose",
-    "/robot/command/ee_pose",
-    "/robot/command/gripper",
-];
-
-fn number_array() -> Value {
-    json!({"type": "array", "items": {"type": ["number", "null"]}})
-}
-
-fn json_schema(slot: usize) -> (&'static str, Value) {
-    let step = json!({"type": "integer", "minimum": 0});
-    let object = |title: &str, props: Value| {
-        let required: Vec<&String> = props.as_object().map(|m| m.keys().collect()).unwrap_or_default();
-        json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "type": "object",
-               "properties": props, "required": required})
-    };
-    match slot {
-        T_HEADER => (
-            "mulligan.EpisodeHeader",
-            object(
-                "mulligan.EpisodeHeader",
-                json!({"task": {"type": "string"}, "plugin_version": {"type": "string"}, "initial_state": {},
-                       "arm_label": {"type": "string"}, "episode_id": {"type": "integer"},
-                       "purpose": {"type": "string", "enum": ["demo", "counterfactual", "collection", "evaluation"]}}),
-            ),
-        ),
-        T_OBS => {
-            ("mulligan.Observation", object("mulligan.Observation", json!({"step": step, "values": number_array()})))
-        }
-        T_ACTION => (
-            "mulligan.Action",
-            object(
-                "mulligan.Action",
-                json!({"step": step, "source": {"type": "string", "enum": ["human", "policy"]}, "values": number_array()}),
-            ),
-        ),
-        T_CHUNK => (
-            "mulligan.ActionChunk",
-            object(
-                "mulligan.ActionChunk",
-                json!({"step": step, "chunk": {"type": "array", "items": number_array()},
-                       "bon_scores": number_array(), "chosen": {"type": "integer", "minimum": 0}}),
-            ),
-        ),
-        T_STAGE => (
-            "mulligan.StageEvent",
-            object(
-                "mulligan.StageEvent",
-                json!({"step": step, "stage": {"type": "string"},
-                       "event": {"type": "string", "enum": ["enter", "complete", "fail"]}}),
-            ),
-        ),
-        T_INTERVENTION => (
-            "mulligan.Intervention",
-            object(
-                "mulligan.Intervention",
-                json!({"step": step, "event": {"type": "string", "enum": ["start", "stop"]}}),
-            ),
-        ),
-        _ => (
-            "mulligan.Counterfactual",
-            object("mulligan.Counterfactual", json!({"step": step, "note": {"type": "string"}})),
-        ),
-    }
-}
-
 /// Back-pressure observed on the queue to the writer thread.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Backpressure {
@@ -374,59 +302,6 @@ pub struct Outcome {
     pub score: Option<f64>,
     /// Episode length in robot time, seconds.
     pub duration_s: f64,
-}
-
-struct Data {
-    slot: usize,
-    log_time: u64,
-    record: Record,
-}
-
-enum Msg {
-    /// Records and their payload bytes.
-    Batch(Vec<Data>, u64),
-    Finish,
-}
-
-/// Payload bytes queued to the writer thread, and whether it has stopped.
-#[derive(Debug, Default)]
-struct Queued {
-    bytes: u64,
-    closed: bool,
-}
-
-type Budget = Arc<(Mutex<Queued>, Condvar)>;
-
-/// Marks the budget closed when the writer thread ends, however it ends, so no sender waits on
-/// a writer that is gone.
-struct CloseOnDrop(Budget);
-
-impl Drop for CloseOnDrop {
-    fn drop(&mut self) {
-        let (m, cv) = &*self.0;
-        m.lock().unwrap_or_else(PoisonError::into_inner).closed = true;
-        cv.notify_all();
-    }
-}
-
-/// The approximate payload of a record, for the queue's byte budget.
-fn payload_bytes(r: &Record) -> u64 {
-    let n = match r {
-        Record::Observation { values, .. } | Record::Action { values, .. } => 8 * values.len(),
-        Record::ActionChunk { chunk, bon_scores, .. } => {
-            8 * (chunk.iter().map(Vec::len).sum::<usize>() + bon_scores.len())
-        }
-        Record::Stage { stage, .. } => stage.len(),
-        Record::Counterfactual { note, .. } => note.len(),
-        Record::Intervention { .. } => 0,
-        Record::JointState(m) | Record::GripperCommand(m) => {
-            8 * (m.position.len() + m.velocity.len() + m.effort.len()) + 16 * m.name.len()
-        }
-        Record::Pose(_) | Record::PoseCommand(_) => 56,
-        Record::Image { image, .. } => image.data.len(),
-        Record::CompressedImage { image, .. } => image.data.len(),
-    };
-    n as u64 + 64
 }
 
 type Writer = McapWriter<BufWriter<File>>;
@@ -794,250 +669,6 @@ impl Drop for Recorder {
             let _ = self.join();
         }
     }
-}
-
-/// Registers the channels and writes the header message (flushed as its own chunk).
-fn write_preamble(
-    store: &Store,
-    id: EpisodeId,
-    episode: &NewEpisode,
-    (task, plugin_version): (&str, &str),
-    cameras: &[Camera],
-    path: &Path,
-    writer: &mut Writer,
-) -> Result<Vec<u16>> {
-    let channels = writer_header(path, writer, cameras)?;
-    let stored = store.episode(id)?;
-    let arm_label = match stored.blinded_label {
-        Some(l) => l,
-        None => store.arms()?.into_iter().find(|a| a.id == episode.arm).map(|a| a.name).unwrap_or_default(),
-    };
-    let header = EpisodeHeader {
-        task: task.to_owned(),
-        plugin_version: plugin_version.to_owned(),
-        initial_state: episode.initial_state.clone(),
-        arm_label,
-        episode_id: id.0,
-        purpose: episode.purpose.as_str().to_owned(),
-    };
-    let bytes = serde_json::to_vec(&header).map_err(|e| RecordError::Invalid {
-        field: "initial_state",
-        reason: format!("cannot serialize the header: {e}"),
-    })?;
-    let err = |op| move |source| RecordError::Io { path: path.to_path_buf(), op, source };
-    writer.write_message(channels[T_HEADER], 0, 0, 0, &bytes).map_err(err("write header"))?;
-    writer.flush().map_err(err("flush header"))?;
-    Ok(channels)
-}
-
-fn open_writer(path: &Path, file: File, o: &RecorderOptions) -> Result<Writer> {
-    McapWriter::new(
-        BufWriter::with_capacity(1 << 16, file),
-        concat!("mulligan-store ", env!("CARGO_PKG_VERSION")),
-        o.chunk_size,
-        o.compression_level,
-        o.compression_threads,
-    )
-    .map_err(|source| RecordError::Io { path: path.to_path_buf(), op: "start", source })
-}
-
-/// Registers every schema and channel; returns the channel ids by slot.
-fn writer_header(path: &Path, w: &mut Writer, cameras: &[Camera]) -> Result<Vec<u16>> {
-    let err = |source| RecordError::Io { path: path.to_path_buf(), op: "add channel", source };
-    let mut ids = vec![0u16; TOPICS + cameras.len()];
-    for (slot, topic) in TOPIC_NAMES.iter().enumerate() {
-        let (schema, encoding) = match slot {
-            T_JOINTS | T_GRIPPER_CMD => {
-                (w.add_schema(JOINT_STATE_SCHEMA.0, "ros2msg", JOINT_STATE_SCHEMA.1.as_bytes()), "cdr")
-            }
-            T_POSE | T_POSE_CMD => {
-                (w.add_schema(POSE_STAMPED_SCHEMA.0, "ros2msg", POSE_STAMPED_SCHEMA.1.as_bytes()), "cdr")
-            }
-            _ => {
-                let (name, schema) = json_schema(slot);
-                (w.add_schema(name, "jsonschema", schema.to_string().as_bytes()), "json")
-            }
-        };
-        ids[slot] = w.add_channel(schema.map_err(err)?, topic, encoding).map_err(err)?;
-    }
-    for (i, cam) in cameras.iter().enumerate() {
-        let (name, text) = if cam.compressed { COMPRESSED_IMAGE_SCHEMA } else { IMAGE_SCHEMA };
-        let schema = w.add_schema(name, "ros2msg", text.as_bytes()).map_err(err)?;
-        ids[TOPICS + i] = w.add_channel(schema, &cam.topic(), "cdr").map_err(err)?;
-    }
-    Ok(ids)
-}
-
-/// The longest the writer thread sleeps when its queue is empty.
-const POLL: Duration = Duration::from_millis(1);
-/// Its first sleep on an empty queue.
-const IDLE_MIN: Duration = Duration::from_micros(20);
-
-fn write_loop(
-    path: &Path,
-    mut w: Writer,
-    channels: Vec<u16>,
-    rx: Receiver<Msg>,
-    flush_interval: Duration,
-    budget: CloseOnDrop,
-) -> Result<BufWriter<File>> {
-    let err = |op| move |source| RecordError::Io { path: path.to_path_buf(), op, source };
-    let mut seq = vec![0u32; channels.len()];
-    let mut buf = Vec::new();
-    seq[T_HEADER] = 1;
-    let mut last_flush = Instant::now();
-    let mut dirty = false;
-    let mut idle = IDLE_MIN;
-    loop {
-        // Poll rather than block: a sender then never has to wake this thread up, which costs
-        // the control thread a syscall and, on a busy machine, often its core (the woken writer
-        // preempts it). While the queue stays empty the writer sleeps IDLE_MIN, doubling up to
-        // POLL, so a busy queue (or a small one a sender waits on) is drained promptly and an
-        // idle one costs a wake-up per POLL.
-        match rx.try_recv() {
-            Ok(Msg::Batch(batch, bytes)) => {
-                idle = IDLE_MIN;
-                // By reference: moving each (large) record out of the batch costs a copy.
-                for &Data { slot, log_time, ref record } in &batch {
-                    buf = encode(record, buf);
-                    w.write_message(channels[slot], seq[slot], log_time, log_time, &buf)
-                        .map_err(err("write message"))?;
-                    seq[slot] = seq[slot].wrapping_add(1);
-                }
-                drop(batch);
-                dirty = true;
-                let (m, cv) = &*budget.0;
-                let mut q = m.lock().unwrap_or_else(PoisonError::into_inner);
-                q.bytes = q.bytes.saturating_sub(bytes);
-                cv.notify_all();
-            }
-            Ok(Msg::Finish) | Err(TryRecvError::Disconnected) => break,
-            Err(TryRecvError::Empty) => {
-                std::thread::sleep(idle.min(flush_interval.saturating_sub(last_flush.elapsed())));
-                idle = (idle * 2).min(POLL);
-            }
-        }
-        if last_flush.elapsed() >= flush_interval {
-            if dirty {
-                w.flush().map_err(err("flush chunk"))?;
-                dirty = false;
-            }
-            last_flush = Instant::now();
-        }
-    }
-    w.finish().map_err(err("finish"))
-}
-
-/// JSON bodies of Mulligan's records (borrowed: no copies on the writer thread).
-#[cfg(test)]
-#[derive(Serialize)]
-struct StepValues<'a> {
-    step: u64,
-    values: &'a [f64],
-}
-
-#[cfg(test)]
-#[derive(Serialize)]
-struct ActionJson<'a> {
-    step: u64,
-    source: &'a str,
-    values: &'a [f64],
-}
-
-#[derive(Serialize)]
-struct ChunkJson<'a> {
-    step: u64,
-    chunk: &'a [Vec<f64>],
-    bon_scores: &'a [f64],
-    chosen: u32,
-}
-
-#[derive(Serialize)]
-struct StageJson<'a> {
-    step: u64,
-    stage: &'a str,
-    event: StageEventKind,
-}
-
-#[derive(Serialize)]
-struct EventJson<'a> {
-    step: u64,
-    event: &'a str,
-}
-
-#[derive(Serialize)]
-struct NoteJson<'a> {
-    step: u64,
-    note: &'a str,
-}
-
-/// Appends `{"step":N,` (the start of every per-step record).
-fn push_step(buf: &mut Vec<u8>, step: u64) {
-    buf.extend_from_slice(b"{\"step\":");
-    buf.extend_from_slice(itoa::Buffer::new().format(step).as_bytes());
-    buf.push(b',');
-}
-
-/// Appends `values` as a JSON array exactly as serde_json writes it: shortest round-trip floats
-/// (zmij, as serde_json uses), `null` for non-finite values.
-fn push_f64s(buf: &mut Vec<u8>, values: &[f64]) {
-    let mut f = zmij::Buffer::new();
-    buf.push(b'[');
-    for (i, &x) in values.iter().enumerate() {
-        if i > 0 {
-            buf.push(b',');
-        }
-        if x.is_finite() {
-            buf.extend_from_slice(f.format_finite(x).as_bytes());
-        } else {
-            buf.extend_from_slice(b"null");
-        }
-    }
-    buf.push(b']');
-}
-
-/// Encodes `record` into `buf` (cleared first; returned for reuse).
-///
-/// Observations and actions, the bulk of the records, are written directly (no serde, no
-/// allocation); their bytes equal serde_json's for the structs `StepValues` / `ActionJson`
-/// (tested).
-fn encode(record: &Record, mut buf: Vec<u8>) -> Vec<u8> {
-    buf.clear();
-    // Serializing these structs into a Vec cannot fail (no maps, no I/O).
-    let _ = match record {
-        Record::Observation { step, values } => {
-            push_step(&mut buf, *step);
-            buf.extend_from_slice(b"\"values\":");
-            push_f64s(&mut buf, values);
-            buf.push(b'}');
-            return buf;
-        }
-        Record::Action { step, source, values } => {
-            push_step(&mut buf, *step);
-            // The source names need no escaping.
-            buf.extend_from_slice(b"\"source\":\"");
-            buf.extend_from_slice(source.as_str().as_bytes());
-            buf.extend_from_slice(b"\",\"values\":");
-            push_f64s(&mut buf, values);
-            buf.push(b'}');
-            return buf;
-        }
-        Record::ActionChunk { step, chunk, bon_scores, chosen } => {
-            serde_json::to_writer(&mut buf, &ChunkJson { step: *step, chunk, bon_scores, chosen: *chosen })
-        }
-        Record::Stage { step, stage, event } => {
-            serde_json::to_writer(&mut buf, &StageJson { step: *step, stage, event: *event })
-        }
-        Record::Intervention { step, start } => {
-            serde_json::to_writer(&mut buf, &EventJson { step: *step, event: if *start { "start" } else { "stop" } })
-        }
-        Record::Counterfactual { step, note } => serde_json::to_writer(&mut buf, &NoteJson { step: *step, note }),
-        Record::JointState(m) | Record::GripperCommand(m) => return m.encode(buf),
-        Record::Pose(m) | Record::PoseCommand(m) => return m.encode(buf),
-        Record::Image { image, .. } => return image.encode(buf),
-        Record::CompressedImage { image, .. } => return image.encode(buf),
-    };
-    buf
 }
 
 /// The sha256 (lower-case hex) and size of a file.
