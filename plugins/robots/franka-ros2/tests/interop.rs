@@ -284,7 +284,11 @@ fn a_topic_of_the_wrong_type_on_the_wire_fails_the_reset() {
     let d = domain(23);
     let py = peer(d, "wrong-type");
     let mut robot = FrankaRos2::new(config(d)).expect("plugin");
-    std::thread::sleep(Duration::from_secs(2));
+    // Discovery takes a moment (longer on a loaded machine): wait until the writer is seen.
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    while robot.wire_problems().is_empty() && std::time::Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(100));
+    }
     let err = robot.reset(&placement(), EpisodePurpose::Evaluation).expect_err("the reset fails");
     let text = err.to_string();
     assert!(
