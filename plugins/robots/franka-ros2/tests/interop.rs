@@ -226,6 +226,8 @@ fn robot_check_finds_franka_ros2_topics_ready_and_says_which_are_wrong_or_silent
         let args = ["--domain", &d.to_string(), "--scenario", scenario, "--seconds", "20", "--objects", "nut"]
             .map(String::from);
         let mut py = Peer::python("franka_peer.py", &args);
+        // Started (Python and cyclonedds take a while on a loaded machine), then discovered.
+        py.wait_for(Duration::from_secs(20), "ready", |v| v["topic"] == "ready");
         std::thread::sleep(Duration::from_millis(500));
         let report = check(&franka(d), Duration::from_secs(3)).expect("check");
         eprintln!("{scenario}:\n{}", report.table());

@@ -136,6 +136,7 @@ def main():
             time.sleep(max(0.0, nxt - time.monotonic()))
 
     threading.Thread(target=publisher, daemon=True).start()
+    out({"topic": "ready"})
 
     def event(text):
         w_events.write(m.String(data=text))
