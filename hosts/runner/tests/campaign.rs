@@ -129,6 +129,7 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     }
     counterfactual_ablation(&straight);
     stored_state_that_is_no_state_is_left_off_the_maps(tmp.path(), &straight);
+    verify_finds_a_collection_not_run_as_planned(tmp.path(), &straight);
 
     // An arm's episodes do not depend on the other arms: two of them alone, in the other order,
     // end with the same results. This run has the console (a dashboard in the simulator), which
@@ -331,6 +332,28 @@ fn stored_state_that_is_no_state_is_left_off_the_maps(tmp: &Path, straight: &Pat
         command(&["campaign", "report", "--dir", c, "--out", copy.join("report2").to_str().unwrap()]).output().unwrap();
     assert!(out.status.success(), "the report stopped: {}", String::from_utf8_lossy(&out.stderr));
     assert!(copy.join("report2/index.html").exists());
+}
+
+/// `campaign verify` replays each collection plan as the run runs it (counterfactual
+/// demonstrations included): a collection episode whose stored initial state is not its pick's
+/// is found, naming the plan and the episode.
+fn verify_finds_a_collection_not_run_as_planned(tmp: &Path, straight: &Path) {
+    let verify = ok(command(&["campaign", "verify", "--dir", straight.to_str().unwrap()]).output().unwrap());
+    let lines: Vec<&str> = verify.lines().filter(|l| l.contains(" collection ")).collect();
+    assert!(!lines.is_empty() && lines.iter().all(|l| l.contains("component as run: 3 episodes in order")), "{verify}");
+    let copy = tmp.join("reordered");
+    let cp = Command::new("cp").arg("-r").arg(straight).arg(&copy).status().unwrap();
+    assert!(cp.success());
+    let sql = "UPDATE episodes SET initial_state_json = '[0.0, 0.0, 0.0, 0.0, 0.0]' WHERE id = (SELECT MIN(id) FROM episodes WHERE purpose = 'collection')";
+    let py = format!(
+        "import sqlite3, sys; c = sqlite3.connect(sys.argv[1]); c.execute(\"{sql}\"); c.commit(); print(c.total_changes)"
+    );
+    let out = Command::new("python3").args(["-c", &py]).arg(copy.join("campaign.sqlite")).output().unwrap();
+    assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "1", "{}", String::from_utf8_lossy(&out.stderr));
+    let out = command(&["campaign", "verify", "--dir", copy.to_str().unwrap()]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("as run: DIFFERENT at episode 0 of the collection"), "{err}");
 }
 
 /// The ablation collects at Alg. 2's states, like full Mulligan, but never records the

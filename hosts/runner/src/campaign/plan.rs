@@ -9,11 +9,11 @@
 
 use mulligan_core::episode::EpisodePurpose;
 use mulligan_core::rng::SplitMix64;
-use mulligan_core::select::{Outcome, Pick as CorePick, SelectConfig};
+use mulligan_core::select::{Outcome, Pick as CorePick, PickReason, SelectConfig};
 use mulligan_core::sobol::Purpose;
 use mulligan_core::space::ResetSpace;
 use mulligan_host::Planner;
-use mulligan_store::store::{ArmId, NewPick, NewPlan, Plan, RoundId};
+use mulligan_store::store::{ArmId, NewPick, NewPlan, PickId, Plan, RoundId};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
@@ -95,6 +95,75 @@ impl PlanInputs {
                 picks.into_iter().map(new_pick).collect()
             }
         })
+    }
+}
+
+/// A collection plan as it runs: its picks in order, each with the stored pick it runs under,
+/// where every counterfactual demonstration the operator asked for is inserted after its pick
+/// and the last coverage-fill pick still to run is dropped (the budget holds). The run and
+/// `campaign verify` walk a plan through this one type.
+pub(crate) struct AsRun {
+    picks: Vec<(PickId, CorePick)>,
+}
+
+impl AsRun {
+    /// The plan before any counterfactual demonstration.
+    pub(crate) fn new(plan: &Plan) -> Result<Self, Failure> {
+        let picks = plan
+            .picks
+            .iter()
+            .map(|p| -> Result<_, Failure> {
+                Ok((
+                    p.id,
+                    CorePick {
+                        state: serde_json::from_value(p.pick.initial_state.clone())
+                            .map_err(|e| other(format!("plan {}: pick {}: {e}", plan.id.0, p.id.0)))?,
+                        // Uniform picks have no Alg. 2 reason; they are never dropped for a CF demonstration.
+                        reason: PickReason::parse(&p.pick.reason).unwrap_or(PickReason::PromotedFailure),
+                        evaluation_index: p.pick.evaluation_index.map(|i| i as u32),
+                        candidate_index: p.pick.candidate_index.map(|i| i as u32),
+                    },
+                ))
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(Self { picks })
+    }
+
+    /// How many episodes the plan runs, as it stands.
+    pub(crate) fn len(&self) -> usize {
+        self.picks.len()
+    }
+
+    /// The `i`-th episode: the stored pick it runs under, what it is run for, its initial state.
+    pub(crate) fn get(&self, i: usize) -> (PickId, EpisodePurpose, &[f64]) {
+        let (id, p) = &self.picks[i];
+        let purpose = if p.reason == PickReason::Counterfactual {
+            EpisodePurpose::Counterfactual
+        } else {
+            EpisodePurpose::Collection
+        };
+        (*id, purpose, &p.state)
+    }
+
+    /// The operator asked for a counterfactual demonstration at episode `i`: Alg. 2's
+    /// replacement, through the planner component when given, else natively. The pick ids
+    /// stay with their picks; the demonstration runs under its source's id. An error (the
+    /// replacement refused) leaves the plan as it was.
+    pub(crate) fn counterfactual_at(&mut self, i: usize, planner: Option<&mut Planner>) -> Result<(), String> {
+        let core: Vec<CorePick> = self.picks.iter().map(|(_, p)| p.clone()).collect();
+        let at = u32::try_from(i).map_err(|e| e.to_string())?;
+        let next = match planner {
+            Some(p) => p.replace_with_counterfactual(&core, at).map_err(|e| e.to_string())?,
+            None => mulligan_core::select::replace_with_counterfactual(&core, at).map_err(|e| e.to_string())?,
+        };
+        let mut ids: Vec<PickId> = self.picks.iter().map(|(id, _)| *id).collect();
+        let dropped = (i + 1..self.picks.len()).rev().find(|&j| self.picks[j].1.reason == PickReason::CoverageFill);
+        if let Some(j) = dropped {
+            ids.remove(j);
+        }
+        ids.insert(i + 1, self.picks[i].0);
+        self.picks = ids.into_iter().zip(next).collect();
+        Ok(())
     }
 }
 

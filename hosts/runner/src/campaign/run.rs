@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 
 use mulligan_core::episode::EpisodePurpose;
 use mulligan_core::rng::SplitMix64;
-use mulligan_core::select::{Outcome, Pick as CorePick, PickReason};
+use mulligan_core::select::Outcome;
 use mulligan_core::sobol::Purpose;
 use mulligan_core::task::TaskInfo;
 use mulligan_host::{Planner, TaskHost};
@@ -33,6 +33,7 @@ use serde_json::json;
 
 use super::config::{Config, Method};
 use super::episode::{EpisodeSpec, Supervision};
+use super::plan::AsRun;
 use super::progress::Progress;
 use super::robot::Robots;
 use crate::console::Console;
@@ -425,33 +426,12 @@ impl<'h> Campaign<'h> {
         policy: &mut Policy,
         progress: &mut Progress,
     ) -> Result<(), Failure> {
-        // The plan as run: each counterfactual demonstration recorded so far is inserted after
-        // its pick and the last coverage-fill pick still to run is dropped (the budget holds).
-        let mut picks: Vec<(PickId, CorePick)> = plan
-            .picks
-            .iter()
-            .map(|p| -> Result<_, Failure> {
-                Ok((
-                    p.id,
-                    CorePick {
-                        state: serde_json::from_value(p.pick.initial_state.clone()).map_err(other)?,
-                        // Uniform picks have no Alg. 2 reason; they are never dropped for a CF demonstration.
-                        reason: PickReason::parse(&p.pick.reason).unwrap_or(PickReason::PromotedFailure),
-                        evaluation_index: p.pick.evaluation_index.map(|i| i as u32),
-                        candidate_index: p.pick.candidate_index.map(|i| i as u32),
-                    },
-                ))
-            })
-            .collect::<Result<_, _>>()?;
+        let mut picks = AsRun::new(plan)?;
         progress.phase(round, &format!("collect {}", method.as_str()), picks.len());
         let mut i = 0;
         while i < picks.len() {
-            let (pick, ref p) = picks[i].clone();
-            let purpose = if p.reason == PickReason::Counterfactual {
-                EpisodePurpose::Counterfactual
-            } else {
-                EpisodePurpose::Collection
-            };
+            let (pick, purpose, state) = picks.get(i);
+            let state = state.to_vec();
             let episodes = self.store.episodes().map_err(other)?;
             let mine = |purpose| episodes.iter().filter(move |e| e.pick == Some(pick) && e.purpose == purpose);
             let wants_cf = if mine(purpose).any(|e| e.status == EpisodeStatus::Finished) {
@@ -468,27 +448,16 @@ impl<'h> Campaign<'h> {
                     .find(|p| p.id == pick)
                     .ok_or_else(|| other(format!("pick {} is not in plan {}", pick.0, plan.id.0)))?;
                 let spec =
-                    EpisodeSpec { rid, round, arm, purpose, supervision, pick: stored, block: None, state: &p.state };
+                    EpisodeSpec { rid, round, arm, purpose, supervision, pick: stored, block: None, state: &state };
                 let r = self.run_episode(&spec, Some(policy))?;
                 progress.episode(&r);
                 purpose == EpisodePurpose::Collection && r.counterfactual_requested
             };
-            if wants_cf && method.counterfactual_demos() {
-                let core: Vec<CorePick> = picks.iter().map(|(_, p)| p.clone()).collect();
-                match self.planner.replace_with_counterfactual(&core, i as u32) {
-                    Ok(next) => {
-                        // The pick ids stay with their picks; the CF pick runs under its source's id.
-                        let mut ids: Vec<PickId> = picks.iter().map(|(id, _)| *id).collect();
-                        let dropped =
-                            (i + 1..picks.len()).rev().find(|&j| picks[j].1.reason == PickReason::CoverageFill);
-                        if let Some(j) = dropped {
-                            ids.remove(j);
-                        }
-                        ids.insert(i + 1, pick);
-                        picks = ids.into_iter().zip(next).collect();
-                    }
-                    Err(e) => progress.note(&format!("no counterfactual demonstration for pick {}: {e}", pick.0)),
-                }
+            if wants_cf
+                && method.counterfactual_demos()
+                && let Err(e) = picks.counterfactual_at(i, Some(&mut self.planner))
+            {
+                progress.note(&format!("no counterfactual demonstration for pick {}: {e}", pick.0));
             }
             i += 1;
         }
