@@ -315,18 +315,24 @@ fn trainer_soak(tmp: &Path, cfg: &Path, want: &str) {
     assert_eq!(fingerprint(&dir), want, "a campaign whose training was killed must end where a straight one does");
 }
 
-/// A finished evaluation row of the last round (the failure maps' data) whose stored initial state is `[]` (a damaged or hand-edited store)
-/// is left off the report's maps instead of stopping the report.
-fn stored_state_that_is_no_state_is_left_off_the_maps(tmp: &Path, straight: &Path) {
-    let copy = tmp.join("damaged");
-    let cp = Command::new("cp").arg("-r").arg(straight).arg(&copy).status().unwrap();
+/// A copy of the campaign `dir` at `copy` whose store had `sql` applied (one row changed), as a
+/// damaged or hand-edited store would be.
+fn edited_copy(dir: &Path, copy: &Path, sql: &str) -> PathBuf {
+    let cp = Command::new("cp").arg("-r").arg(dir).arg(copy).status().unwrap();
     assert!(cp.success());
-    let sql = "UPDATE episodes SET initial_state_json = '[]' WHERE id = (SELECT MAX(id) FROM episodes WHERE purpose = 'evaluation')";
     let py = format!(
         "import sqlite3, sys; c = sqlite3.connect(sys.argv[1]); c.execute(\"{sql}\"); c.commit(); print(c.total_changes)"
     );
     let out = Command::new("python3").args(["-c", &py]).arg(copy.join("campaign.sqlite")).output().unwrap();
     assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "1", "{}", String::from_utf8_lossy(&out.stderr));
+    copy.to_path_buf()
+}
+
+/// A finished evaluation row of the last round (the failure maps' data) whose stored initial state is `[]` (a damaged or hand-edited store)
+/// is left off the report's maps instead of stopping the report.
+fn stored_state_that_is_no_state_is_left_off_the_maps(tmp: &Path, straight: &Path) {
+    let sql = "UPDATE episodes SET initial_state_json = '[]' WHERE id = (SELECT MAX(id) FROM episodes WHERE purpose = 'evaluation')";
+    let copy = edited_copy(straight, &tmp.join("damaged"), sql);
     let c = copy.to_str().unwrap();
     let out =
         command(&["campaign", "report", "--dir", c, "--out", copy.join("report2").to_str().unwrap()]).output().unwrap();
@@ -341,15 +347,8 @@ fn verify_finds_a_collection_not_run_as_planned(tmp: &Path, straight: &Path) {
     let verify = ok(command(&["campaign", "verify", "--dir", straight.to_str().unwrap()]).output().unwrap());
     let lines: Vec<&str> = verify.lines().filter(|l| l.contains(" collection ")).collect();
     assert!(!lines.is_empty() && lines.iter().all(|l| l.contains("component as run: 3 episodes in order")), "{verify}");
-    let copy = tmp.join("reordered");
-    let cp = Command::new("cp").arg("-r").arg(straight).arg(&copy).status().unwrap();
-    assert!(cp.success());
     let sql = "UPDATE episodes SET initial_state_json = '[0.0, 0.0, 0.0, 0.0, 0.0]' WHERE id = (SELECT MIN(id) FROM episodes WHERE purpose = 'collection')";
-    let py = format!(
-        "import sqlite3, sys; c = sqlite3.connect(sys.argv[1]); c.execute(\"{sql}\"); c.commit(); print(c.total_changes)"
-    );
-    let out = Command::new("python3").args(["-c", &py]).arg(copy.join("campaign.sqlite")).output().unwrap();
-    assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "1", "{}", String::from_utf8_lossy(&out.stderr));
+    let copy = edited_copy(straight, &tmp.join("reordered"), sql);
     let out = command(&["campaign", "verify", "--dir", copy.to_str().unwrap()]).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");

@@ -36,9 +36,12 @@ fn robot_peer(stop: Arc<AtomicBool>, received: Arc<Mutex<HashMap<u64, u64>>>) {
     let mut tr = Transport::new(&DdsConfig { node_name: "bench_robot".into(), ..DdsConfig::loopback(DOMAIN) })
         .expect("peer transport");
     let ee = tr.publisher::<PoseStamped>(&t.ee_pose, types::POSE_STAMPED, q.ee_pose.profile()).expect("pub");
-    let grip = tr.publisher::<JointState>(&t.gripper_state, types::JOINT_STATE, q.gripper_state.profile()).expect("pub");
-    let events = tr.publisher::<StringMsg>(&t.operator_events, types::STRING, q.operator_events.profile()).expect("pub");
-    let targets = tr.subscription::<PoseStamped>(&t.ee_target, types::POSE_STAMPED, q.ee_target.profile()).expect("sub");
+    let grip =
+        tr.publisher::<JointState>(&t.gripper_state, types::JOINT_STATE, q.gripper_state.profile()).expect("pub");
+    let events =
+        tr.publisher::<StringMsg>(&t.operator_events, types::STRING, q.operator_events.profile()).expect("pub");
+    let targets =
+        tr.subscription::<PoseStamped>(&t.ee_target, types::POSE_STAMPED, q.ee_target.profile()).expect("sub");
     let resets = tr.subscription::<StringMsg>(&t.reset_request, types::STRING, q.reset_request.profile()).expect("sub");
     let period = Duration::from_millis(1);
     let mut next = Instant::now();
