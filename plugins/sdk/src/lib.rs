@@ -11,6 +11,9 @@
 // The generated bindings name the SDK by its crate name, also from inside it.
 extern crate self as mulligan_task_sdk;
 
+// The generated bindings are the macro's business, not the author's: public only so that
+// `export_task!` can name them from the plugin's crate.
+#[doc(hidden)]
 pub mod bindings;
 #[doc(hidden)]
 pub mod glue;
