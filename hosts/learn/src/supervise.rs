@@ -44,21 +44,26 @@ fn kill_group(pgid: i32) {
     }
 }
 
-/// Kills what is left of an earlier run in `work_dir` (its `train.pid`: group id and start
-/// time), if that process still runs with the same start time. Returns whether it killed.
-pub fn kill_leftover(work_dir: &Path) -> bool {
-    let Ok(text) = std::fs::read_to_string(work_dir.join("train.pid")) else { return false };
+/// The process group of the command running in `work_dir` (its `train.pid`: group id and
+/// start time), if that process still runs with the same start time (not a reused pid).
+pub fn running_group(work_dir: &Path) -> Option<i32> {
+    let text = std::fs::read_to_string(work_dir.join("train.pid")).ok()?;
     let mut words = text.split_whitespace();
-    let (Some(Ok(pgid)), Some(Ok(started))) =
-        (words.next().map(str::parse::<i32>), words.next().map(str::parse::<u64>))
-    else {
-        return false;
-    };
-    if start_time(pgid) != Some(started) {
-        return false;
+    let pgid: i32 = words.next()?.parse().ok()?;
+    let started: u64 = words.next()?.parse().ok()?;
+    (start_time(pgid) == Some(started)).then_some(pgid)
+}
+
+/// Kills what is left of an earlier run in `work_dir` ([`running_group`]). Returns whether it
+/// killed.
+pub fn kill_leftover(work_dir: &Path) -> bool {
+    match running_group(work_dir) {
+        Some(pgid) => {
+            kill_group(pgid);
+            true
+        }
+        None => false,
     }
-    kill_group(pgid);
-    true
 }
 
 /// Copies `from` into `log`, keeping the first [`LOG_HEAD`] and last [`LOG_TAIL`] bytes.

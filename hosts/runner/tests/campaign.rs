@@ -236,21 +236,11 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     assert_eq!(fingerprint(&soak), want, "a campaign killed {kills} times must end where a straight one does");
 }
 
-/// The trainer's process group while one runs in `dir` (`models/train/JOB/train.pid`: its id
-/// and start time), if that process is still the one recorded.
+/// The trainer's process group while one runs in `dir` (any job's `train.pid` whose process is
+/// still the one recorded).
 fn running_trainer(dir: &Path) -> Option<i32> {
-    for job in std::fs::read_dir(dir.join("models/train")).ok()?.flatten() {
-        let Ok(text) = std::fs::read_to_string(job.path().join("train.pid")) else { continue };
-        let mut fields = text.split_whitespace();
-        let (Some(Ok(pgid)), Some(started)) = (fields.next().map(str::parse::<i32>), fields.next()) else { continue };
-        // Field 22 of /proc/PID/stat (after the command name in parentheses) is the start time.
-        let stat = std::fs::read_to_string(format!("/proc/{pgid}/stat")).unwrap_or_default();
-        let now = stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().nth(19).map(str::to_owned));
-        if now.as_deref() == Some(started) {
-            return Some(pgid);
-        }
-    }
-    None
+    let jobs = std::fs::read_dir(dir.join("models/train")).ok()?;
+    jobs.flatten().find_map(|job| mulligan_learn::supervise::running_group(&job.path()))
 }
 
 /// Soak of a campaign with an external trainer: the trainer's whole process group, or the runner
