@@ -1,7 +1,7 @@
 //! The task data model shared by task plugins, their hosts, robot plugins and reset cards: what a
 //! task is (its reset space, ordered stages and success metric), where each object goes for an
 //! initial state, and how an episode's stage events become an outcome. Mirrors the task WIT
-//! (`wit/task`, `mulligan:task@0.1.0`); the `validate_*` functions are the checks every host
+//! (`wit/task/0.2.0`, `mulligan:task@0.2.0`); the `validate_*` functions are the checks every host
 //! applies to a plugin's outputs, so a simulator or a card never sees a pose off the table.
 //!
 //! **Frames and units.** Metres and radians. The table frame has its origin at the centre of the
@@ -387,6 +387,27 @@ pub fn outcome_from_events(info: &TaskInfo, events: &[StageEvent]) -> Result<Tas
         }
     };
     Ok(TaskOutcome { success, failed_stage: (!success).then_some(progress as u32), score })
+}
+
+/// The object kinds a robot plugin builds, and what it reads from a placed object of each
+/// ([`PlacedObject::kind`]). A real robot builds nothing: the operator sets the objects up from
+/// the reset card, and any kind will do. The MuJoCo simulator (`mulligan-mujoco-sim`) builds one
+/// nut and its peg per placement, square with square or round with round, and reports the
+/// stages `SIM_STAGES` from its physics; it refuses a task with other stages or other kinds.
+pub mod kinds {
+    /// A square nut: a free body `height` thick, `outlines[0]` the body with a handle along the
+    /// nut's `+x`, `outlines[1]` the square hole (sizes read to 1 µm).
+    pub const SQUARE_NUT: &str = "square-nut";
+    /// A round nut (a ring), read as [`SQUARE_NUT`] is, with a round hole.
+    pub const ROUND_NUT: &str = "round-nut";
+    /// A fixed square peg, `height` tall, `outlines[0]` its cross-section.
+    pub const SQUARE_PEG: &str = "square-peg";
+    /// A fixed round peg (a rod), read as [`SQUARE_PEG`] is.
+    pub const ROUND_PEG: &str = "round-peg";
+    /// The stages the simulator reports, in this order: `grasp` (the nut lifted between both
+    /// fingers; lost when dropped) and `insert` (around the peg, low, released; lost when it
+    /// leaves the peg). On a Franka the operator reports every stage, whatever its name.
+    pub const SIM_STAGES: [&str; 2] = ["grasp", "insert"];
 }
 
 /// Common footprints, in the object's own frame.

@@ -40,6 +40,10 @@ const COMPONENTS: &[(&str, &str)] = &[
     // Deliberately broken task plugins for the host's tests (never installed as plugins).
     ("mulligan-test-misbehaving-task", "test-misbehaving-task"),
     ("mulligan-test-bad-describe-task", "test-bad-describe-task"),
+    // A plugin of the frozen 0.1 contract, for the host's adapter.
+    ("mulligan-test-legacy-task", "test-legacy-task"),
+    // The SDK's example plugin, which the runner's tests install with `mulligan tasks install`.
+    ("peg-row", "example-peg-row"),
 ];
 
 /// The task plugins of the workspace: (package, plugin id). Each is installed as
@@ -52,8 +56,8 @@ const TASK_PLUGINS: &[(&str, &str)] = &[
     ("mulligan-task-route-cable", "route-cable"),
 ];
 
-/// The WIT package task plugins implement (what their manifests declare).
-const TASK_WIT: &str = "mulligan:task@0.1.0";
+/// The WIT package task plugins implement (what their manifests declare): the SDK's, the newest.
+const TASK_WIT: &str = "mulligan:task@0.2.0";
 
 /// The Python test venv, the requirements installed into it, and the stamp of what was installed.
 const VENV: &str = ".venv";

@@ -3,30 +3,160 @@
 //! before the component is loaded; every call runs under the fuel and memory [`Limits`]; every
 //! output is validated with `mulligan_core::task`'s checks, so a pose off the table, a stage
 //! that does not exist or a NaN is an error naming the plugin and the field, never data.
+//!
+//! **Versions.** Each released contract is frozen in its own folder, `wit/task/VERSION/`. The
+//! host loads every version in [`TASK_WITS`]: it reads which one a component exports, and one
+//! adapter per version (a module with that version's bindings) turns its types into the core's.
 
 use std::path::{Path, PathBuf};
 
 use mulligan_core::space::{Dimension, ResetSpace};
-use mulligan_core::task::{
-    self as t, EventKind, Metric, PlacedObject, Placement, Point, Pose, Stage, StageEvent, Table, TaskInfo, TaskOutcome,
-};
-use wasmtime::component::Linker;
+use mulligan_core::task::{self as t, Metric, Placement, StageEvent, Table, TaskInfo, TaskOutcome};
+use wasmtime::component::{Component, Linker};
 use wasmtime::{Engine, Store, StoreLimits};
 
 use crate::HostError;
 use crate::runtime::{self, Limits, Sandbox};
 
-mod bindings {
-    wasmtime::component::bindgen!({ path: ["../../wit/planner", "../../wit/task"], world: "mulligan:task/task-plugin" });
+/// The body of every version's adapter: the calls of the `task` interface, their arguments
+/// from and their results into the core's types. Expanded inside a version's module, where
+/// `wt` names its task types and `wp` its error type's module.
+macro_rules! adapter {
+    () => {
+        use mulligan_core::space::{Dimension, ResetSpace};
+        use mulligan_core::task as t;
+        use wasmtime::{Store, StoreLimits};
+
+        fn core_error(e: wp::Error) -> mulligan_core::Error {
+            match e {
+                wp::Error::InvalidSpace(p) => mulligan_core::Error::InvalidSpace { field: p.field, reason: p.reason },
+                wp::Error::InvalidInput(p) => mulligan_core::Error::InvalidInput { field: p.field, reason: p.reason },
+            }
+        }
+
+        /// The description; an `Err` is a space that is not valid.
+        pub(super) fn describe(
+            b: &TaskPlugin,
+            s: &mut Store<StoreLimits>,
+        ) -> wasmtime::Result<Result<t::TaskInfo, mulligan_core::Error>> {
+            let w = b.mulligan_task_task().call_describe(s)?;
+            let dimensions = w.space.dimensions.into_iter();
+            let space = match ResetSpace::new(
+                dimensions
+                    .map(|d| Dimension { name: d.name, unit: d.unit, low: d.low, high: d.high, periodic: d.periodic })
+                    .collect(),
+            ) {
+                Ok(space) => space,
+                Err(e) => return Ok(Err(e)),
+            };
+            Ok(Ok(t::TaskInfo {
+                id: w.id,
+                name: w.name,
+                version: w.version,
+                description: w.description,
+                space,
+                stages: w.stages.into_iter().map(|s| t::Stage { name: s.name, description: s.description }).collect(),
+                metric: match w.metric {
+                    wt::Metric::Binary => t::Metric::Binary,
+                    wt::Metric::Partial(p) => t::Metric::PartialCredit { unit: p.unit, max: p.max },
+                },
+                table: t::Table { width: w.table.width, depth: w.table.depth },
+            }))
+        }
+
+        /// The placement; an `Err` is the plugin's rejection.
+        pub(super) fn place(
+            b: &TaskPlugin,
+            s: &mut Store<StoreLimits>,
+            state: &[f64],
+        ) -> wasmtime::Result<Result<t::Placement, mulligan_core::Error>> {
+            let w = match b.mulligan_task_task().call_place(s, &state.to_vec())? {
+                Ok(w) => w,
+                Err(e) => return Ok(Err(core_error(e))),
+            };
+            let point = |p: wt::Point| t::Point { x: p.x, y: p.y };
+            Ok(Ok(t::Placement {
+                objects: w
+                    .objects
+                    .into_iter()
+                    .map(|o| t::PlacedObject {
+                        name: o.name,
+                        kind: o.kind,
+                        pose: t::Pose { x: o.pose.x, y: o.pose.y, z: o.pose.z, yaw: o.pose.yaw },
+                        height: o.height,
+                        outlines: o.outlines.into_iter().map(|l| l.into_iter().map(point).collect()).collect(),
+                    })
+                    .collect(),
+            }))
+        }
+
+        /// The outcome; an `Err` is the plugin's rejection.
+        pub(super) fn outcome(
+            b: &TaskPlugin,
+            s: &mut Store<StoreLimits>,
+            events: &[t::StageEvent],
+        ) -> wasmtime::Result<Result<t::TaskOutcome, mulligan_core::Error>> {
+            let w: Vec<wt::StageEvent> = events
+                .iter()
+                .map(|e| wt::StageEvent {
+                    stage: e.stage,
+                    kind: match e.kind {
+                        t::EventKind::Reached => wt::EventKind::Reached,
+                        t::EventKind::Lost => wt::EventKind::Lost,
+                    },
+                    time: e.time,
+                })
+                .collect();
+            Ok(b.mulligan_task_task()
+                .call_outcome(s, &w)?
+                .map(|o| t::TaskOutcome { success: o.success, failed_stage: o.failed_stage, score: o.score })
+                .map_err(core_error))
+        }
+    };
 }
 
-use bindings::exports::mulligan::planner::types as wp;
-use bindings::exports::mulligan::task::types as wt;
+/// `mulligan:task@0.1.0` (Mulligan 0.1), which borrows the planner's reset space and errors.
+mod v0_1 {
+    wasmtime::component::bindgen!({ path: ["../../wit/planner", "../../wit/task/0.1.0"], world: "mulligan:task/task-plugin" });
+    use exports::mulligan::planner::types as wp;
+    use exports::mulligan::task::types as wt;
+    adapter!();
+}
 
-/// The WIT package a task plugin must implement.
-pub const TASK_WIT: &str = "mulligan:task@0.1.0";
+/// `mulligan:task@0.2.0`, the newest: the package has its own types.
+mod v0_2 {
+    wasmtime::component::bindgen!({ path: "../../wit/task/0.2.0", world: "mulligan:task/task-plugin" });
+    use exports::mulligan::task::types as wp;
+    use exports::mulligan::task::types as wt;
+    adapter!();
+}
+
+/// The WIT package new plugins implement (the SDK's), the newest of [`TASK_WITS`].
+pub const TASK_WIT: &str = "mulligan:task@0.2.0";
+/// Every WIT package this host loads, oldest first.
+pub const TASK_WITS: &[&str] = &["mulligan:task@0.1.0", TASK_WIT];
 /// The manifest's file name inside a plugin's folder.
 pub const MANIFEST: &str = "plugin.toml";
+
+/// One version's pre-instantiated component.
+enum Pre {
+    V0_1(v0_1::TaskPluginPre<StoreLimits>),
+    V0_2(v0_2::TaskPluginPre<StoreLimits>),
+}
+
+/// One version's instance.
+enum Bindings {
+    V0_1(v0_1::TaskPlugin),
+    V0_2(v0_2::TaskPlugin),
+}
+
+/// The version of `mulligan:task` whose `task` interface `component` exports, if any.
+fn exported_version(engine: &Engine, component: &Component) -> Option<String> {
+    component
+        .component_type()
+        .exports(engine)
+        .find_map(|(name, _)| name.strip_prefix("mulligan:task/task@").map(|v| format!("mulligan:task@{v}")))
+}
 
 /// A plugin's manifest, `plugin.toml` in its folder.
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -36,7 +166,7 @@ pub struct Manifest {
     pub id: String,
     /// The plugin version; must equal the version the component describes.
     pub version: String,
-    /// The WIT package it implements: [`TASK_WIT`].
+    /// The WIT package it implements: one of [`TASK_WITS`]; checked against the component.
     pub wit: String,
     /// The component file, relative to the manifest's folder.
     pub component: String,
@@ -57,8 +187,8 @@ impl Manifest {
         if !valid_id(&m.id) {
             return Err(err(format!("id: {:?} is not a plugin id ([A-Za-z0-9_-]+, at most 64)", m.id)));
         }
-        if m.wit != TASK_WIT {
-            return Err(err(format!("wit: the plugin implements {:?}, this host supports {TASK_WIT:?}", m.wit)));
+        if !TASK_WITS.contains(&m.wit.as_str()) {
+            return Err(err(format!("wit: the plugin implements {:?}, this host supports {TASK_WITS:?}", m.wit)));
         }
         let file = Path::new(&m.component);
         if file.components().count() != 1 || file.file_name().is_none() {
@@ -98,7 +228,7 @@ pub fn install(component: &Path, plugins: &Path) -> Result<(Manifest, PathBuf), 
     let manifest = Manifest {
         id: info.id.clone(),
         version: info.version.clone(),
-        wit: TASK_WIT.to_owned(),
+        wit: host.wit.clone(),
         component: format!("{}.wasm", info.id),
         sha256: runtime::sha256_hex(&bytes),
     };
@@ -136,7 +266,8 @@ pub fn discover(plugins: &Path) -> Result<Vec<PathBuf>, HostError> {
 /// A loaded task plugin: compiled, its manifest checked, its description validated.
 pub struct TaskHost {
     engine: Engine,
-    pre: bindings::TaskPluginPre<StoreLimits>,
+    pre: Pre,
+    wit: String,
     name: String,
     limits: Limits,
     info: TaskInfo,
@@ -171,6 +302,12 @@ impl TaskHost {
             )));
         }
         let host = Self::from_bytes(&bytes, &manifest.id, cache, limits)?;
+        if host.wit != manifest.wit {
+            return Err(err(format!(
+                "wit: the manifest says {:?}, the component implements {:?}",
+                manifest.wit, host.wit
+            )));
+        }
         if host.info.id != manifest.id || host.info.version != manifest.version {
             return Err(err(format!(
                 "id/version: the manifest says {} {}, the component describes {} {}",
@@ -185,8 +322,16 @@ impl TaskHost {
         let (engine, component) = runtime::compile(bytes, name, cache)?;
         let load_error = |message: String| HostError::Load { component: name.into(), message };
         let linker = Linker::new(&engine);
+        let wit = exported_version(&engine, &component).ok_or_else(|| {
+            load_error(format!("exports: no `mulligan:task/task` interface (this host loads {TASK_WITS:?})"))
+        })?;
         let instance_pre = linker.instantiate_pre(&component).map_err(|e| load_error(format!("linking: {e:#}")))?;
-        let pre = bindings::TaskPluginPre::new(instance_pre).map_err(|e| load_error(format!("exports: {e:#}")))?;
+        let exports = |e: wasmtime::Error| load_error(format!("exports of {wit}: {e:#}"));
+        let pre = match wit.as_str() {
+            "mulligan:task@0.1.0" => Pre::V0_1(v0_1::TaskPluginPre::new(instance_pre).map_err(exports)?),
+            TASK_WIT => Pre::V0_2(v0_2::TaskPluginPre::new(instance_pre).map_err(exports)?),
+            _ => return Err(load_error(format!("exports: {wit}, this host loads {TASK_WITS:?}"))),
+        };
         let placeholder = TaskInfo {
             id: String::new(),
             name: String::new(),
@@ -198,9 +343,14 @@ impl TaskHost {
             metric: Metric::Binary,
             table: Table { width: 1.0, depth: 1.0 },
         };
-        let mut host = Self { engine, pre, name: name.into(), limits, info: placeholder };
+        let mut host = Self { engine, pre, wit, name: name.into(), limits, info: placeholder };
         host.info = host.instantiate()?.describe()?;
         Ok(host)
+    }
+
+    /// The WIT package the component implements (one of [`TASK_WITS`]).
+    pub fn wit(&self) -> &str {
+        &self.wit
     }
 
     /// The task's description (validated when the plugin was loaded).
@@ -213,62 +363,52 @@ impl TaskHost {
         Ok(TaskPlugin { host: self, sandbox: self.fresh()? })
     }
 
-    fn fresh(&self) -> Result<Sandbox<bindings::TaskPlugin>, HostError> {
-        runtime::fresh(&self.engine, &self.limits, &self.name, |store| self.pre.instantiate(store))
+    fn fresh(&self) -> Result<Sandbox<Bindings>, HostError> {
+        runtime::fresh(&self.engine, &self.limits, &self.name, |store| match &self.pre {
+            Pre::V0_1(pre) => pre.instantiate(store).map(Bindings::V0_1),
+            Pre::V0_2(pre) => pre.instantiate(store).map(Bindings::V0_2),
+        })
     }
 }
 
 /// An instance of a task plugin.
 pub struct TaskPlugin<'h> {
     host: &'h TaskHost,
-    sandbox: Sandbox<bindings::TaskPlugin>,
-}
-
-fn core_error(e: wp::Error) -> mulligan_core::Error {
-    match e {
-        wp::Error::InvalidSpace(p) => mulligan_core::Error::InvalidSpace { field: p.field, reason: p.reason },
-        wp::Error::InvalidInput(p) => mulligan_core::Error::InvalidInput { field: p.field, reason: p.reason },
-    }
+    sandbox: Sandbox<Bindings>,
 }
 
 impl TaskPlugin<'_> {
+    /// Calls `function` through the instance's version's adapter (`v0_1::place`, ...).
     fn call<T>(
         &mut self,
         function: &'static str,
-        f: impl FnOnce(&bindings::TaskPlugin, &mut Store<StoreLimits>) -> wasmtime::Result<T>,
+        v0_1: impl FnOnce(&v0_1::TaskPlugin, &mut Store<StoreLimits>) -> wasmtime::Result<T>,
+        v0_2: impl FnOnce(&v0_2::TaskPlugin, &mut Store<StoreLimits>) -> wasmtime::Result<T>,
     ) -> Result<T, HostError> {
         let host = self.host;
-        self.sandbox.call(&host.name, function, &host.limits, || host.fresh(), f)
+        self.sandbox.call(
+            &host.name,
+            function,
+            &host.limits,
+            || host.fresh(),
+            |b, s| match b {
+                Bindings::V0_1(b) => v0_1(b, s),
+                Bindings::V0_2(b) => v0_2(b, s),
+            },
+        )
     }
 
     fn invalid(&self, function: &'static str, e: mulligan_core::Error) -> HostError {
         HostError::InvalidOutput { component: self.host.name.clone(), function, message: e.to_string() }
     }
 
+    fn rejected(&self, function: &'static str, error: mulligan_core::Error) -> HostError {
+        HostError::Rejected { component: self.host.name.clone(), function, error }
+    }
+
     /// The plugin's description, validated.
     pub fn describe(&mut self) -> Result<TaskInfo, HostError> {
-        let w = self.call("describe", |b, s| b.mulligan_task_task().call_describe(s))?;
-        let space = ResetSpace::new(
-            w.space
-                .dimensions
-                .into_iter()
-                .map(|d| Dimension { name: d.name, unit: d.unit, low: d.low, high: d.high, periodic: d.periodic })
-                .collect(),
-        )
-        .map_err(|e| self.invalid("describe", e))?;
-        let info = TaskInfo {
-            id: w.id,
-            name: w.name,
-            version: w.version,
-            description: w.description,
-            space,
-            stages: w.stages.into_iter().map(|s| Stage { name: s.name, description: s.description }).collect(),
-            metric: match w.metric {
-                wt::Metric::Binary => Metric::Binary,
-                wt::Metric::Partial(p) => Metric::PartialCredit { unit: p.unit, max: p.max },
-            },
-            table: Table { width: w.table.width, depth: w.table.depth },
-        };
+        let info = self.call("describe", v0_1::describe, v0_2::describe)?.map_err(|e| self.invalid("describe", e))?;
         t::validate_info(&info).map_err(|e| self.invalid("describe", e))?;
         Ok(info)
     }
@@ -276,33 +416,10 @@ impl TaskPlugin<'_> {
     /// Where every object goes for `state`; checked against the task's space first, and the
     /// placement validated against its table.
     pub fn place(&mut self, state: &[f64]) -> Result<Placement, HostError> {
-        let info = &self.host.info;
-        info.space.check_state(state, "state").map_err(|error| HostError::Rejected {
-            component: self.host.name.clone(),
-            function: "place",
-            error,
-        })?;
-        let state = state.to_vec();
-        let out = self.call("place", |b, s| b.mulligan_task_task().call_place(s, &state))?;
-        let w = out.map_err(|e| HostError::Rejected {
-            component: self.host.name.clone(),
-            function: "place",
-            error: core_error(e),
-        })?;
-        let point = |p: wt::Point| Point { x: p.x, y: p.y };
-        let placement = Placement {
-            objects: w
-                .objects
-                .into_iter()
-                .map(|o| PlacedObject {
-                    name: o.name,
-                    kind: o.kind,
-                    pose: Pose { x: o.pose.x, y: o.pose.y, z: o.pose.z, yaw: o.pose.yaw },
-                    height: o.height,
-                    outlines: o.outlines.into_iter().map(|l| l.into_iter().map(point).collect()).collect(),
-                })
-                .collect(),
-        };
+        self.host.info.space.check_state(state, "state").map_err(|e| self.rejected("place", e))?;
+        let placement = self
+            .call("place", |b, s| v0_1::place(b, s, state), |b, s| v0_2::place(b, s, state))?
+            .map_err(|e| self.rejected("place", e))?;
         t::validate_placement(&self.host.info.table, &placement).map_err(|e| self.invalid("place", e))?;
         Ok(placement)
     }
@@ -310,29 +427,10 @@ impl TaskPlugin<'_> {
     /// The outcome of an episode with `events`; the events are checked first and the outcome
     /// validated against the task's stages and metric.
     pub fn outcome(&mut self, events: &[StageEvent]) -> Result<TaskOutcome, HostError> {
-        t::validate_events(self.host.info.stages.len(), events).map_err(|error| HostError::Rejected {
-            component: self.host.name.clone(),
-            function: "outcome",
-            error,
-        })?;
-        let w: Vec<wt::StageEvent> = events
-            .iter()
-            .map(|e| wt::StageEvent {
-                stage: e.stage,
-                kind: match e.kind {
-                    EventKind::Reached => wt::EventKind::Reached,
-                    EventKind::Lost => wt::EventKind::Lost,
-                },
-                time: e.time,
-            })
-            .collect();
-        let out = self.call("outcome", |b, s| b.mulligan_task_task().call_outcome(s, &w))?;
-        let o = out.map_err(|e| HostError::Rejected {
-            component: self.host.name.clone(),
-            function: "outcome",
-            error: core_error(e),
-        })?;
-        let outcome = TaskOutcome { success: o.success, failed_stage: o.failed_stage, score: o.score };
+        t::validate_events(self.host.info.stages.len(), events).map_err(|e| self.rejected("outcome", e))?;
+        let outcome = self
+            .call("outcome", |b, s| v0_1::outcome(b, s, events), |b, s| v0_2::outcome(b, s, events))?
+            .map_err(|e| self.rejected("outcome", e))?;
         t::validate_outcome(&self.host.info, &outcome).map_err(|e| self.invalid("outcome", e))?;
         Ok(outcome)
     }

@@ -16,19 +16,23 @@ fn installed(id: &str) -> TaskHost {
 }
 
 /// Component vs native: description, placements of 300 Sobol states plus the corners, outcomes.
-fn parity<T: Task>(id: &str) {
+fn parity(task: &impl Task, id: &str) {
     let host = installed(id);
-    let native = T::describe();
+    let native = task.describe();
     assert_eq!(host.info(), &native, "{id}: describe");
     let mut plugin = host.instantiate().unwrap();
     for state in sobol(&native.space, 11, 0, 300).unwrap() {
-        assert_eq!(plugin.place(&state).unwrap(), T::place(&state).unwrap(), "{id}: place({state:?})");
+        assert_eq!(plugin.place(&state).unwrap(), task.place(&state).unwrap(), "{id}: place({state:?})");
     }
     let n = native.stages.len() as u32;
     for k in 0..=n {
         let events: Vec<StageEvent> =
             (0..k).map(|s| StageEvent { stage: s, kind: EventKind::Reached, time: f64::from(s) }).collect();
-        assert_eq!(plugin.outcome(&events).unwrap(), T::outcome(&events).unwrap(), "{id}: outcome({events:?})");
+        assert_eq!(
+            plugin.outcome(&events).unwrap(),
+            task.outcome(&native, &events).unwrap(),
+            "{id}: outcome({events:?})"
+        );
     }
 }
 
@@ -48,11 +52,11 @@ fn every_installed_plugin_is_found_and_imports_nothing() {
 
 #[test]
 fn components_match_the_native_tasks() {
-    parity::<mulligan_task_square::SquareNarrow>("square-narrow");
-    parity::<mulligan_task_square::SquareBroad>("square-broad");
-    parity::<mulligan_task_thread_nut::ThreadNut>("thread-nut");
-    parity::<mulligan_task_insert_marker::InsertMarker>("insert-marker");
-    parity::<mulligan_task_route_cable::RouteCable>("route-cable");
+    parity(&mulligan_task_square::SquareNarrow, "square-narrow");
+    parity(&mulligan_task_square::SquareBroad, "square-broad");
+    parity(&mulligan_task_thread_nut::ThreadNut, "thread-nut");
+    parity(&mulligan_task_insert_marker::InsertMarker, "insert-marker");
+    parity(&mulligan_task_route_cable::RouteCable, "route-cable");
 }
 
 #[test]
@@ -108,7 +112,11 @@ fn manifests_are_checked_before_loading() {
     std::fs::write(&wasm, &bytes).unwrap();
 
     let cases = [
-        (good.replace("mulligan:task@0.1.0", "mulligan:task@9.0.0"), "wit:"),
+        (good.replace("mulligan:task@0.2.0", "mulligan:task@9.0.0"), "wit:"),
+        (
+            good.replace("mulligan:task@0.2.0", "mulligan:task@0.1.0"),
+            "wit: the manifest says \"mulligan:task@0.1.0\", the component implements \"mulligan:task@0.2.0\"",
+        ),
         (good.replace("version = \"0.1.0\"", "version = \"0.2.0\""), "id/version:"),
         (
             good.replace("id = \"thread-nut\"", "id = \"square-broad\""),
@@ -231,4 +239,30 @@ fn an_invalid_description_fails_the_load() {
     let e = TaskHost::from_bytes(&bytes, "test-bad-describe", None, Limits::TASK).err().expect("must not load");
     let text = e.to_string();
     assert!(text.contains("component test-bad-describe: describe") && text.contains("stages[1].name"), "{text}");
+}
+
+#[test]
+fn a_plugin_of_the_frozen_0_1_contract_loads_through_its_adapter() {
+    let component = common::component("test-legacy-task");
+    let bytes = std::fs::read(&component).unwrap();
+    let host = TaskHost::from_bytes(&bytes, "test-legacy", None, Limits::TASK).unwrap();
+    assert_eq!(host.wit(), "mulligan:task@0.1.0");
+    let info = host.info();
+    assert_eq!(
+        (info.id.as_str(), info.space.dimensions()[0].high, info.stages[0].name.as_str()),
+        ("test-legacy", 0.2, "pushed")
+    );
+    let mut plugin = host.instantiate().unwrap();
+    let placement = plugin.place(&[0.1]).unwrap();
+    assert_eq!((placement.objects[0].pose.x, placement.objects[0].outlines[0].len()), (0.1, 4));
+    let e = plugin.place(&[-0.1]).unwrap_err();
+    assert!(matches!(&e, HostError::Rejected { error, .. } if error.to_string().contains("state[0]")), "{e}");
+    let reached = [StageEvent { stage: 0, kind: EventKind::Reached, time: 1.0 }];
+    assert!(plugin.outcome(&reached).unwrap().success);
+    assert_eq!(plugin.outcome(&[]).unwrap().failed_stage, Some(0));
+    // Installed, its manifest says which contract it implements, and it loads from there.
+    let tmp = tempfile::tempdir().unwrap();
+    let (manifest, dir) = mulligan_host::task::install(&component, tmp.path()).unwrap();
+    assert_eq!(manifest.wit, "mulligan:task@0.1.0");
+    assert_eq!(TaskHost::from_dir(&dir, None, Limits::TASK).unwrap().info(), info);
 }

@@ -535,3 +535,49 @@ fn an_external_trainer_trains_every_arm_and_round_on_its_own_data() {
     std::fs::remove_file(&flag).unwrap();
     ok(command(&["campaign", "run", "--dir", dir.to_str().unwrap(), "--progress", "quiet"]).output().unwrap());
 }
+
+/// The SDK's example plugin (`plugins/examples/peg-row`, its own nut and peg sizes), installed
+/// with `mulligan tasks install` into a folder of its own, runs a campaign round in the
+/// simulator, which builds its objects from the placement: the operator's demonstrations
+/// succeed, and the round trains, evaluates and collects. A task whose stages the simulator
+/// does not report is refused before anything runs.
+#[test]
+fn the_sdk_example_plugin_installs_and_runs_a_round_in_the_simulator() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plugins = tmp.path().join("plugins");
+    let wasm = built("MULLIGAN_COMPONENTS", "components").join("example-peg-row.wasm");
+    let p = plugins.to_str().unwrap();
+    let installed = ok(command(&["tasks", "install", wasm.to_str().unwrap(), "--plugins", p]).output().unwrap());
+    assert!(installed.starts_with("installed peg-row 0.1.0 into"), "{installed}");
+    let cfg = tmp.path().join("peg-row.toml");
+    let text = with_arms(r#"["hg-dagger+mulligan"]"#).replace("task = \"square-broad\"", "task = \"peg-row\"");
+    std::fs::write(&cfg, text.replace("rounds = 2", "rounds = 1")).unwrap();
+    let dir = tmp.path().join("c");
+    let run = |dir: &Path, cfg: &Path| {
+        command(&["campaign", "run", "--dir", dir.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+            .args(["--progress", "quiet", "--plugins", p])
+            .output()
+            .unwrap()
+    };
+    ok(run(&dir, &cfg));
+    let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+    let episodes = store.episodes().unwrap();
+    let demos: Vec<_> =
+        episodes.iter().filter(|e| e.purpose == mulligan_core::episode::EpisodePurpose::Demo).collect::<Vec<_>>();
+    assert_eq!(demos.len(), 3, "the budget's demonstrations");
+    assert!(demos.iter().all(|e| e.finished.as_ref().is_some_and(|f| f.outcome.success)), "{demos:?}");
+    // Demonstrations, the evaluation and the collection of one round: every episode finished.
+    assert_eq!(episodes.len(), 3 + 4 + 3, "{episodes:?}");
+    assert!(episodes.iter().all(|e| e.finished.is_some()));
+    assert!(dir.join("report/summary.json").is_file());
+
+    // The legacy test plugin's one stage is not what the simulator reports: refused, exit 2.
+    let legacy = built("MULLIGAN_COMPONENTS", "components").join("test-legacy-task.wasm");
+    ok(command(&["tasks", "install", legacy.to_str().unwrap(), "--plugins", p]).output().unwrap());
+    let bad = tmp.path().join("legacy.toml");
+    std::fs::write(&bad, TINY.replace("task = \"square-broad\"", "task = \"test-legacy\"")).unwrap();
+    let out = run(&tmp.path().join("legacy"), &bad);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("task: unsupported task") && err.contains("[\"grasp\", \"insert\"]"), "{err}");
+}

@@ -332,7 +332,7 @@ fn tasks_install_writes_the_manifest_and_refuses_what_is_not_a_task_plugin() {
     assert!(String::from_utf8_lossy(&out.stdout).starts_with("installed square-narrow 0.1.0 into"));
     let manifest = std::fs::read_to_string(plugins.join("square-narrow/plugin.toml")).expect("the manifest");
     let sha = mulligan_store::store::sha256_hex(&std::fs::read(&wasm).expect("read"));
-    assert!(manifest.contains(&format!("sha256 = \"{sha}\"")) && manifest.contains("wit = \"mulligan:task@0.1.0\""));
+    assert!(manifest.contains(&format!("sha256 = \"{sha}\"")) && manifest.contains("wit = \"mulligan:task@0.2.0\""));
     // It loads as any plugin does; installing again (from its folder) replaces it.
     let listed = mulligan(&["tasks", "--json", "--plugins", p], "");
     let infos: serde_json::Value = serde_json::from_slice(&listed.stdout).expect("json");

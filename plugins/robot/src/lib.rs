@@ -32,6 +32,9 @@ pub enum RobotError {
     /// The placement does not fit this robot's scenes (missing object, unknown kind, ...).
     #[error("invalid placement: {0}")]
     InvalidPlacement(String),
+    /// The robot cannot run the task (its stages are not the ones this robot reports, ...).
+    #[error("unsupported task: {0}")]
+    UnsupportedTask(String),
     /// A call that needs a running episode before [`Robot::reset`] or after it ended.
     #[error("no episode is running ({0})")]
     NotRunning(&'static str),

@@ -1,15 +1,51 @@
-//! Conversions between the core's task types and the generated WIT types, behind the functions
-//! [`crate::export_task!`] wires into the component's exports. Not public API.
+//! The component's one task, built once with its description, and the conversions between the
+//! core's task types and the generated WIT types, behind the functions [`crate::export_task!`]
+//! wires into the component's exports. Not public API.
+
+use std::sync::OnceLock;
 
 use crate::Task;
-use crate::bindings::exports::mulligan::planner::types as wp;
 use crate::bindings::exports::mulligan::task::types as wt;
 use mulligan_core::task as t;
 
-fn error(e: mulligan_core::Error) -> wp::Error {
+/// The exported task and its description, made on the first call.
+pub struct Plugin {
+    task: Box<dyn Task>,
+    info: t::TaskInfo,
+}
+
+static PLUGIN: OnceLock<Plugin> = OnceLock::new();
+
+impl Plugin {
+    /// The component's plugin, made with `make` on the first call.
+    pub fn get(make: impl FnOnce() -> Box<dyn Task>) -> &'static Plugin {
+        PLUGIN.get_or_init(|| {
+            let task = make();
+            let info = task.describe();
+            Plugin { task, info }
+        })
+    }
+
+    /// The description as WIT.
+    pub fn describe(&self) -> wt::TaskInfo {
+        describe(self.info.clone())
+    }
+
+    /// Checks `state` against the task's space, then places the objects.
+    pub fn place(&self, state: &[f64]) -> Result<wt::Placement, wt::Error> {
+        place(&self.info, self.task.as_ref(), state)
+    }
+
+    /// Checks the events against the stage count, then scores the episode.
+    pub fn outcome(&self, events: Vec<wt::StageEvent>) -> Result<wt::TaskOutcome, wt::Error> {
+        outcome(&self.info, self.task.as_ref(), events)
+    }
+}
+
+fn error(e: mulligan_core::Error) -> wt::Error {
     match e {
-        mulligan_core::Error::InvalidSpace { field, reason } => wp::Error::InvalidSpace(wp::Problem { field, reason }),
-        mulligan_core::Error::InvalidInput { field, reason } => wp::Error::InvalidInput(wp::Problem { field, reason }),
+        mulligan_core::Error::InvalidSpace { field, reason } => wt::Error::InvalidSpace(wt::Problem { field, reason }),
+        mulligan_core::Error::InvalidInput { field, reason } => wt::Error::InvalidInput(wt::Problem { field, reason }),
     }
 }
 
@@ -17,20 +53,18 @@ fn point(p: &t::Point) -> wt::Point {
     wt::Point { x: p.x, y: p.y }
 }
 
-/// The plugin's description as WIT.
-pub fn describe<T: Task>() -> wt::TaskInfo {
-    let info = T::describe();
+fn describe(info: t::TaskInfo) -> wt::TaskInfo {
     wt::TaskInfo {
         id: info.id,
         name: info.name,
         version: info.version,
         description: info.description,
-        space: wp::ResetSpace {
+        space: wt::ResetSpace {
             dimensions: info
                 .space
                 .dimensions()
                 .iter()
-                .map(|d| wp::Dimension {
+                .map(|d| wt::Dimension {
                     name: d.name.clone(),
                     unit: d.unit.clone(),
                     low: d.low,
@@ -48,10 +82,9 @@ pub fn describe<T: Task>() -> wt::TaskInfo {
     }
 }
 
-/// Checks `state` against the task's space, then places the objects.
-pub fn place<T: Task>(state: &[f64]) -> Result<wt::Placement, wp::Error> {
-    T::describe().space.check_state(state, "state").map_err(error)?;
-    let placement = T::place(state).map_err(error)?;
+fn place(info: &t::TaskInfo, task: &dyn Task, state: &[f64]) -> Result<wt::Placement, wt::Error> {
+    info.space.check_state(state, "state").map_err(error)?;
+    let placement = task.place(state).map_err(error)?;
     Ok(wt::Placement {
         objects: placement
             .objects
@@ -67,8 +100,7 @@ pub fn place<T: Task>(state: &[f64]) -> Result<wt::Placement, wp::Error> {
     })
 }
 
-/// Checks the events against the stage count, then scores the episode.
-pub fn outcome<T: Task>(events: Vec<wt::StageEvent>) -> Result<wt::TaskOutcome, wp::Error> {
+fn outcome(info: &t::TaskInfo, task: &dyn Task, events: Vec<wt::StageEvent>) -> Result<wt::TaskOutcome, wt::Error> {
     let events: Vec<t::StageEvent> = events
         .into_iter()
         .map(|e| t::StageEvent {
@@ -80,7 +112,7 @@ pub fn outcome<T: Task>(events: Vec<wt::StageEvent>) -> Result<wt::TaskOutcome, 
             time: e.time,
         })
         .collect();
-    t::validate_events(T::describe().stages.len(), &events).map_err(error)?;
-    let o = T::outcome(&events).map_err(error)?;
+    t::validate_events(info.stages.len(), &events).map_err(error)?;
+    let o = task.outcome(info, &events).map_err(error)?;
     Ok(wt::TaskOutcome { success: o.success, failed_stage: o.failed_stage, score: o.score })
 }

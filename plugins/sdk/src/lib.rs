@@ -3,7 +3,7 @@
 //! Write a Mulligan task plugin: implement [`Task`] for a type, call [`export_task!`] with it,
 //! and build the crate as a `cdylib` for `wasm32-unknown-unknown` (linker `wasm-component-ld`,
 //! as the workspace's `.cargo/config.toml` sets). The result is an import-free component of the
-//! world `mulligan:task/task-plugin` (`wit/task/task.wit`) that `mulligan-host` loads, limits and
+//! world `mulligan:task/task-plugin` (`wit/task/0.2.0/task.wit`, `mulligan:task@0.2.0`) that `mulligan-host` loads, limits and
 //! whose every output it validates.
 //!
 #![doc = include_str!("../README.md")]
@@ -29,7 +29,7 @@ pub use mulligan_core;
 pub use mulligan_core::Error;
 pub use mulligan_core::space::{Dimension, ResetSpace};
 pub use mulligan_core::task::{
-    EventKind, Metric, PlacedObject, Placement, Point, Pose, Stage, StageEvent, Table, TaskInfo, TaskOutcome,
+    EventKind, Metric, PlacedObject, Placement, Point, Pose, Stage, StageEvent, Table, TaskInfo, TaskOutcome, kinds,
     outcome_from_events, shapes, validate_info, validate_placement,
 };
 
@@ -39,22 +39,24 @@ pub use glue as __glue;
 pub use wit_bindgen as __wit_bindgen;
 
 /// One task, as a plugin describes it. Every function must be deterministic: the same inputs
-/// give the same outputs on every call and every host.
-pub trait Task {
-    /// The task: id, version, reset space, ordered stages, metric and table. Called often; keep
-    /// it cheap (build it from constants).
-    fn describe() -> TaskInfo;
+/// give the same outputs on every call and every host. The component builds the task once and
+/// asks for its description once; every later call gets the same value.
+pub trait Task: Send + Sync {
+    /// The task: id, version, reset space, ordered stages, metric and table.
+    fn describe(&self) -> TaskInfo;
 
     /// Where every object goes for `state`. The SDK has already checked that `state` has one
     /// value per dimension, each finite and inside its bounds; return an error naming the field
-    /// for anything else that makes the state impossible.
-    fn place(state: &[f64]) -> Result<Placement, Error>;
+    /// for anything else that makes the state impossible. The objects' `kind`s say what a
+    /// simulator builds: see [`kinds`].
+    fn place(&self, state: &[f64]) -> Result<Placement, Error>;
 
     /// The outcome of an episode with these stage events (in time order, already checked
-    /// against the stage count). The default is [`outcome_from_events`]: stages in order, the
-    /// failed stage is the first one not held at the end, partial credit counts the stages held.
-    fn outcome(events: &[StageEvent]) -> Result<TaskOutcome, Error> {
-        outcome_from_events(&Self::describe(), events)
+    /// against the stage count); `info` is the task's description. The default is
+    /// [`outcome_from_events`]: stages in order, the failed stage is the first one not held at
+    /// the end, partial credit counts the stages held.
+    fn outcome(&self, info: &TaskInfo, events: &[StageEvent]) -> Result<TaskOutcome, Error> {
+        outcome_from_events(info, events)
     }
 }
 
@@ -62,34 +64,43 @@ pub trait Task {
 /// interface. Call it once, at the top level of the plugin crate. It expands to nothing on
 /// targets other than WebAssembly, so the same crate can also be used natively as a library
 /// (tests, simulators) and several plugins can be linked into one native binary.
+/// Exports `$task` (a value of a type implementing [`Task`], e.g. a unit struct) as the
+/// component's `mulligan:task/task` interface. Call it once, at the top level of the plugin
+/// crate. It expands to nothing on targets other than WebAssembly, so the same crate can also be
+/// used natively as a library (tests, simulators) and several plugins can be linked into one
+/// native binary.
 #[macro_export]
 macro_rules! export_task {
-    ($task:ty) => {
+    ($task:expr) => {
         #[cfg(target_family = "wasm")]
         const _: () = {
             struct MulliganTaskPlugin;
 
+            fn plugin() -> &'static $crate::__glue::Plugin {
+                $crate::__glue::Plugin::get(|| ::std::boxed::Box::new($task))
+            }
+
             impl $crate::bindings::exports::mulligan::task::task::Guest for MulliganTaskPlugin {
                 fn describe() -> $crate::bindings::exports::mulligan::task::types::TaskInfo {
-                    $crate::__glue::describe::<$task>()
+                    plugin().describe()
                 }
 
                 fn place(
                     state: ::std::vec::Vec<f64>,
                 ) -> ::core::result::Result<
                     $crate::bindings::exports::mulligan::task::types::Placement,
-                    $crate::bindings::exports::mulligan::planner::types::Error,
+                    $crate::bindings::exports::mulligan::task::types::Error,
                 > {
-                    $crate::__glue::place::<$task>(&state)
+                    plugin().place(&state)
                 }
 
                 fn outcome(
                     events: ::std::vec::Vec<$crate::bindings::exports::mulligan::task::types::StageEvent>,
                 ) -> ::core::result::Result<
                     $crate::bindings::exports::mulligan::task::types::TaskOutcome,
-                    $crate::bindings::exports::mulligan::planner::types::Error,
+                    $crate::bindings::exports::mulligan::task::types::Error,
                 > {
-                    $crate::__glue::outcome::<$task>(events)
+                    plugin().outcome(events)
                 }
             }
 

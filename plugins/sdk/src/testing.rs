@@ -6,13 +6,13 @@ use crate::Task;
 use mulligan_core::sobol::sobol;
 use mulligan_core::task::{EventKind, StageEvent, validate_info, validate_outcome, validate_placement};
 
-/// Runs the checks on `samples` scrambled-Sobol states of `T`'s reset space (seed `seed`), each
+/// Runs the checks on `samples` scrambled-Sobol states of `task`'s reset space (seed `seed`), each
 /// also turned through every periodic dimension in 72 steps, plus the corners of the space
 /// (turned too). Returns the first failure, describing the state it happened at.
-pub fn conformance<T: Task>(samples: u32, seed: u32) -> Result<(), String> {
-    let info = T::describe();
+pub fn conformance(task: &impl Task, samples: u32, seed: u32) -> Result<(), String> {
+    let info = task.describe();
     validate_info(&info).map_err(|e| format!("describe(): {e}"))?;
-    if T::describe() != info {
+    if task.describe() != info {
         return Err("describe() is not the same on every call".into());
     }
     let mut states = sobol(&info.space, seed, 0, samples).map_err(|e| format!("sobol: {e}"))?;
@@ -37,9 +37,9 @@ pub fn conformance<T: Task>(samples: u32, seed: u32) -> Result<(), String> {
     }
     states.extend(turned);
     for state in &states {
-        let placement = T::place(state).map_err(|e| format!("place({state:?}): {e}"))?;
+        let placement = task.place(state).map_err(|e| format!("place({state:?}): {e}"))?;
         validate_placement(&info.table, &placement).map_err(|e| format!("place({state:?}): {e}"))?;
-        if T::place(state).ok().as_ref() != Some(&placement) {
+        if task.place(state).ok().as_ref() != Some(&placement) {
             return Err(format!("place({state:?}) is not deterministic"));
         }
     }
@@ -49,14 +49,14 @@ pub fn conformance<T: Task>(samples: u32, seed: u32) -> Result<(), String> {
     let mut cases: Vec<Vec<StageEvent>> = (0..=n).map(|k| reached(k).collect()).collect();
     cases.push(reached(n).chain([StageEvent { stage: 0, kind: EventKind::Lost, time: f64::from(n) }]).collect());
     for events in &cases {
-        let out = T::outcome(events).map_err(|e| format!("outcome({events:?}): {e}"))?;
+        let out = task.outcome(&info, events).map_err(|e| format!("outcome({events:?}): {e}"))?;
         validate_outcome(&info, &out).map_err(|e| format!("outcome({events:?}): {e}"))?;
     }
-    let all = T::outcome(&cases[n as usize]).map_err(|e| format!("outcome(all stages): {e}"))?;
+    let all = task.outcome(&info, &cases[n as usize]).map_err(|e| format!("outcome(all stages): {e}"))?;
     if !all.success {
         return Err("reaching every stage in order is not a success".into());
     }
-    if T::outcome(&[]).map_err(|e| format!("outcome([]): {e}"))?.success {
+    if task.outcome(&info, &[]).map_err(|e| format!("outcome([]): {e}"))?.success {
         return Err("an episode with no stage reached is a success".into());
     }
     Ok(())

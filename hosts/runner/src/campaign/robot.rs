@@ -14,7 +14,7 @@
 
 use std::time::Duration;
 
-use mulligan_core::task::{Placement, TaskOutcome};
+use mulligan_core::task::{Placement, TaskInfo, TaskOutcome};
 use mulligan_franka_ros2::FrankaRos2;
 use mulligan_mujoco_sim::{SimConfig, SimRobot};
 use mulligan_robot::{Action, EpisodePurpose, FrameSource, Observation, OperatorEvent, Robot, RobotError, Step};
@@ -90,10 +90,13 @@ enum Kind {
 }
 
 impl Robots {
-    /// The robots `config` asks for; nothing is connected yet.
-    pub fn new(config: &Config) -> Result<Self, Failure> {
+    /// The robots `config` asks for, once they can run the task `info`; nothing is connected yet.
+    pub fn new(config: &Config, info: &TaskInfo) -> Result<Self, Failure> {
         let kind = match config.robot {
-            config::Robot::MujocoSim => Kind::Sim,
+            config::Robot::MujocoSim => {
+                mulligan_mujoco_sim::check_task(info).map_err(|e| Failure::Input(format!("task: {e}")))?;
+                Kind::Sim
+            }
             config::Robot::FrankaRos2 => {
                 Kind::Ros2 { config: Box::new(config.ros2.clone().unwrap_or_default()), plugin: None }
             }

@@ -159,7 +159,7 @@ impl<'h> Campaign<'h> {
         }
         let base = base.ok_or_else(|| other("the store has no base arm"))?;
         let task = task_host.instantiate().map_err(other)?;
-        let robots = Robots::new(&config)?;
+        let robots = Robots::new(&config, &info)?;
         Ok(Self {
             dir: dir.to_path_buf(),
             store,

@@ -195,14 +195,14 @@ fn a_small_round_through_ros2_against_the_simulated_franka_node() {
     let block = store.add_evaluation_block(round, None, 0, &[(arm, "B")]).expect("block");
     let states = {
         use mulligan_task_sdk::Task;
-        let info = mulligan_task_square::SquareNarrow::describe();
+        let info = mulligan_task_square::SquareNarrow.describe();
         mulligan_core::sobol::sobol(&info.space, 5, 0, 4).expect("sobol")
     };
     let mut files = Vec::new();
     let mut run =
         |purpose: EpisodePurpose, state: &Vec<f64>, policy: &dyn Fn(&Observation) -> Action, store: &mut Store| {
             use mulligan_task_sdk::Task;
-            let placement = mulligan_task_square::SquareNarrow::place(state).expect("place");
+            let placement = mulligan_task_square::SquareNarrow.place(state).expect("place");
             let k = files.len();
             let new = NewEpisode {
                 round,
@@ -279,9 +279,9 @@ fn a_command_stream_that_stops_stops_the_arm_until_the_next_reset() {
     let (node, mut robot) = node_and_plugin(domain(11), &["--seconds", "60", "--command-timeout", "0.5"]);
     let placement = {
         use mulligan_task_sdk::Task;
-        let info = mulligan_task_square::SquareNarrow::describe();
+        let info = mulligan_task_square::SquareNarrow.describe();
         let state = mulligan_core::sobol::sobol(&info.space, 5, 0, 1).expect("sobol").remove(0);
-        mulligan_task_square::SquareNarrow::place(&state).expect("place")
+        mulligan_task_square::SquareNarrow.place(&state).expect("place")
     };
     let up = Action { delta_pos: [0.0, 0.0, 0.01], delta_rot: [0.0; 3], gripper: -1.0 };
     // The EE's height after `n` steps up and a pause (the latest state the plugin holds).

@@ -5,12 +5,9 @@
 //! 1), `--task square-narrow|square-broad|thread-nut` (default all three), `--verbose`).
 
 use mulligan_core::sobol::sobol;
-use mulligan_core::task::Placement;
 use mulligan_mujoco_sim::{SimConfig, SimRobot};
 use mulligan_robot::{EpisodePurpose, Robot};
 use mulligan_task_sdk::Task;
-
-type Place = fn(&[f64]) -> Result<Placement, mulligan_core::Error>;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -20,13 +17,14 @@ fn main() {
     let seed: u32 = value("--seed").map_or(Ok(1), |v| v.parse()).unwrap_or_else(|e| fail(&format!("--seed: {e}")));
     let only = value("--task");
     let verbose = args.iter().any(|a| a == "--verbose");
-    let tasks: [(&str, mulligan_core::task::TaskInfo, Place); 3] = [
-        ("square-narrow", mulligan_task_square::SquareNarrow::describe(), mulligan_task_square::SquareNarrow::place),
-        ("square-broad", mulligan_task_square::SquareBroad::describe(), mulligan_task_square::SquareBroad::place),
-        ("thread-nut", mulligan_task_thread_nut::ThreadNut::describe(), mulligan_task_thread_nut::ThreadNut::place),
+    let tasks: [(&str, &dyn Task); 3] = [
+        ("square-narrow", &mulligan_task_square::SquareNarrow),
+        ("square-broad", &mulligan_task_square::SquareBroad),
+        ("thread-nut", &mulligan_task_thread_nut::ThreadNut),
     ];
     let mut all_ok = true;
-    for (id, info, place) in tasks {
+    for (id, task) in tasks {
+        let info = task.describe();
         if only.as_deref().is_some_and(|t| t != id) {
             continue;
         }
@@ -35,7 +33,7 @@ fn main() {
         let (mut ok, mut steps) = (0u32, 0u64);
         let started = std::time::Instant::now();
         for (i, state) in points.iter().enumerate() {
-            let placement = place(state).unwrap_or_else(|e| fail(&format!("{id} place: {e}")));
+            let placement = task.place(state).unwrap_or_else(|e| fail(&format!("{id} place: {e}")));
             robot.reset(&placement, EpisodePurpose::Demo).unwrap_or_else(|e| fail(&format!("{id} reset: {e}")));
             loop {
                 let step = robot.step(None).unwrap_or_else(|e| fail(&format!("{id} step: {e}")));

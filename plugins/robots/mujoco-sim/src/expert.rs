@@ -16,7 +16,7 @@ use core::f64::consts::PI;
 use mulligan_core::rng::SplitMix64;
 use mulligan_robot::Action;
 
-use crate::scene::{NUT_THICKNESS, PAD_BELOW_SITE, PEG_HEIGHT};
+use crate::scene::PAD_BELOW_SITE;
 use crate::sim::WorldState;
 
 /// What varies between the expert's episodes.
@@ -94,11 +94,11 @@ impl Expert {
 
     /// The action for the state `w`.
     pub fn act(&mut self, w: &WorldState) -> Action {
-        let shape = w.kind.nut();
+        let shape = w.nut;
         let ee = w.ee_pos;
         let nut = w.nut_pos;
-        let peg_top = PEG_HEIGHT;
-        let rest_z = NUT_THICKNESS / 2.0;
+        let peg_top = w.peg_height;
+        let rest_z = shape.thickness / 2.0;
         let yaw_step = |e: f64| (0.7 * e).clamp(-0.15, 0.15);
         // 3. Around the peg and released: open and back off.
         if w.on_peg() && (!w.pinched || w.gripper < 0.0) {

@@ -29,7 +29,7 @@ pub mod scene;
 pub mod sim;
 
 use mulligan_core::rng::mix64;
-use mulligan_core::task::{EventKind, Placement, StageEvent, TaskOutcome};
+use mulligan_core::task::{EventKind, Placement, StageEvent, TaskInfo, TaskOutcome, kinds};
 use mulligan_robot::{Action, EpisodePurpose, FrameSource, Observation, OperatorEvent, Robot, RobotError, Step};
 
 use crate::expert::{Expert, Style};
@@ -41,6 +41,21 @@ use crate::sim::{Sim, WorldState};
 pub const STAGE_GRASP: u32 = 0;
 /// Stage index of `insert`.
 pub const STAGE_INSERT: u32 = 1;
+
+/// Whether this simulator can run `info`'s task: the physics reports the stages
+/// [`kinds::SIM_STAGES`] by index, so the task's stages must be exactly those, in that order
+/// (which objects it builds is checked at each reset, from the placement).
+pub fn check_task(info: &TaskInfo) -> Result<(), RobotError> {
+    let names: Vec<&str> = info.stages.iter().map(|s| s.name.as_str()).collect();
+    if names != kinds::SIM_STAGES {
+        return Err(RobotError::UnsupportedTask(format!(
+            "task {:?} has the stages {names:?}; the MuJoCo simulator reports {:?} from its physics and runs only tasks with exactly those",
+            info.id,
+            kinds::SIM_STAGES
+        )));
+    }
+    Ok(())
+}
 
 /// The simulator's settings.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -13,21 +13,25 @@
 //! simulated Panda keeps the scene independent of arm kinematics and IK, which the tasks' stage
 //! logic does not need (issue #6 allows it).
 //!
-//! **Geometry** (metres), with its sources:
-//! - square nut: robosuite `models/assets/objects/square-nut.xml` as summarised in
-//!   `shared/reference/square-task.md`: outer 87.5 × 87.5 mm, 20 mm thick, walls 21 mm wide
-//!   (hole 45.5 mm square), a handle 31.75 mm wide along the nut's local `+x` from the wall to
-//!   79.25 mm from the centre.
-//! - square peg: 32 × 32 mm, 130 mm above the table (robosuite pegs arena). Clearance 6.75 mm a
-//!   side with the axes aligned, so a nut centred more than that off the peg catches on its top.
-//! - round nut and rod (THREAD NUT, the task plugin's constants): ring outer Ø 70 mm, hole
-//!   Ø 36 mm, 20 mm thick, handle 31.75 mm wide reaching 70 mm from the centre; rod Ø 28 mm,
-//!   130 mm above the table (4 mm clearance a side). The ring is 16 boxes.
+//! **Geometry** comes from the placement, read to 1 µm ([`NutShape::from_object`],
+//! [`PegShape::from_object`]); the simulator keeps no object sizes of its own:
+//! - a nut (`square-nut`, `round-nut`): `height` is its thickness; `outlines[0]` is the body with
+//!   the handle along its local `+x` (the body's half size is how far the outline reaches along
+//!   `-x`, the handle ends where it reaches along `+x`, its width is that end edge's); the hole
+//!   is `outlines[1]` (its half size is how far it reaches along `+x`). A square nut is four
+//!   walls round the hole, a round one a ring of 16 boxes.
+//! - a peg (`square-peg`, `round-peg`): fixed, `height` tall, its half size how far
+//!   `outlines[0]` reaches along `+x` (a box or a cylinder).
+//!
+//! For the built-in tasks that gives robosuite's square nut (`shared/reference/square-task.md`:
+//! outer 87.5 mm, 20 mm thick, walls 21 mm round a 45.5 mm hole, a 31.75 mm handle reaching
+//! 79.25 mm) on a 32 mm peg 130 mm tall (6.75 mm clearance a side), and THREAD NUT's ring
+//! (Ø 70 mm, hole Ø 36 mm) on a Ø 28 mm rod.
 
 use core::f64::consts::PI;
 use core::fmt::Write;
 
-use mulligan_core::task::{Placement, Pose};
+use mulligan_core::task::{PlacedObject, Placement, Point, Pose, kinds};
 use mulligan_robot::RobotError;
 
 /// Physics time step (s): 500 Hz.
@@ -36,12 +40,6 @@ pub const TIMESTEP: f64 = 0.002;
 pub const SUBSTEPS: usize = 25;
 /// Half the table's side (m): robosuite's 0.8 × 0.8 m table.
 pub const TABLE_HALF: f64 = 0.4;
-/// Nut thickness (m), both nuts.
-pub const NUT_THICKNESS: f64 = 0.020;
-/// Peg and rod height above the table (m).
-pub const PEG_HEIGHT: f64 = 0.130;
-/// Handle width (m), both nuts.
-pub const HANDLE_WIDTH: f64 = 0.03175;
 /// Largest opening of one finger from the hand's centre line (m): 80 mm between the pads.
 pub const FINGER_TRAVEL: f64 = 0.04;
 /// Where the hand starts, in the table frame (m), above the base side of the table.
@@ -58,34 +56,93 @@ pub enum SceneKind {
     ThreadNut,
 }
 
-/// The nut's shape, as the expert and the stage checks need it.
+/// The nut's shape, as the scene, the expert and the stage checks need it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NutShape {
-    /// Where the handle starts (the wall's outer face) along local `+x` (m).
+    /// Where the handle starts (the body's half size: the wall's outer face or the rim) along
+    /// local `+x` (m).
     pub handle_start: f64,
     /// Where the handle ends along local `+x` (m).
     pub handle_end: f64,
+    /// Half the handle's width (m).
+    pub handle_half_width: f64,
     /// Half of the hole's size (m): half side (square) or radius (round).
     pub hole_half: f64,
+    /// Thickness (m).
+    pub thickness: f64,
     /// The symmetry of the hole about `z` (rad): π/2 for the square nut, 0 for a round one.
     pub yaw_period: f64,
 }
 
-impl SceneKind {
-    /// The nut's shape.
-    pub fn nut(self) -> NutShape {
-        match self {
-            SceneKind::Square => {
-                NutShape { handle_start: 0.04375, handle_end: 0.07925, hole_half: 0.02275, yaw_period: PI / 2.0 }
-            }
-            SceneKind::ThreadNut => {
-                NutShape { handle_start: 0.035, handle_end: 0.070, hole_half: 0.018, yaw_period: 0.0 }
-            }
+/// The peg's shape.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PegShape {
+    /// Half its side (square) or its radius (round) (m).
+    pub half: f64,
+    /// Its height above the table (m).
+    pub height: f64,
+}
+
+/// `x` to the nearest micrometre: outlines computed with trigonometry land within an ulp or
+/// two of the sizes they were drawn from, and this gives those sizes back exactly.
+fn micrometres(x: f64) -> f64 {
+    (x * 1e6).round() / 1e6
+}
+
+fn extent(outline: &[Point], f: impl Fn(&Point) -> f64) -> f64 {
+    outline.iter().map(f).fold(f64::NEG_INFINITY, f64::max)
+}
+
+fn bad_shape(o: &PlacedObject, what: &str) -> RobotError {
+    RobotError::InvalidPlacement(format!("object {:?} ({}): {what}", o.name, o.kind))
+}
+
+impl NutShape {
+    /// The shape of a placed nut (see the module's docs for what is read from where); `round`
+    /// for a round hole.
+    pub fn from_object(o: &PlacedObject, round: bool) -> Result<Self, RobotError> {
+        let [outer, hole, ..] = o.outlines.as_slice() else {
+            return Err(bad_shape(o, "a nut needs two outlines, the body with its handle and the hole"));
+        };
+        let handle_end = micrometres(extent(outer, |p| p.x));
+        let handle_start = micrometres(extent(outer, |p| -p.x));
+        let end_edge = extent(outer, |p| if p.x >= handle_end - 1e-6 { p.y.abs() } else { f64::NEG_INFINITY });
+        let shape = NutShape {
+            handle_start,
+            handle_end,
+            handle_half_width: micrometres(end_edge),
+            hole_half: micrometres(extent(hole, |p| p.x)),
+            thickness: micrometres(o.height),
+            yaw_period: if round { 0.0 } else { PI / 2.0 },
+        };
+        let NutShape { handle_start: body, handle_end: end, handle_half_width: hw, hole_half: hole, thickness, .. } =
+            shape;
+        if !(0.0 < hole && hole < body && body < end) {
+            return Err(bad_shape(o, "the hole, the body and the handle's end must grow along +x from the centre"));
         }
+        if !(0.0 < hw && hw < body && 2.0 * hw < 2.0 * FINGER_TRAVEL) {
+            return Err(bad_shape(o, "the handle must be narrower than the body and the open gripper (80 mm)"));
+        }
+        if !(0.0 < thickness && thickness < 0.1) {
+            return Err(bad_shape(o, "a nut's height (its thickness) must be between 0 and 0.1 m"));
+        }
+        Ok(shape)
     }
 }
 
-/// A scene: the task family and the poses of its two objects.
+impl PegShape {
+    /// The shape of a placed peg.
+    pub fn from_object(o: &PlacedObject) -> Result<Self, RobotError> {
+        let outline = o.outlines.first().ok_or_else(|| bad_shape(o, "a peg needs its cross-section"))?;
+        let shape = PegShape { half: micrometres(extent(outline, |p| p.x)), height: micrometres(o.height) };
+        if !(0.0 < shape.half && shape.half < 0.1 && 0.0 < shape.height && shape.height < 0.3) {
+            return Err(bad_shape(o, "a peg must be less than 0.2 m across and 0.3 m tall"));
+        }
+        Ok(shape)
+    }
+}
+
+/// A scene: the task family, the poses of its two objects and their shapes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SceneSpec {
     /// The task family.
@@ -94,6 +151,10 @@ pub struct SceneSpec {
     pub nut: Pose,
     /// The peg's (or rod's) pose (its axis; `z` is ignored: it stands on the table).
     pub peg: Pose,
+    /// The nut's shape.
+    pub nut_shape: NutShape,
+    /// The peg's shape.
+    pub peg_shape: PegShape,
     /// Names of the nut and the peg in the placement, in the placement's order, for the
     /// observation layout.
     pub names: Vec<(String, ObjectRole)>,
@@ -125,10 +186,10 @@ impl SceneSpec {
                 return Err(bad(format!("object {:?} at ({}, {}) is off the table", o.name, p.x, p.y)));
             }
             let (slot, kind, role) = match o.kind.as_str() {
-                "square-nut" => (&mut nut, SceneKind::Square, ObjectRole::Nut),
-                "round-nut" => (&mut nut, SceneKind::ThreadNut, ObjectRole::Nut),
-                "square-peg" => (&mut peg, SceneKind::Square, ObjectRole::Peg),
-                "round-peg" => (&mut peg, SceneKind::ThreadNut, ObjectRole::Peg),
+                kinds::SQUARE_NUT => (&mut nut, SceneKind::Square, ObjectRole::Nut),
+                kinds::ROUND_NUT => (&mut nut, SceneKind::ThreadNut, ObjectRole::Nut),
+                kinds::SQUARE_PEG => (&mut peg, SceneKind::Square, ObjectRole::Peg),
+                kinds::ROUND_PEG => (&mut peg, SceneKind::ThreadNut, ObjectRole::Peg),
                 other => {
                     return Err(bad(format!(
                         "object {:?} has kind {other:?}, which this simulator does not build",
@@ -139,10 +200,10 @@ impl SceneSpec {
             if slot.is_some() {
                 return Err(bad(format!("a second {} ({:?})", o.kind, o.name)));
             }
-            *slot = Some((kind, p));
+            *slot = Some((kind, p, o));
             names.push((o.name.clone(), role));
         }
-        let (Some((nk, nut)), Some((pk, peg))) = (nut, peg) else {
+        let (Some((nk, nut, nut_object)), Some((pk, peg, peg_object))) = (nut, peg) else {
             return Err(
                 bad("a scene needs a nut and a peg (square-nut + square-peg, or round-nut + round-peg)".into()),
             );
@@ -150,7 +211,12 @@ impl SceneSpec {
         if nk != pk {
             return Err(bad("the nut and the peg are of different tasks".into()));
         }
-        Ok(SceneSpec { kind: nk, nut, peg, names })
+        let nut_shape = NutShape::from_object(nut_object, nk == SceneKind::ThreadNut)?;
+        let peg_shape = PegShape::from_object(peg_object)?;
+        if peg_shape.half >= nut_shape.hole_half {
+            return Err(bad_shape(peg_object, "the peg is too wide for the nut's hole"));
+        }
+        Ok(SceneSpec { kind: nk, nut, peg, nut_shape, peg_shape, names })
     }
 
     /// The scene as MJCF.
@@ -177,37 +243,38 @@ impl SceneSpec {
                 SceneKind::ThreadNut => "thread-nut",
             }
         );
-        let hp = PEG_HEIGHT / 2.0;
+        let (hp, ph) = (self.peg_shape.height / 2.0, self.peg_shape.half);
         match self.kind {
             SceneKind::Square => {
-                let _ =
-                    writeln!(s, r#"    <geom name="peg" type="box" pos="{px} {py} {hp}" size="0.016 0.016 {hp}"/>"#);
+                let _ = writeln!(s, r#"    <geom name="peg" type="box" pos="{px} {py} {hp}" size="{ph} {ph} {hp}"/>"#);
             }
             SceneKind::ThreadNut => {
-                let _ = writeln!(s, r#"    <geom name="peg" type="cylinder" pos="{px} {py} {hp}" size="0.014 {hp}"/>"#);
+                let _ = writeln!(s, r#"    <geom name="peg" type="cylinder" pos="{px} {py} {hp}" size="{ph} {hp}"/>"#);
             }
         }
-        let t = NUT_THICKNESS / 2.0;
+        let shape = self.nut_shape;
+        let t = shape.thickness / 2.0;
         let _ = writeln!(s, r#"    <body name="nut" pos="{} {} {t}" quat="{cy} 0 0 {sy}">"#, n.x, n.y);
         let _ = writeln!(s, r#"      <freejoint name="nut"/>"#);
-        let shape = self.kind.nut();
         match self.kind {
             SceneKind::Square => {
-                // Walls 21 mm wide around a 45.5 mm hole: centres at ±(22.75 + 10.5) mm.
-                let c = 0.03325;
-                let _ =
-                    writeln!(s, r#"      <geom type="box" pos="0 {c} 0" size="0.04375 0.0105 {t}" density="1000"/>"#);
-                let _ =
-                    writeln!(s, r#"      <geom type="box" pos="0 -{c} 0" size="0.04375 0.0105 {t}" density="1000"/>"#);
-                let _ =
-                    writeln!(s, r#"      <geom type="box" pos="{c} 0 0" size="0.0105 0.02275 {t}" density="1000"/>"#);
-                let _ =
-                    writeln!(s, r#"      <geom type="box" pos="-{c} 0 0" size="0.0105 0.02275 {t}" density="1000"/>"#);
+                // Four walls round the hole, centred half-way between the hole and the outside.
+                let (body, hole) = (shape.handle_start, shape.hole_half);
+                let (c, w) = (micrometres((body + hole) / 2.0), micrometres((body - hole) / 2.0));
+                let box_geom = |s: &mut String, x: &str, y: &str, size: [f64; 2]| {
+                    let [a, b] = size;
+                    let _ =
+                        writeln!(s, r#"      <geom type="box" pos="{x} {y} 0" size="{a} {b} {t}" density="1000"/>"#);
+                };
+                box_geom(&mut s, "0", &format!("{c}"), [body, w]);
+                box_geom(&mut s, "0", &format!("-{c}"), [body, w]);
+                box_geom(&mut s, &format!("{c}"), "0", [w, hole]);
+                box_geom(&mut s, &format!("-{c}"), "0", [w, hole]);
             }
             SceneKind::ThreadNut => {
-                // 16 boxes around the ring (inner radius 18 mm, outer 35 mm); each box's
-                // tangential half-length covers its sector at the outer radius.
-                let (r_in, r_out, k) = (0.018, 0.035, 16);
+                // 16 boxes around the ring; each box's tangential half-length covers its sector
+                // at the outer radius.
+                let (r_in, r_out, k) = (shape.hole_half, shape.handle_start, 16);
                 let (rc, hr) = ((r_in + r_out) / 2.0, (r_out - r_in) / 2.0);
                 let half_tan = r_out * (PI / k as f64).tan();
                 for i in 0..k {
@@ -228,7 +295,7 @@ impl SceneSpec {
             r#"      <geom name="handle" type="box" pos="{} 0 0" size="{} {} {t}" density="1000"/>"#,
             (h0 + h1) / 2.0,
             (h1 - h0) / 2.0,
-            HANDLE_WIDTH / 2.0
+            shape.handle_half_width
         );
         let _ = writeln!(s, "    </body>");
         // The gripper: mocap target, hand welded to it, two fingers.
@@ -274,13 +341,19 @@ mod tests {
     use mulligan_core::task::PlacedObject;
 
     fn obj(name: &str, kind: &str, x: f64, y: f64) -> PlacedObject {
-        PlacedObject {
-            name: name.into(),
-            kind: kind.into(),
-            pose: Pose { x, y, z: 0.0, yaw: 0.3 },
-            height: 0.02,
-            outlines: vec![mulligan_core::task::shapes::rect(0.05, 0.05)],
-        }
+        let rect = mulligan_core::task::shapes::rect;
+        let (height, outlines) = if kind.ends_with("nut") {
+            (
+                0.02,
+                vec![
+                    vec![Point { x: 0.08, y: -0.01 }, Point { x: 0.08, y: 0.01 }, Point { x: -0.04, y: 0.0 }],
+                    rect(0.04, 0.04),
+                ],
+            )
+        } else {
+            (0.13, vec![rect(0.03, 0.03)])
+        };
+        PlacedObject { name: name.into(), kind: kind.into(), pose: Pose { x, y, z: 0.0, yaw: 0.3 }, height, outlines }
     }
 
     #[test]

@@ -8,7 +8,7 @@ use mujoco_rs::wrappers::mj_model::MjtObjBase as mjtObj;
 
 use mulligan_robot::{Action, RobotError};
 
-use crate::scene::{FINGER_TRAVEL, HAND_START, NUT_THICKNESS, PEG_HEIGHT, SUBSTEPS, SceneKind, SceneSpec, TABLE_HALF};
+use crate::scene::{FINGER_TRAVEL, HAND_START, NutShape, SUBSTEPS, SceneSpec, TABLE_HALF};
 
 /// How far the mocap target may lead the hand (m): a blocked hand does not wind the target up.
 pub const MAX_LEAD: f64 = 0.03;
@@ -39,8 +39,10 @@ pub const GRASP_ALONG: f64 = 0.4;
 /// A snapshot of what the expert, the operator and the stage checks read.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WorldState {
-    /// Task family.
-    pub kind: SceneKind,
+    /// The nut's shape.
+    pub nut: NutShape,
+    /// The peg's height above the table (m).
+    pub peg_height: f64,
     /// Grip site position (m).
     pub ee_pos: [f64; 3],
     /// Grip site yaw (rad).
@@ -62,14 +64,14 @@ pub struct WorldState {
 impl WorldState {
     /// Lifted between the fingers: the grasp stage's physics condition.
     pub fn grasped(&self) -> bool {
-        self.pinched && self.nut_pos[2] > NUT_THICKNESS / 2.0 + LIFT
+        self.pinched && self.nut_pos[2] > self.nut.thickness / 2.0 + LIFT
     }
 
     /// The nut's centre is within [`ON_PEG_XY`] of the peg axis and below the peg's top, so it
     /// is around the peg (it cannot be that close and that low anywhere else).
     pub fn on_peg(&self) -> bool {
         let d = (self.nut_pos[0] - self.peg_xy[0]).hypot(self.nut_pos[1] - self.peg_xy[1]);
-        d < ON_PEG_XY && self.nut_pos[2] < PEG_HEIGHT
+        d < ON_PEG_XY && self.nut_pos[2] < self.peg_height
     }
 
     /// Inserted: around the peg, below [`INSERTED_Z`], and released.
@@ -81,7 +83,8 @@ impl WorldState {
 /// A scene's model and data.
 pub struct Sim {
     data: MjData<Box<MjModel>>,
-    kind: SceneKind,
+    nut: NutShape,
+    peg_height: f64,
     nut_body: usize,
     pad_l: usize,
     pad_r: usize,
@@ -117,7 +120,8 @@ impl Sim {
         let data = MjData::new(Box::new(model));
         let mut sim = Sim {
             data,
-            kind: spec.kind,
+            nut: spec.nut_shape,
+            peg_height: spec.peg_shape.height,
             nut_body,
             pad_l,
             pad_r,
@@ -257,7 +261,8 @@ impl Sim {
     pub fn world(&self) -> WorldState {
         let (nut_pos, nq) = self.nut_pose();
         WorldState {
-            kind: self.kind,
+            nut: self.nut,
+            peg_height: self.peg_height,
             ee_pos: self.ee_pos(),
             ee_yaw: yaw_of(self.ee_quat()),
             width: self.width(),
@@ -274,7 +279,7 @@ impl Sim {
     /// low-dimensional Square observation has the same kind of object-to-hand terms).
     pub fn features_into(&self, out: &mut Vec<f64>) {
         let w = self.world();
-        let shape = w.kind.nut();
+        let shape = w.nut;
         let r = shape.handle_start + GRASP_ALONG * (shape.handle_end - shape.handle_start);
         let (c, s) = (w.nut_yaw.cos(), w.nut_yaw.sin());
         out.extend([

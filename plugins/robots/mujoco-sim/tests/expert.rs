@@ -13,9 +13,9 @@ use mulligan_task_thread_nut::ThreadNut;
 
 const SAMPLE: u32 = 30;
 
-fn expert_rate<T: Task>() -> (usize, usize) {
+fn expert_rate(task: &impl Task) -> (usize, usize) {
     let mut robot = SimRobot::new(SimConfig { seed: 11, ..SimConfig::default() });
-    let sample = states::<T>(3, SAMPLE);
+    let sample = states(task, 3, SAMPLE);
     let mut ok = 0;
     for (state, placement) in &sample {
         let r = run(&mut robot, placement, EpisodePurpose::Demo, |_| unreachable!("a demo never asks the policy"));
@@ -23,35 +23,35 @@ fn expert_rate<T: Task>() -> (usize, usize) {
         if r.success() {
             ok += 1;
         } else {
-            eprintln!("{}: expert failed from {state:?}", T::describe().id);
+            eprintln!("{}: expert failed from {state:?}", task.describe().id);
         }
     }
     (ok, sample.len())
 }
 
-fn assert_rate<T: Task>() {
-    let (ok, n) = expert_rate::<T>();
-    assert!(ok as f64 >= 0.98 * n as f64, "{}: expert succeeded on {ok}/{n}", T::describe().id);
+fn assert_rate(task: &impl Task) {
+    let (ok, n) = expert_rate(task);
+    assert!(ok as f64 >= 0.98 * n as f64, "{}: expert succeeded on {ok}/{n}", task.describe().id);
 }
 
 #[test]
 fn expert_succeeds_on_square_narrow_sample() {
-    assert_rate::<SquareNarrow>();
+    assert_rate(&SquareNarrow);
 }
 
 #[test]
 fn expert_succeeds_on_square_broad_sample() {
-    assert_rate::<SquareBroad>();
+    assert_rate(&SquareBroad);
 }
 
 #[test]
 fn expert_succeeds_on_thread_nut_sample() {
-    assert_rate::<ThreadNut>();
+    assert_rate(&ThreadNut);
 }
 
 #[test]
 fn demonstrations_from_one_state_differ_between_episodes() {
-    let (_, placement) = states::<SquareBroad>(5, 1).remove(0);
+    let (_, placement) = states(&SquareBroad, 5, 1).remove(0);
     let mut robot = SimRobot::new(SimConfig::default());
     let a = run(&mut robot, &placement, EpisodePurpose::Demo, |_| Action::default());
     let b = run(&mut robot, &placement, EpisodePurpose::Demo, |_| Action::default());
@@ -61,7 +61,7 @@ fn demonstrations_from_one_state_differ_between_episodes() {
 
 #[test]
 fn same_seed_state_and_actions_give_the_same_trajectory_bit_for_bit() {
-    let (_, placement) = states::<SquareNarrow>(9, 1).remove(0);
+    let (_, placement) = states(&SquareNarrow, 9, 1).remove(0);
     // A policy of seeded random actions, replayed identically in both runs.
     let policy = || {
         let mut g = mulligan_core::rng::SplitMix64::new(42);
@@ -91,7 +91,7 @@ fn the_task_features_are_where_the_expert_grasps_and_inserts() {
     use mulligan_core::task::EventKind;
     use mulligan_robot::Robot;
     let mut robot = SimRobot::new(SimConfig { seed: 5, ..SimConfig::default() });
-    for (_, placement) in &states::<SquareBroad>(9, 4) {
+    for (_, placement) in &states(&SquareBroad, 9, 4) {
         let r = run(&mut robot, placement, EpisodePurpose::Demo, |_| unreachable!());
         assert!(r.success());
         let layout = robot.observation_layout().to_vec();
@@ -117,7 +117,7 @@ fn the_task_features_are_where_the_expert_grasps_and_inserts() {
 fn the_fingers_close_or_open_whatever_the_command_s_size() {
     use mulligan_mujoco_sim::scene::SceneSpec;
     use mulligan_mujoco_sim::sim::Sim;
-    let (_, placement) = &states::<SquareNarrow>(3, 1)[0];
+    let (_, placement) = &states(&SquareNarrow, 3, 1)[0];
     let spec = SceneSpec::from_placement(placement).unwrap();
     // The width after 10 steps (0.5 s) of one gripper command, the hand held still in the air.
     let width = |g: f64| {

@@ -31,7 +31,7 @@ fn bad_policy_gets_interventions_where_it_misses_the_grasp_and_only_there() {
     // The bad region: nut y above the middle of SQUARE-NARROW's 0.11..0.225 m.
     let mid = 0.1675;
     let mut robot = SimRobot::new(SimConfig { seed: 3, ..SimConfig::default() });
-    let sample = states::<SquareNarrow>(21, 12);
+    let sample = states(&SquareNarrow, 21, 12);
     let (mut bad, mut good) = (0, 0);
     for (state, placement) in &sample {
         let in_bad_region = state[1] > mid;
@@ -80,7 +80,7 @@ fn dropper() -> impl FnMut(&SimRobot) -> Action {
 
 #[test]
 fn a_drop_is_taken_over_and_asks_for_a_counterfactual() {
-    let (_, placement) = states::<SquareNarrow>(4, 1).remove(0);
+    let (_, placement) = states(&SquareNarrow, 4, 1).remove(0);
     let mut robot = SimRobot::new(SimConfig::default());
     let r: Run = run(&mut robot, &placement, EpisodePurpose::Collection, dropper());
     let lost = r.steps.iter().position(|s| s.events.iter().any(|e| e.kind == mulligan_core::task::EventKind::Lost));
@@ -92,7 +92,7 @@ fn a_drop_is_taken_over_and_asks_for_a_counterfactual() {
 
 #[test]
 fn a_deviation_while_holding_is_corrected_and_handed_back() {
-    let (_, placement) = states::<SquareNarrow>(4, 1).remove(0);
+    let (_, placement) = states(&SquareNarrow, 4, 1).remove(0);
     let mut robot = SimRobot::new(SimConfig::default());
     // Carries the nut straight up out of the safe region once, then behaves.
     let mut e = Expert::new(Style::NOMINAL);
@@ -119,7 +119,7 @@ fn a_deviation_while_holding_is_corrected_and_handed_back() {
 
 #[test]
 fn evaluation_episodes_are_never_taken_over() {
-    let (_, placement) = states::<SquareNarrow>(4, 1).remove(0);
+    let (_, placement) = states(&SquareNarrow, 4, 1).remove(0);
     let mut robot = SimRobot::new(SimConfig { horizon: 200, ..SimConfig::default() });
     let r = run(&mut robot, &placement, EpisodePurpose::Evaluation, scripted(true));
     assert_eq!(r.steps.len(), 200);
@@ -139,8 +139,8 @@ fn aim_off(shift: f64) -> impl FnMut(&SimRobot) -> Action {
 fn tight_clearance_fails_the_insertion_on_small_pose_errors() {
     use mulligan_task_thread_nut::ThreadNut;
     // Square: 6.75 mm clearance a side; thread nut: 4 mm.
-    let square = states::<SquareNarrow>(4, 1).remove(0).1;
-    let round = states::<ThreadNut>(4, 1).remove(0).1;
+    let square = states(&SquareNarrow, 4, 1).remove(0).1;
+    let round = states(&ThreadNut, 4, 1).remove(0).1;
     for (placement, ok_shift, bad_shift) in [(&square, 0.003, 0.009), (&round, 0.002, 0.006)] {
         let mut robot = SimRobot::new(SimConfig { horizon: 250, ..SimConfig::default() });
         let good = run(&mut robot, placement, EpisodePurpose::Evaluation, aim_off(ok_shift));

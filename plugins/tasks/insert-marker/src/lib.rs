@@ -31,7 +31,7 @@ pub const TABLE: Table = Table { width: 0.8, depth: 0.8 };
 pub struct InsertMarker;
 
 impl Task for InsertMarker {
-    fn describe() -> TaskInfo {
+    fn describe(&self) -> TaskInfo {
         TaskInfo {
             id: "insert-marker".into(),
             name: "INSERT MARKER".into(),
@@ -60,7 +60,7 @@ impl Task for InsertMarker {
         }
     }
 
-    fn place(state: &[f64]) -> Result<Placement, Error> {
+    fn place(&self, state: &[f64]) -> Result<Placement, Error> {
         let holder = Point { x: state[3], y: state[4] };
         let marker_outlines = vec![
             shapes::rect(MARKER_LENGTH, MARKER_DIAMETER),
@@ -103,12 +103,12 @@ mod tests {
 
     #[test]
     fn conforms() {
-        mulligan_task_sdk::testing::conformance::<InsertMarker>(2048, 5).unwrap();
+        mulligan_task_sdk::testing::conformance(&InsertMarker, 2048, 5).unwrap();
     }
 
     #[test]
     fn marker_keeps_its_distance() {
-        let p = InsertMarker::place(&[0.1, 0.0, 0.0, 0.15, 0.0]).unwrap();
+        let p = InsertMarker.place(&[0.1, 0.0, 0.0, 0.15, 0.0]).unwrap();
         let (m, h) = (p.objects[0].pose, p.objects[1].pose);
         assert!(((m.x - h.x).hypot(m.y - h.y) - MIN_DISTANCE).abs() < 1e-12);
     }

@@ -28,7 +28,7 @@ pub const TABLE: Table = Table { width: 0.8, depth: 0.8 };
 pub struct RouteCable;
 
 impl Task for RouteCable {
-    fn describe() -> TaskInfo {
+    fn describe(&self) -> TaskInfo {
         TaskInfo {
             id: "route-cable".into(),
             name: "ROUTE CABLE".into(),
@@ -54,7 +54,7 @@ impl Task for RouteCable {
         }
     }
 
-    fn place(state: &[f64]) -> Result<Placement, Error> {
+    fn place(&self, state: &[f64]) -> Result<Placement, Error> {
         let (ax, ay) = ANCHOR;
         let clip = |name: &str, x: f64, y: f64| PlacedObject {
             name: name.into(),
@@ -87,7 +87,7 @@ impl Task for RouteCable {
 
     /// A clip counts if the cable is seated in it at the end, whatever the order; the failed
     /// stage is the first clip it is not seated in.
-    fn outcome(events: &[StageEvent]) -> Result<TaskOutcome, Error> {
+    fn outcome(&self, _: &TaskInfo, events: &[StageEvent]) -> Result<TaskOutcome, Error> {
         let mut held = [false; 2];
         for e in events {
             held[e.stage as usize] = e.kind == EventKind::Reached;
@@ -110,18 +110,20 @@ mod tests {
 
     #[test]
     fn conforms() {
-        mulligan_task_sdk::testing::conformance::<RouteCable>(2048, 6).unwrap();
+        mulligan_task_sdk::testing::conformance(&RouteCable, 2048, 6).unwrap();
     }
 
     #[test]
     fn clips_are_counted() {
-        let none = RouteCable::outcome(&[]).unwrap();
+        let none = RouteCable.outcome(&RouteCable.describe(), &[]).unwrap();
         assert_eq!(none, TaskOutcome { success: false, failed_stage: Some(0), score: 0.0 });
-        let second_only = RouteCable::outcome(&[ev(1, EventKind::Reached, 3.0)]).unwrap();
+        let second_only = RouteCable.outcome(&RouteCable.describe(), &[ev(1, EventKind::Reached, 3.0)]).unwrap();
         assert_eq!(second_only, TaskOutcome { success: false, failed_stage: Some(0), score: 1.0 });
         let slipped = [ev(0, EventKind::Reached, 1.0), ev(1, EventKind::Reached, 2.0), ev(0, EventKind::Lost, 3.0)];
-        assert_eq!(RouteCable::outcome(&slipped).unwrap().score, 1.0);
-        let both = RouteCable::outcome(&[ev(0, EventKind::Reached, 1.0), ev(1, EventKind::Reached, 2.0)]).unwrap();
+        assert_eq!(RouteCable.outcome(&RouteCable.describe(), &slipped).unwrap().score, 1.0);
+        let both = RouteCable
+            .outcome(&RouteCable.describe(), &[ev(0, EventKind::Reached, 1.0), ev(1, EventKind::Reached, 2.0)])
+            .unwrap();
         assert_eq!(both, TaskOutcome { success: true, failed_stage: None, score: 2.0 });
     }
 }

@@ -84,7 +84,7 @@ pub fn placement(nut: Pose, peg: Point) -> Placement {
 pub struct SquareNarrow;
 
 impl Task for SquareNarrow {
-    fn describe() -> TaskInfo {
+    fn describe(&self) -> TaskInfo {
         TaskInfo {
             id: "square-narrow".into(),
             name: "SQUARE-NARROW".into(),
@@ -101,7 +101,7 @@ impl Task for SquareNarrow {
         }
     }
 
-    fn place(state: &[f64]) -> Result<Placement, Error> {
+    fn place(&self, state: &[f64]) -> Result<Placement, Error> {
         Ok(placement(Pose { x: state[0], y: state[1], z: 0.0, yaw: state[2] }, NARROW_PEG))
     }
 }
@@ -123,7 +123,7 @@ fn narrow_space() -> ResetSpace {
 pub struct SquareBroad;
 
 impl Task for SquareBroad {
-    fn describe() -> TaskInfo {
+    fn describe(&self) -> TaskInfo {
         TaskInfo {
             id: "square-broad".into(),
             name: "SQUARE-BROAD".into(),
@@ -141,7 +141,7 @@ impl Task for SquareBroad {
         }
     }
 
-    fn place(state: &[f64]) -> Result<Placement, Error> {
+    fn place(&self, state: &[f64]) -> Result<Placement, Error> {
         let peg = Point { x: state[3], y: state[4] };
         // The nut's centre stays where its whole outline is on the table, whatever its yaw.
         let half = centre_box(&TABLE, &nut_outlines(), 1e-3);
@@ -169,13 +169,13 @@ mod tests {
 
     #[test]
     fn both_tasks_conform() {
-        conformance::<SquareNarrow>(512, 1).unwrap();
-        conformance::<SquareBroad>(2048, 2).unwrap();
+        conformance(&SquareNarrow, 512, 1).unwrap();
+        conformance(&SquareBroad, 2048, 2).unwrap();
     }
 
     #[test]
     fn narrow_places_the_nut_at_the_state() {
-        let p = SquareNarrow::place(&[-0.112, 0.2, 1.0]).unwrap();
+        let p = SquareNarrow.place(&[-0.112, 0.2, 1.0]).unwrap();
         assert_eq!(p.objects[0].pose, Pose { x: -0.112, y: 0.2, z: 0.0, yaw: 1.0 });
         assert_eq!((p.objects[1].pose.x, p.objects[1].pose.y), (0.23, 0.10));
     }
@@ -183,19 +183,19 @@ mod tests {
     #[test]
     fn broad_keeps_the_nut_off_the_peg() {
         // Far enough: the nut goes exactly where the state says.
-        let p = SquareBroad::place(&[-0.1, -0.2, 0.5, 0.2, 0.1]).unwrap();
+        let p = SquareBroad.place(&[-0.1, -0.2, 0.5, 0.2, 0.1]).unwrap();
         assert_eq!((p.objects[0].pose.x, p.objects[0].pose.y), (-0.1, -0.2));
         // Too close: moved out along the peg→nut line to 0.133 m.
-        let p = SquareBroad::place(&[0.05, 0.0, 0.5, 0.1, 0.0]).unwrap();
+        let p = SquareBroad.place(&[0.05, 0.0, 0.5, 0.1, 0.0]).unwrap();
         let nut = p.objects[0].pose;
         assert!((nut.x - (0.1 - 0.133)).abs() < 1e-12 && nut.y.abs() < 1e-12, "{nut:?}");
         // Pushed to the table's edge with a corner of its handle pointing out (a coverage-fill
         // pick of the seed study once left that corner 0.2 mm off the table).
         let s =
             [0.04171228051185609, -0.24065373301506043, 4.608266289336669, 0.035223340988159185, -0.19677376747131348];
-        mulligan_task_sdk::validate_placement(&TABLE, &SquareBroad::place(&s).unwrap()).unwrap();
-        for s in mulligan_task_sdk::mulligan_core::sobol::sobol(&SquareBroad::describe().space, 3, 0, 4096).unwrap() {
-            let p = SquareBroad::place(&s).unwrap();
+        mulligan_task_sdk::validate_placement(&TABLE, &SquareBroad.place(&s).unwrap()).unwrap();
+        for s in mulligan_task_sdk::mulligan_core::sobol::sobol(&SquareBroad.describe().space, 3, 0, 4096).unwrap() {
+            let p = SquareBroad.place(&s).unwrap();
             let (n, g) = (p.objects[0].pose, p.objects[1].pose);
             assert!((n.x - g.x).hypot(n.y - g.y) >= MIN_NUT_PEG_DISTANCE - 1e-12, "{s:?}");
         }

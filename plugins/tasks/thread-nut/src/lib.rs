@@ -36,7 +36,7 @@ pub const TABLE: Table = Table { width: 0.8, depth: 0.8 };
 pub struct ThreadNut;
 
 impl Task for ThreadNut {
-    fn describe() -> TaskInfo {
+    fn describe(&self) -> TaskInfo {
         TaskInfo {
             id: "thread-nut".into(),
             name: "THREAD NUT".into(),
@@ -68,7 +68,7 @@ impl Task for ThreadNut {
         }
     }
 
-    fn place(state: &[f64]) -> Result<Placement, Error> {
+    fn place(&self, state: &[f64]) -> Result<Placement, Error> {
         let rod = Point { x: state[3], y: state[4] };
         let nut_outlines = vec![nut_with_handle(NUT_DIAMETER, true, HANDLE_WIDTH, HANDLE_REACH), hole(NUT_HOLE, true)];
         // The nut's centre stays where its whole outline is on the table, whatever its yaw.
@@ -104,12 +104,12 @@ mod tests {
 
     #[test]
     fn conforms() {
-        mulligan_task_sdk::testing::conformance::<ThreadNut>(2048, 4).unwrap();
+        mulligan_task_sdk::testing::conformance(&ThreadNut, 2048, 4).unwrap();
     }
 
     #[test]
     fn nut_and_rod_go_where_the_state_says() {
-        let p = ThreadNut::place(&[-0.1, 0.2, 2.0, 0.2, -0.1]).unwrap();
+        let p = ThreadNut.place(&[-0.1, 0.2, 2.0, 0.2, -0.1]).unwrap();
         assert_eq!(p.objects[0].pose, Pose { x: -0.1, y: 0.2, z: 0.0, yaw: 2.0 });
         assert_eq!((p.objects[1].pose.x, p.objects[1].pose.y), (0.2, -0.1));
     }

@@ -7,7 +7,7 @@ use mulligan_task_sdk::{Dimension, Error, Metric, Placement, ResetSpace, Stage, 
 pub struct BadDescribe;
 
 impl Task for BadDescribe {
-    fn describe() -> TaskInfo {
+    fn describe(&self) -> TaskInfo {
         TaskInfo {
             id: "test-bad-describe".into(),
             name: "BAD DESCRIBE".into(),
@@ -23,7 +23,7 @@ impl Task for BadDescribe {
         }
     }
 
-    fn place(_: &[f64]) -> Result<Placement, Error> {
+    fn place(&self, _: &[f64]) -> Result<Placement, Error> {
         Ok(Placement { objects: Vec::new() })
     }
 }

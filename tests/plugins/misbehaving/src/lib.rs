@@ -35,7 +35,7 @@ pub fn object(name: &str, x: f64) -> PlacedObject {
 }
 
 impl Task for Misbehaving {
-    fn describe() -> TaskInfo {
+    fn describe(&self) -> TaskInfo {
         TaskInfo {
             id: "test-misbehaving".into(),
             name: "MISBEHAVING".into(),
@@ -55,7 +55,7 @@ impl Task for Misbehaving {
         }
     }
 
-    fn place(state: &[f64]) -> Result<Placement, Error> {
+    fn place(&self, state: &[f64]) -> Result<Placement, Error> {
         let x = state[1];
         let objects = match state[0] as usize {
             1 => {
@@ -81,12 +81,12 @@ impl Task for Misbehaving {
         Ok(Placement { objects })
     }
 
-    fn outcome(events: &[StageEvent]) -> Result<TaskOutcome, Error> {
+    fn outcome(&self, info: &TaskInfo, events: &[StageEvent]) -> Result<TaskOutcome, Error> {
         match events.first().map(|e| (e.kind, e.time)) {
             Some((EventKind::Reached, 13.0)) => Ok(TaskOutcome { success: false, failed_stage: Some(7), score: 0.0 }),
             Some((EventKind::Reached, 14.0)) => Ok(TaskOutcome { success: false, failed_stage: None, score: f64::NAN }),
             Some((EventKind::Reached, 15.0)) => Ok(TaskOutcome { success: true, failed_stage: Some(0), score: 1.0 }),
-            _ => outcome_from_events(&Self::describe(), events),
+            _ => outcome_from_events(info, events),
         }
     }
 }

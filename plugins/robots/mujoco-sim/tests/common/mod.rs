@@ -8,14 +8,14 @@ use mulligan_mujoco_sim::SimRobot;
 use mulligan_robot::{Action, EpisodePurpose, FrameSource, OperatorEvent, Robot, Step};
 use mulligan_task_sdk::Task;
 
-/// `count` Sobol initial states of task `T` (scrambling seed `seed`) with their placements.
-pub fn states<T: Task>(seed: u32, count: u32) -> Vec<(Vec<f64>, Placement)> {
-    let info = T::describe();
+/// `count` Sobol initial states of `task` (scrambling seed `seed`) with their placements.
+pub fn states(task: &impl Task, seed: u32, count: u32) -> Vec<(Vec<f64>, Placement)> {
+    let info = task.describe();
     sobol(&info.space, seed, 0, count)
         .expect("sobol")
         .into_iter()
         .map(|s| {
-            let p = T::place(&s).expect("place");
+            let p = task.place(&s).expect("place");
             (s, p)
         })
         .collect()
