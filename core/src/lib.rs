@@ -61,6 +61,8 @@ extern crate std;
 
 pub mod episode;
 pub mod error;
+#[cfg(feature = "hash")]
+pub mod hash;
 pub mod rng;
 pub mod select;
 pub mod sobol;

@@ -29,8 +29,6 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 
-use sha2::{Digest, Sha256};
-
 /// Rust targets: components are built for wasm32, and the bare target proves the core `no_std`.
 const TARGETS: &[&str] = &["wasm32-unknown-unknown", "x86_64-unknown-none"];
 
@@ -333,7 +331,7 @@ fn build_components() -> Result<PathBuf, String> {
         std::fs::create_dir_all(&dir).map_err(|e| format!("creating {}: {e}", dir.display()))?;
         let bytes = copy(&built(package), &dir.join(format!("{id}.wasm")))?;
         let version = package_version(package)?;
-        let sha: String = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
+        let sha = mulligan_core::hash::sha256_hex(&bytes);
         let manifest = format!(
             "# Installed by `cargo xtask build-components`; the host checks the sha256 before loading.\nid = \"{id}\"\nversion = \"{version}\"\nwit = \"{TASK_WIT}\"\ncomponent = \"{id}.wasm\"\nsha256 = \"{sha}\"\n"
         );

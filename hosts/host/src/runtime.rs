@@ -144,7 +144,7 @@ fn verified_artifact(file: &[u8]) -> Result<&[u8], &'static str> {
 fn cached_component(engine: &Engine, bytes: &[u8], dir: &Path, name: &str) -> Result<Component, HostError> {
     let mut hasher = std::collections::hash_map::DefaultHasher::new();
     engine.precompile_compatibility_hash().hash(&mut hasher);
-    let key = sha256_hex(bytes);
+    let key = mulligan_core::hash::sha256_hex(bytes);
     let path: PathBuf = dir.join(format!("{key}-{:016x}.cwasm", hasher.finish()));
     // Read into memory rather than mapping the file: a mapped file rewritten by another process
     // would fault this one.
@@ -178,11 +178,6 @@ fn cached_component(engine: &Engine, bytes: &[u8], dir: &Path, name: &str) -> Re
     file.extend_from_slice(&artifact);
     crate::fs::write_atomically(&path, &file).map_err(cache_error)?;
     Ok(component)
-}
-
-/// The sha256 of `bytes`, as lower-case hex.
-pub(crate) fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// One live instance: its store, its bindings, and whether a trap has left it unusable.

@@ -230,7 +230,7 @@ pub fn install(component: &Path, plugins: &Path) -> Result<(Manifest, PathBuf), 
         version: info.version.clone(),
         wit: host.wit.clone(),
         component: format!("{}.wasm", info.id),
-        sha256: runtime::sha256_hex(&bytes),
+        sha256: mulligan_core::hash::sha256_hex(&bytes),
     };
     let write_error = |path: &Path, e: std::io::Error| HostError::Manifest {
         plugin: manifest.id.clone(),
@@ -284,7 +284,7 @@ impl TaskHost {
             |message: String| HostError::Manifest { plugin: manifest.id.clone(), path: dir.join(MANIFEST), message };
         let bytes = crate::fs::read_bounded(&path, crate::fs::MAX_COMPONENT_BYTES)
             .map_err(|e| err(format!("component: cannot read {}: {e}", path.display())))?;
-        let sha = runtime::sha256_hex(&bytes);
+        let sha = mulligan_core::hash::sha256_hex(&bytes);
         if !sha.eq_ignore_ascii_case(&manifest.sha256) {
             return Err(err(format!(
                 "sha256: {} has sha256 {sha}, the manifest says {} (rebuild with `cargo xtask build-components`)",

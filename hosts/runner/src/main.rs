@@ -406,24 +406,79 @@ struct PValue {
     p: f64,
 }
 
-/// Why the command failed: bad input (exit 2) or anything else (exit 1).
+/// Why the command failed: bad input (exit 2) or anything else (exit 1). Either keeps the
+/// error it came from with its causes; `{:#}` prints them one after another, as the one line a
+/// command fails with.
 #[derive(Debug)]
 pub(crate) enum Failure {
-    Input(String),
-    Other(String),
+    Input(anyhow::Error),
+    Other(anyhow::Error),
 }
 
-/// A failure that is not bad input, from any error's message (the one helper every module of
+/// What a failure's message may be.
+pub(crate) trait Message: std::fmt::Display + std::fmt::Debug + Send + Sync + 'static {}
+impl<M: std::fmt::Display + std::fmt::Debug + Send + Sync + 'static> Message for M {}
+
+impl Failure {
+    /// Bad input, said in `message`.
+    pub(crate) fn input(message: impl Message) -> Self {
+        Failure::Input(anyhow::Error::msg(message))
+    }
+
+    /// Another failure, said in `message`.
+    pub(crate) fn other(message: impl Message) -> Self {
+        Failure::Other(anyhow::Error::msg(message))
+    }
+
+    /// The failure said in the terms of the call that failed, with what it was as the cause.
+    pub(crate) fn context(self, context: impl Message) -> Self {
+        match self {
+            Failure::Input(e) => Failure::Input(e.context(context)),
+            Failure::Other(e) => Failure::Other(e.context(context)),
+        }
+    }
+
+    /// The error with its causes, for people: `context: cause: its cause`.
+    pub(crate) fn message(&self) -> String {
+        let (Failure::Input(e) | Failure::Other(e)) = self;
+        format!("{e:#}")
+    }
+}
+
+/// A failure that is not bad input, keeping `e` and its causes (the one helper every module of
 /// the runner uses).
-pub(crate) fn other(e: impl std::fmt::Display) -> Failure {
-    Failure::Other(e.to_string())
+pub(crate) fn other(e: impl Into<anyhow::Error>) -> Failure {
+    Failure::Other(e.into())
+}
+
+/// Bad input, keeping `e` and its causes.
+pub(crate) fn input(e: impl Into<anyhow::Error>) -> Failure {
+    Failure::Input(e.into())
+}
+
+/// What went wrong, said in the terms of the call that failed, with the error as its cause.
+pub(crate) trait Context<T> {
+    /// A failure that is not bad input: `context()`, caused by the error.
+    fn or_other<C: Message>(self, context: impl FnOnce() -> C) -> Result<T, Failure>;
+    /// Bad input: `context()`, caused by the error.
+    fn or_input<C: Message>(self, context: impl FnOnce() -> C) -> Result<T, Failure>;
+}
+
+impl<T, E: Into<anyhow::Error>> Context<T> for Result<T, E> {
+    fn or_other<C: Message>(self, context: impl FnOnce() -> C) -> Result<T, Failure> {
+        self.map_err(|e| Failure::Other(e.into().context(context())))
+    }
+
+    fn or_input<C: Message>(self, context: impl FnOnce() -> C) -> Result<T, Failure> {
+        self.map_err(|e| Failure::Input(e.into().context(context())))
+    }
 }
 
 impl From<HostError> for Failure {
     fn from(e: HostError) -> Self {
         match e {
-            HostError::Rejected { error, .. } => Failure::Input(error.to_string()),
-            other => Failure::Other(other.to_string()),
+            HostError::Rejected { error, .. } => Failure::Input(error.into()),
+            other => Failure::Other(other.into()),
         }
     }
 }
@@ -435,25 +490,21 @@ enum Backend<'h> {
 }
 
 fn native<T>(r: mulligan_core::Result<T>) -> Result<T, Failure> {
-    r.map_err(|e| Failure::Input(e.to_string()))
+    r.map_err(input)
 }
 
 fn read_request<T: DeserializeOwned>(input: &Option<PathBuf>) -> Result<T, Failure> {
     let text = match input.as_deref() {
         None => read_stdin()?,
         Some(p) if p == Path::new("-") => read_stdin()?,
-        Some(p) => {
-            std::fs::read_to_string(p).map_err(|e| Failure::Input(format!("cannot read {}: {e}", p.display())))?
-        }
+        Some(p) => std::fs::read_to_string(p).or_input(|| format!("cannot read {}", p.display()))?,
     };
-    serde_json::from_str(&text).map_err(|e| Failure::Input(format!("request: {e}")))
+    serde_json::from_str(&text).or_input(|| "request")
 }
 
 fn read_stdin() -> Result<String, Failure> {
     let mut text = String::new();
-    std::io::stdin()
-        .read_to_string(&mut text)
-        .map_err(|e| Failure::Input(format!("cannot read standard input: {e}")))?;
+    std::io::stdin().read_to_string(&mut text).or_input(|| "cannot read standard input")?;
     Ok(text)
 }
 
@@ -480,11 +531,11 @@ pub(crate) fn built_artifact(
     if let Some(p) = flag.or_else(|| std::env::var_os(var).map(PathBuf::from)) {
         return Ok(p);
     }
-    let exe = std::env::current_exe().map_err(|e| Failure::Other(format!("cannot locate this binary: {e}")))?;
+    let exe = std::env::current_exe().or_other(|| "cannot locate this binary")?;
     let dir = exe.parent().unwrap_or(Path::new("."));
     let candidates = [dir.join(relative), dir.join("..").join(relative)];
     candidates.iter().find(|p| p.exists()).cloned().ok_or_else(|| {
-        Failure::Other(format!("{what} is not in {} or {}: {hint}", candidates[0].display(), candidates[1].display()))
+        Failure::other(format!("{what} is not in {} or {}: {hint}", candidates[0].display(), candidates[1].display()))
     })
 }
 
@@ -497,7 +548,7 @@ fn cache_dir() -> Option<PathBuf> {
 }
 
 pub(crate) fn print<T: serde::Serialize>(value: &T) -> Result<(), Failure> {
-    let text = serde_json::to_string(value).map_err(|e| Failure::Other(format!("writing the result: {e}")))?;
+    let text = serde_json::to_string(value).or_other(|| "writing the result")?;
     print_text(&format!("{text}\n"))
 }
 
@@ -505,9 +556,7 @@ pub(crate) fn print<T: serde::Serialize>(value: &T) -> Result<(), Failure> {
 pub(crate) fn print_text(text: &str) -> Result<(), Failure> {
     use std::io::Write;
     match std::io::stdout().lock().write_all(text.as_bytes()) {
-        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
-            Err(Failure::Other(format!("writing to standard output: {e}")))
-        }
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(other(e).context("writing to standard output")),
         _ => Ok(()),
     }
 }
@@ -522,12 +571,12 @@ fn store_report(command: &Command) -> Option<Result<(), Failure>> {
         _ => return None,
     };
     let failure = |e: StoreError| match e {
-        e @ (StoreError::NotFound { .. } | StoreError::Invalid { .. }) => Failure::Input(e.to_string()),
-        e => Failure::Other(e.to_string()),
+        e @ (StoreError::NotFound { .. } | StoreError::Invalid { .. }) => Failure::Input(e.into()),
+        e => Failure::Other(e.into()),
     };
     Some((|| {
         if !campaign.exists() {
-            return Err(Failure::Input(format!("no campaign store at {} (pass --campaign PATH)", campaign.display())));
+            return Err(Failure::input(format!("no campaign store at {} (pass --campaign PATH)", campaign.display())));
         }
         let store = Store::open_read_only(campaign).map_err(failure)?;
         let text = match episode {
@@ -552,7 +601,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     None => None,
                     Some(bind) => {
                         if !(console.undo_seconds.is_finite() && (0.0..=60.0).contains(&console.undo_seconds)) {
-                            return Err(Failure::Input(format!(
+                            return Err(Failure::input(format!(
                                 "--undo-seconds: {} is not between 0 and 60",
                                 console.undo_seconds
                             )));
@@ -727,13 +776,42 @@ fn main() -> ExitCode {
     }
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(Failure::Input(message)) => {
-            eprintln!("mulligan {command}: {message}");
+        Err(e @ Failure::Input(_)) => {
+            eprintln!("mulligan {command}: {}", e.message());
             ExitCode::from(2)
         }
-        Err(Failure::Other(message)) => {
-            eprintln!("mulligan {command}: {message}");
+        Err(e @ Failure::Other(_)) => {
+            eprintln!("mulligan {command}: {}", e.message());
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn failures_keep_their_causes_and_print_them_in_one_line() {
+        let io = std::fs::read("/nonexistent/campaign.toml");
+        let f = io.or_input(|| "config: cannot read /nonexistent/campaign.toml").unwrap_err();
+        let Failure::Input(e) = &f else { panic!("bad input: {f:?}") };
+        assert_eq!(e.chain().count(), 2, "the context and the io error");
+        assert!(e.root_cause().downcast_ref::<std::io::Error>().is_some());
+        assert!(
+            f.message().starts_with("config: cannot read /nonexistent/campaign.toml: No such file"),
+            "{}",
+            f.message()
+        );
+        let g = other(std::io::Error::other("disk full")).context("writing report/summary.json");
+        assert_eq!(g.message(), "writing report/summary.json: disk full");
+        assert!(matches!(
+            Failure::from(HostError::Rejected {
+                component: "square-narrow".into(),
+                function: "place",
+                error: mulligan_core::Error::InvalidInput { field: "state[0]".into(), reason: "out of range".into() },
+            }),
+            Failure::Input(_)
+        ));
     }
 }

@@ -9,15 +9,15 @@ use std::time::Duration;
 
 use crate::Failure;
 use crate::campaign::config::{Config, MUJOCO_SIM, Robot};
+use crate::{Context, other};
 
 /// Runs the check and prints its table (or JSON).
 pub fn run(config: &Path, seconds: f64, json: bool, plugins: &Path, cache: Option<&Path>) -> Result<(), Failure> {
     if !(seconds.is_finite() && (0.5..=3600.0).contains(&seconds)) {
-        return Err(Failure::Input(format!("--seconds: must be in [0.5, 3600], got {seconds}")));
+        return Err(Failure::input(format!("--seconds: must be in [0.5, 3600], got {seconds}")));
     }
-    let text =
-        std::fs::read_to_string(config).map_err(|e| Failure::Input(format!("--config {}: {e}", config.display())))?;
-    let config = Config::parse(&text).map_err(|e| Failure::Input(format!("config: {e}")))?;
+    let text = std::fs::read_to_string(config).or_input(|| format!("--config {}", config.display()))?;
+    let config = Config::parse(&text).or_input(|| "config")?;
     match config.robot {
         Robot::MujocoSim => {
             if json {
@@ -30,16 +30,11 @@ pub fn run(config: &Path, seconds: f64, json: bool, plugins: &Path, cache: Optio
         Robot::FrankaRos2 => {
             // The objects the campaign would track: those of the task's placements.
             let host = crate::tasks::load(plugins, &config.task, cache)?;
-            let mut task = host.instantiate().map_err(|e| Failure::Other(e.to_string()))?;
+            let mut task = host.instantiate().map_err(other)?;
             let middle: Vec<f64> = host.info().space.dimensions().iter().map(|d| 0.5 * (d.low + d.high)).collect();
-            let placement = task.place(&middle).map_err(|e| Failure::Other(format!("task {}: {e}", config.task)))?;
+            let placement = task.place(&middle).or_other(|| format!("task {}", config.task))?;
             let objects: Vec<String> = placement.objects.iter().map(|o| o.name.clone()).collect();
-            let franka = config
-                .ros2
-                .clone()
-                .unwrap_or_default()
-                .franka(&objects)
-                .map_err(|e| Failure::Input(format!("config: {e}")))?;
+            let franka = config.ros2.clone().unwrap_or_default().franka(&objects).or_input(|| "config")?;
             if !json {
                 eprintln!(
                     "listening {seconds:.0} s on DDS domain {} for the {} topics of {:?}…",
@@ -49,9 +44,9 @@ pub fn run(config: &Path, seconds: f64, json: bool, plugins: &Path, cache: Optio
                 );
             }
             let report = mulligan_franka_ros2::check::check(&franka, Duration::from_secs_f64(seconds))
-                .map_err(|e| Failure::Other(format!("the Franka over ROS 2: {e}")))?;
+                .or_other(|| "the Franka over ROS 2")?;
             if json {
-                let text = serde_json::to_string_pretty(&report).map_err(|e| Failure::Other(e.to_string()))?;
+                let text = serde_json::to_string_pretty(&report).map_err(other)?;
                 println!("{text}");
             } else {
                 print!("{}", report.table());
@@ -61,7 +56,7 @@ pub fn run(config: &Path, seconds: f64, json: bool, plugins: &Path, cache: Optio
             } else {
                 let failed = report.topics.iter().filter(|t| t.status == mulligan_franka_ros2::check::Status::Fail);
                 let keys: Vec<&str> = failed.map(|t| t.key.as_str()).collect();
-                Err(Failure::Other(format!("not ready: {}", keys.join(", "))))
+                Err(Failure::other(format!("not ready: {}", keys.join(", "))))
             }
         }
     }

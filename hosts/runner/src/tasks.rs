@@ -9,6 +9,7 @@ use serde_json::Value;
 
 use crate::Failure;
 use crate::card::{self, Card};
+use crate::{Context, other};
 
 /// The plugins folder: `--plugins`, `$MULLIGAN_PLUGINS`, or `plugins/` in the target folder
 /// this binary was built in (where `cargo xtask build-components` installs them) or next to it.
@@ -25,36 +26,35 @@ pub fn plugins_dir(flag: Option<PathBuf>) -> Result<PathBuf, Failure> {
 /// Loads the plugin `id` from `plugins`; an unknown id lists the installed ones.
 pub fn load(plugins: &Path, id: &str, cache: Option<&Path>) -> Result<TaskHost, Failure> {
     if !mulligan_host::task::valid_id(id) {
-        return Err(Failure::Input(format!(
+        return Err(Failure::input(format!(
             "task: {id:?} is not a plugin id (letters, digits, - and _; `mulligan tasks` lists them)"
         )));
     }
     let dir = plugins.join(id);
     if !dir.join(mulligan_host::task::MANIFEST).is_file() {
         let installed: Vec<String> = discover(plugins)
-            .map_err(|e| Failure::Other(e.to_string()))?
+            .map_err(other)?
             .iter()
             .filter_map(|d| d.file_name().map(|n| n.to_string_lossy().into_owned()))
             .collect();
-        return Err(Failure::Input(format!(
+        return Err(Failure::input(format!(
             "task: no plugin {id:?} in {} (installed: {})",
             plugins.display(),
             if installed.is_empty() { "none".into() } else { installed.join(", ") }
         )));
     }
-    TaskHost::from_dir(&dir, cache, Limits::TASK).map_err(|e| Failure::Other(e.to_string()))
+    TaskHost::from_dir(&dir, cache, Limits::TASK).map_err(other)
 }
 
 /// `mulligan tasks install PATH`: `path` (a component, or a folder holding one) installed into
 /// `plugins`; prints what was installed where (as JSON with `json`).
 pub fn install(path: &Path, plugins: &Path, json: bool) -> Result<(), Failure> {
     let component = component_in(path)?;
-    std::fs::create_dir_all(plugins)
-        .map_err(|e| Failure::Other(format!("--plugins {}: cannot create it: {e}", plugins.display())))?;
+    std::fs::create_dir_all(plugins).or_other(|| format!("--plugins {}: cannot create it", plugins.display()))?;
     let (manifest, dir) = mulligan_host::task::install(&component, plugins).map_err(|e| match e {
         // A component that is not a valid task plugin is bad input; a write that failed is not.
-        mulligan_host::HostError::Manifest { .. } => Failure::Other(e.to_string()),
-        other => Failure::Input(format!("{}: {other}", component.display())),
+        mulligan_host::HostError::Manifest { .. } => Failure::Other(e.into()),
+        other => Failure::input(format!("{}: {other}", component.display())),
     })?;
     if json {
         return crate::print(&serde_json::json!({
@@ -73,7 +73,7 @@ pub fn install(path: &Path, plugins: &Path, json: bool) -> Result<(), Failure> {
 /// The component `path` names: the file itself, or in a folder its `plugin.toml`'s component,
 /// else its one `.wasm` file.
 fn component_in(path: &Path) -> Result<PathBuf, Failure> {
-    let bad = |why: String| Failure::Input(format!("{}: {why}", path.display()));
+    let bad = |why: String| Failure::input(format!("{}: {why}", path.display()));
     let meta = std::fs::metadata(path).map_err(|e| bad(e.to_string()))?;
     if meta.is_file() {
         return Ok(path.to_path_buf());
@@ -100,8 +100,8 @@ fn component_in(path: &Path) -> Result<PathBuf, Failure> {
 /// `mulligan tasks`: every installed plugin, with its space and stages (text, or JSON).
 pub fn list(plugins: &Path, json: bool, cache: Option<&Path>) -> Result<(), Failure> {
     let mut infos = Vec::new();
-    for dir in discover(plugins).map_err(|e| Failure::Other(e.to_string()))? {
-        let host = TaskHost::from_dir(&dir, cache, Limits::TASK).map_err(|e| Failure::Other(e.to_string()))?;
+    for dir in discover(plugins).map_err(other)? {
+        let host = TaskHost::from_dir(&dir, cache, Limits::TASK).map_err(other)?;
         infos.push(host.info().clone());
     }
     if json {
@@ -146,19 +146,17 @@ struct PlanEntry {
 /// Reads a plan: a JSON list of picks (objects with `state` and `reason`, as `mulligan select`
 /// prints) or of bare states.
 fn read_plan(path: &Path) -> Result<Vec<PlanEntry>, Failure> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| Failure::Input(format!("cannot read {}: {e}", path.display())))?;
-    let value: Value = serde_json::from_str(&text).map_err(|e| Failure::Input(format!("plan: {e}")))?;
-    let items =
-        value.as_array().ok_or_else(|| Failure::Input("plan: must be a JSON list of picks or states".into()))?;
+    let text = std::fs::read_to_string(path).or_input(|| format!("cannot read {}", path.display()))?;
+    let value: Value = serde_json::from_str(&text).or_input(|| "plan")?;
+    let items = value.as_array().ok_or_else(|| Failure::input("plan: must be a JSON list of picks or states"))?;
     if items.is_empty() {
-        return Err(Failure::Input("plan: is empty".into()));
+        return Err(Failure::input("plan: is empty"));
     }
     let numbers = |v: &Value, field: String| -> Result<Vec<f64>, Failure> {
-        let list = v.as_array().ok_or_else(|| Failure::Input(format!("{field}: must be a list of numbers")))?;
+        let list = v.as_array().ok_or_else(|| Failure::input(format!("{field}: must be a list of numbers")))?;
         list.iter()
             .enumerate()
-            .map(|(i, x)| x.as_f64().ok_or_else(|| Failure::Input(format!("{field}[{i}]: must be a number, got {x}"))))
+            .map(|(i, x)| x.as_f64().ok_or_else(|| Failure::input(format!("{field}[{i}]: must be a number, got {x}"))))
             .collect()
     };
     items
@@ -167,17 +165,17 @@ fn read_plan(path: &Path) -> Result<Vec<PlanEntry>, Failure> {
         .map(|(i, item)| match item {
             Value::Array(_) => Ok(PlanEntry { state: numbers(item, format!("plan[{i}]"))?, reason: None }),
             Value::Object(o) => {
-                let state = o.get("state").ok_or_else(|| Failure::Input(format!("plan[{i}].state: missing")))?;
+                let state = o.get("state").ok_or_else(|| Failure::input(format!("plan[{i}].state: missing")))?;
                 let reason = match o.get("reason") {
                     None | Some(Value::Null) => None,
                     Some(Value::String(r)) => Some(r.replace('-', " ")),
                     Some(other) => {
-                        return Err(Failure::Input(format!("plan[{i}].reason: must be a string, got {other}")));
+                        return Err(Failure::input(format!("plan[{i}].reason: must be a string, got {other}")));
                     }
                 };
                 Ok(PlanEntry { state: numbers(state, format!("plan[{i}].state"))?, reason })
             }
-            other => Err(Failure::Input(format!("plan[{i}]: must be a pick or a list of numbers, got {other}"))),
+            other => Err(Failure::input(format!("plan[{i}]: must be a pick or a list of numbers, got {other}"))),
         })
         .collect()
 }
@@ -189,7 +187,7 @@ fn parse_state(text: &str) -> Result<Vec<f64>, Failure> {
         .map(|(i, v)| {
             v.trim()
                 .parse::<f64>()
-                .map_err(|e| Failure::Input(format!("state[{i}]: {:?} is not a number ({e})", v.trim())))
+                .map_err(|e| Failure::input(format!("state[{i}]: {:?} is not a number ({e})", v.trim())))
         })
         .collect()
 }
@@ -211,30 +209,30 @@ pub struct CardRequest {
 }
 
 fn write(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
-    std::fs::write(path, bytes).map_err(|e| Failure::Other(format!("cannot write {}: {e}", path.display())))
+    std::fs::write(path, bytes).or_other(|| format!("cannot write {}", path.display()))
 }
 
 /// `mulligan card`.
 pub fn cards(plugins: &Path, request: CardRequest, cache: Option<&Path>) -> Result<(), Failure> {
     if !(request.dpi >= 30.0 && request.dpi <= 1200.0) {
-        return Err(Failure::Input(format!("dpi: must be in [30, 1200], got {}", request.dpi)));
+        return Err(Failure::input(format!("dpi: must be in [30, 1200], got {}", request.dpi)));
     }
     let host = load(plugins, &request.task, cache)?;
-    let mut plugin = host.instantiate().map_err(|e| Failure::Other(e.to_string()))?;
+    let mut plugin = host.instantiate().map_err(other)?;
     let info = host.info().clone();
     let entries = match (&request.state, &request.plan) {
         (Some(s), None) => vec![PlanEntry { state: parse_state(s)?, reason: None }],
         (None, Some(p)) => read_plan(p)?,
-        _ => return Err(Failure::Input("give either --state V,V,... or --plan PLAN.json".into())),
+        _ => return Err(Failure::input("give either --state V,V,... or --plan PLAN.json")),
     };
     let mut placements: Vec<Placement> = Vec::with_capacity(entries.len());
     for (i, e) in entries.iter().enumerate() {
         let placement = plugin.place(&e.state).map_err(|err| match err {
             mulligan_host::HostError::Rejected { error, .. } if request.plan.is_some() => {
-                Failure::Input(format!("plan[{i}]: {error}"))
+                Failure::input(format!("plan[{i}]: {error}"))
             }
-            mulligan_host::HostError::Rejected { error, .. } => Failure::Input(error.to_string()),
-            other => Failure::Other(other.to_string()),
+            mulligan_host::HostError::Rejected { error, .. } => Failure::Input(error.into()),
+            other => Failure::Other(other.into()),
         })?;
         placements.push(placement);
     }
@@ -256,33 +254,29 @@ pub fn cards(plugins: &Path, request: CardRequest, cache: Option<&Path>) -> Resu
             "svg" => write(&request.out, svg.as_bytes())?,
             "png" => {
                 let png = card::render(&svg, request.dpi, &fonts)
-                    .map_err(Failure::Other)?
+                    .map_err(Failure::other)?
                     .encode_png()
-                    .map_err(|e| Failure::Other(format!("encoding the PNG: {e}")))?;
+                    .or_other(|| "encoding the PNG")?;
                 write(&request.out, &png)?
             }
             "pdf" => {
-                write(&request.out, &card::pdf(&[card::render(&svg, card::PDF_DPI, &fonts).map_err(Failure::Other)?]))?
+                write(&request.out, &card::pdf(&[card::render(&svg, card::PDF_DPI, &fonts).map_err(Failure::other)?]))?
             }
-            _ => return Err(Failure::Input(format!("out: {} must end in .svg, .png or .pdf", request.out.display()))),
+            _ => return Err(Failure::input(format!("out: {} must end in .svg, .png or .pdf", request.out.display()))),
         }
         eprintln!("wrote {}", request.out.display());
         return Ok(());
     }
-    std::fs::create_dir_all(&request.out)
-        .map_err(|e| Failure::Other(format!("cannot create {}: {e}", request.out.display())))?;
+    std::fs::create_dir_all(&request.out).or_other(|| format!("cannot create {}", request.out.display()))?;
     let mut pages = Vec::with_capacity(total);
     for i in 0..total {
         let c = make(i);
         let svg = card::svg(&c);
         let stem = request.out.join(format!("card-{}", c.id));
         write(&stem.with_extension("svg"), svg.as_bytes())?;
-        let png = card::render(&svg, request.dpi, &fonts).map_err(Failure::Other)?;
-        write(
-            &stem.with_extension("png"),
-            &png.encode_png().map_err(|e| Failure::Other(format!("encoding the PNG: {e}")))?,
-        )?;
-        pages.push(card::render(&svg, card::PDF_DPI, &fonts).map_err(Failure::Other)?);
+        let png = card::render(&svg, request.dpi, &fonts).map_err(Failure::other)?;
+        write(&stem.with_extension("png"), &png.encode_png().or_other(|| "encoding the PNG")?)?;
+        pages.push(card::render(&svg, card::PDF_DPI, &fonts).map_err(Failure::other)?);
         eprint!("\rcard {}/{total}", i + 1);
     }
     let pdf = request.out.join(format!("cards-r{}.pdf", request.round));

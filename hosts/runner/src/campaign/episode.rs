@@ -250,7 +250,7 @@ impl Campaign<'_> {
                             return Ok(());
                         }
                         if std::time::Instant::now() > deadline {
-                            return Err(other(format!(
+                            return Err(Failure::other(format!(
                                 "no outcome label within {:.0} s (the operator's UI labels each episode: success or failure STAGE)",
                                 robot.label_timeout().as_secs_f64()
                             )));
@@ -286,8 +286,8 @@ impl Campaign<'_> {
                 );
             }
             if let Err(e) = result.and(stopped).and(rest) {
-                let (Failure::Input(why) | Failure::Other(why)) = &e;
-                let _ = rec.abort(&mut self.store, why);
+                let why = e.message();
+                let _ = rec.abort(&mut self.store, &why);
                 if let Some(c) = &console {
                     c.message(&format!("the episode stopped: {why}"));
                     c.finished(false, None, true, started.elapsed().as_secs_f64());

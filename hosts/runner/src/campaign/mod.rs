@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 use mulligan_host::{Limits, PlannerHost};
 
 use crate::Failure;
+use crate::{Context, other};
 use config::Config;
 
 /// What `mulligan campaign` was asked to do.
@@ -50,15 +51,13 @@ pub struct ConsoleOptions {
 fn read_config(path: Option<&Path>, seed: Option<u64>) -> Result<(Config, String), Failure> {
     let text = match path {
         None => config::DEFAULT.to_owned(),
-        Some(p) => {
-            std::fs::read_to_string(p).map_err(|e| Failure::Input(format!("cannot read {}: {e}", p.display())))?
-        }
+        Some(p) => std::fs::read_to_string(p).or_input(|| format!("cannot read {}", p.display()))?,
     };
-    let mut config = Config::parse(&text).map_err(|e| Failure::Input(format!("config: {e}")))?;
+    let mut config = Config::parse(&text).or_input(|| "config")?;
     let Some(seed) = seed else { return Ok((config, text)) };
     config.seed = seed;
     let from = path.map_or_else(|| "the embedded defaults".to_owned(), |p| p.display().to_string());
-    let body = toml::to_string(&config).map_err(|e| Failure::Other(format!("config: {e}")))?;
+    let body = toml::to_string(&config).or_other(|| "config")?;
     Ok((config, format!("# {from} with --seed {seed}\n{body}")))
 }
 
@@ -74,8 +73,7 @@ pub fn command(
 ) -> Result<(), Failure> {
     // Episode files are stored by absolute path: a relative `--dir` would be resolved twice
     // (against the working directory when written, against the store's folder when read).
-    let dir =
-        &std::path::absolute(dir).map_err(|e| Failure::Input(format!("dir: cannot resolve {}: {e}", dir.display())))?;
+    let dir = &std::path::absolute(dir).or_input(|| format!("dir: cannot resolve {}", dir.display()))?;
     let exists = run::database(dir).exists();
     match action {
         Action::New => {
@@ -96,32 +94,25 @@ pub fn command(
                 crate::tasks::load(plugins, &config.task, cache)?;
                 run::create(dir, &config, &text)?;
             } else if config.is_some() || seed.is_some() {
-                return Err(Failure::Input(format!(
+                return Err(Failure::input(format!(
                     "config: {} already holds a campaign; its stored configuration is used (drop --config and --seed)",
                     dir.display()
                 )));
             }
             let stored = stored_config(dir)?;
             // What the plugins report (safety stops, rejected messages) is on file afterwards.
-            crate::logging::to_file(&dir.join("campaign.log")).map_err(Failure::Other)?;
+            crate::logging::to_file(&dir.join("campaign.log")).map_err(Failure::other)?;
             log::info!("running campaign {:?} in {} on {}", stored.name, dir.display(), stored.robot);
             let task = crate::tasks::load(plugins, &stored.task, cache)?;
-            let planner_host =
-                PlannerHost::from_file(planner, cache, Limits::default()).map_err(|e| Failure::Other(e.to_string()))?;
-            let runtime =
-                mulligan_learn::Runtime::from_env().map_err(|e| Failure::Other(format!("ONNX Runtime: {e}")))?;
-            let mut campaign = run::Campaign::open(
-                dir,
-                &task,
-                planner_host.instantiate().map_err(|e| Failure::Other(e.to_string()))?,
-            )?;
+            let planner_host = PlannerHost::from_file(planner, cache, Limits::default()).map_err(other)?;
+            let runtime = mulligan_learn::Runtime::from_env().or_other(|| "ONNX Runtime")?;
+            let mut campaign = run::Campaign::open(dir, &task, planner_host.instantiate().map_err(other)?)?;
             let mut progress = progress::Progress::new(mode);
             // The console lives as long as the run; dropping the server stops it.
             let _server = match console {
                 Some(options) => {
                     let c = live_console(&stored, task.info(), options.undo)?;
-                    let server = crate::console::server::serve(c.clone(), &options.server)
-                        .map_err(|e| Failure::Input(format!("--console: {e}")))?;
+                    let server = crate::console::server::serve(c.clone(), &options.server).or_input(|| "--console")?;
                     announce(&server, mode);
                     campaign.console = Some(c);
                     Some(server)
@@ -129,8 +120,8 @@ pub fn command(
                 None => None,
             };
             let result = campaign.run(&runtime, &mut progress);
-            if let (Err(Failure::Input(e) | Failure::Other(e)), Some(c)) = (&result, &campaign.console) {
-                c.message(&format!("the campaign stopped: {e}"));
+            if let (Err(e), Some(c)) = (&result, &campaign.console) {
+                c.message(&format!("the campaign stopped: {}", e.message()));
             }
             if let (Some(c), progress::Mode::Json) = (&campaign.console, mode) {
                 eprintln!("{}", serde_json::json!({ "event": "console-timings", "timings": c.timings() }));
@@ -155,8 +146,7 @@ pub fn command(
         }
         Action::Verify => {
             need(exists, dir)?;
-            let planner_host =
-                PlannerHost::from_file(planner, cache, Limits::default()).map_err(|e| Failure::Other(e.to_string()))?;
+            let planner_host = PlannerHost::from_file(planner, cache, Limits::default()).map_err(other)?;
             let text = verify::verify(dir, &planner_host)?;
             crate::print_text(&text)
         }
@@ -172,10 +162,9 @@ fn live_console(
 ) -> Result<crate::console::Console, Failure> {
     use crate::console::Console;
     if config.robot == config::Robot::FrankaRos2 {
-        let franka =
-            config.ros2.clone().unwrap_or_default().franka(&[]).map_err(|e| Failure::Input(format!("config: {e}")))?;
+        let franka = config.ros2.clone().unwrap_or_default().franka(&[]).or_input(|| "config")?;
         let ui = mulligan_franka_ros2::operator_ui::OperatorUi::new(&franka.dds, &franka.topics, &franka.qos)
-            .map_err(|e| Failure::Other(format!("the console's ROS 2 node: {e}")))?;
+            .or_other(|| "the console's ROS 2 node")?;
         Ok(Console::franka(&config.name, info, config.rounds, ui, undo))
     } else {
         Ok(Console::simulator(&config.name, info, config.rounds))
@@ -208,16 +197,14 @@ pub fn serve_console(
     let stored = stored_config(dir)?;
     let task = crate::tasks::load(plugins, &stored.task, cache)?;
     let console = crate::console::Console::read_only(&stored.name, task.info(), stored.rounds);
-    let server =
-        crate::console::server::serve(console.clone(), &options).map_err(|e| Failure::Input(format!("--bind: {e}")))?;
+    let server = crate::console::server::serve(console.clone(), &options).or_input(|| "--bind")?;
     announce(&server, progress::Mode::Bar);
     eprintln!(
         "  (read-only: what the store holds, refreshed every second; `campaign run --console` serves the live one)"
     );
     let until = seconds.map(|s| std::time::Instant::now() + std::time::Duration::from_secs_f64(s.max(0.0)));
     loop {
-        let store = mulligan_store::store::Store::open_read_only(run::database(dir))
-            .map_err(|e| Failure::Other(e.to_string()))?;
+        let store = mulligan_store::store::Store::open_read_only(run::database(dir)).map_err(other)?;
         let (round, phase, done, total, recent) = crate::console::from_store(&store, &stored)?;
         console.store_view(round, &phase, done, total, recent);
         drop(store);
@@ -232,17 +219,13 @@ fn need(exists: bool, dir: &Path) -> Result<(), Failure> {
     if exists {
         Ok(())
     } else {
-        Err(Failure::Input(format!("dir: no campaign in {} (create one with `mulligan campaign new`)", dir.display())))
+        Err(Failure::input(format!("dir: no campaign in {} (create one with `mulligan campaign new`)", dir.display())))
     }
 }
 
 /// The configuration stored with the campaign in `dir`.
 pub fn stored_config(dir: &Path) -> Result<Config, Failure> {
-    let store =
-        mulligan_store::store::Store::open_read_only(run::database(dir)).map_err(|e| Failure::Other(e.to_string()))?;
-    let campaign = store
-        .campaign()
-        .map_err(|e| Failure::Other(e.to_string()))?
-        .ok_or_else(|| Failure::Other("the store holds no campaign".into()))?;
-    serde_json::from_value(campaign.config).map_err(|e| Failure::Other(format!("the stored configuration: {e}")))
+    let store = mulligan_store::store::Store::open_read_only(run::database(dir)).map_err(other)?;
+    let campaign = store.campaign().map_err(other)?.ok_or_else(|| Failure::other("the store holds no campaign"))?;
+    serde_json::from_value(campaign.config).or_other(|| "the stored configuration")
 }

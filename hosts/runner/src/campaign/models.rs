@@ -12,6 +12,7 @@ use mulligan_store::store::{ArmId, Episode, RoundId};
 use super::config::{Imitate, Method};
 use super::progress::Progress;
 use super::run::Campaign;
+use crate::Context;
 use crate::{Failure, other};
 
 impl Campaign<'_> {
@@ -109,12 +110,12 @@ impl Campaign<'_> {
                 for f in &files {
                     let _ = std::fs::remove_file(f);
                 }
-                return Err(other(format!(
+                return Err(Failure::other(format!(
                     "the models trained for round {round}, arm {} cannot act ({e}); they were not kept: fix the training (a diverged run, NaN weights) and resume",
                     method.as_str()
                 )));
             }
-            let sha = fingerprint(&files).ok_or_else(|| other("cannot read back the models just written"))?;
+            let sha = fingerprint(&files).ok_or_else(|| Failure::other("cannot read back the models just written"))?;
             match stored {
                 // Training is deterministic: files that were lost or damaged come back the same.
                 Some(v) if v.sha256 != sha => {
@@ -123,7 +124,7 @@ impl Campaign<'_> {
                     } else {
                         ""
                     };
-                    return Err(other(format!(
+                    return Err(Failure::other(format!(
                         "the retrained models of round {round}, arm {} differ from the ones recorded ({}){hint}",
                         method.as_str(),
                         v.path
@@ -166,5 +167,5 @@ fn probe_models(runtime: &Runtime, actor: &Path, critic: Option<&Path>) -> Resul
 }
 
 fn write_model(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
-    mulligan_host::fs::write_atomically(path, bytes).map_err(|e| other(format!("cannot write {}: {e}", path.display())))
+    mulligan_host::fs::write_atomically(path, bytes).or_other(|| format!("cannot write {}", path.display()))
 }

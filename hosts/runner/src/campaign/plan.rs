@@ -19,6 +19,7 @@ use serde_json::json;
 
 use super::config::Method;
 use super::run::Campaign;
+use crate::Context;
 use crate::{Failure, other};
 
 /// The inputs of one planner run, as stored with its plan.
@@ -117,7 +118,7 @@ impl AsRun {
                     p.id,
                     CorePick {
                         state: serde_json::from_value(p.pick.initial_state.clone())
-                            .map_err(|e| other(format!("plan {}: pick {}: {e}", plan.id.0, p.id.0)))?,
+                            .or_other(|| format!("plan {}: pick {}", plan.id.0, p.id.0))?,
                         // Uniform picks have no Alg. 2 reason; they are never dropped for a CF demonstration.
                         reason: PickReason::parse(&p.pick.reason).unwrap_or(PickReason::PromotedFailure),
                         evaluation_index: p.pick.evaluation_index.map(|i| i as u32),
@@ -218,10 +219,7 @@ impl Campaign<'_> {
     pub(crate) fn states_of(plan: &Plan) -> Result<Vec<Vec<f64>>, Failure> {
         plan.picks
             .iter()
-            .map(|p| {
-                serde_json::from_value(p.pick.initial_state.clone())
-                    .map_err(|e| other(format!("plan {}: {e}", plan.id.0)))
-            })
+            .map(|p| serde_json::from_value(p.pick.initial_state.clone()).or_other(|| format!("plan {}", plan.id.0)))
             .collect()
     }
 

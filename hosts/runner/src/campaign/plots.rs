@@ -8,6 +8,7 @@
 
 use plotters::prelude::*;
 
+use crate::Context;
 use crate::Failure;
 
 /// One colour per arm, in arm order (ColorBrewer Dark2).
@@ -34,17 +35,16 @@ pub fn save(
     fonts: &std::sync::Arc<resvg::usvg::fontdb::Database>,
 ) -> Result<(), Failure> {
     let write = |file: String, bytes: &[u8]| {
-        mulligan_host::fs::write_atomically(&out.join(&file), bytes)
-            .map_err(|e| Failure::Other(format!("writing {file}: {e}")))
+        mulligan_host::fs::write_atomically(&out.join(&file), bytes).or_other(|| format!("writing {file}"))
     };
     write(format!("{name}.svg"), svg.as_bytes())?;
-    let png = crate::card::render_at(svg, 1.5, fonts).map_err(Failure::Other)?;
-    let bytes = png.encode_png().map_err(|e| Failure::Other(format!("encoding {name}.png: {e}")))?;
+    let png = crate::card::render_at(svg, 1.5, fonts).map_err(Failure::other)?;
+    let bytes = png.encode_png().or_other(|| format!("encoding {name}.png"))?;
     write(format!("{name}.png"), &bytes)
 }
 
 fn failed(e: impl std::fmt::Display) -> Failure {
-    Failure::Other(format!("drawing a plot: {e}"))
+    Failure::other(format!("drawing a plot: {e}"))
 }
 
 /// A series: its name and `(round, value, low, high)` points.

@@ -20,6 +20,7 @@ use serde_json::{Value, json};
 
 use super::config::Method;
 use super::plots;
+use crate::Context;
 use crate::{Failure, other};
 
 /// Everything read from the store, by arm name and round index.
@@ -35,7 +36,7 @@ struct Data {
 
 fn load(dir: &Path, stages: Vec<String>, dims: Vec<(String, f64, f64)>) -> Result<Data, Failure> {
     let store = Store::open_read_only(super::run::database(dir)).map_err(other)?;
-    let campaign = store.campaign().map_err(other)?.ok_or_else(|| other("no campaign"))?;
+    let campaign = store.campaign().map_err(other)?.ok_or_else(|| Failure::other("no campaign"))?;
     let arms_all = store.arms().map_err(other)?;
     let rounds = store.rounds().map_err(other)?;
     let mut episodes = Vec::new();
@@ -122,7 +123,7 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
     let dims: Vec<(String, f64, f64)> =
         info.space.dimensions().iter().map(|d| (d.name.clone(), d.low, d.high)).collect();
     let d = load(dir, stages, dims)?;
-    std::fs::create_dir_all(out).map_err(|e| other(format!("cannot create {}: {e}", out.display())))?;
+    std::fs::create_dir_all(out).or_other(|| format!("cannot create {}", out.display()))?;
     let fonts = crate::card::fonts();
     let mut html = String::new();
     let mut summary = BTreeMap::<String, Value>::new();
@@ -367,8 +368,7 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
     }
     html += "</table><h2>Failure and coverage maps</h2><p>First two reset dimensions; green = success, red = failure, blue = collected initial state.</p>";
     html += &maps;
-    write_atomically(&out.join("index.html"), html.as_bytes())
-        .map_err(|e| other(format!("writing index.html: {e}")))?;
+    write_atomically(&out.join("index.html"), html.as_bytes()).or_other(|| "writing index.html")?;
     // The whole configuration but its name and seed: what `campaign compare` requires the
     // campaigns it pools to share.
     let mut shared = serde_json::to_value(&config).map_err(other)?;
@@ -378,6 +378,6 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
     }
     let summary = json!({ "campaign": d.name, "task": d.task, "rounds": d.rounds, "seed": config.seed, "budget": config.budget, "evaluation": config.evaluation, "config": shared, "results": summary });
     write_atomically(&out.join("summary.json"), serde_json::to_string_pretty(&summary).map_err(other)?.as_bytes())
-        .map_err(|e| other(format!("writing summary.json: {e}")))?;
+        .or_other(|| "writing summary.json")?;
     Ok(())
 }

@@ -21,6 +21,7 @@ use mulligan_robot::{Action, EpisodePurpose, FrameSource, Observation, OperatorE
 use mulligan_store::recorder::{Camera, Record};
 
 use super::config::{self, Config};
+use crate::Context;
 use crate::Failure;
 
 /// A robot for one episode: the [`Robot`] trait, and what the runner records besides the steps.
@@ -94,7 +95,7 @@ impl Robots {
     pub fn new(config: &Config, info: &TaskInfo) -> Result<Self, Failure> {
         let kind = match config.robot {
             config::Robot::MujocoSim => {
-                mulligan_mujoco_sim::check_task(info).map_err(|e| Failure::Input(format!("task: {e}")))?;
+                mulligan_mujoco_sim::check_task(info).or_input(|| "task")?;
                 Kind::Sim
             }
             config::Robot::FrankaRos2 => {
@@ -113,16 +114,15 @@ impl Robots {
             Kind::Ros2 { config, plugin } => {
                 let objects: Vec<String> = placement.objects.iter().map(|o| o.name.clone()).collect();
                 if plugin.is_none() {
-                    let settings = config.franka(&objects).map_err(|e| Failure::Input(format!("config: {e}")))?;
-                    let robot =
-                        FrankaRos2::new(settings).map_err(|e| Failure::Other(format!("the Franka over ROS 2: {e}")))?;
+                    let settings = config.franka(&objects).or_input(|| "config")?;
+                    let robot = FrankaRos2::new(settings).or_other(|| "the Franka over ROS 2")?;
                     *plugin = Some(Box::new((robot, objects.clone())));
                 }
                 let Some((robot, tracked)) = plugin.as_deref_mut() else {
-                    return Err(Failure::Other("the Franka over ROS 2 was not created".into()));
+                    return Err(Failure::other("the Franka over ROS 2 was not created"));
                 };
                 if *tracked != objects {
-                    return Err(Failure::Other(format!(
+                    return Err(Failure::other(format!(
                         "the placement's objects [{}] are not the ones the Franka tracks [{}]",
                         objects.join(", "),
                         tracked.join(", ")

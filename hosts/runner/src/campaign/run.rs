@@ -36,6 +36,7 @@ use super::episode::{EpisodeSpec, Supervision};
 use super::plan::AsRun;
 use super::progress::Progress;
 use super::robot::Robots;
+use crate::Context;
 use crate::console::Console;
 use crate::{Failure, other};
 
@@ -70,32 +71,32 @@ pub fn database(dir: &Path) -> PathBuf {
 pub fn create(dir: &Path, config: &Config, text: &str) -> Result<(), Failure> {
     let db = database(dir);
     if db.exists() {
-        return Err(Failure::Input(format!(
+        return Err(Failure::input(format!(
             "dir: {} already holds a campaign (use `mulligan campaign run`)",
             dir.display()
         )));
     }
-    std::fs::create_dir_all(dir.join("episodes"))
-        .map_err(|e| other(format!("cannot create {}: {e}", dir.display())))?;
-    std::fs::create_dir_all(dir.join("models")).map_err(|e| other(format!("cannot create {}: {e}", dir.display())))?;
+    std::fs::create_dir_all(dir.join("episodes")).or_other(|| format!("cannot create {}", dir.display()))?;
+    std::fs::create_dir_all(dir.join("models")).or_other(|| format!("cannot create {}", dir.display()))?;
     // A `campaign.toml` already in the folder is the user's: never written over with another one.
     let toml = dir.join("campaign.toml");
     if std::fs::read_to_string(&toml).is_ok_and(|existing| existing != text) {
-        return Err(Failure::Input(format!(
+        return Err(Failure::input(format!(
             "dir: {} already has a campaign.toml that is not this configuration (to use it: --config {}; else choose another folder)",
             dir.display(),
             toml.display()
         )));
     }
-    mulligan_host::fs::write_atomically(&toml, text.as_bytes())
-        .map_err(|e| other(format!("cannot write campaign.toml: {e}")))?;
+    mulligan_host::fs::write_atomically(&toml, text.as_bytes()).or_other(|| "cannot write campaign.toml")?;
     // The store is made whole under another name and renamed into place: a crash part way (say
     // between two arms) leaves no campaign with fewer arms, only a file the next try replaces.
     let mut partial = db.clone().into_os_string();
     partial.push(".creating");
     let partial = PathBuf::from(partial);
     let remove = |p: &Path| match std::fs::remove_file(p) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(other(format!("cannot remove {}: {e}", p.display()))),
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            Err(other(e).context(format!("cannot remove {}", p.display())))
+        }
         _ => Ok(()),
     };
     remove(&partial)?;
@@ -117,10 +118,10 @@ pub fn create(dir: &Path, config: &Config, text: &str) -> Result<(), Failure> {
     // With the last connection closed SQLite has checkpointed and removed its log; a log left
     // would hold rows the renamed file lacks.
     if side("-wal").exists() {
-        return Err(other(format!("{} kept its write-ahead log after closing", partial.display())));
+        return Err(Failure::other(format!("{} kept its write-ahead log after closing", partial.display())));
     }
     remove(&side("-shm"))?;
-    std::fs::rename(&partial, &db).map_err(|e| other(format!("cannot create {}: {e}", db.display())))?;
+    std::fs::rename(&partial, &db).or_other(|| format!("cannot create {}", db.display()))?;
     remove(&mulligan_store::store::lock_path(&partial))?;
     Ok(())
 }
@@ -132,13 +133,15 @@ impl<'h> Campaign<'h> {
         let campaign = store
             .campaign()
             .map_err(other)?
-            .ok_or_else(|| Failure::Input(format!("dir: {} holds no campaign", dir.display())))?;
-        let config: Config =
-            serde_json::from_value(campaign.config).map_err(|e| other(format!("the stored configuration: {e}")))?;
-        config.check().map_err(|e| other(format!("the stored configuration: {e}")))?;
+            .ok_or_else(|| Failure::input(format!("dir: {} holds no campaign", dir.display())))?;
+        let config: Config = serde_json::from_value(campaign.config).or_other(|| "the stored configuration")?;
+        config.check().or_other(|| "the stored configuration")?;
         let info = task_host.info().clone();
         if info.id != config.task {
-            return Err(other(format!("the campaign runs {:?}, the plugin loaded is {:?}", config.task, info.id)));
+            return Err(Failure::other(format!(
+                "the campaign runs {:?}, the plugin loaded is {:?}",
+                config.task, info.id
+            )));
         }
         let mut base = None;
         let mut arms = Vec::new();
@@ -149,7 +152,7 @@ impl<'h> Campaign<'h> {
                 // An arm this version does not know is an error, not skipped: its episodes would
                 // silently leave the campaign.
                 let m = Method::parse(&arm.method).ok_or_else(|| {
-                    other(format!(
+                    Failure::other(format!(
                         "the store's arm {:?} runs method {:?}, which this version of mulligan does not know",
                         arm.name, arm.method
                     ))
@@ -157,7 +160,7 @@ impl<'h> Campaign<'h> {
                 arms.push((arm.id, m));
             }
         }
-        let base = base.ok_or_else(|| other("the store has no base arm"))?;
+        let base = base.ok_or_else(|| Failure::other("the store has no base arm"))?;
         let task = task_host.instantiate().map_err(other)?;
         let robots = Robots::new(&config, &info)?;
         Ok(Self {
@@ -446,7 +449,7 @@ impl<'h> Campaign<'h> {
                     .picks
                     .iter()
                     .find(|p| p.id == pick)
-                    .ok_or_else(|| other(format!("pick {} is not in plan {}", pick.0, plan.id.0)))?;
+                    .ok_or_else(|| Failure::other(format!("pick {} is not in plan {}", pick.0, plan.id.0)))?;
                 let spec =
                     EpisodeSpec { rid, round, arm, purpose, supervision, pick: stored, block: None, state: &state };
                 let r = self.run_episode(&spec, Some(policy))?;

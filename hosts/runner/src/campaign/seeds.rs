@@ -16,6 +16,7 @@ use mulligan_host::fs::write_atomically;
 use serde_json::{Value, json};
 
 use super::config::Method;
+use crate::Context;
 use crate::{Failure, other};
 
 /// One campaign's summary, as `report::write` wrote it.
@@ -27,13 +28,13 @@ struct Seed {
 fn read(dir: &Path) -> Result<Seed, Failure> {
     let path = dir.join("report").join("summary.json");
     let text = std::fs::read_to_string(&path).map_err(|e| {
-        Failure::Input(format!(
+        Failure::input(format!(
             "{}: {e} (a campaign writes it when it completes; or run `mulligan campaign report --dir {}`)",
             path.display(),
             dir.display()
         ))
     })?;
-    let summary = summary::parse(&text).map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
+    let summary = summary::parse(&text).or_input(|| format!("{}", path.display()))?;
     Ok(Seed { dir: dir.to_path_buf(), summary })
 }
 
@@ -60,14 +61,14 @@ fn t_interval(xs: &[f64]) -> Value {
 /// `dirs`, which must share the task, rounds, budget and evaluation size and differ in seed.
 pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<(), Failure> {
     if dirs.len() < 2 {
-        return Err(Failure::Input("dirs: compare needs at least two campaign folders".into()));
+        return Err(Failure::input("dirs: compare needs at least two campaign folders"));
     }
     let seeds: Vec<Seed> = dirs.iter().map(|d| read(d)).collect::<Result<_, _>>()?;
     let first = &seeds[0].summary;
     for s in &seeds[1..] {
         for key in ["task", "rounds", "budget", "evaluation"] {
             if s.summary[key] != first[key] {
-                return Err(Failure::Input(format!(
+                return Err(Failure::input(format!(
                     "{}: `{key}` is {} but {} has {}",
                     s.dir.display(),
                     s.summary[key],
@@ -83,7 +84,7 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<(), Failure> {
         if let (Some(a), Some(b)) = (first.get("config"), s.summary.get("config"))
             && let Some(key) = first_difference(a, b, "")
         {
-            return Err(Failure::Input(format!(
+            return Err(Failure::input(format!(
                 "{}: the configuration differs from {}'s at `{key}` ({} against {}): compare pools seeds of one configuration",
                 s.dir.display(),
                 seeds[0].dir.display(),
@@ -95,7 +96,7 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<(), Failure> {
     let mut seen = BTreeMap::new();
     for s in &seeds {
         if let Some(other_dir) = seen.insert(s.summary["seed"].to_string(), s.dir.display().to_string()) {
-            return Err(Failure::Input(format!(
+            return Err(Failure::input(format!(
                 "{}: seed {} is the seed of {other_dir} too",
                 s.dir.display(),
                 s.summary["seed"]
@@ -153,7 +154,7 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<(), Failure> {
         paired.push(json!({ "round": "pooled", "a": a, "b": b, "a_only": all_a, "b_only": all_b, "mcnemar_p": p }));
     }
 
-    std::fs::create_dir_all(out).map_err(|e| other(format!("cannot create {}: {e}", out.display())))?;
+    std::fs::create_dir_all(out).or_other(|| format!("cannot create {}", out.display()))?;
     let svg = super::plots::chart(
         "Evaluation success per round: mean over seeds, Student-t 95%",
         "success rate",
@@ -205,13 +206,12 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<(), Failure> {
         );
     }
     html += "</table>";
-    write_atomically(&out.join("index.html"), html.as_bytes())
-        .map_err(|e| other(format!("writing index.html: {e}")))?;
+    write_atomically(&out.join("index.html"), html.as_bytes()).or_other(|| "writing index.html")?;
     let dirs: Vec<String> = seeds.iter().map(|s| s.dir.display().to_string()).collect();
     let summary = json!({ "task": first["task"], "rounds": rounds, "budget": first["budget"], "evaluation": first["evaluation"],
         "seeds": seed_list, "campaigns": dirs, "arms": per_arm, "paired": paired });
     write_atomically(&out.join("compare.json"), serde_json::to_string_pretty(&summary).map_err(other)?.as_bytes())
-        .map_err(|e| other(format!("writing compare.json: {e}")))
+        .or_other(|| "writing compare.json")
 }
 
 #[cfg(test)]
@@ -268,8 +268,8 @@ mod tests {
         let a = campaign(tmp.path(), 1, [[0.2, 0.4], [0.3, 0.6]], [0, 0]);
         let out = tmp.path().join("report");
         let err = |dirs: &[PathBuf]| match compare(dirs, &out) {
-            Err(Failure::Input(m)) => m,
-            Err(Failure::Other(m)) => panic!("not an input error: {m}"),
+            Err(e @ Failure::Input(_)) => e.message(),
+            Err(e @ Failure::Other(_)) => panic!("not an input error: {}", e.message()),
             Ok(()) => panic!("accepted"),
         };
         assert!(err(std::slice::from_ref(&a)).contains("at least two"));

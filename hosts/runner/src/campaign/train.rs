@@ -13,11 +13,12 @@ use mulligan_store::store::{Episode, Store};
 
 use super::config::Config;
 use super::progress::Progress;
-use crate::{Failure, other};
+use crate::Context;
+use crate::Failure;
 
 /// The training set of `episodes` (finished episodes of the store).
 pub fn training_set(store: &Store, episodes: &[Episode]) -> Result<TrainingSet, Failure> {
-    TrainingSet::from_episodes(store, episodes).map_err(|e| other(format!("training data: {e}")))
+    TrainingSet::from_episodes(store, episodes).or_other(|| "training data")
 }
 
 /// Trains the actor and returns its ONNX bytes.
@@ -33,9 +34,8 @@ pub fn actor(set: &TrainingSet, config: &Config, seed: u64, progress: &mut Progr
         ..ActorConfig::default()
     };
     let trained = train_actor(set, &cfg, &mut |p| progress.training(p.model, p.step, p.steps, p.loss))
-        .map_err(|e| other(format!("training the actor: {e}")))?;
-    mulligan_learn::onnx::export_actor(&trained.net, &trained.spec)
-        .map_err(|e| other(format!("exporting the actor: {e}")))
+        .or_other(|| "training the actor")?;
+    mulligan_learn::onnx::export_actor(&trained.net, &trained.spec).or_other(|| "exporting the actor")
 }
 
 /// Trains the critic and returns its ONNX bytes.
@@ -51,9 +51,8 @@ pub fn critic(set: &TrainingSet, config: &Config, seed: u64, progress: &mut Prog
         ..CriticConfig::default()
     };
     let trained = train_critic(set, &cfg, &mut |p| progress.training(p.model, p.step, p.steps, p.loss))
-        .map_err(|e| other(format!("training the critic: {e}")))?;
-    mulligan_learn::onnx::export_critic(&trained.net, &trained.spec)
-        .map_err(|e| other(format!("exporting the critic: {e}")))
+        .or_other(|| "training the critic")?;
+    mulligan_learn::onnx::export_critic(&trained.net, &trained.spec).or_other(|| "exporting the critic")
 }
 
 /// The external trainer's job for one round (`critic`: the round needs a critic too).
@@ -85,11 +84,11 @@ pub fn external(
         progress.note(&format!("stopped the trainer an earlier run left in {}", work.display()));
     }
     if work.exists() {
-        std::fs::remove_dir_all(work).map_err(|e| other(format!("cannot empty {}: {e}", work.display())))?;
+        std::fs::remove_dir_all(work).or_other(|| format!("cannot empty {}", work.display()))?;
     }
     progress.note(&format!("training with `{}` in {}", job.command, work.display()));
-    let out = run_external(store, episodes, work, job).map_err(|e| other(format!("training: {e}")))?;
-    let read = |p: &Path| std::fs::read(p).map_err(|e| other(format!("{}: {e}", p.display())));
+    let out = run_external(store, episodes, work, job).or_other(|| "training")?;
+    let read = |p: &Path| std::fs::read(p).or_other(|| format!("{}", p.display()));
     let critic = match &out.critic {
         Some((path, _)) => Some(read(path)?),
         None => None,

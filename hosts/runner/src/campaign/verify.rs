@@ -12,6 +12,7 @@ use mulligan_store::store::{Episode, EpisodeStatus, NewPick, Plan, Store};
 
 use super::config::Method;
 use super::plan::{AsRun, PlanInputs};
+use crate::Context;
 use crate::{Failure, other};
 
 /// The plan's picks recomputed from its stored inputs by the function the run made it with
@@ -19,7 +20,7 @@ use crate::{Failure, other};
 /// computes it, natively only for uniform states.
 fn recompute(plan: &Plan, planner: &mut mulligan_host::Planner) -> Result<Vec<(&'static str, Vec<NewPick>)>, Failure> {
     let inputs: PlanInputs = serde_json::from_value(plan.inputs.clone())
-        .map_err(|e| Failure::Other(format!("plan {}: its stored inputs cannot be read: {e}", plan.id.0)))?;
+        .or_other(|| format!("plan {}: its stored inputs cannot be read", plan.id.0))?;
     let mut out = Vec::new();
     if inputs.hosted() {
         out.push(("component", inputs.compute(Some(planner))?));
@@ -48,7 +49,7 @@ fn replay(
     let mut done = Vec::new();
     for e in episodes.iter().filter(ours).filter(|e| e.status == EpisodeStatus::Finished) {
         let state: Vec<f64> = serde_json::from_value(e.initial_state.clone())
-            .map_err(|err| other(format!("episode {}: initial_state: {err}", e.id.0)))?;
+            .map_err(|err| Failure::other(format!("episode {}: initial_state: {err}", e.id.0)))?;
         done.push((e.pick, e.purpose, state));
     }
     let mut run = AsRun::new(plan)?;
@@ -132,7 +133,7 @@ pub fn verify(dir: &Path, planner_host: &PlannerHost) -> Result<String, Failure>
         }
     }
     if bad > 0 {
-        return Err(Failure::Other(format!("{bad} recomputation(s) differ from the stored plans:\n{text}")));
+        return Err(Failure::other(format!("{bad} recomputation(s) differ from the stored plans:\n{text}")));
     }
     text += &format!(
         "all {plans} plans recomputed bit for bit from their stored inputs, and every collection's episodes run in the order its plan and counterfactual requests give\n"

@@ -890,7 +890,7 @@ pub fn from_store(
     config: &crate::campaign::config::Config,
 ) -> Result<(u32, String, usize, usize, Vec<Finished>), crate::Failure> {
     use mulligan_store::store::EpisodeStatus;
-    let fail = |e: mulligan_store::store::StoreError| crate::Failure::Other(e.to_string());
+    let fail = |e: mulligan_store::store::StoreError| crate::Failure::Other(e.into());
     let rounds = store.rounds().map_err(fail)?;
     let episodes = store.episodes().map_err(fail)?;
     let Some(newest) = rounds.iter().max_by_key(|r| r.index) else {

@@ -97,7 +97,8 @@ pub use mulligan_payload::record::{Camera, Record, StageEventKind};
 
 use crate::cdr::{COMPRESSED_IMAGE_SCHEMA, IMAGE_SCHEMA, JOINT_STATE_SCHEMA, POSE_STAMPED_SCHEMA};
 use crate::mcap_writer::McapWriter;
-use crate::store::{EpisodeId, EpisodeOutcome, NewEpisode, Store, StoreError, hex};
+use crate::store::{EpisodeId, EpisodeOutcome, NewEpisode, Store, StoreError};
+use mulligan_core::hash::hex;
 
 // The recorder's parts; each sees this module's names (`use super::*`).
 mod channels;

@@ -1,25 +1,10 @@
 //! Hashes the store keeps and checks: sha256 of files as lower-case hex, and the canonical JSON
 //! (and its sha256) of a plan's inputs.
 
+pub use mulligan_core::hash::sha256_hex;
 use serde_json::Value;
-use sha2::{Digest, Sha256};
 
 use super::error::{Result, invalid};
-
-/// The lower-case hex sha256 of `bytes`.
-pub fn sha256_hex(bytes: &[u8]) -> String {
-    hex(&Sha256::digest(bytes))
-}
-
-pub(crate) fn hex(bytes: &[u8]) -> String {
-    const DIGITS: &[u8; 16] = b"0123456789abcdef";
-    let mut s = String::with_capacity(bytes.len() * 2);
-    for &b in bytes {
-        s.push(DIGITS[usize::from(b >> 4)] as char);
-        s.push(DIGITS[usize::from(b & 15)] as char);
-    }
-    s
-}
 
 /// The canonical serialization of planner inputs: compact JSON with object keys sorted
 /// (serde_json's map is ordered), numbers as serde_json prints them (shortest round-trip form).

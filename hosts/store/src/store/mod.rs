@@ -42,7 +42,6 @@ mod rows;
 pub use error::{Result, StoreError};
 use error::{invalid, sql_err};
 use hash::check_sha;
-pub(crate) use hash::hex;
 pub use hash::{canonical_json, canonical_sha256, sha256_hex};
 pub use lock::lock_path;
 use lock::lock_writer;
