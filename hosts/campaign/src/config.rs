@@ -181,17 +181,21 @@ pub enum Robot {
     /// The Franka over ROS 2 (the `[ros2]` table), one DDS participant for the whole run.
     #[serde(rename = "franka-ros2")]
     FrankaRos2,
+    /// The lab's own code runs the episodes, through the runner's HTTP API (`/v1/`).
+    #[serde(rename = "external")]
+    External,
 }
 
 impl Robot {
     /// Every robot.
-    pub const ALL: [Robot; 2] = [Robot::MujocoSim, Robot::FrankaRos2];
+    pub const ALL: [Robot; 3] = [Robot::MujocoSim, Robot::FrankaRos2, Robot::External];
 
     /// The stable name, as in the configuration.
     pub fn as_str(self) -> &'static str {
         match self {
             Robot::MujocoSim => MUJOCO_SIM,
             Robot::FrankaRos2 => FRANKA_ROS2,
+            Robot::External => EXTERNAL,
         }
     }
 }
@@ -205,6 +209,8 @@ impl std::fmt::Display for Robot {
 pub const MUJOCO_SIM: &str = "mujoco-sim";
 /// The Franka over ROS 2 (`mulligan-franka-ros2`), configured by the `[ros2]` table.
 pub const FRANKA_ROS2: &str = "franka-ros2";
+/// The lab's own code, through the runner's HTTP API.
+pub const EXTERNAL: &str = "external";
 
 /// The `[ros2]` table (`robot = "franka-ros2"` only): the plugin's own schema
 /// ([`mulligan_franka_ros2::settings`]), checked key by key there.

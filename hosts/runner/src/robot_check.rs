@@ -8,7 +8,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use crate::Failure;
-use crate::campaign::config::{Config, MUJOCO_SIM, Robot};
+use crate::campaign::config::{Config, EXTERNAL, MUJOCO_SIM, Robot};
 use crate::{Context, other};
 
 /// Runs the check and prints its table (or JSON).
@@ -19,11 +19,15 @@ pub fn run(config: &Path, seconds: f64, json: bool, plugins: &Path, cache: Optio
     let text = std::fs::read_to_string(config).or_input(|| format!("--config {}", config.display()))?;
     let config = Config::parse(&text).or_input(|| "config")?;
     match config.robot {
-        Robot::MujocoSim => {
+        Robot::MujocoSim | Robot::External => {
+            let (name, what) = match config.robot {
+                Robot::External => (EXTERNAL, "the lab's code runs the episodes through the runner's /v1/ API"),
+                _ => (MUJOCO_SIM, "simulated in this process"),
+            };
             if json {
-                println!("{}", serde_json::json!({"robot": MUJOCO_SIM, "ready": true, "topics": []}));
+                println!("{}", serde_json::json!({"robot": name, "ready": true, "topics": []}));
             } else {
-                println!("robot {MUJOCO_SIM}: simulated in this process, nothing to connect\n\nready");
+                println!("robot {name}: {what}, nothing to connect\n\nready");
             }
             Ok(())
         }

@@ -581,3 +581,91 @@ fn the_sdk_example_plugin_installs_and_runs_a_round_in_the_simulator() {
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("task: unsupported task") && err.contains("[\"grasp\", \"insert\"]"), "{err}");
 }
+
+/// `robot = "external"` through the Python client (`mulligan_planner.campaign`): the lab's code
+/// (`support/external_client.py`) answers every episode the campaign offers with the recording
+/// and outcome the same campaign gave that episode on the native simulator. The plans, the
+/// blinding, the models and the report come out the same; bad reports are refused naming the
+/// field, and change nothing.
+#[test]
+fn an_external_robot_through_the_python_client_gives_the_native_campaign() {
+    let tmp = tempfile::tempdir().unwrap();
+    let native = tmp.path().join("native");
+    ok(command(&[
+        "campaign",
+        "run",
+        "--dir",
+        native.to_str().unwrap(),
+        "--config",
+        config(tmp.path()).to_str().unwrap(),
+    ])
+    .args(["--progress", "quiet"])
+    .output()
+    .unwrap());
+    // The answers: each finished native episode in order, its state, recording and outcome.
+    let store = mulligan_store::Store::open_read_only(native.join("campaign.sqlite")).unwrap();
+    let stages = ["grasp", "insert"];
+    let answers: Vec<serde_json::Value> = store
+        .episodes()
+        .unwrap()
+        .into_iter()
+        .map(|e| {
+            let o = e.finished.expect("finished").outcome;
+            serde_json::json!({
+                "state": e.initial_state,
+                "mcap": e.mcap_path,
+                "success": o.success,
+                "failed_stage": o.failed_stage.map(|s| stages.iter().position(|n| *n == s).expect("a stage")),
+                "duration_s": o.duration_s,
+            })
+        })
+        .collect();
+    let answers_path = tmp.path().join("answers.json");
+    std::fs::write(&answers_path, serde_json::to_string(&answers).unwrap()).unwrap();
+
+    let external = tmp.path().join("external");
+    let cfg = tmp.path().join("external.toml");
+    std::fs::write(&cfg, TINY.replace("robot = \"mujoco-sim\"", "robot = \"external\"")).unwrap();
+    let mut run = command(&["campaign", "run", "--dir", external.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+        .args(["--progress", "json", "--console", "127.0.0.1:0"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(run.stderr.take().unwrap()).lines();
+    let api = loop {
+        let line = lines.next().expect("the campaign's announcement").unwrap();
+        if let Ok(v) = serde_json::from_str::<serde_json::Value>(&line)
+            && v["event"] == "console"
+        {
+            break v["api"].as_str().expect("the episode API's address").trim_end_matches("/v1/").to_owned();
+        }
+    };
+    let drain = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>().join("\n"));
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let python =
+        std::env::var_os("MULLIGAN_PYTHON").map(PathBuf::from).unwrap_or_else(|| root.join(".venv/bin/python"));
+    let client = Command::new(python)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/support/external_client.py"))
+        .args([&api, answers_path.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let status = run.wait().unwrap();
+    let log = drain.join().unwrap();
+    assert!(client.status.success(), "client: {}\ncampaign: {log}", String::from_utf8_lossy(&client.stderr));
+    assert!(status.success(), "campaign: {log}");
+    let said: serde_json::Value = serde_json::from_slice(&client.stdout).unwrap();
+    assert_eq!(said["episodes"], answers.len(), "{said}");
+    assert_eq!(said["refused"], serde_json::json!(["id", "failed_stage", "duration_s", "recording"]), "{said}");
+    assert!(said["models"].as_u64().unwrap() > 0 && !said["labels"].as_array().unwrap().is_empty(), "{said}");
+
+    assert_eq!(fingerprint(&external), fingerprint(&native), "plans and results");
+    let keys = |dir: &Path| {
+        let s = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+        let rounds = s.rounds().unwrap();
+        let blocks: Vec<_> =
+            rounds.iter().flat_map(|r| s.evaluation_blocks(r.id).unwrap()).map(|b| (b.index, b.keys)).collect();
+        let models: Vec<_> = rounds.iter().flat_map(|r| s.model_versions(r.id).unwrap()).map(|m| m.sha256).collect();
+        (blocks, models)
+    };
+    assert_eq!(keys(&external), keys(&native), "blinding keys and models");
+}

@@ -28,6 +28,8 @@ pub struct Message {
     pub topic: String,
     /// The message's sequence number.
     pub sequence: u32,
+    /// When it was logged (nanoseconds; for an episode, since it started).
+    pub log_time: u64,
     /// Its data.
     pub data: Vec<u8>,
 }
@@ -86,7 +88,7 @@ impl<'a> Cursor<'a> {
 /// What a read hands on: a channel (its topic), then each message (its topic, sequence, data).
 trait Visit {
     fn channel(&mut self, topic: &str);
-    fn message(&mut self, topic: &str, sequence: u32, data: &[u8]);
+    fn message(&mut self, topic: &str, sequence: u32, log_time: u64, data: &[u8]);
 }
 
 /// Reads the records of `body` (the whole file's after its magic, or one chunk's), handing the
@@ -112,10 +114,10 @@ fn read_records(
             OP_MESSAGE => {
                 let channel = r.u16("message channel id")?;
                 let sequence = r.u32("message sequence")?;
-                let _log_time = r.u64("message log time")?;
+                let log_time = r.u64("message log time")?;
                 let _publish_time = r.u64("message publish time")?;
                 let topic = channels.get(&channel).ok_or_else(|| format!("a message on unknown channel {channel}"))?;
-                out.message(topic, sequence, r.b);
+                out.message(topic, sequence, log_time, r.b);
             }
             OP_CHUNK if !top => return Err("a chunk inside a chunk".into()),
             OP_CHUNK => {
@@ -161,8 +163,8 @@ fn read(bytes: &[u8], out: &mut impl Visit) -> Result<(), String> {
 impl Visit for Vec<Message> {
     fn channel(&mut self, _: &str) {}
 
-    fn message(&mut self, topic: &str, sequence: u32, data: &[u8]) {
-        self.push(Message { topic: topic.to_owned(), sequence, data: data.to_vec() });
+    fn message(&mut self, topic: &str, sequence: u32, log_time: u64, data: &[u8]) {
+        self.push(Message { topic: topic.to_owned(), sequence, log_time, data: data.to_vec() });
     }
 }
 
@@ -171,7 +173,7 @@ impl Visit for BTreeMap<String, u64> {
         self.entry(topic.to_owned()).or_insert(0);
     }
 
-    fn message(&mut self, topic: &str, _: u32, _: &[u8]) {
+    fn message(&mut self, topic: &str, _: u32, _: u64, _: &[u8]) {
         *self.entry(topic.to_owned()).or_insert(0) += 1;
     }
 }
@@ -230,7 +232,8 @@ mod tests {
         ch.extend(b"/tx");
         let mut m = vec![1, 0];
         m.extend(7u32.to_le_bytes());
-        m.extend([0; 16]);
+        m.extend(42u64.to_le_bytes());
+        m.extend([0; 8]);
         m.extend(b"hi");
         [record(OP_CHANNEL, &ch), record(OP_MESSAGE, &m)].concat()
     }
@@ -239,7 +242,7 @@ mod tests {
     fn messages_are_read_from_chunks_and_bad_sizes_are_refused() {
         let inner = channel_and_message();
         let ok = file(&[chunk(inner.len() as u64, "", &inner)]);
-        assert_eq!(messages(&ok).unwrap(), [Message { topic: "/tx".into(), sequence: 7, data: b"hi".to_vec() }]);
+        assert_eq!(messages(&ok).unwrap(), [Message { topic: "/tx".into(), sequence: 7, log_time: 42, data: b"hi".to_vec() }]);
         let mut unused = vec![2, 0, 0, 0];
         unused.extend(5u32.to_le_bytes());
         unused.extend(b"/idle");

@@ -12,7 +12,9 @@ use mulligan_store::recorder::{Outcome as RecOutcome, Record, Recorder, Recorder
 use mulligan_store::store::{ArmId, BlockId, NewEpisode, Pick, RoundId};
 use serde_json::json;
 
+use super::external::{ExternalEpisode, Models, NextEpisode, PolicyUse};
 use super::progress::EpisodeReport;
+use super::robot::EpisodeRobot;
 use super::run::Campaign;
 use crate::console::{Console, EpisodeSetup, Frame};
 use crate::{Failure, other};
@@ -74,24 +76,47 @@ impl Campaign<'_> {
                 EpisodePurpose::Collection if !supervised => EpisodePurpose::Evaluation,
                 p => p,
             };
-            // The console: the blinded label of an evaluation episode, never its arm.
+            // The console and the lab's code: the blinded label of an evaluation episode, never
+            // its arm.
+            let label = match block {
+                Some(b) => self
+                    .store
+                    .evaluation_blocks(rid)
+                    .map_err(other)?
+                    .into_iter()
+                    .find(|x| x.id == b)
+                    .and_then(|x| x.keys.into_iter().find(|(a, _)| *a == arm))
+                    .map(|(_, l)| l),
+                None => None,
+            };
             let console = self.console.clone();
             if let Some(c) = &console {
                 c.between_episodes();
-                let label = match block {
-                    Some(b) => self
-                        .store
-                        .evaluation_blocks(rid)
-                        .map_err(other)?
-                        .into_iter()
-                        .find(|x| x.id == b)
-                        .and_then(|x| x.keys.into_iter().find(|(a, _)| *a == arm))
-                        .map(|(_, l)| l),
-                    None => None,
-                };
-                c.setup(&EpisodeSetup { round, purpose: robot_purpose, label, state, placement: &placement });
+                c.setup(&EpisodeSetup {
+                    round,
+                    purpose: robot_purpose,
+                    label: label.clone(),
+                    state,
+                    placement: &placement,
+                });
             }
-            let mut robot = self.robots.episode(episode_seed, &placement)?;
+            let mut robot: Box<dyn EpisodeRobot + '_> = match self.robots.external() {
+                Some(api) => {
+                    let (next, actor, critic) = self.next_external(
+                        round,
+                        arm,
+                        robot_purpose,
+                        supervised,
+                        label,
+                        state,
+                        &placement,
+                        episode_seed,
+                        policy.is_some(),
+                    );
+                    Box::new(ExternalEpisode::new(api, next, actor, critic))
+                }
+                None => self.robots.episode(episode_seed, &placement)?,
+            };
             let mut obs = match robot.reset(&placement, robot_purpose) {
                 Ok(o) => o,
                 Err(e) => {
@@ -101,6 +126,12 @@ impl Campaign<'_> {
                     return Err(other(e));
                 }
             };
+            if let Some(reason) = robot.aborted() {
+                // Called off before it started: nothing recorded, offered again.
+                log::info!("{} episode aborted by the lab's code: {reason}", purpose.as_str());
+                continue;
+            }
+            let frameless = robot.frameless();
             let cameras = robot.recorder_cameras();
             let operator_labels = robot.operator_labels();
             if let Some(c) = &console {
@@ -128,6 +159,10 @@ impl Campaign<'_> {
             let ns = |t: f64| (t.max(0.0) * 1e9) as u64;
             let result = (|| -> Result<(), Failure> {
                 loop {
+                    // An external episode reported without its recording has no frames to record.
+                    if frameless {
+                        break;
+                    }
                     rec.record(ns(obs.time), Record::Observation { step: step_index, values: obs.values.clone() })
                         .map_err(other)?;
                     let steps = match (robot.controller(), policy.as_deref_mut()) {
@@ -405,6 +440,47 @@ fn raw_png(image: &mulligan_store::cdr::Image) -> Option<Vec<u8>> {
 
 /// An operator's label, if its failed stage is one the task has (`stages` of them); a label
 /// naming another stage (it can come from the network) is dropped with a warning.
+impl Campaign<'_> {
+    /// What the lab's code is told about an external episode, and the models it deploys.
+    #[allow(clippy::too_many_arguments)]
+    fn next_external(
+        &self,
+        round: u32,
+        arm: ArmId,
+        purpose: EpisodePurpose,
+        supervised: bool,
+        label: Option<String>,
+        state: &[f64],
+        placement: &mulligan_core::task::Placement,
+        seed: u64,
+        deployed: bool,
+    ) -> (NextEpisode, Option<std::path::PathBuf>, Option<std::path::PathBuf>) {
+        let method = self.arms.iter().find(|(a, _)| *a == arm).map(|(_, m)| *m);
+        let (actor, critic, policy) = match method.filter(|_| deployed) {
+            Some(m) => {
+                let (_, actor, critic) = self.model_files(round, m);
+                let rerank = m.critic() && round >= self.config.policy.rerank_from_round;
+                let best_of_n = if rerank { self.config.policy.best_of_n as u32 } else { 1 };
+                (Some(actor), m.critic().then_some(critic), Some(PolicyUse { seed, best_of_n, rerank }))
+            }
+            None => (None, None, None),
+        };
+        let next = NextEpisode {
+            id: 0,
+            round,
+            purpose: purpose.as_str(),
+            supervised,
+            label,
+            initial_state: state.to_vec(),
+            placement: placement.clone(),
+            models: actor.as_ref().map(|_| Models { actor: String::new(), critic: None }),
+            policy,
+            horizon_steps: self.config.horizon_steps,
+        };
+        (next, actor, critic)
+    }
+}
+
 fn valid_label(o: TaskOutcome, stages: usize) -> Option<TaskOutcome> {
     match o.failed_stage {
         Some(s) if s as usize >= stages => {

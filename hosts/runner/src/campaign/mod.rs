@@ -5,6 +5,7 @@
 
 pub use mulligan_campaign::config;
 pub mod episode;
+pub mod external;
 pub mod models;
 pub mod plan;
 pub mod plots;
@@ -44,6 +45,19 @@ pub struct ConsoleOptions {
     pub server: crate::console::server::Options,
     /// How long an outcome label can be undone.
     pub undo: std::time::Duration,
+}
+
+impl Default for ConsoleOptions {
+    /// `--console`'s defaults: 127.0.0.1:7878, no token, 3 s to undo a label.
+    fn default() -> Self {
+        ConsoleOptions {
+            server: crate::console::server::Options {
+                bind: std::net::SocketAddr::from(([127, 0, 0, 1], 7878)),
+                token: None,
+            },
+            undo: std::time::Duration::from_secs(3),
+        }
+    }
 }
 
 /// The configuration at `path` (default: the embedded one) and the text to store with the
@@ -108,18 +122,28 @@ pub fn command(
             let runtime = mulligan_learn::Runtime::from_env().or_other(|| "ONNX Runtime")?;
             let mut campaign = run::Campaign::open(dir, &task, planner_host.instantiate().map_err(other)?)?;
             let mut progress = progress::Progress::new(mode);
-            // The console lives as long as the run; dropping the server stops it.
+            // The console lives as long as the run; dropping the server stops it. An external
+            // robot's episode API is served by it, so it runs then even without `--console`.
+            let external = campaign.external();
+            let console = match (console, &external) {
+                (None, Some(_)) => Some(ConsoleOptions::default()),
+                (c, _) => c,
+            };
             let _server = match console {
                 Some(options) => {
                     let c = live_console(&stored, task.info(), options.undo)?;
-                    let server = crate::console::server::serve(c.clone(), &options.server).or_input(|| "--console")?;
-                    announce(&server, mode);
+                    let server = crate::console::server::serve(c.clone(), external.clone(), &options.server)
+                        .or_input(|| "--console")?;
+                    announce(&server, mode, external.is_some());
                     campaign.console = Some(c);
                     Some(server)
                 }
                 None => None,
             };
             let result = campaign.run(&runtime, &mut progress);
+            if let Some(x) = &external {
+                x.complete();
+            }
             if let (Err(e), Some(c)) = (&result, &campaign.console) {
                 c.message(&format!("the campaign stopped: {}", e.message()));
             }
@@ -171,13 +195,22 @@ fn live_console(
     }
 }
 
-/// Prints where the console is (a JSON line for `--progress json`).
-fn announce(server: &crate::console::server::Server, mode: progress::Mode) {
+/// Prints where the console is (a JSON line for `--progress json`), and the episode API when the
+/// robot is external.
+fn announce(server: &crate::console::server::Server, mode: progress::Mode, external: bool) {
     let url = server.url();
+    let api = format!("http://{}/v1/", server.addr);
     if mode == progress::Mode::Json {
-        eprintln!("{}", serde_json::json!({ "event": "console", "url": url, "addr": server.addr.to_string() }));
+        let mut line = serde_json::json!({ "event": "console", "url": url, "addr": server.addr.to_string() });
+        if external {
+            line["api"] = serde_json::json!(api);
+        }
+        eprintln!("{line}");
     } else {
         eprintln!("operator console: {url}");
+        if external {
+            eprintln!("episode API for the lab's code: {api} (GET {api}episodes/next)");
+        }
         if server.token.is_some() {
             eprintln!("  (the token in that URL is needed by every browser that opens it)");
         }
@@ -197,8 +230,8 @@ pub fn serve_console(
     let stored = stored_config(dir)?;
     let task = crate::tasks::load(plugins, &stored.task, cache)?;
     let console = crate::console::Console::read_only(&stored.name, task.info(), stored.rounds);
-    let server = crate::console::server::serve(console.clone(), &options).or_input(|| "--bind")?;
-    announce(&server, progress::Mode::Bar);
+    let server = crate::console::server::serve(console.clone(), None, &options).or_input(|| "--bind")?;
+    announce(&server, progress::Mode::Bar, false);
     eprintln!(
         "  (read-only: what the store holds, refreshed every second; `campaign run --console` serves the live one)"
     );

@@ -47,6 +47,14 @@ impl Campaign<'_> {
         Ok((actor, critic))
     }
 
+    /// Where the models of `method`'s arm for `round` are: their stem, the actor and the critic.
+    pub(crate) fn model_files(&self, round: u32, method: Method) -> (String, PathBuf, PathBuf) {
+        let dir = self.dir.join("models");
+        let stem = format!("r{round}-{}", method.as_str().replace('+', "-"));
+        let (actor, critic) = (dir.join(format!("{stem}-actor.onnx")), dir.join(format!("{stem}-critic.onnx")));
+        (stem, actor, critic)
+    }
+
     /// The policy of `arm` for `round`: its models trained unless the stored model version's
     /// files are there (one checkpoint shared by every arm in round 1), probed, recorded, loaded.
     pub(crate) fn policy(
@@ -59,9 +67,7 @@ impl Campaign<'_> {
         progress: &mut Progress,
     ) -> Result<Policy, Failure> {
         let dir = self.dir.join("models");
-        let stem = format!("r{round}-{}", method.as_str().replace('+', "-"));
-        let (actor_path, critic_path) =
-            (dir.join(format!("{stem}-actor.onnx")), dir.join(format!("{stem}-critic.onnx")));
+        let (stem, actor_path, critic_path) = self.model_files(round, method);
         let need_critic = method.critic();
         // One model version per arm and round: the actor, and the critic for critic arms; its
         // sha256 covers both files.

@@ -21,6 +21,7 @@ use mulligan_robot::{Action, EpisodePurpose, FrameSource, Observation, OperatorE
 use mulligan_store::recorder::{Camera, Record};
 
 use super::config::{self, Config};
+use super::external::External;
 use crate::Context;
 use crate::Failure;
 
@@ -58,6 +59,18 @@ pub trait EpisodeRobot: Robot {
     fn health(&self) -> RobotHealth {
         RobotHealth::default()
     }
+
+    /// Why the episode was called off at its reset (by the lab's code, for an external robot):
+    /// nothing is recorded and the episode is offered again.
+    fn aborted(&self) -> Option<&str> {
+        None
+    }
+
+    /// The episode ran with no frames to record (an external robot's episode reported without
+    /// its recording): the loop records none and takes the operator's label.
+    fn frameless(&self) -> bool {
+        false
+    }
 }
 
 /// Messages a robot plugin rejected (undecodable, out of range, wrong frame, out of order) and
@@ -83,6 +96,8 @@ pub struct Robots {
 
 enum Kind {
     Sim,
+    /// The lab's own code, through the API.
+    External(External),
     /// The plugin (boxed: it is large) with the objects it tracks, once created.
     Ros2 {
         config: Box<super::config::Ros2Config>,
@@ -101,8 +116,17 @@ impl Robots {
             config::Robot::FrankaRos2 => {
                 Kind::Ros2 { config: Box::new(config.ros2.clone().unwrap_or_default()), plugin: None }
             }
+            config::Robot::External => Kind::External(External::new(info)),
         };
         Ok(Robots { horizon: config.horizon_steps, kind })
+    }
+
+    /// The API of an external robot, which the console's server serves.
+    pub fn external(&self) -> Option<&External> {
+        match &self.kind {
+            Kind::External(api) => Some(api),
+            _ => None,
+        }
     }
 
     /// The robot for an episode with seed `seed` (the simulator's operator variation) at
@@ -111,6 +135,9 @@ impl Robots {
         let horizon = self.horizon;
         match &mut self.kind {
             Kind::Sim => Ok(Box::new(SimRobot::new(SimConfig { seed, horizon, ..SimConfig::default() }))),
+            Kind::External(_) => {
+                Err(Failure::other("an external episode is made with what it is (ExternalEpisode::new)"))
+            }
             Kind::Ros2 { config, plugin } => {
                 let objects: Vec<String> = placement.objects.iter().map(|o| o.name.clone()).collect();
                 if plugin.is_none() {

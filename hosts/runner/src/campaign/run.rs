@@ -127,6 +127,11 @@ pub fn create(dir: &Path, config: &Config, text: &str) -> Result<(), Failure> {
 }
 
 impl<'h> Campaign<'h> {
+    /// The episode API, when the campaign's robot is the lab's own code.
+    pub fn external(&self) -> Option<super::external::External> {
+        self.robots.external().cloned()
+    }
+
     /// Opens the campaign in `dir` (the store marks an episode left in flight as aborted).
     pub fn open(dir: &Path, task_host: &'h TaskHost, planner: Planner<'h>) -> Result<Self, Failure> {
         let store = Store::open(database(dir)).map_err(other)?;

@@ -9,6 +9,9 @@
 //! or that cookie. On loopback the `Host` must be a loopback name (no DNS rebinding). Actions and
 //! WebSockets carry an `Origin` that must be this server's. One console acts at a time: the first
 //! connection holds control, the others are read-only and say so ([`super::Console::connect`]).
+//!
+//! **The episode API** (`robot = "external"`): `/v1/…`, under the same rules, for the lab's code
+//! that runs the episodes ([`crate::campaign::external`]); `GET /v1/openapi.json` describes it.
 
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
@@ -19,10 +22,11 @@ use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, Uri, header};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
+use axum::routing::{get, post, put};
 use serde_json::json;
 
 use super::{Console, Refusal, Request};
+use crate::campaign::external::{ApiError, External, MAX_RECORDING_BYTES};
 
 const INDEX: &str = include_str!("assets/index.html");
 const SCRIPT: &str = include_str!("assets/console.js");
@@ -94,18 +98,20 @@ pub fn token_for(loopback: bool, given: Option<&str>) -> std::io::Result<Option<
 #[derive(Clone)]
 struct App {
     console: Console,
+    external: Option<External>,
     token: Option<String>,
     loopback: bool,
 }
 
-/// Starts the server for `console`. Off loopback without a token, one is made.
-pub fn serve(console: Console, options: &Options) -> std::io::Result<Server> {
+/// Starts the server for `console`, with the episode API of `external` when the campaign's robot
+/// is the lab's own code. Off loopback without a token, one is made.
+pub fn serve(console: Console, external: Option<External>, options: &Options) -> std::io::Result<Server> {
     let loopback = options.bind.ip().is_loopback();
     let token = token_for(loopback, options.token.as_deref())?;
     let listener = std::net::TcpListener::bind(options.bind)?;
     listener.set_nonblocking(true)?;
     let addr = listener.local_addr()?;
-    let app = App { console, token: token.clone(), loopback };
+    let app = App { console, external, token: token.clone(), loopback };
     let router = Router::new()
         .route("/", get(index))
         .route("/console.js", get(|| async { asset(SCRIPT, "text/javascript; charset=utf-8") }))
@@ -115,6 +121,15 @@ pub fn serve(console: Console, options: &Options) -> std::io::Result<Server> {
         .route("/api/camera/{index}", get(camera))
         .route("/api/timings", get(timings))
         .route("/api/ws", get(ws))
+        .route("/v1/openapi.json", get(openapi))
+        .route("/v1/episodes/next", get(next_episode))
+        .route("/v1/episodes/{id}/{file}", get(model))
+        .route(
+            "/v1/episodes/{id}/recording",
+            put(recording).layer(axum::extract::DefaultBodyLimit::max(MAX_RECORDING_BYTES + 1)),
+        )
+        .route("/v1/episodes/{id}/report", post(report))
+        .route("/v1/episodes/{id}/abort", post(abort))
         .fallback(|| async { (StatusCode::NOT_FOUND, axum::Json(json!({"error": "no such page"}))) })
         .with_state(app);
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
@@ -257,6 +272,102 @@ async fn action(State(app): State<App>, headers: HeaderMap, uri: Uri, body: Byte
     }
 }
 
+/// The episode API's answer to a refusal: its status and `{"error", "field"}`.
+fn refused(e: ApiError) -> Response {
+    let status = StatusCode::from_u16(e.status).unwrap_or(StatusCode::BAD_REQUEST);
+    (status, axum::Json(json!({ "error": format!("{}: {}", e.field, e.message), "field": e.field }))).into_response()
+}
+
+/// The checks, and the API of an external robot (404 on any other campaign).
+fn api(app: &App, headers: &HeaderMap, uri: &Uri) -> Result<External, Response> {
+    app.check(headers, uri, true)?;
+    app.external.clone().ok_or_else(|| {
+        error(StatusCode::NOT_FOUND, "robot: this campaign's robot is not external (the /v1/ episode API is off)")
+    })
+}
+
+/// Runs `f` off the server's thread (a report parses its recording) and answers with its result.
+async fn blocking(f: impl FnOnce() -> Result<Response, ApiError> + Send + 'static) -> Response {
+    match tokio::task::spawn_blocking(f).await {
+        Ok(Ok(r)) => r,
+        Ok(Err(e)) => refused(e),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()),
+    }
+}
+
+async fn openapi(State(app): State<App>, headers: HeaderMap, uri: Uri) -> Response {
+    if let Err(r) = app.check(&headers, &uri, false) {
+        return r;
+    }
+    axum::Json(crate::campaign::external::openapi()).into_response()
+}
+
+async fn next_episode(State(app): State<App>, headers: HeaderMap, uri: Uri) -> Response {
+    match api(&app, &headers, &uri) {
+        Ok(x) => axum::Json(x.next()).into_response(),
+        Err(r) => r,
+    }
+}
+
+async fn model(
+    State(app): State<App>,
+    Path((id, file)): Path<(String, String)>,
+    headers: HeaderMap,
+    uri: Uri,
+) -> Response {
+    let x = match api(&app, &headers, &uri) {
+        Ok(x) => x,
+        Err(r) => return r,
+    };
+    let critic = match file.as_str() {
+        "actor.onnx" => false,
+        "critic.onnx" => true,
+        _ => return error(StatusCode::NOT_FOUND, format!("{file}: an episode has actor.onnx and critic.onnx")),
+    };
+    blocking(move || {
+        let bytes = x.model(&id, critic)?;
+        Ok(([(header::CONTENT_TYPE, "application/octet-stream")], bytes).into_response())
+    })
+    .await
+}
+
+async fn recording(
+    State(app): State<App>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    uri: Uri,
+    body: Bytes,
+) -> Response {
+    match api(&app, &headers, &uri) {
+        Ok(x) => {
+            blocking(move || {
+                x.upload(&id, body.to_vec()).map(|()| axum::Json(json!({ "ok": "recording taken" })).into_response())
+            })
+            .await
+        }
+        Err(r) => r,
+    }
+}
+
+async fn report(State(app): State<App>, Path(id): Path<String>, headers: HeaderMap, uri: Uri, body: Bytes) -> Response {
+    match api(&app, &headers, &uri) {
+        Ok(x) => {
+            blocking(move || x.report(&id, &body).map(|()| axum::Json(json!({ "ok": "reported" })).into_response()))
+                .await
+        }
+        Err(r) => r,
+    }
+}
+
+async fn abort(State(app): State<App>, Path(id): Path<String>, headers: HeaderMap, uri: Uri, body: Bytes) -> Response {
+    match api(&app, &headers, &uri) {
+        Ok(x) => {
+            blocking(move || x.abort(&id, &body).map(|()| axum::Json(json!({ "ok": "aborted" })).into_response())).await
+        }
+        Err(r) => r,
+    }
+}
+
 async fn ws(
     State(app): State<App>,
     headers: HeaderMap,
@@ -380,7 +491,7 @@ mod tests {
     #[test]
     fn without_the_token_every_request_is_refused() {
         let console = Console::simulator("c", &info(), 1);
-        let server = serve(console, &loopback(Some("0123456789abcdef0123"))).unwrap();
+        let server = serve(console, None, &loopback(Some("0123456789abcdef0123"))).unwrap();
         let a = server.addr;
         for path in ["/", "/api/state", "/api/timings", "/api/camera/0", "/api/ws"] {
             assert_eq!(http(a, "GET", path, &[], "").0, 401, "{path}");
@@ -402,6 +513,28 @@ mod tests {
     }
 
     #[test]
+    fn the_episode_api_answers_only_an_external_campaign_and_under_the_same_rules() {
+        let sim = serve(Console::simulator("c", &info(), 1), None, &loopback(None)).unwrap();
+        let (status, body) = http(sim.addr, "GET", "/v1/episodes/next", &[], "");
+        assert!(status == 404 && body.contains("robot: this campaign's robot is not external"), "{status} {body}");
+        let api = External::new(&info());
+        let token = "0123456789abcdef0123";
+        let ext = serve(Console::simulator("c", &info(), 1), Some(api), &loopback(Some(token))).unwrap();
+        let a = ext.addr;
+        assert_eq!(http(a, "GET", "/v1/episodes/next", &[], "").0, 401);
+        let bearer = ("Authorization", "Bearer 0123456789abcdef0123");
+        let (status, body) = http(a, "GET", "/v1/episodes/next", &[bearer], "");
+        assert!(status == 200 && body.contains(r#""status":"waiting""#), "{status} {body}");
+        let (status, body) = http(a, "POST", "/v1/episodes/1/report", &[bearer], r#"{"success":true,"duration_s":1}"#);
+        assert!(status == 409 && body.contains(r#""field":"id""#), "{status} {body}");
+        let (status, body) = http(a, "GET", "/v1/episodes/1/weights.bin", &[bearer], "");
+        assert!(status == 404 && body.contains("actor.onnx"), "{status} {body}");
+        let (status, body) = http(a, "GET", "/v1/openapi.json", &[bearer], "");
+        assert!(status == 200 && body.contains(r#""/v1/episodes/{id}/report""#), "{status} {body}");
+        assert_eq!(http(a, "GET", "/v1/episodes/next", &[bearer, ("Host", "evil.example")], "").0, 403);
+    }
+
+    #[test]
     fn a_token_is_required_off_loopback_and_must_be_long() {
         assert!(token_for(false, None).unwrap().is_some_and(|t| t.len() == 32));
         assert_eq!(token_for(true, None).unwrap(), None);
@@ -413,7 +546,7 @@ mod tests {
     #[test]
     fn actions_from_another_origin_or_host_are_refused() {
         let console = Console::simulator("c", &info(), 1);
-        let server = serve(console, &loopback(None)).unwrap();
+        let server = serve(console, None, &loopback(None)).unwrap();
         let a = server.addr;
         let pause = r#"{"client":1,"action":"pause"}"#;
         let (status, body) = http(a, "POST", "/api/action", &[("Origin", "http://evil.example")], pause);
@@ -497,7 +630,7 @@ mod tests {
     #[test]
     fn a_reconnecting_page_gets_the_current_state_over_the_websocket() {
         let console = Console::simulator("c", &info(), 2);
-        let server = serve(console.clone(), &loopback(None)).unwrap();
+        let server = serve(console.clone(), None, &loopback(None)).unwrap();
         console.phase(2, "collect", 4);
         console.setup(&EpisodeSetup {
             round: 2,
