@@ -20,6 +20,8 @@
 //! - `cargo xtask fuzz [--runs N] [TARGET...]` — the fuzz targets of `tests/fuzz` under
 //!   libFuzzer (nightly, cargo-fuzz), 10^6 executions each by default, then their corpus
 //!   minimised; `cargo xtask test` replays that corpus on stable.
+//! - `cargo xtask test-interop` — the checks against the real `lerobot` (torch, ≈ 3 GB) in a
+//!   venv of their own: a tiny campaign exported and loaded with `LeRobotDataset`.
 //! - `cargo xtask test` — `setup`, `build-components`, the bare-target (`no_std`) build of the
 //!   core, every test of the workspace (with `MULLIGAN_COMPONENTS` naming the components'
 //!   folder, `MULLIGAN_PLANNER_WASM` the planner, `MULLIGAN_PLUGINS` the task plugins' folder,
@@ -77,9 +79,10 @@ fn main() -> ExitCode {
         Some("test") => setup().and_then(|()| test()),
         Some("campaign") => setup_core().and_then(|()| campaign(&args[1..])),
         Some("fuzz") => fuzz(&args[1..]),
+        Some("test-interop") => setup_core().and_then(|()| test_interop()),
         Some("help") | None => {
             println!(
-                "usage: cargo xtask <command>\n  setup             install the Rust targets and the Python test venv (.venv)\n  build-components  build the WebAssembly components into target/components/\n  test              setup, build-components, then the whole test suite\n  campaign [ARGS]   setup, build-components, then `mulligan campaign run --dir target/campaign ARGS`\n                    (the embedded small SQUARE-BROAD campaign unless ARGS say otherwise)\n  fuzz [--runs N] [TARGET...]\n                    run the fuzz targets under libFuzzer (nightly, cargo-fuzz; default 10^6\n                    executions each, every target), then minimise their corpus"
+                "usage: cargo xtask <command>\n  setup             install the Rust targets and the Python test venv (.venv)\n  build-components  build the WebAssembly components into target/components/\n  test              setup, build-components, then the whole test suite\n  test-interop      the checks against the real `lerobot` (own venv, torch: about 3 GB)\n  campaign [ARGS]   setup, build-components, then `mulligan campaign run --dir target/campaign ARGS`\n                    (the embedded small SQUARE-BROAD campaign unless ARGS say otherwise)\n  fuzz [--runs N] [TARGET...]\n                    run the fuzz targets under libFuzzer (nightly, cargo-fuzz; default 10^6\n                    executions each, every target), then minimise their corpus"
             );
             Ok(())
         }
@@ -174,8 +177,7 @@ fn target_dir() -> PathBuf {
 
 /// The venv's interpreter.
 fn venv_python() -> PathBuf {
-    let venv = root().join(VENV);
-    if cfg!(windows) { venv.join("Scripts").join("python.exe") } else { venv.join("bin").join("python") }
+    python_in(&root().join(VENV))
 }
 
 /// FNV-1a (64-bit) of `bytes`, as hex: a change detector for the stamp, not a security hash.
@@ -271,17 +273,28 @@ fn setup_rust() -> Result<(), String> {
 /// Creates `.venv` if it has no interpreter, and installs the requirements and the Python host
 /// if the stamp does not match the requirements' (and the host's pyproject's) hash.
 fn setup_venv() -> Result<(), String> {
+    ensure_venv(&root().join(VENV), REQUIREMENTS, Some(PYTHON_HOST))
+}
+
+/// The interpreter of the venv at `venv`.
+fn python_in(venv: &Path) -> PathBuf {
+    if cfg!(windows) { venv.join("Scripts").join("python.exe") } else { venv.join("bin").join("python") }
+}
+
+/// Creates the venv `venv` if it has no interpreter, and installs `requirements` (and the
+/// package at `editable`, editable) when its stamp does not match their hash.
+fn ensure_venv(venv: &Path, requirements: &[&str], editable: Option<&str>) -> Result<(), String> {
     let root = root();
     let mut hashed = Vec::new();
-    for file in REQUIREMENTS.iter().copied().chain([&*format!("{PYTHON_HOST}/pyproject.toml")]) {
+    let project = editable.map(|p| format!("{p}/pyproject.toml"));
+    for file in requirements.iter().copied().chain(project.as_deref()) {
         let path = root.join(file);
         hashed.extend(std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?);
     }
-    let python = venv_python();
-    let venv = root.join(VENV);
+    let python = python_in(venv);
     if !python.exists() {
         let base = std::env::var_os("PYTHON").unwrap_or_else(|| "python3".into());
-        run(Command::new(base).args(["-m", "venv", "--clear"]).arg(&venv)).map_err(|e| {
+        run(Command::new(base).args(["-m", "venv", "--clear"]).arg(venv)).map_err(|e| {
             format!("{e}\n(the Python tests need Python 3 with the venv module; set PYTHON to use another interpreter)")
         })?;
     }
@@ -293,12 +306,55 @@ fn setup_venv() -> Result<(), String> {
     }
     let mut pip = Command::new(&python);
     pip.current_dir(&root).args(["-m", "pip", "install", "--disable-pip-version-check", "--quiet"]);
-    for file in REQUIREMENTS {
+    for file in requirements {
         pip.arg("-r").arg(root.join(file));
     }
-    pip.arg("-e").arg(root.join(PYTHON_HOST));
+    if let Some(p) = editable {
+        pip.arg("-e").arg(root.join(p));
+    }
     run(&mut pip)?;
     std::fs::write(&stamp, format!("{want}\n")).map_err(|e| format!("cannot write {}: {e}", stamp.display()))
+}
+
+/// `cargo xtask test-interop`: the checks that need the real `lerobot` (with torch, about 3 GB;
+/// not in the default suite, which checks the same files with pyarrow, pandas and the `mcap`
+/// reader). A venv of its own (`target/interop-venv`, `tests/interop/requirements.txt`); a tiny
+/// campaign (`tests/campaigns/tiny.toml`) run and exported with `mulligan export lerobot`; the
+/// dataset loaded with `LeRobotDataset(..., video_backend="pyav")` and compared value for value
+/// with the campaign's recordings, `delta_timestamps` windows included
+/// (`tests/python/read_lerobot.py --lerobot`).
+fn test_interop() -> Result<(), String> {
+    let components = build_components()?;
+    let venv = target_dir().join("interop-venv");
+    ensure_venv(&venv, &["tests/interop/requirements.txt"], None)?;
+    run(cargo().args(["build", "--locked", "-p", "mulligan-runner"]))?;
+    let work = target_dir().join("interop");
+    if work.exists() {
+        std::fs::remove_dir_all(&work).map_err(|e| format!("removing {}: {e}", work.display()))?;
+    }
+    let (campaign, dataset) = (work.join("campaign"), work.join("dataset"));
+    let mulligan = || {
+        let mut c = Command::new(target_dir().join("debug").join("mulligan"));
+        c.env("MULLIGAN_PLANNER_WASM", components.join("planner.wasm"))
+            .env("MULLIGAN_PLUGINS", target_dir().join("plugins"))
+            .env("XDG_CACHE_HOME", work.join("cache"));
+        c
+    };
+    let config = root().join("tests/campaigns/tiny.toml");
+    run(mulligan()
+        .args(["campaign", "run", "--progress", "quiet", "--dir"])
+        .arg(&campaign)
+        .arg("--config")
+        .arg(&config)
+        .env("MULLIGAN_ORT_DYLIB", ort_dylib()?))?;
+    run(mulligan().args(["export", "lerobot", "--dir"]).arg(&campaign).arg("--out").arg(&dataset))?;
+    run(Command::new(python_in(&venv))
+        .arg(root().join("tests/python/read_lerobot.py"))
+        .arg(&dataset)
+        .arg(campaign.join("campaign.sqlite"))
+        .arg("--lerobot")
+        .env("HF_HUB_OFFLINE", "1")
+        .env("HF_HOME", work.join("hf")))
 }
 
 /// Builds every component (one cargo invocation) and copies the planner to

@@ -13,6 +13,7 @@
 mod campaign;
 mod card;
 mod console;
+mod export;
 mod logging;
 mod robot_check;
 mod tasks;
@@ -108,6 +109,9 @@ enum Command {
     /// The robot a campaign runs on: `mulligan robot check` tells whether it is ready.
     #[command(subcommand)]
     Robot(RobotCommand),
+    /// Writes a campaign's episodes in another tool's format.
+    #[command(subcommand)]
+    Export(ExportCommand),
     /// Serves the operator console of a campaign folder read-only (what its store holds, updated
     /// as another process runs it); `mulligan campaign run --console` serves the live one.
     #[command(
@@ -212,6 +216,37 @@ enum TasksCommand {
         /// The component (`.wasm`), or a folder holding it (its `plugin.toml`'s component, or its
         /// one `.wasm` file).
         path: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum ExportCommand {
+    /// A LeRobotDataset v3.0 (`meta/`, `data/`; `LeRobotDataset(repo_id, root=OUT)` loads it):
+    /// observation.state, action, the human flag as `intervention`, done, success and reward, and
+    /// Mulligan's columns (round, purpose, stage; per episode the arm, pick reason, initial state
+    /// and outcome). Camera frames are not exported yet.
+    #[command(after_help = "Example:
+  mulligan export lerobot --dir my-campaign --out my-dataset
+  mulligan export lerobot --dir my-campaign --out demos --purpose demo --rounds 0-0")]
+    Lerobot {
+        /// The campaign folder.
+        #[arg(long, value_name = "DIR")]
+        dir: PathBuf,
+        /// The dataset folder to write (must not exist).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Only this arm's episodes (`base` for the base demonstrations).
+        #[arg(long)]
+        arm: Option<String>,
+        /// Only these rounds: `R` or `A-B`.
+        #[arg(long, value_name = "A-B")]
+        rounds: Option<String>,
+        /// Only episodes run for this: demo, counterfactual, collection, evaluation.
+        #[arg(long)]
+        purpose: Option<String>,
+        /// Frames per second [default: the robot's control rate; 20 for mujoco-sim and external].
+        #[arg(long)]
+        fps: Option<u32>,
     },
 }
 
@@ -638,6 +673,11 @@ fn run(cli: Cli) -> Result<(), Failure> {
             seconds,
         );
     }
+    if let Command::Export(ExportCommand::Lerobot { dir, out, arm, rounds, purpose, fps }) = cli.command {
+        let plugins = tasks::plugins_dir(cli.plugins)?;
+        let request = export::Request { dir, out, arm, rounds, purpose, fps };
+        return export::lerobot(&request, &plugins, cache_dir().as_deref());
+    }
     if let Command::Robot(RobotCommand::Check { config, seconds, json }) = &cli.command {
         let plugins = tasks::plugins_dir(cli.plugins)?;
         return robot_check::run(config, *seconds, *json, &plugins, cache_dir().as_deref());
@@ -694,6 +734,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         | Command::Card { .. }
         | Command::Console { .. }
         | Command::Robot(_)
+        | Command::Export(_)
         | Command::Campaign(_) => Ok(()),
         Command::Targets(Targets::LambdaReturns { input }) => {
             let r: LambdaRequest = read_request(&input)?;

@@ -31,33 +31,7 @@ fn ok(out: Output) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
-const TINY: &str = r#"
-name = "tiny"
-task = "square-broad"
-robot = "mujoco-sim"
-seed = 3
-arms = ["hg-dagger", "hg-dagger+mulligan", "hil-idql+mulligan", "self-imitation", "hg-dagger+mulligan-no-cf"]
-rounds = 2
-budget = 3
-evaluation = 4
-promotion_cap = 2
-candidates = 256
-hardness_bias = 0.0
-horizon_steps = 120
-
-[policy]
-best_of_n = 4
-rerank_from_round = 2
-horizon = 8
-exec_horizon = 4
-ddim_steps = 4
-
-[train]
-actor_steps = 60
-critic_steps = 60
-batch = 64
-hidden = [32, 32]
-"#;
+const TINY: &str = include_str!("../../../tests/campaigns/tiny.toml");
 
 /// The tiny configuration with other arms.
 fn with_arms(arms: &str) -> String {
@@ -130,6 +104,7 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     counterfactual_ablation(&straight);
     stored_state_that_is_no_state_is_left_off_the_maps(tmp.path(), &straight);
     verify_finds_a_collection_not_run_as_planned(tmp.path(), &straight);
+    exports_as_a_lerobot_dataset(tmp.path(), &straight);
 
     // An arm's episodes do not depend on the other arms: two of them alone, in the other order,
     // end with the same results. This run has the console (a dashboard in the simulator), which
@@ -668,4 +643,65 @@ fn an_external_robot_through_the_python_client_gives_the_native_campaign() {
         (blocks, models)
     };
     assert_eq!(keys(&external), keys(&native), "blinding keys and models");
+}
+
+/// `mulligan export lerobot` of a finished campaign: the dataset's every frame equals the
+/// campaign's recordings, checked by `tests/python/read_lerobot.py` (pyarrow, pandas and the
+/// `mcap` reader; `cargo xtask test-interop` runs the same check through the real `lerobot`)
+/// and read back by `mulligan_lerobot::read` against the store's frames; bad options exit 2
+/// naming them and write nothing.
+fn exports_as_a_lerobot_dataset(tmp: &Path, campaign: &Path) {
+    let out = tmp.join("lerobot");
+    let export = |extra: &[&str]| {
+        command(&["export", "lerobot", "--dir", campaign.to_str().unwrap(), "--out", out.to_str().unwrap()])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    for (args, field) in [
+        (&["--arm", "nobody"][..], "--arm"),
+        (&["--rounds", "2-1"][..], "--rounds"),
+        (&["--purpose", "lunch"][..], "--purpose"),
+        (&["--fps", "0"][..], "--fps"),
+        (&["--purpose", "counterfactual", "--rounds", "0"][..], "--dir: no finished episode"),
+    ] {
+        let o = export(args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.code() == Some(2) && err.contains(field) && err.lines().count() == 1, "{args:?}: {err}");
+        assert!(!out.exists());
+    }
+    let said = String::from_utf8_lossy(&export(&[]).stderr).into_owned();
+    assert!(said.contains("episodes") && said.contains("at 20 fps"), "{said}");
+    let again = export(&[]);
+    assert_eq!(again.status.code(), Some(2), "an existing dataset is not written over");
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let python =
+        std::env::var_os("MULLIGAN_PYTHON").map(PathBuf::from).unwrap_or_else(|| root.join(".venv/bin/python"));
+    let db = campaign.join("campaign.sqlite");
+    let check = Command::new(python)
+        .arg(root.join("tests/python/read_lerobot.py"))
+        .args([out.as_os_str(), db.as_os_str()])
+        .output()
+        .unwrap();
+    assert!(check.status.success(), "{}", String::from_utf8_lossy(&check.stderr));
+    let counts: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
+    // Read back in Rust: every episode's frames, sources, observations and actions exactly.
+    let store = mulligan_store::Store::open_read_only(&db).unwrap();
+    let (fps, read) = mulligan_lerobot::read(&out).unwrap();
+    let recorded: Vec<_> = store
+        .episodes()
+        .unwrap()
+        .iter()
+        .map(|e| mulligan_store::dataset::episode_frames(&store, e).unwrap())
+        .filter(|f| !f.is_empty())
+        .collect();
+    assert_eq!((fps, read.len(), counts["episodes"].as_u64().unwrap() as usize), (20, recorded.len(), recorded.len()));
+    for (got, want) in read.iter().zip(&recorded) {
+        let want: Vec<_> = want.iter().map(|f| (f.source, f.observation.clone(), f.action.clone())).collect();
+        let same = got.frames.len() == want.len()
+            && got.frames.iter().zip(&want).all(|(g, w)| {
+                g.0 == w.0 && g.2 == w.2 && g.1.iter().zip(&w.1).all(|(a, b)| a == b || (a.is_nan() && b.is_nan()))
+            });
+        assert!(same, "episode {}", got.index);
+    }
 }
