@@ -17,8 +17,8 @@
 //! `task_index`, `next.done`, `next.success` (the last frame of a success), `next.reward` (1
 //! there, else 0), the human flag as `intervention` and `complementary_info.is_intervention`,
 //! and Mulligan's `mulligan.observation` and `mulligan.action` (float64: the recorded values
-//! exactly, so export and import round-trip), `mulligan.stage` (the current stage, −1 before
-//! the first), `mulligan.round`, `mulligan.purpose` and `mulligan.episode` (the store's id).
+//! exactly, so export and import round-trip), `mulligan.stage` (the furthest stage held, from the
+//! recording's stage events; −1 before the first), `mulligan.round`, `mulligan.purpose` and `mulligan.episode` (the store's id).
 //! Camera frames are not exported yet (no video): [`Exported::cameras_left_out`] counts the
 //! episodes that had them.
 
@@ -40,7 +40,7 @@ use parquet::file::properties::WriterProperties;
 use serde_json::{Value, json};
 
 mod read;
-pub use read::{LeRobotEpisode, read};
+pub use read::{EpisodeMeta, LeRobotEpisode, read};
 
 /// The format version written.
 pub const CODEBASE_VERSION: &str = "v3.0";
@@ -151,7 +151,7 @@ struct Episode {
     success: bool,
     failed_stage: Option<String>,
     duration_s: f64,
-    stage_events: Value,
+    stage_events: Vec<mulligan_store::dataset::StageRecord>,
     frames: Vec<Frame>,
 }
 
@@ -194,7 +194,14 @@ pub fn export(store: &Store, options: &ExportOptions, out: &Path) -> Result<Expo
             continue;
         }
         let frames = mulligan_store::dataset::episode_frames(store, &ep)?;
-        if has_camera_frames(store, &ep) {
+        // The recording's own stage records and camera topics (its sha256 was just checked).
+        let path = recording_path(store, &ep);
+        let bytes = std::fs::read(&path).map_err(io(&path))?;
+        let stage_events = mulligan_store::dataset::stage_records(&bytes)
+            .map_err(|m| invalid(format!("episode {}: /mulligan/stage", ep.id.0), m))?;
+        if mulligan_store::mcap_reader::topic_counts(&bytes)
+            .is_ok_and(|t| t.iter().any(|(topic, &n)| topic.starts_with("/camera/") && n > 0))
+        {
             cameras += 1;
         }
         if frames.is_empty() {
@@ -203,19 +210,6 @@ pub fn export(store: &Store, options: &ExportOptions, out: &Path) -> Result<Expo
         }
         let initial_state: Vec<f64> =
             ep.initial_state.as_array().into_iter().flatten().filter_map(Value::as_f64).collect();
-        let stage_events: Value = frames
-            .windows(2)
-            .filter(|w| w[0].stage != w[1].stage)
-            .map(|w| json!({"step": w[1].step, "stage": w[1].stage}))
-            .collect();
-        let stage_events = match frames.first().and_then(|f| f.stage.as_ref()) {
-            Some(s) => {
-                let mut all = vec![json!({"step": frames[0].step, "stage": s})];
-                all.extend(stage_events.as_array().cloned().unwrap_or_default());
-                Value::Array(all)
-            }
-            None => stage_events,
-        };
         episodes.push(Episode {
             store_id: ep.id.0,
             round,
@@ -319,11 +313,17 @@ fn write_dataset(
             file_rows = 0;
         }
         let from = index;
+        let mut held = vec![false; options.stages.len()];
+        let mut events = e.stage_events.iter().peekable();
         for (k, f) in e.frames.iter().enumerate() {
+            while let Some(ev) = events.next_if(|ev| ev.step <= f.step) {
+                if let Some(i) = options.stages.iter().position(|n| *n == ev.stage) {
+                    held[i] = ev.event == "complete";
+                }
+            }
             let human = f.source == FrameSource::Human;
             let last = k + 1 == e.frames.len();
-            let stage =
-                f.stage.as_ref().and_then(|s| options.stages.iter().position(|n| n == s)).map_or(-1.0, |i| i as f64);
+            let stage = held.iter().rposition(|&h| h).map_or(-1.0, |i| i as f64);
             let push = |c: &mut Vec<Column>, name: &str, v: &[f64]| {
                 if let Some(c) = c.get_mut(col(name)) {
                     c.values.extend_from_slice(v);
@@ -451,7 +451,11 @@ fn write_dataset(
         Arc::new(BooleanArray::from(episodes.iter().map(|e| e.success).collect::<Vec<_>>())),
         strs(&|e| e.failed_stage.clone()),
         Arc::new(Float64Array::from(episodes.iter().map(|e| e.duration_s).collect::<Vec<_>>())),
-        strs(&|e| Some(e.stage_events.to_string())),
+        strs(&|e| {
+            let events: Value =
+                e.stage_events.iter().map(|r| json!({"step": r.step, "stage": r.stage, "event": r.event})).collect();
+            Some(events.to_string())
+        }),
     ];
     write_parquet(&episodes_path, Schema::new(episode_fields), episode_arrays)?;
     // meta/info.json and meta/stats.json.
@@ -483,18 +487,13 @@ fn write_dataset(
     Ok(Exported { episodes: n, frames: total, frameless: 0, files: files.len(), cameras_left_out: 0 })
 }
 
-/// Whether the episode's recording holds camera frames (`/camera/…` messages).
-fn has_camera_frames(store: &Store, ep: &mulligan_store::store::Episode) -> bool {
-    let mut path = PathBuf::from(&ep.mcap_path);
-    if path.is_relative()
-        && let Some(dir) = store.path().parent()
-    {
-        path = dir.join(path);
+/// The episode's recording, resolved against the store's folder when relative.
+fn recording_path(store: &Store, ep: &mulligan_store::store::Episode) -> PathBuf {
+    let path = PathBuf::from(&ep.mcap_path);
+    match store.path().parent() {
+        Some(dir) if path.is_relative() => dir.join(path),
+        _ => path,
     }
-    std::fs::read(&path)
-        .ok()
-        .and_then(|b| mulligan_store::mcap_reader::topic_counts(&b).ok())
-        .is_some_and(|t| t.iter().any(|(topic, &n)| topic.starts_with("/camera/") && n > 0))
 }
 
 /// `data/chunk-CCC/file-FFF.parquet` of the `i`-th data file.
@@ -612,7 +611,60 @@ pub fn quantile(v: &mut [f64], q: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use super::quantile;
+    use super::*;
+
+    /// A one-episode dataset of two frames whose data file has `columns`.
+    fn dataset(dir: &Path, columns: Vec<(&str, ArrayRef)>, total_frames: usize) {
+        let fields: Vec<Field> =
+            columns.iter().map(|(n, a)| Field::new(*n, a.data_type().clone(), false)).collect::<Vec<_>>();
+        let arrays = columns.into_iter().map(|(_, a)| a).collect();
+        write_parquet(&dir.join(data_path(0)), Schema::new(fields), arrays).unwrap();
+        let info = json!({"codebase_version": "v3.0", "fps": 20, "total_frames": total_frames});
+        write_json(&dir.join("meta/info.json"), &info).unwrap();
+    }
+
+    fn vectors(rows: &[[f32; 7]]) -> ArrayRef {
+        let flat = Float32Array::from(rows.iter().flatten().copied().collect::<Vec<_>>());
+        Arc::new(FixedSizeListArray::try_new(item(&DataType::Float32), 7, Arc::new(flat), None).unwrap())
+    }
+
+    #[test]
+    fn datasets_missing_a_column_or_of_the_wrong_shape_are_refused_naming_it() {
+        let ints = |v: Vec<i64>| -> ArrayRef { Arc::new(Int64Array::from(v)) };
+        let good = || {
+            vec![
+                ("episode_index", ints(vec![0, 0])),
+                ("frame_index", ints(vec![0, 1])),
+                ("index", ints(vec![0, 1])),
+                ("observation.state", vectors(&[[0.0; 7], [1.0; 7]])),
+                ("action", vectors(&[[0.0; 7], [0.0; 7]])),
+            ]
+        };
+        let case = |columns: Vec<(&str, ArrayRef)>, total: usize| {
+            let tmp = tempfile::tempdir().unwrap();
+            dataset(tmp.path(), columns, total);
+            read(tmp.path())
+        };
+        let (fps, eps) = case(good(), 2).unwrap();
+        assert_eq!((fps, eps.len(), eps[0].frames.len(), eps[0].frames[1].0), (20, 1, 2, FrameSource::Human));
+        let field = |r: Result<(u32, Vec<LeRobotEpisode>), LeRobotError>| match r {
+            Err(LeRobotError::Invalid { field, message }) => format!("{field}: {message}"),
+            other => panic!("not refused: {other:?}"),
+        };
+        let mut missing = good();
+        missing.remove(0);
+        assert!(field(case(missing, 2)).ends_with("episode_index: no such column"));
+        let mut float_index = good();
+        float_index[1] = ("frame_index", Arc::new(Float64Array::from(vec![0.0, 1.0])));
+        assert!(field(case(float_index, 2)).contains("frame_index: Float64 where int64"));
+        let mut gap = good();
+        gap[1] = ("frame_index", ints(vec![0, 2]));
+        assert!(field(case(gap, 2)).contains("episode 0 frame 2 where frame 1 was next"));
+        assert!(field(case(good(), 3)).contains("total_frames: 3, the data files hold 2"));
+        let mut strings = good();
+        strings[3] = ("observation.state", Arc::new(StringArray::from(vec!["a", "b"])));
+        assert!(field(case(strings, 2)).contains("observation.state: Utf8 where a list of floats"));
+    }
 
     #[test]
     fn quantiles_are_numpys_linear_ones() {

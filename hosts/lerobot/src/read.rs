@@ -11,9 +11,11 @@ use std::path::Path;
 
 use arrow_array::{
     Array, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, Int64Array, ListArray, RecordBatch,
+    StringArray,
 };
 use arrow_schema::DataType;
 use mulligan_core::episode::FrameSource;
+use mulligan_store::dataset::StageRecord;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::Value;
 
@@ -31,6 +33,22 @@ pub struct LeRobotEpisode {
     pub success: Option<bool>,
     /// The current stage per frame (`mulligan.stage`, −1 none), where the dataset has it.
     pub stages: Option<Vec<i64>>,
+    /// What Mulligan's export says of the episode (`meta/episodes`' `mulligan/*` columns), if
+    /// the dataset is one.
+    pub mulligan: Option<EpisodeMeta>,
+}
+
+/// Mulligan's per-episode columns of an export.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeMeta {
+    /// The initial state.
+    pub initial_state: Vec<f64>,
+    /// Whether it was a success.
+    pub success: bool,
+    /// Its length (s).
+    pub duration_s: f64,
+    /// Its stage records, in order.
+    pub stage_events: Vec<StageRecord>,
 }
 
 /// The episodes of the dataset in `root`, in `episode_index` order, with its `fps`.
@@ -48,10 +66,30 @@ pub fn read(root: &Path) -> Result<(u32, Vec<LeRobotEpisode>), LeRobotError> {
         .ok_or_else(|| invalid("meta/info.json: fps", format!("{} is not a frame rate", info["fps"])))?
         as u32;
     let total = info["total_frames"].as_u64().ok_or_else(|| invalid("meta/info.json: total_frames", "missing"))?;
-    let mut files: Vec<_> = glob_parquet(&root.join("data"))?;
-    files.sort();
     let mut by_episode: BTreeMap<i64, LeRobotEpisode> = BTreeMap::new();
     let mut rows = 0u64;
+    each_batch(&root.join("data"), &mut |batch, path| {
+        read_batch(batch, path, rows, &mut by_episode)?;
+        rows += batch.num_rows() as u64;
+        Ok(())
+    })?;
+    if rows != total {
+        return Err(invalid("meta/info.json: total_frames", format!("{total}, the data files hold {rows} frames")));
+    }
+    let meta_dir = root.join("meta/episodes");
+    if meta_dir.is_dir() {
+        each_batch(&meta_dir, &mut |batch, path| read_meta(batch, path, &mut by_episode))?;
+    }
+    Ok((fps, by_episode.into_values().collect()))
+}
+
+/// Calls `f` with every record batch of the `*/*.parquet` files under `dir`, in path order.
+fn each_batch(
+    dir: &Path,
+    f: &mut dyn FnMut(&RecordBatch, &Path) -> Result<(), LeRobotError>,
+) -> Result<(), LeRobotError> {
+    let mut files = glob_parquet(dir)?;
+    files.sort();
     for path in &files {
         let file = File::open(path).map_err(io(path))?;
         let reader = ParquetRecordBatchReaderBuilder::try_new(file)
@@ -59,15 +97,10 @@ pub fn read(root: &Path) -> Result<(u32, Vec<LeRobotEpisode>), LeRobotError> {
             .build()
             .map_err(|e| pq(path)(&e))?;
         for batch in reader {
-            let batch = batch.map_err(|e| pq(path)(&e))?;
-            read_batch(&batch, path, rows, &mut by_episode)?;
-            rows += batch.num_rows() as u64;
+            f(&batch.map_err(|e| pq(path)(&e))?, path)?;
         }
     }
-    if rows != total {
-        return Err(invalid("meta/info.json: total_frames", format!("{total}, the data files hold {rows} frames")));
-    }
-    Ok((fps, by_episode.into_values().collect()))
+    Ok(())
 }
 
 fn glob_parquet(dir: &Path) -> Result<Vec<std::path::PathBuf>, LeRobotError> {
@@ -168,6 +201,7 @@ fn read_batch(
             frames: Vec::new(),
             success: None,
             stages: stage.as_ref().map(|_| Vec::new()),
+            mulligan: None,
         });
         if frame[i] != e.frames.len() as i64 {
             return Err(invalid(
@@ -186,6 +220,59 @@ fn read_batch(
         if let (Some(st), Some(v)) = (&mut e.stages, &stage) {
             st.push(v[i]);
         }
+    }
+    Ok(())
+}
+
+/// Mulligan's columns of an episodes file, where they are there.
+fn read_meta(
+    batch: &RecordBatch,
+    path: &Path,
+    episodes: &mut BTreeMap<i64, LeRobotEpisode>,
+) -> Result<(), LeRobotError> {
+    let name = |c: &str| format!("{}: {c}", path.display());
+    let (Some(state), Some(success), Some(duration), Some(events)) = (
+        column(batch, "mulligan/initial_state"),
+        column(batch, "mulligan/success"),
+        column(batch, "mulligan/duration_s"),
+        column(batch, "mulligan/stage_events"),
+    ) else {
+        return Ok(());
+    };
+    let index = ints(need(batch, "episode_index", path)?, &name("episode_index"))?;
+    let state = vectors(state, &name("mulligan/initial_state"))?;
+    let success = bools(success, &name("mulligan/success"))?;
+    let duration = duration
+        .as_any()
+        .downcast_ref::<Float64Array>()
+        .ok_or_else(|| invalid(name("mulligan/duration_s"), "not float64"))?;
+    let events = events
+        .as_any()
+        .downcast_ref::<StringArray>()
+        .ok_or_else(|| invalid(name("mulligan/stage_events"), "not a string"))?;
+    for i in 0..batch.num_rows() {
+        let e = episodes.get_mut(&index[i]).ok_or_else(|| {
+            invalid(name("episode_index"), format!("episode {} has no frames in the data files", index[i]))
+        })?;
+        let parsed: Value = serde_json::from_str(events.value(i))
+            .map_err(|err| invalid(name("mulligan/stage_events"), format!("episode {}: {err}", index[i])))?;
+        let stage_events = parsed
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|r| match (r["step"].as_u64(), r["stage"].as_str(), r["event"].as_str()) {
+                (Some(step), Some(stage), Some(event)) => {
+                    Ok(StageRecord { step, stage: stage.to_owned(), event: event.to_owned() })
+                }
+                _ => Err(invalid(name("mulligan/stage_events"), format!("episode {}: {r}", index[i]))),
+            })
+            .collect::<Result<_, _>>()?;
+        e.mulligan = Some(EpisodeMeta {
+            initial_state: state[i].clone(),
+            success: success[i],
+            duration_s: duration.value(i),
+            stage_events,
+        });
     }
     Ok(())
 }

@@ -112,6 +112,9 @@ enum Command {
     /// Writes a campaign's episodes in another tool's format.
     #[command(subcommand)]
     Export(ExportCommand),
+    /// Brings another tool's episodes into a campaign.
+    #[command(subcommand)]
+    Import(ImportCommand),
     /// Serves the operator console of a campaign folder read-only (what its store holds, updated
     /// as another process runs it); `mulligan campaign run --console` serves the live one.
     #[command(
@@ -247,6 +250,28 @@ enum ExportCommand {
         /// Frames per second [default: the robot's control rate; 20 for mujoco-sim and external].
         #[arg(long)]
         fps: Option<u32>,
+    },
+}
+
+#[derive(Subcommand)]
+enum ImportCommand {
+    /// A LeRobot dataset's episodes as the campaign's round-0 demonstrations (recorded with
+    /// `lerobot-record` at the campaign's Sobol states, or a Mulligan export): dataset episode i
+    /// demonstrates pick i unless `--map` says otherwise; everything is checked before anything
+    /// is recorded. `mulligan campaign run` then goes on from there.
+    #[command(
+        after_help = "Map: [{\"episode\": 3, \"pick\": 0, \"success\": true}, ...] (success and failed_stage where the dataset does not say)\n\nExample:\n  mulligan campaign new --dir my-campaign --config campaign.toml\n  mulligan import lerobot --dir my-campaign --dataset my-demos\n  mulligan campaign run --dir my-campaign"
+    )]
+    Lerobot {
+        /// The campaign folder (made by `mulligan campaign new`).
+        #[arg(long, value_name = "DIR")]
+        dir: PathBuf,
+        /// The LeRobotDataset v3.0 folder.
+        #[arg(long, value_name = "DIR")]
+        dataset: PathBuf,
+        /// Which dataset episode demonstrates which round-0 pick (JSON).
+        #[arg(long, value_name = "FILE")]
+        map: Option<PathBuf>,
     },
 }
 
@@ -678,6 +703,11 @@ fn run(cli: Cli) -> Result<(), Failure> {
         let request = export::Request { dir, out, arm, rounds, purpose, fps };
         return export::lerobot(&request, &plugins, cache_dir().as_deref());
     }
+    if let Command::Import(ImportCommand::Lerobot { dir, dataset, map }) = cli.command {
+        let plugins = tasks::plugins_dir(cli.plugins)?;
+        let planner = component_path(cli.component)?;
+        return campaign::import_lerobot(&dir, &dataset, map.as_deref(), &plugins, &planner, cache_dir().as_deref());
+    }
     if let Command::Robot(RobotCommand::Check { config, seconds, json }) = &cli.command {
         let plugins = tasks::plugins_dir(cli.plugins)?;
         return robot_check::run(config, *seconds, *json, &plugins, cache_dir().as_deref());
@@ -735,6 +765,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         | Command::Console { .. }
         | Command::Robot(_)
         | Command::Export(_)
+        | Command::Import(_)
         | Command::Campaign(_) => Ok(()),
         Command::Targets(Targets::LambdaReturns { input }) => {
             let r: LambdaRequest = read_request(&input)?;

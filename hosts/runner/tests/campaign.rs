@@ -105,6 +105,7 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     stored_state_that_is_no_state_is_left_off_the_maps(tmp.path(), &straight);
     verify_finds_a_collection_not_run_as_planned(tmp.path(), &straight);
     exports_as_a_lerobot_dataset(tmp.path(), &straight);
+    a_lerobot_export_imports_back_and_the_campaign_goes_on(tmp.path(), &straight);
 
     // An arm's episodes do not depend on the other arms: two of them alone, in the other order,
     // end with the same results. This run has the console (a dashboard in the simulator), which
@@ -704,4 +705,69 @@ fn exports_as_a_lerobot_dataset(tmp: &Path, campaign: &Path) {
             });
         assert!(same, "episode {}", got.index);
     }
+}
+
+/// Round trip: the straight campaign's round-0 demonstrations exported as a LeRobot dataset and
+/// imported into a new campaign of the same configuration are the same episodes (frames,
+/// sources, initial states, outcomes, stage records), and the new campaign run from there ends
+/// where the straight one did. A map naming a missing episode, a pick whose state is not the
+/// episode's, and a pick already demonstrated are refused naming the field, and record nothing.
+fn a_lerobot_export_imports_back_and_the_campaign_goes_on(tmp: &Path, straight: &Path) {
+    let demos = tmp.join("demos");
+    let s = straight.to_str().unwrap();
+    ok(command(&["export", "lerobot", "--dir", s, "--out", demos.to_str().unwrap(), "--purpose", "demo"])
+        .args(["--rounds", "0"])
+        .output()
+        .unwrap());
+    let imported = tmp.join("imported");
+    let (i, d) = (imported.to_str().unwrap(), demos.to_str().unwrap());
+    ok(command(&["campaign", "new", "--dir", i, "--config", config(tmp).to_str().unwrap()]).output().unwrap());
+    let import =
+        |extra: &[&str]| command(&["import", "lerobot", "--dir", i, "--dataset", d]).args(extra).output().unwrap();
+    for (map, field) in [
+        (r#"[{"episode": 9, "pick": 0}]"#, "--map[0].episode"),
+        (r#"[{"episode": 0, "pick": 7}]"#, "--map[0].pick: round 0 has 3 picks"),
+        (r#"[{"episode": 0, "pick": 1}]"#, "--map[0].pick: dataset episode 0 starts at"),
+        (r#"[{"episode": 0, "pick": 0}, {"episode": 1, "pick": 0}]"#, "--map[1].pick: pick 0 already has"),
+        (r#"[{"episode": 0, "pick": 0, "extra": 1}]"#, "--map"),
+    ] {
+        let path = tmp.join("map.json");
+        std::fs::write(&path, map).unwrap();
+        let o = import(&["--map", path.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.code() == Some(2) && err.contains(field), "{map}: {err}");
+    }
+    let said = ok_err(import(&[]));
+    assert!(said.contains("imported 3 episode(s)") && said.contains("[0, 1, 2]"), "{said}");
+    let again = import(&[]);
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already has a demonstration"), "imported twice");
+    let demo_episodes = |dir: &Path| {
+        let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+        store
+            .episodes()
+            .unwrap()
+            .into_iter()
+            .filter(|e| e.purpose == mulligan_core::episode::EpisodePurpose::Demo)
+            .map(|e| {
+                let frames: Vec<_> = mulligan_store::dataset::episode_frames(&store, &e)
+                    .unwrap()
+                    .into_iter()
+                    .map(|f| (f.source, f.observation.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), f.action))
+                    .collect();
+                let stages = mulligan_store::dataset::stage_records(&std::fs::read(&e.mcap_path).unwrap()).unwrap();
+                let o = e.finished.unwrap().outcome;
+                (e.initial_state, o.success, o.failed_stage, o.duration_s.to_bits(), frames, stages)
+            })
+            .collect::<Vec<_>>()
+    };
+    let want = demo_episodes(straight);
+    assert_eq!(want.len(), 3);
+    assert!(demo_episodes(&imported) == want, "the imported demonstrations differ from the exported ones");
+    ok(command(&["campaign", "run", "--dir", i, "--progress", "quiet"]).output().unwrap());
+    assert_eq!(fingerprint(&imported), fingerprint(straight), "a campaign on imported demonstrations");
+}
+
+fn ok_err(out: Output) -> String {
+    assert!(out.status.success(), "failed ({}): {}", out.status, String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stderr).into_owned()
 }

@@ -193,6 +193,35 @@ pub fn frames_of_recording(bytes: &[u8], episode: EpisodeId, path: &Path, o: &Ep
     Ok(frames)
 }
 
+/// One `/mulligan/stage` record of a recording.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct StageRecord {
+    /// The step it happened at.
+    pub step: u64,
+    /// The stage's name.
+    pub stage: String,
+    /// What happened: `enter`, `complete` or `fail`.
+    pub event: String,
+}
+
+/// The stage records of the recording `bytes`, in file order.
+pub fn stage_records(bytes: &[u8]) -> std::result::Result<Vec<StageRecord>, String> {
+    let mut out = Vec::new();
+    for m in crate::mcap_reader::messages(bytes)? {
+        if m.topic != "/mulligan/stage" {
+            continue;
+        }
+        let v: Value =
+            serde_json::from_slice(&m.data).map_err(|e| format!("/mulligan/stage message {}: {e}", m.sequence))?;
+        let (Some(step), Some(stage), Some(event)) = (v["step"].as_u64(), v["stage"].as_str(), v["event"].as_str())
+        else {
+            return Err(format!("/mulligan/stage message {}: needs a step, a stage and an event", m.sequence));
+        };
+        out.push(StageRecord { step, stage: stage.to_owned(), event: event.to_owned() });
+    }
+    Ok(out)
+}
+
 /// An iterator over the frames of a campaign's finished episodes, one episode file at a time.
 #[derive(Debug)]
 pub struct Frames<'s> {

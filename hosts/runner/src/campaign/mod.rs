@@ -6,6 +6,7 @@
 pub use mulligan_campaign::config;
 pub mod episode;
 pub mod external;
+pub mod import;
 pub mod models;
 pub mod plan;
 pub mod plots;
@@ -175,6 +176,33 @@ pub fn command(
             crate::print_text(&text)
         }
     }
+}
+
+/// `mulligan import lerobot`: a dataset's episodes as the round-0 demonstrations of the
+/// campaign in `dir`.
+pub fn import_lerobot(
+    dir: &Path,
+    dataset: &Path,
+    map: Option<&Path>,
+    plugins: &Path,
+    planner: &Path,
+    cache: Option<&Path>,
+) -> Result<(), Failure> {
+    let dir = &std::path::absolute(dir).or_input(|| format!("dir: cannot resolve {}", dir.display()))?;
+    need(run::database(dir).exists(), dir)?;
+    let stored = stored_config(dir)?;
+    let task = crate::tasks::load(plugins, &stored.task, cache)?;
+    let planner_host = PlannerHost::from_file(planner, cache, Limits::default()).map_err(other)?;
+    let mut campaign = run::Campaign::open(dir, &task, planner_host.instantiate().map_err(other)?)?;
+    let picks = campaign.import_lerobot(dataset, map)?;
+    eprintln!(
+        "imported {} episode(s) of {} as the round-0 demonstrations of picks {:?} (`mulligan campaign run --dir {}` goes on from there)",
+        picks.len(),
+        dataset.display(),
+        picks,
+        dir.display()
+    );
+    Ok(())
 }
 
 /// The console of a run of `config`: the operator's UI over ROS 2 on the Franka, a dashboard

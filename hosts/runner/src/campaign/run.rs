@@ -237,11 +237,18 @@ impl<'h> Campaign<'h> {
         Ok(())
     }
 
-    /// Round 0: the operator demonstrates at M scrambled-Sobol states, shared by every arm.
-    fn demonstrations(&mut self, progress: &mut Progress) -> Result<(), Failure> {
+    /// Round 0's plan: M scrambled-Sobol states for the base demonstrations (stored the first
+    /// time; `mulligan import lerobot` fills it from a dataset too).
+    pub(crate) fn demo_plan(&mut self) -> Result<(RoundId, Plan), Failure> {
         let r0 = self.round(0)?;
         let seed = self.seed(Purpose::BaseDemos, 0)?;
         let plan = self.sobol_plan(r0, Some(self.base), EpisodePurpose::Demo, seed, self.config.budget)?;
+        Ok((r0, plan))
+    }
+
+    /// Round 0: the operator demonstrates at M scrambled-Sobol states, shared by every arm.
+    fn demonstrations(&mut self, progress: &mut Progress) -> Result<(), Failure> {
+        let (r0, plan) = self.demo_plan()?;
         progress.phase(0, "demonstrations", plan.picks.len());
         self.ui(|c| c.phase(0, "demonstrations", plan.picks.len()));
         for (pick, state) in plan.picks.iter().zip(Self::states_of(&plan)?) {
@@ -314,7 +321,7 @@ impl<'h> Campaign<'h> {
     }
 
     /// Whether `pick` has a finished episode run for `purpose`.
-    fn done(&self, pick: PickId, purpose: EpisodePurpose) -> Result<bool, Failure> {
+    pub(crate) fn done(&self, pick: PickId, purpose: EpisodePurpose) -> Result<bool, Failure> {
         Ok(self
             .store
             .episodes()

@@ -355,8 +355,13 @@ fn lost_stream_stops_the_robot(domain_offset: u16, scenario: &str, robot_state: 
     // The stop was commanded: the status and a hold target at the last measured pose.
     let status = py.wait_for(Duration::from_secs(5), "the stop status", |v| v["topic"] == "status");
     assert!(status["data"].as_str().is_some_and(|s| s.starts_with("stop ") && s.contains(stream)), "{status}");
+    // The hold target reaches the peer on its own topic, in no set order with the status: wait
+    // for it, then it must be the last target (nothing moves the arm after the stop).
+    let measured = serde_json::json!([0.45, 0.0, 0.30]);
+    py.wait_for(Duration::from_secs(5), "the hold target", |v| v["topic"] == "target" && v["pos"] == measured);
+    std::thread::sleep(Duration::from_millis(200));
     let hold = py.topic("target").last().cloned().expect("targets");
-    assert_eq!(hold["pos"], serde_json::json!([0.45, 0.0, 0.30]), "hold at the measured pose");
+    assert_eq!(hold["pos"], measured, "hold at the measured pose, and no target after it");
     assert!(matches!(robot.step(Some(&policy)), Err(RobotError::NotRunning(_))), "the episode is over");
     // The runner marks the episode aborted; what was recorded stays readable.
     for (t, r) in robot.take_records() {
