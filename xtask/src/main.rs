@@ -21,7 +21,8 @@
 //!   libFuzzer (nightly, cargo-fuzz), 10^6 executions each by default, then their corpus
 //!   minimised; `cargo xtask test` replays that corpus on stable.
 //! - `cargo xtask test-interop` — the checks against the real `lerobot` (torch, ≈ 3 GB) in a
-//!   venv of their own: a tiny campaign exported and loaded with `LeRobotDataset`.
+//!   venv of their own: a tiny campaign exported and loaded with `LeRobotDataset`;
+//!   `cargo xtask bench-interop` then times the export against LeRobot's own writer.
 //! - `cargo xtask test` — `setup`, `build-components`, the bare-target (`no_std`) build of the
 //!   core, every test of the workspace (with `MULLIGAN_COMPONENTS` naming the components'
 //!   folder, `MULLIGAN_PLANNER_WASM` the planner, `MULLIGAN_PLUGINS` the task plugins' folder,
@@ -80,9 +81,10 @@ fn main() -> ExitCode {
         Some("campaign") => setup_core().and_then(|()| campaign(&args[1..])),
         Some("fuzz") => fuzz(&args[1..]),
         Some("test-interop") => setup_core().and_then(|()| test_interop()),
+        Some("bench-interop") => setup_core().and_then(|()| test_interop()).and_then(|()| bench_interop()),
         Some("help") | None => {
             println!(
-                "usage: cargo xtask <command>\n  setup             install the Rust targets and the Python test venv (.venv)\n  build-components  build the WebAssembly components into target/components/\n  test              setup, build-components, then the whole test suite\n  test-interop      the checks against the real `lerobot` (own venv, torch: about 3 GB)\n  campaign [ARGS]   setup, build-components, then `mulligan campaign run --dir target/campaign ARGS`\n                    (the embedded small SQUARE-BROAD campaign unless ARGS say otherwise)\n  fuzz [--runs N] [TARGET...]\n                    run the fuzz targets under libFuzzer (nightly, cargo-fuzz; default 10^6\n                    executions each, every target), then minimise their corpus"
+                "usage: cargo xtask <command>\n  setup             install the Rust targets and the Python test venv (.venv)\n  build-components  build the WebAssembly components into target/components/\n  test              setup, build-components, then the whole test suite\n  test-interop      the checks against the real `lerobot` (own venv, torch: about 3 GB)\n  bench-interop     test-interop, then the export's throughput against LeRobot's own writer\n  campaign [ARGS]   setup, build-components, then `mulligan campaign run --dir target/campaign ARGS`\n                    (the embedded small SQUARE-BROAD campaign unless ARGS say otherwise)\n  fuzz [--runs N] [TARGET...]\n                    run the fuzz targets under libFuzzer (nightly, cargo-fuzz; default 10^6\n                    executions each, every target), then minimise their corpus"
             );
             Ok(())
         }
@@ -314,6 +316,21 @@ fn ensure_venv(venv: &Path, requirements: &[&str], editable: Option<&str>) -> Re
     }
     run(&mut pip)?;
     std::fs::write(&stamp, format!("{want}\n")).map_err(|e| format!("cannot write {}: {e}", stamp.display()))
+}
+
+/// `cargo xtask bench-interop`: after `test-interop`, `mulligan export lerobot` of its campaign
+/// against LeRobot's own writer on the same frames, three runs each, side by side
+/// (`tests/interop/bench_export.py`). Ours is the debug build the tests use, so its speed is a
+/// lower bound.
+fn bench_interop() -> Result<(), String> {
+    let work = target_dir().join("interop");
+    run(Command::new(python_in(&target_dir().join("interop-venv")))
+        .arg(root().join("tests/interop/bench_export.py"))
+        .arg(target_dir().join("debug").join("mulligan"))
+        .arg(work.join("campaign"))
+        .arg(work.join("bench"))
+        .env("HF_HUB_OFFLINE", "1")
+        .env("HF_HOME", work.join("hf")))
 }
 
 /// `cargo xtask test-interop`: the checks that need the real `lerobot` (with torch, about 3 GB;

@@ -530,7 +530,12 @@ mod tests {
         let (status, body) = http(a, "GET", "/v1/episodes/1/weights.bin", &[bearer], "");
         assert!(status == 404 && body.contains("actor.onnx"), "{status} {body}");
         let (status, body) = http(a, "GET", "/v1/openapi.json", &[bearer], "");
-        assert!(status == 200 && body.contains(r#""/v1/episodes/{id}/report""#), "{status} {body}");
+        let doc: serde_json::Value = serde_json::from_str(&body).unwrap_or_default();
+        let paths: Vec<&str> = doc["paths"].as_object().map(|p| p.keys().map(String::as_str).collect()).unwrap_or_default();
+        // Every route the router serves under /v1/ (but the description itself) is described.
+        for route in ["next", "{id}/actor.onnx", "{id}/critic.onnx", "{id}/recording", "{id}/report", "{id}/abort"] {
+            assert!(status == 200 && paths.contains(&format!("/v1/episodes/{route}").as_str()), "{route}: {paths:?}");
+        }
         assert_eq!(http(a, "GET", "/v1/episodes/next", &[bearer, ("Host", "evil.example")], "").0, 403);
     }
 

@@ -32,7 +32,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use mulligan_core::rng::mix64;
-use mulligan_core::task::{PlacedObject, Placement, Pose};
+use mulligan_core::task::{PlacedObject, Placement, Pose, kinds};
 use mulligan_mujoco_sim::expert::{Expert, Style};
 use mulligan_mujoco_sim::operator::Gate;
 use mulligan_mujoco_sim::scene::{ObjectRole, SceneSpec};
@@ -227,15 +227,25 @@ impl Scene {
     /// two objects are tracked.
     fn idle(config: &SimNodeConfig) -> Result<Option<Self>, SimNodeError> {
         let [nut, peg] = &config.topics.objects[..] else { return Ok(None) };
-        let object = |name: &str, kind: &str, x: f64, y: f64| PlacedObject {
+        // The simulator reads every size from the placement, and no task has placed anything yet:
+        // robosuite's square nut (87.5 mm, a 31.75 mm handle reaching 79.25 mm, a 45.5 mm hole)
+        // and its 32 mm peg, 130 mm tall. Every later scene comes from a task's placement.
+        let point = |x: f64, y: f64| mulligan_core::task::Point { x, y };
+        let (body, reach, hw) = (0.04375, 0.07925, 0.015875);
+        let nut_outline = vec![point(reach, -hw), point(reach, hw), point(-body, body), point(-body, -body)];
+        let object = |name: &str, kind: &str, x: f64, y: f64, height: f64, outlines| PlacedObject {
             name: name.to_owned(),
             kind: kind.to_owned(),
             pose: Pose { x, y, z: 0.0, yaw: 0.0 },
-            height: 0.0,
-            outlines: Vec::new(),
+            height,
+            outlines,
         };
+        let rect = mulligan_core::task::shapes::rect;
         let placement = Placement {
-            objects: vec![object(&nut.name, "square-nut", -0.1, 0.1), object(&peg.name, "square-peg", 0.1, -0.1)],
+            objects: vec![
+                object(&nut.name, kinds::SQUARE_NUT, -0.1, 0.1, 0.02, vec![nut_outline, rect(0.0455, 0.0455)]),
+                object(&peg.name, kinds::SQUARE_PEG, 0.1, -0.1, 0.13, vec![rect(0.032, 0.032)]),
+            ],
         };
         let mut scene = Scene::new(config, &placement, EpisodePurpose::Evaluation, 0)?;
         scene.done = true;
