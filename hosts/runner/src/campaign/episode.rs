@@ -12,7 +12,7 @@ use mulligan_store::recorder::{Outcome as RecOutcome, Record, Recorder, Recorder
 use mulligan_store::store::{ArmId, BlockId, NewEpisode, Pick, RoundId};
 use serde_json::json;
 
-use super::external::{ExternalEpisode, Models, NextEpisode, PolicyUse};
+use super::external::{ExternalEpisode, NextEpisode, PolicyUse};
 use super::progress::EpisodeReport;
 use super::robot::EpisodeRobot;
 use super::run::Campaign;
@@ -473,7 +473,7 @@ impl Campaign<'_> {
             label,
             initial_state: state.to_vec(),
             placement: placement.clone(),
-            models: actor.as_ref().map(|_| Models { actor: String::new(), critic: None }),
+            models: None,
             policy,
             horizon_steps: self.config.horizon_steps,
         };

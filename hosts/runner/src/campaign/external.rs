@@ -155,12 +155,11 @@ impl External {
         let mut s = self.state();
         s.next_id += 1;
         next.id = s.next_id;
-        if next.models.is_some() {
-            next.models = Some(Models {
-                actor: format!("/v1/episodes/{}/actor.onnx", next.id),
-                critic: critic.as_ref().map(|_| format!("/v1/episodes/{}/critic.onnx", next.id)),
-            });
-        }
+        // The models' URLs name the offer, so they are made here, from the files it deploys.
+        next.models = actor.as_ref().map(|_| Models {
+            actor: format!("/v1/episodes/{}/actor.onnx", next.id),
+            critic: critic.as_ref().map(|_| format!("/v1/episodes/{}/critic.onnx", next.id)),
+        });
         s.offer = Some(Offer { next, actor, critic, recording: None });
         s.answer = None;
         loop {
