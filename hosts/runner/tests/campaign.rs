@@ -163,6 +163,7 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     ok(command(&["campaign", "run", "--dir", r, "--progress", "quiet"]).output().unwrap());
     let want = fingerprint(&straight);
     assert_eq!(fingerprint(&resumed), want, "a resumed campaign must end where a straight one does");
+    resumes_a_counterfactual_asked_for_before_the_stop(tmp.path(), &straight, &want);
 
     // Soak: killed (SIGKILL) again and again at random moments (seeded: the same moments each
     // run of the test), half the runs with the console up, resumed each time: it ends with the
@@ -292,6 +293,34 @@ fn edited_copy(dir: &Path, copy: &Path, sql: &str) -> PathBuf {
     let out = Command::new("python3").args(["-c", &py]).arg(copy.join("campaign.sqlite")).output().unwrap();
     assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "1", "{}", String::from_utf8_lossy(&out.stderr));
     copy.to_path_buf()
+}
+
+/// A run stopped after a collection episode in which the operator asked for a counterfactual
+/// demonstration, and before the demonstration began, holds the request only in that episode's
+/// recording: resumed, it records the demonstration and ends where a straight run does. Made
+/// from a copy of the straight run with every episode from its first counterfactual
+/// demonstration on deleted (rows and files), as a kill at that moment leaves the episodes (the
+/// later rounds' models and plans, kept, are the ones the resumed run would make again).
+fn resumes_a_counterfactual_asked_for_before_the_stop(tmp: &Path, straight: &Path, want: &str) {
+    let copy = tmp.join("stopped-before-counterfactual");
+    assert!(Command::new("cp").arg("-r").arg(straight).arg(&copy).status().unwrap().success());
+    let py = r#"
+import os, sqlite3, sys
+c = sqlite3.connect(os.path.join(sys.argv[1], "campaign.sqlite"))
+first = c.execute("SELECT MIN(id) FROM episodes WHERE purpose = 'counterfactual'").fetchone()[0]
+paths = [r[0] for r in c.execute("SELECT mcap_path FROM episodes WHERE id >= ?", (first,))]
+c.execute("DELETE FROM episodes WHERE id >= ?", (first,))
+c.commit()
+for p in paths:
+    os.remove(os.path.join(sys.argv[1], "episodes", os.path.basename(p)))
+print(len(paths))
+"#;
+    let out = Command::new("python3").args(["-c", py]).arg(&copy).output().unwrap();
+    let deleted: usize = String::from_utf8_lossy(&out.stdout).trim().parse().unwrap_or(0);
+    assert!(deleted > 0, "{}", String::from_utf8_lossy(&out.stderr));
+    let c = copy.to_str().unwrap();
+    ok(command(&["campaign", "run", "--dir", c, "--progress", "quiet"]).output().unwrap());
+    assert_eq!(fingerprint(&copy), want, "resumed after a stop before a requested counterfactual demonstration");
 }
 
 /// A finished evaluation row of the last round (the failure maps' data) whose stored initial state is `[]` (a damaged or hand-edited store)

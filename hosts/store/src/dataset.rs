@@ -2,8 +2,8 @@
 //! human frames of successful episodes, [`mulligan_core::episode::d_h_mask`]).
 //!
 //! Frames come from the episodes' MCAP files: one frame per `/mulligan/action` message, paired
-//! with the `/mulligan/observation` of the same step. Each file's sha256 is checked against the
-//! store before it is read, and its frame counts against the stored outcome. Episodes that are
+//! with the `/mulligan/observation` of the same step. Each file is read once ([`recording`]), its
+//! sha256 checked against the store, and its frame counts against the stored outcome. Episodes that are
 //! `in_flight` or `aborted` contribute nothing. Relative MCAP paths are resolved against the
 //! database's directory.
 //!
@@ -17,8 +17,8 @@ use std::path::{Path, PathBuf};
 use mulligan_core::episode::{FrameSource, d_h_mask, sparse_rewards};
 use serde_json::Value;
 
-use crate::recorder::file_sha256;
-use crate::store::{Episode, EpisodeId, EpisodeOutcome, EpisodeStatus, Store, StoreError};
+use crate::recorder::RecordError;
+use crate::store::{Episode, EpisodeId, EpisodeOutcome, EpisodeStatus, Store, StoreError, sha256_hex};
 
 /// Errors reading a training set.
 #[derive(Debug, thiserror::Error)]
@@ -90,10 +90,50 @@ fn floats(v: &Value) -> Option<Vec<f64>> {
     v.as_array()?.iter().map(|x| x.as_f64().or(x.is_null().then_some(f64::NAN))).collect()
 }
 
-/// The frames of one finished episode (empty for in-flight or aborted ones).
-pub fn episode_frames(store: &Store, ep: &Episode) -> Result<Vec<Frame>> {
+/// A finished episode's recording (its MCAP file), read once and checked against the sha256
+/// the store holds.
+#[derive(Debug)]
+pub struct Recording {
+    /// The episode.
+    pub episode: EpisodeId,
+    /// The file (relative paths resolved against the database's directory).
+    pub path: PathBuf,
+    /// The file's bytes.
+    pub bytes: Vec<u8>,
+}
+
+impl Recording {
+    /// Its frames, checked against the stored outcome `o` ([`frames_of_recording`]).
+    pub fn frames(&self, o: &EpisodeOutcome) -> Result<Vec<Frame>> {
+        frames_of_recording(&self.bytes, self.episode, &self.path, o)
+    }
+
+    /// Its stage records, in file order ([`stage_records`]).
+    pub fn stage_records(&self) -> Result<Vec<StageRecord>> {
+        stage_records(&self.bytes).map_err(|what| self.bad(what))
+    }
+
+    /// How many messages it holds on each topic.
+    pub fn topic_counts(&self) -> Result<BTreeMap<String, u64>> {
+        crate::mcap_reader::topic_counts(&self.bytes).map_err(|what| self.bad(what))
+    }
+
+    /// Whether the operator asked for a counterfactual demonstration in it (a
+    /// `/mulligan/counterfactual` record).
+    pub fn counterfactual_requested(&self) -> Result<bool> {
+        Ok(self.topic_counts()?.get("/mulligan/counterfactual").is_some_and(|&n| n > 0))
+    }
+
+    fn bad(&self, what: String) -> DatasetError {
+        DatasetError::Bad { episode: self.episode, path: self.path.clone(), what }
+    }
+}
+
+/// The recording of a finished episode, its sha256 checked (`None` for in-flight or aborted
+/// ones).
+pub fn recording(store: &Store, ep: &Episode) -> Result<Option<Recording>> {
     let Some(fin) = ep.finished.as_ref().filter(|_| ep.status == EpisodeStatus::Finished) else {
-        return Ok(Vec::new());
+        return Ok(None);
     };
     let mut path = PathBuf::from(&ep.mcap_path);
     if path.is_relative()
@@ -102,7 +142,11 @@ pub fn episode_frames(store: &Store, ep: &Episode) -> Result<Vec<Frame>> {
         path = dir.join(path);
     }
     let episode = ep.id;
-    let (sha, _) = file_sha256(&path).map_err(|source| DatasetError::File { episode, source })?;
+    let bytes = std::fs::read(&path).map_err(|source| DatasetError::File {
+        episode,
+        source: RecordError::Io { path: path.clone(), op: "read", source },
+    })?;
+    let sha = sha256_hex(&bytes);
     if sha != fin.outcome.mcap_sha256 {
         return Err(DatasetError::HashMismatch {
             episode,
@@ -111,12 +155,15 @@ pub fn episode_frames(store: &Store, ep: &Episode) -> Result<Vec<Frame>> {
             found: sha,
         });
     }
-    let bytes = std::fs::read(&path).map_err(|e| DatasetError::Bad {
-        episode,
-        path: path.clone(),
-        what: format!("read: {e}"),
-    })?;
-    frames_of_recording(&bytes, episode, &path, &fin.outcome)
+    Ok(Some(Recording { episode, path, bytes }))
+}
+
+/// The frames of one finished episode (empty for in-flight or aborted ones).
+pub fn episode_frames(store: &Store, ep: &Episode) -> Result<Vec<Frame>> {
+    match (recording(store, ep)?, &ep.finished) {
+        (Some(r), Some(fin)) => r.frames(&fin.outcome),
+        _ => Ok(Vec::new()),
+    }
 }
 
 /// The frames of the recording `bytes` (an episode's MCAP file, `path` in errors) of episode

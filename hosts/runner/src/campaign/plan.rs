@@ -7,13 +7,15 @@
 //! collection plan: Alg. 2 for the Mulligan arms, i.i.d. uniform states for the others) are made
 //! here too, once each: a plan already stored for its round, arm and purpose is used as it is.
 
+use std::collections::BTreeSet;
+
 use mulligan_core::episode::EpisodePurpose;
 use mulligan_core::rng::SplitMix64;
 use mulligan_core::select::{Outcome, Pick as CorePick, PickReason, SelectConfig};
 use mulligan_core::sobol::Purpose;
 use mulligan_core::space::ResetSpace;
 use mulligan_host::Planner;
-use mulligan_store::store::{ArmId, NewPick, NewPlan, PickId, Plan, RoundId};
+use mulligan_store::store::{ArmId, Episode, NewPick, NewPlan, PickId, Plan, RoundId, Store};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
@@ -166,6 +168,34 @@ impl AsRun {
         self.picks = ids.into_iter().zip(next).collect();
         Ok(())
     }
+}
+
+/// The picks of `plan` at whose collection episode the operator asked for a counterfactual
+/// demonstration, as the store shows it: a counterfactual episode begun under the pick, or a
+/// finished collection episode whose recording holds the request (a run stopped after that
+/// episode and before the demonstration began). The run, resuming, and `campaign verify` both
+/// read the requests here.
+pub(crate) fn counterfactuals_asked(
+    store: &Store,
+    episodes: &[Episode],
+    plan: &Plan,
+) -> Result<BTreeSet<PickId>, Failure> {
+    let mut asked = BTreeSet::new();
+    for e in episodes {
+        let Some(pick) = e.pick.filter(|p| plan.picks.iter().any(|x| x.id == *p)) else { continue };
+        let requested = match e.purpose {
+            EpisodePurpose::Counterfactual => true,
+            EpisodePurpose::Collection => match mulligan_store::dataset::recording(store, e).map_err(other)? {
+                Some(recording) => recording.counterfactual_requested().map_err(other)?,
+                None => false,
+            },
+            _ => false,
+        };
+        if requested {
+            asked.insert(pick);
+        }
+    }
+    Ok(asked)
 }
 
 /// Sobol points as picks, each with its index in the block.

@@ -443,6 +443,12 @@ impl<'h> Campaign<'h> {
     ) -> Result<(), Failure> {
         let mut picks = AsRun::new(plan)?;
         progress.phase(round, &format!("collect {}", method.as_str()), picks.len());
+        // Resuming: the requests made at the episodes already run.
+        let asked = if method.counterfactual_demos() {
+            super::plan::counterfactuals_asked(&self.store, &self.store.episodes().map_err(other)?, plan)?
+        } else {
+            Default::default()
+        };
         let mut i = 0;
         while i < picks.len() {
             let (pick, purpose, state) = picks.get(i);
@@ -452,8 +458,7 @@ impl<'h> Campaign<'h> {
             let wants_cf = if mine(purpose).any(|e| e.status == EpisodeStatus::Finished) {
                 progress.skip();
                 self.ui(Console::skip);
-                // A CF demonstration recorded (or begun) earlier for this pick means one was asked for.
-                purpose == EpisodePurpose::Collection && mine(EpisodePurpose::Counterfactual).next().is_some()
+                purpose == EpisodePurpose::Collection && asked.contains(&pick)
             } else {
                 // The autonomous baselines' rollouts run without the operator.
                 let supervision = if method.autonomous() { Supervision::HandsOff } else { Supervision::Operator };

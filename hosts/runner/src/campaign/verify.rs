@@ -4,11 +4,12 @@
 //! plan as the run runs it ([`AsRun`], counterfactual demonstrations included) and compares the
 //! episodes the store holds with it, in order.
 
+use std::collections::BTreeSet;
 use std::path::Path;
 
 use mulligan_core::episode::EpisodePurpose;
 use mulligan_host::PlannerHost;
-use mulligan_store::store::{Episode, EpisodeStatus, NewPick, Plan, Store};
+use mulligan_store::store::{Episode, EpisodeStatus, NewPick, PickId, Plan, Store};
 
 use super::config::Method;
 use super::plan::{AsRun, PlanInputs};
@@ -30,13 +31,14 @@ fn recompute(plan: &Plan, planner: &mut mulligan_host::Planner) -> Result<Vec<(&
 }
 
 /// A collection plan's episodes as the run runs them ([`AsRun`]: a counterfactual demonstration
-/// where the store holds one for a pick and the arm's method records them), through the planner
+/// after each pick in `asked` when the arm's method records them), through the planner
 /// component when given, else natively, compared in order with the finished episodes the store
 /// holds for it: how many match (a campaign still running has run a prefix), or where they
 /// differ.
 fn replay(
     plan: &Plan,
     episodes: &[Episode],
+    asked: &BTreeSet<PickId>,
     method: Option<Method>,
     mut planner: Option<&mut mulligan_host::Planner>,
 ) -> Result<Result<usize, String>, Failure> {
@@ -59,12 +61,7 @@ fn replay(
     while i < run.len() {
         let (pick, purpose, state) = run.get(i);
         expected.push((Some(pick), purpose, state.to_vec()));
-        let asked = purpose == EpisodePurpose::Collection
-            && episodes
-                .iter()
-                .filter(ours)
-                .any(|e| e.pick == Some(pick) && e.purpose == EpisodePurpose::Counterfactual);
-        if asked && records_cf {
+        if purpose == EpisodePurpose::Collection && asked.contains(&pick) && records_cf {
             // The run notes a refused replacement and goes on; so does the replay.
             let _ = run.counterfactual_at(i, planner.as_deref_mut());
         }
@@ -111,8 +108,9 @@ pub fn verify(dir: &Path, planner_host: &PlannerHost) -> Result<String, Failure>
             if plan.purpose == EpisodePurpose::Collection {
                 let method =
                     plan.arm.and_then(|a| arms.iter().find(|x| x.id == a)).and_then(|a| Method::parse(&a.method));
+                let asked = super::plan::counterfactuals_asked(&store, &episodes, &plan)?;
                 for (how, planner) in [("component", Some(&mut planner)), ("native", None)] {
-                    match replay(&plan, &episodes, method, planner)? {
+                    match replay(&plan, &episodes, &asked, method, planner)? {
                         Ok(n) => verdicts.push(format!("{how} as run: {n} episodes in order")),
                         Err(why) => {
                             bad += 1;
