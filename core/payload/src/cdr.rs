@@ -1,5 +1,6 @@
-//! A minimal encoder for ROS 2 messages in CDR (the `cdr` MCAP message encoding) and the
-//! `ros2msg` schema texts of the messages the recorder writes.
+//! A minimal encoder for ROS 2 messages in CDR (the `cdr` MCAP message encoding), a decoder for
+//! the camera frames (the LeRobot export reads them back), and the `ros2msg` schema texts of the
+//! messages the recorder writes.
 //!
 //! Encoding: a 4-byte encapsulation header `00 01 00 00` (plain CDR, little-endian), then the
 //! fields in order, each primitive aligned to its size (4 or 8 bytes) relative to the first byte
@@ -283,6 +284,98 @@ impl CdrWriter {
     }
 }
 
+/// Why a CDR message could not be decoded: the field, and what is wrong with it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct CdrError {
+    /// The field being read (`height`, `data`, …; `encapsulation` for the header).
+    pub field: &'static str,
+    /// What is wrong.
+    pub problem: String,
+}
+
+impl core::fmt::Display for CdrError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "{}: {}", self.field, self.problem)
+    }
+}
+
+impl std::error::Error for CdrError {}
+
+/// Little-endian CDR reader over one message, the [`CdrWriter`]'s inverse. Every length is
+/// checked against the bytes that are really there before anything is copied, so any bytes
+/// give a value or a [`CdrError`], never a panic or a large allocation.
+#[derive(Debug)]
+pub struct CdrReader<'a> {
+    body: &'a [u8],
+    pos: usize,
+}
+
+impl<'a> CdrReader<'a> {
+    /// Starts reading `msg`, which must begin with the plain little-endian encapsulation header.
+    pub fn new(msg: &'a [u8]) -> Result<Self, CdrError> {
+        match msg {
+            [0x00, 0x01, _, _, body @ ..] => Ok(Self { body, pos: 0 }),
+            _ => Err(CdrError {
+                field: "encapsulation",
+                problem: format!("{:02x?} is not plain little-endian CDR (00 01 ..)", &msg[..msg.len().min(4)]),
+            }),
+        }
+    }
+
+    fn take(&mut self, field: &'static str, n: usize, align: usize) -> Result<&'a [u8], CdrError> {
+        let start = self.pos.next_multiple_of(align);
+        match start.checked_add(n).filter(|&end| end <= self.body.len()) {
+            Some(end) => {
+                self.pos = end;
+                Ok(&self.body[start..end])
+            }
+            None => Err(CdrError {
+                field,
+                problem: format!("needs {n} bytes at offset {start}, the message has {}", self.body.len()),
+            }),
+        }
+    }
+
+    /// A `uint32`.
+    pub fn u32(&mut self, field: &'static str) -> Result<u32, CdrError> {
+        let b = self.take(field, 4, 4)?;
+        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    /// An `int32`.
+    pub fn i32(&mut self, field: &'static str) -> Result<i32, CdrError> {
+        let b = self.take(field, 4, 4)?;
+        Ok(i32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    /// A `uint8` (also `bool`).
+    pub fn u8(&mut self, field: &'static str) -> Result<u8, CdrError> {
+        Ok(self.take(field, 1, 1)?[0])
+    }
+
+    /// A `uint8[]`.
+    pub fn bytes(&mut self, field: &'static str) -> Result<&'a [u8], CdrError> {
+        let n = self.u32(field)? as usize;
+        self.take(field, n, 1)
+    }
+
+    /// A `string` (its length counts the trailing NUL).
+    pub fn string(&mut self, field: &'static str) -> Result<String, CdrError> {
+        let b = self.bytes(field)?;
+        let Some((0, text)) = b.split_last() else {
+            return Err(CdrError { field, problem: "a string must end with its NUL".into() });
+        };
+        String::from_utf8(text.to_vec()).map_err(|e| CdrError { field, problem: format!("not UTF-8: {e}") })
+    }
+
+    /// A `std_msgs/Header`.
+    pub fn header(&mut self) -> Result<Header, CdrError> {
+        let sec = self.i32("header.stamp.sec")?;
+        let nanosec = self.u32("header.stamp.nanosec")?;
+        Ok(Header { stamp: Time { sec, nanosec }, frame_id: self.string("header.frame_id")? })
+    }
+}
+
 impl JointState {
     /// The CDR encoding, written into `buf` (cleared first).
     pub fn encode(&self, buf: Vec<u8>) -> Vec<u8> {
@@ -308,6 +401,43 @@ impl Image {
         w.u32(self.step);
         w.bytes(&self.data);
         w.into_inner()
+    }
+}
+
+impl Image {
+    /// Decodes the CDR message `msg` (as [`Image::encode`] writes it); the pixel data must be
+    /// `step * height` bytes.
+    pub fn decode(msg: &[u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(msg)?;
+        let header = r.header()?;
+        let height = r.u32("height")?;
+        let width = r.u32("width")?;
+        let encoding = r.string("encoding")?;
+        let is_bigendian = r.u8("is_bigendian")? != 0;
+        let step = r.u32("step")?;
+        let data = r.bytes("data")?.to_vec();
+        if u64::from(step) * u64::from(height) != data.len() as u64 {
+            return Err(CdrError {
+                field: "data",
+                problem: format!(
+                    "{} bytes, step {step} × height {height} needs {}",
+                    data.len(),
+                    u64::from(step) * u64::from(height)
+                ),
+            });
+        }
+        Ok(Self { header, height, width, encoding, is_bigendian, step, data })
+    }
+}
+
+impl CompressedImage {
+    /// Decodes the CDR message `msg` (as [`CompressedImage::encode`] writes it).
+    pub fn decode(msg: &[u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(msg)?;
+        let header = r.header()?;
+        let format = r.string("format")?;
+        let data = r.bytes("data")?.to_vec();
+        Ok(Self { header, format, data })
     }
 }
 
@@ -375,6 +505,35 @@ mod tests {
         // header(4) + u32 @0 + pad 4 + f64 @8
         assert_eq!(b.len(), 4 + 4 + 4 + 8);
         assert_eq!(&b[8..12], &[0, 0, 0, 0]);
+    }
+
+    #[test]
+    fn images_decode_to_what_was_encoded_and_bad_bytes_are_errors() {
+        let im = Image {
+            header: Header { stamp: Time { sec: 3, nanosec: 4 }, frame_id: "cam".into() },
+            height: 2,
+            width: 3,
+            encoding: "rgb8".into(),
+            is_bigendian: false,
+            step: 9,
+            data: (0..18).collect(),
+        };
+        let b = im.encode(Vec::new());
+        assert_eq!(Image::decode(&b), Ok(im.clone()));
+        let c = CompressedImage { header: im.header.clone(), format: "png".into(), data: vec![1, 2, 3] };
+        assert_eq!(CompressedImage::decode(&c.encode(Vec::new())), Ok(c));
+        // Every truncation is an error naming a field, never a panic.
+        for n in 0..b.len() {
+            assert!(Image::decode(&b[..n]).is_err(), "{n} bytes decoded");
+        }
+        assert_eq!(Image::decode(&[0, 0, 0, 0]).unwrap_err().field, "encapsulation");
+        // A declared length past the end is refused before anything is copied.
+        let mut huge = b.clone();
+        let data_len_at = b.len() - 18 - 4;
+        huge[data_len_at..data_len_at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert_eq!(Image::decode(&huge).unwrap_err().field, "data");
+        let short = Image { data: vec![0; 17], ..im };
+        assert_eq!(Image::decode(&short.encode(Vec::new())).unwrap_err().field, "data");
     }
 
     #[test]
