@@ -9,15 +9,21 @@ as its index, the episodes' rows (contiguous `dataset_from_index`/`dataset_to_in
 frame of every episode against its MCAP file (read with the PyPI `mcap` reader): Mulligan's
 float64 observation and action exactly, LeRobot's float32 `observation.state` and `action` as
 those values rounded, the human flag, `timestamp = frame_index / fps`, `index` the global row,
-done and success on the last frame only.
+done and success on the last frame only. Each camera feature (`observation.images.NAME`, dtype
+`video`): its MP4 files decoded with PyAV, and every episode's frames (from its
+`videos/KEY/from_timestamp`) compared with the camera frame the recording holds at that
+frame's observation (the latest at or before it; decoded with `mcap-ros2-support`, PNG and JPEG
+with Pillow), within what lossy coding changes (a mean of 6 levels of 255).
 
 With `--lerobot` (`cargo xtask test-interop`, in a venv with the real `lerobot`): the same
 dataset through `LeRobotDataset(repo_id, root=DATASET, video_backend="pyav")`, every item's
 tensors equal to the rows, and `delta_timestamps` windows equal to the neighbouring rows of the
-episode with their padding flags. Prints one JSON line of counts; exits non-zero naming the first
+episode with their padding flags, and each camera's frames as LeRobot decodes them against the
+recording's. Prints one JSON line of counts; exits non-zero naming the first
 mismatch.
 """
 
+import io
 import json
 import sqlite3
 import sys
@@ -33,8 +39,9 @@ def fail(message):
     raise SystemExit(f"read_lerobot: {message}")
 
 
-def recorded(path):
-    """The observations and actions of an episode's MCAP file, by step."""
+def recorded(path, with_steps=False):
+    """The observations and actions of an episode's MCAP file, by step (with the step first if
+    `with_steps`)."""
     obs, act = {}, []
     with open(path, "rb") as f:
         for _, channel, message in make_reader(f).iter_messages(topics=["/mulligan/observation", "/mulligan/action"]):
@@ -43,7 +50,93 @@ def recorded(path):
                 obs[body["step"]] = [np.nan if v is None else v for v in body["values"]]
             else:
                 act.append((body["step"], body["source"], body["values"]))
+    if with_steps:
+        return [(step, source, values) for step, source, values in act]
     return [(obs[step], source, values) for step, source, values in act]
+
+
+def camera_frames(path, cameras):
+    """Per camera of `cameras`: the recording's frames as (log time, RGB array), in time order;
+    and each step's observation log time."""
+    from mcap_ros2.decoder import DecoderFactory
+    from PIL import Image
+
+    frames = {c: [] for c in cameras}
+    step_time = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, message in reader.iter_messages(topics=["/mulligan/observation"]):
+            step_time.setdefault(json.loads(message.data)["step"], message.log_time)
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        topics = [f"/camera/{c}/image_raw{s}" for c in cameras for s in ("", "/compressed")]
+        for _, channel, message, m in reader.iter_decoded_messages(topics=topics):
+            name = channel.topic.split("/")[2]
+            if channel.topic.endswith("/compressed"):
+                rgb = np.asarray(Image.open(io.BytesIO(bytes(m.data))).convert("RGB"))
+            else:
+                channels = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}[m.encoding]
+                rows = np.frombuffer(bytes(m.data), dtype=np.uint8).reshape(m.height, m.step)
+                px = rows[:, : m.width * channels].reshape(m.height, m.width, channels)
+                rgb = {"rgb8": px, "rgba8": px[..., :3], "bgr8": px[..., ::-1], "bgra8": px[..., 2::-1]}.get(
+                    m.encoding, np.repeat(px, 3, axis=2) if channels == 1 else px
+                )
+            frames[name].append((message.log_time, rgb))
+    for c in cameras:
+        frames[c].sort(key=lambda f: f[0])
+    return frames, step_time
+
+
+def at(frames, t):
+    """The camera frame shown at time `t`: the latest at or before it (the first before any)."""
+    chosen = frames[0][1]
+    for log_time, rgb in frames:
+        if log_time > t:
+            break
+        chosen = rgb
+    return chosen
+
+
+def video(root, key, chunk, file, cache={}):
+    """Every frame of a video file as RGB, decoded with PyAV, by frame number."""
+    import av
+
+    path = root / f"videos/{key}/chunk-{chunk:03d}/file-{file:03d}.mp4"
+    if path not in cache:
+        with av.open(str(path)) as container:
+            cache[path] = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+    return cache[path]
+
+
+def near(got, want, what):
+    """Lossy coding keeps a frame within a few levels of its source."""
+    if got.shape != want.shape:
+        fail(f"{what}: shape {got.shape}, the recording's {want.shape}")
+    mean = np.abs(got.astype(float) - want.astype(float)).mean()
+    if mean > 6.0:
+        fail(f"{what}: a mean of {mean:.2f} levels from the recording's frame")
+
+
+def check_cameras(root, info, episodes, store, fps):
+    """Every camera frame of every episode against the recording's."""
+    keys = [k for k, f in info["features"].items() if f["dtype"] == "video"]
+    cameras = {k: k.removeprefix("observation.images.") for k in keys}
+    checked = 0
+    for e in episodes:
+        (path,) = store.execute("SELECT mcap_path FROM episodes WHERE id = ?", (e["mulligan/episode_id"],)).fetchone()
+        steps = [s for s, _, _ in recorded(path, with_steps=True)]
+        frames, step_time = camera_frames(path, list(cameras.values()))
+        for key, name in cameras.items():
+            h, w, _ = info["features"][key]["shape"]
+            decoded = video(root, key, e[f"videos/{key}/chunk_index"], e[f"videos/{key}/file_index"])
+            first = round(e[f"videos/{key}/from_timestamp"] * fps)
+            if round(e[f"videos/{key}/to_timestamp"] * fps) - first != e["length"]:
+                fail(f"episode {e['episode_index']}: {key} spans {e[f'videos/{key}/from_timestamp']}..{e[f'videos/{key}/to_timestamp']} s for {e['length']} frames")
+            for k, step in enumerate(steps):
+                want = at(frames[name], step_time[step])
+                near(decoded[first + k], want, f"episode {e['episode_index']} frame {k} {key}")
+                checked += 1
+    return {"camera_frames": checked}
 
 
 def main():
@@ -58,7 +151,7 @@ def main():
         fail(f"tasks.parquet: {tasks!r} (the task string must be the index)")
     episodes = pq.read_table(root / "meta/episodes/chunk-000/file-000.parquet").to_pylist()
     data = pq.ParquetDataset(sorted(str(p) for p in (root / "data").glob("*/*.parquet"))).read().to_pydict()
-    features = info["features"]
+    features = {k: f for k, f in info["features"].items() if f["dtype"] != "video"}
     if set(features) != set(data):
         fail(f"features {sorted(features)} vs columns {sorted(data)}")
     n = len(data["index"])
@@ -103,12 +196,13 @@ def main():
     if frames != n:
         fail(f"{frames} frames checked, {n} rows")
     out = {"episodes": len(episodes), "frames": frames, "fps": fps}
+    out.update(check_cameras(root, info, episodes, store, fps))
     if use_lerobot:
-        out.update(through_lerobot(root, data, episodes, fps))
+        out.update(through_lerobot(root, info, data, episodes, store, fps))
     print(json.dumps(out))
 
 
-def through_lerobot(root, data, episodes, fps):
+def through_lerobot(root, info, data, episodes, store, fps):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     ds = LeRobotDataset("mulligan/export", root=root, video_backend="pyav")
@@ -121,6 +215,20 @@ def through_lerobot(root, data, episodes, fps):
                 fail(f"LeRobotDataset[{r}].{name}")
         if item["task"] == 0 or not isinstance(item["task"], str):
             fail(f"LeRobotDataset[{r}].task is {item['task']!r}")
+    # Camera frames as LeRobot decodes them (float CHW in [0, 1]) against the recordings'.
+    keys = [k for k, f in info["features"].items() if f["dtype"] == "video"]
+    images = 0
+    for e in episodes if keys else []:
+        (path,) = store.execute("SELECT mcap_path FROM episodes WHERE id = ?", (e["mulligan/episode_id"],)).fetchone()
+        steps = [s for s, _, _ in recorded(path, with_steps=True)]
+        frames, step_time = camera_frames(path, [k.removeprefix("observation.images.") for k in keys])
+        for k, step in enumerate(steps):
+            item = ds[e["dataset_from_index"] + k]
+            for key in keys:
+                got = (item[key].numpy().transpose(1, 2, 0) * 255.0).round()
+                want = at(frames[key.removeprefix("observation.images.")], step_time[step])
+                near(got, want, f"LeRobotDataset[{e['dataset_from_index'] + k}].{key}")
+                images += 1
     deltas = {"action": [-1 / fps, 0.0, 1 / fps, 2 / fps]}
     windowed = LeRobotDataset("mulligan/export", root=root, video_backend="pyav", delta_timestamps=deltas)
     windows = 0
@@ -136,7 +244,7 @@ def through_lerobot(root, data, episodes, fps):
                 ):
                     fail(f"window at row {r}, offset {d}")
             windows += 1
-    return {"lerobot_items": len(ds), "windows": windows}
+    return {"lerobot_items": len(ds), "windows": windows, "lerobot_images": images}
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@
 //!   then the Python host's tests (pytest, against the `mulligan` binary the Rust tests built).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitCode};
+use std::process::{Command, ExitCode, Stdio};
 
 /// Rust targets: components are built for wasm32, and the bare target proves the core `no_std`.
 const TARGETS: &[&str] = &["wasm32-unknown-unknown", "x86_64-unknown-none"];
@@ -195,6 +195,7 @@ fn fnv1a(bytes: &[u8]) -> String {
 /// Everything: what the main job needs, and the browser the console's tests drive.
 fn setup() -> Result<(), String> {
     setup_core()?;
+    setup_test_tools()?;
     setup_browser()
 }
 
@@ -206,26 +207,44 @@ fn setup_core() -> Result<(), String> {
 }
 
 /// The headless browser the console's end-to-end test drives: `$MULLIGAN_CHROMIUM`, else
-/// Debian's `chromium-headless-shell` (installed with apt when missing and run as root), and
-/// `tests/browser`'s npm packages (`playwright-core`, from its lock file).
+/// Debian's `chromium-headless-shell`; and FFmpeg, which the LeRobot export's video tests run
+/// (`$MULLIGAN_FFMPEG`, else `ffmpeg` on PATH). Both installed with apt when missing and run as
+/// root, in one apt call.
 const CHROMIUM: &str = "/usr/bin/chromium-headless-shell";
 const BROWSER_TESTS: &str = "tests/browser";
 
-fn setup_browser() -> Result<(), String> {
+fn setup_test_tools() -> Result<(), String> {
     let chromium = std::env::var_os("MULLIGAN_CHROMIUM").map_or_else(|| PathBuf::from(CHROMIUM), PathBuf::from);
+    let ffmpeg = std::env::var_os("MULLIGAN_FFMPEG").map_or_else(|| PathBuf::from("ffmpeg"), PathBuf::from);
+    let mut missing = Vec::new();
     if !chromium.exists() {
-        let root_user = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"));
-        if !root_user {
-            return Err(format!(
-                "no {} for the console's browser test: install it (`sudo apt-get install --no-install-recommends chromium-headless-shell`) or set MULLIGAN_CHROMIUM",
-                chromium.display()
-            ));
-        }
-        run(Command::new("apt-get").args(["update", "-qq"]))?;
-        run(Command::new("apt-get")
-            .args(["install", "-y", "-qq", "--no-install-recommends", "chromium-headless-shell"])
-            .env("DEBIAN_FRONTEND", "noninteractive"))?;
+        missing.push(("chromium-headless-shell", "the console's browser test", "MULLIGAN_CHROMIUM"));
     }
+    if Command::new(&ffmpeg).arg("-version").stdout(Stdio::null()).stderr(Stdio::null()).status().is_err() {
+        missing.push(("ffmpeg", "the LeRobot export's video tests", "MULLIGAN_FFMPEG"));
+    }
+    if missing.is_empty() {
+        return Ok(());
+    }
+    let root_user = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"));
+    let packages: Vec<&str> = missing.iter().map(|m| m.0).collect();
+    if !root_user {
+        let why: Vec<String> = missing.iter().map(|(p, what, var)| format!("{p} for {what} (or set {var})")).collect();
+        return Err(format!(
+            "missing {}: install them (`sudo apt-get install --no-install-recommends {}`)",
+            why.join(", "),
+            packages.join(" ")
+        ));
+    }
+    run(Command::new("apt-get").args(["update", "-qq"]))?;
+    run(Command::new("apt-get")
+        .args(["install", "-y", "-qq", "--no-install-recommends"])
+        .args(&packages)
+        .env("DEBIAN_FRONTEND", "noninteractive"))
+}
+
+/// `tests/browser`'s npm packages (`playwright-core`, from its lock file).
+fn setup_browser() -> Result<(), String> {
     let dir = root().join(BROWSER_TESTS);
     let lock = std::fs::read(dir.join("package-lock.json"))
         .map_err(|e| format!("cannot read {BROWSER_TESTS}/package-lock.json: {e}"))?;
@@ -319,16 +338,19 @@ fn ensure_venv(venv: &Path, requirements: &[&str], editable: Option<&str>) -> Re
 }
 
 /// `cargo xtask bench-interop`: after `test-interop`, `mulligan export lerobot` of its campaign
-/// against LeRobot's own writer on the same frames, three runs each, side by side
-/// (`tests/interop/bench_export.py`). Ours is the debug build the tests use, so its speed is a
-/// lower bound.
+/// against LeRobot's own writer on the same frames, three runs each, side by side, and the same
+/// with two cameras' AV1 video (`tests/interop/bench_export.py`). Ours is the debug build the
+/// tests use, so its speed is a lower bound.
 fn bench_interop() -> Result<(), String> {
     let work = target_dir().join("interop");
+    run(cargo().args(["build", "--locked", "-q", "-p", "mulligan-lerobot", "--example", "camera_dataset"]))?;
     run(Command::new(python_in(&target_dir().join("interop-venv")))
         .arg(root().join("tests/interop/bench_export.py"))
         .arg(target_dir().join("debug").join("mulligan"))
         .arg(work.join("campaign"))
         .arg(work.join("bench"))
+        .arg("--cameras")
+        .arg(target_dir().join("debug/examples/camera_dataset"))
         .env("HF_HUB_OFFLINE", "1")
         .env("HF_HOME", work.join("hf")))
 }
@@ -369,6 +391,17 @@ fn test_interop() -> Result<(), String> {
         .arg(root().join("tests/python/read_lerobot.py"))
         .arg(&dataset)
         .arg(campaign.join("campaign.sqlite"))
+        .arg("--lerobot")
+        .env("HF_HUB_OFFLINE", "1")
+        .env("HF_HOME", work.join("hf")))?;
+    // Camera frames: a recorded store with two cameras exported with AV1 video
+    // (`hosts/lerobot/examples/camera_dataset.rs`), its frames as LeRobot decodes them.
+    let cameras = work.join("cameras");
+    run(cargo().args(["run", "--locked", "-q", "-p", "mulligan-lerobot", "--example", "camera_dataset", "--"]).arg(&cameras))?;
+    run(Command::new(python_in(&venv))
+        .arg(root().join("tests/python/read_lerobot.py"))
+        .arg(cameras.join("dataset"))
+        .arg(cameras.join("campaign/campaign.sqlite"))
         .arg("--lerobot")
         .env("HF_HUB_OFFLINE", "1")
         .env("HF_HOME", work.join("hf")))

@@ -19,8 +19,12 @@
 //! and Mulligan's `mulligan.observation` and `mulligan.action` (float64: the recorded values
 //! exactly, so export and import round-trip), `mulligan.stage` (the furthest stage held, from the
 //! recording's stage events; −1 before the first), `mulligan.round`, `mulligan.purpose` and `mulligan.episode` (the store's id).
-//! Camera frames are not exported yet (no video): [`Exported::cameras_left_out`] counts the
-//! episodes that had them.
+//!
+//! Camera frames (`/camera/NAME/image_raw`, raw or compressed) become the video features
+//! `observation.images.NAME` in `videos/observation.images.NAME/chunk-CCC/file-FFF.mp4`, one file
+//! per data file ([`video`]), with each episode's `videos/KEY/{chunk_index, file_index,
+//! from_timestamp, to_timestamp}` in `meta/episodes`. Without [`ExportOptions::video`] they are
+//! left out ([`Exported::cameras_left_out`] counts the episodes that had them).
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -40,7 +44,9 @@ use parquet::file::properties::WriterProperties;
 use serde_json::{Value, json};
 
 mod read;
+pub mod video;
 pub use read::{EpisodeMeta, LeRobotEpisode, read};
+pub use video::{Codec, Video};
 
 /// The format version written.
 pub const CODEBASE_VERSION: &str = "v3.0";
@@ -75,6 +81,14 @@ pub enum LeRobotError {
         /// The file.
         path: PathBuf,
         /// Why.
+        message: String,
+    },
+    /// FFmpeg could not write a video file.
+    #[error("{path}: {message}")]
+    Video {
+        /// The file.
+        path: PathBuf,
+        /// Why (FFmpeg's message).
         message: String,
     },
     /// A bad argument or dataset, naming the field.
@@ -123,6 +137,8 @@ pub struct ExportOptions {
     pub stages: Vec<String>,
     /// Which episodes.
     pub selection: Selection,
+    /// How camera frames are written (`None`: left out).
+    pub video: Option<Video>,
 }
 
 /// What an export wrote.
@@ -136,8 +152,10 @@ pub struct Exported {
     pub frameless: usize,
     /// Data files written.
     pub files: usize,
-    /// Episodes whose camera frames were left out (video is not exported yet).
+    /// Episodes whose camera frames were left out ([`ExportOptions::video`] was `None`).
     pub cameras_left_out: usize,
+    /// The cameras written as video.
+    pub cameras: Vec<String>,
 }
 
 /// One exported episode's rows.
@@ -153,6 +171,10 @@ struct Episode {
     duration_s: f64,
     stage_events: Vec<mulligan_store::dataset::StageRecord>,
     frames: Vec<Frame>,
+    /// The store's row (the video pass reads its recording again).
+    row: mulligan_store::store::Episode,
+    /// The cameras its recording has frames of.
+    cameras: Vec<String>,
 }
 
 /// Writes the selected finished episodes of the campaign in `store` as a LeRobotDataset v3.0 in
@@ -182,7 +204,6 @@ pub fn export(store: &Store, options: &ExportOptions, out: &Path) -> Result<Expo
     let sel = &options.selection;
     let mut episodes = Vec::new();
     let mut frameless = 0;
-    let mut cameras = 0;
     for ep in store.episodes()? {
         let Some(fin) = ep.finished.as_ref().filter(|_| ep.status == EpisodeStatus::Finished) else { continue };
         let round = rounds.get(&ep.round.0).copied().unwrap_or(0);
@@ -193,17 +214,16 @@ pub fn export(store: &Store, options: &ExportOptions, out: &Path) -> Result<Expo
         {
             continue;
         }
-        let frames = mulligan_store::dataset::episode_frames(store, &ep)?;
-        // The recording's own stage records and camera topics (its sha256 was just checked).
-        let path = recording_path(store, &ep);
-        let bytes = std::fs::read(&path).map_err(io(&path))?;
-        let stage_events = mulligan_store::dataset::stage_records(&bytes)
-            .map_err(|m| invalid(format!("episode {}: /mulligan/stage", ep.id.0), m))?;
-        if mulligan_store::mcap_reader::topic_counts(&bytes)
-            .is_ok_and(|t| t.iter().any(|(topic, &n)| topic.starts_with("/camera/") && n > 0))
-        {
-            cameras += 1;
-        }
+        // Read once: the frames, the recording's own stage records and its camera topics.
+        let Some(recording) = mulligan_store::dataset::recording(store, &ep)? else { continue };
+        let frames = recording.frames(&fin.outcome)?;
+        let stage_events = recording.stage_records()?;
+        let cameras: Vec<String> = recording
+            .topic_counts()?
+            .iter()
+            .filter(|&(_, &n)| n > 0)
+            .filter_map(|(topic, _)| video::camera_of_topic(topic).map(|(name, _)| name.to_owned()))
+            .collect();
         if frames.is_empty() {
             frameless += 1;
             continue;
@@ -222,6 +242,8 @@ pub fn export(store: &Store, options: &ExportOptions, out: &Path) -> Result<Expo
             duration_s: fin.outcome.duration_s,
             stage_events,
             frames,
+            cameras,
+            row: ep,
         });
     }
     if episodes.is_empty() {
@@ -247,9 +269,21 @@ pub fn export(store: &Store, options: &ExportOptions, out: &Path) -> Result<Expo
     if partial.exists() {
         std::fs::remove_dir_all(&partial).map_err(io(&partial))?;
     }
-    let written = write_dataset(&partial, &episodes, options, obs_dim)?;
+    // Every camera any episode has; with video, every episode must have each.
+    let mut names: Vec<String> = episodes.iter().flat_map(|e| e.cameras.iter().cloned()).collect();
+    names.sort();
+    names.dedup();
+    let (mut tracks, cameras_left_out) = match &options.video {
+        Some(_) => (names.iter().map(|n| video::CameraTrack::new(n)).collect(), 0),
+        None => (Vec::new(), episodes.iter().filter(|e| !e.cameras.is_empty()).count()),
+    };
+    let written = write_dataset(&partial, store, &episodes, options, obs_dim, &mut tracks);
+    if written.is_err() {
+        let _ = std::fs::remove_dir_all(&partial);
+    }
+    let written = written?;
     std::fs::rename(&partial, out).map_err(io(out))?;
-    Ok(Exported { frameless, cameras_left_out: cameras, ..written })
+    Ok(Exported { frameless, cameras_left_out, ..written })
 }
 
 fn sibling(path: &Path, suffix: &str) -> PathBuf {
@@ -293,9 +327,11 @@ struct Column {
 
 fn write_dataset(
     root: &Path,
+    store: &Store,
     episodes: &[Episode],
     options: &ExportOptions,
     obs_dim: usize,
+    tracks: &mut [video::CameraTrack],
 ) -> Result<Exported, LeRobotError> {
     let feats = features(obs_dim);
     let mut columns: Vec<Column> = feats
@@ -372,6 +408,19 @@ fn write_dataset(
             .map_err(|e| pq(&path)(&e))?;
         write_parquet(&path, Schema::new(fields), arrays)?;
     }
+    // The videos: per data file, every camera's frames of its episodes.
+    if let Some(v) = options.video.as_ref().filter(|_| !tracks.is_empty()) {
+        for fi in 0..files.len() {
+            let mut videos = video::FileVideos::new(v, options.fps, root, fi);
+            for (e, _) in episodes.iter().zip(&rows).filter(|(_, r)| r.2 == fi) {
+                let recording = mulligan_store::dataset::recording(store, &e.row)?
+                    .ok_or_else(|| invalid(format!("episode {}", e.store_id), "is no longer finished"))?;
+                let steps: Vec<u64> = e.frames.iter().map(|f| f.step).collect();
+                videos.episode(tracks, e.store_id, &recording.bytes, &steps)?;
+            }
+            videos.finish()?;
+        }
+    }
     // meta/tasks.parquet: the task string as the pandas index.
     let tasks = root.join("meta/tasks.parquet");
     let pandas = json!({
@@ -407,7 +456,7 @@ fn write_dataset(
         state_list.values().append_slice(&e.initial_state);
         state_list.append(true);
     }
-    let episode_fields = vec![
+    let mut episode_fields = vec![
         Field::new("episode_index", DataType::Int64, false),
         Field::new("tasks", DataType::List(Arc::new(Field::new("item", DataType::Utf8, true))), true),
         Field::new("length", DataType::Int64, false),
@@ -432,7 +481,7 @@ fn write_dataset(
         Field::new("mulligan/duration_s", DataType::Float64, false),
         Field::new("mulligan/stage_events", DataType::Utf8, true),
     ];
-    let episode_arrays: Vec<ArrayRef> = vec![
+    let mut episode_arrays: Vec<ArrayRef> = vec![
         ints(&|i| i as i64),
         Arc::new(tasks_list.finish()),
         ints(&|i| episodes[i].frames.len() as i64),
@@ -457,11 +506,35 @@ fn write_dataset(
             Some(events.to_string())
         }),
     ];
+    // Each episode's place in its camera videos: the data file's video, from its first row.
+    let fps = f64::from(options.fps);
+    let starts: Vec<i64> = files.iter().map(|&(_, r)| r as i64).collect();
+    for t in tracks.iter() {
+        let key = video::feature_key(&t.name);
+        for (suffix, dtype) in [
+            ("chunk_index", DataType::Int64),
+            ("file_index", DataType::Int64),
+            ("from_timestamp", DataType::Float64),
+            ("to_timestamp", DataType::Float64),
+        ] {
+            episode_fields.push(Field::new(format!("videos/{key}/{suffix}"), dtype, false));
+        }
+        episode_arrays.push(ints(&|i| (rows[i].2 / CHUNKS_SIZE) as i64));
+        episode_arrays.push(ints(&|i| (rows[i].2 % CHUNKS_SIZE) as i64));
+        let at = |row: i64, i: usize| (row - starts[rows[i].2]) as f64 / fps;
+        episode_arrays.push(Arc::new(Float64Array::from((0..n).map(|i| at(rows[i].0, i)).collect::<Vec<_>>())));
+        episode_arrays.push(Arc::new(Float64Array::from((0..n).map(|i| at(rows[i].1, i)).collect::<Vec<_>>())));
+    }
     write_parquet(&episodes_path, Schema::new(episode_fields), episode_arrays)?;
     // meta/info.json and meta/stats.json.
     let mut feature_json = serde_json::Map::new();
     for (name, dtype, width, names) in &feats {
         feature_json.insert((*name).into(), json!({"dtype": dtype, "shape": [width], "names": names}));
+    }
+    if let Some(v) = &options.video {
+        for t in tracks.iter() {
+            feature_json.insert(video::feature_key(&t.name), t.feature(v.codec, options.fps));
+        }
     }
     let info = json!({
         "codebase_version": CODEBASE_VERSION,
@@ -483,17 +556,18 @@ fn write_dataset(
     for c in columns.iter().filter(|c| c.strings.is_empty()) {
         stats.insert(c.name.into(), column_stats(c));
     }
-    write_json(&root.join("meta/stats.json"), &Value::Object(stats))?;
-    Ok(Exported { episodes: n, frames: total, frameless: 0, files: files.len(), cameras_left_out: 0 })
-}
-
-/// The episode's recording, resolved against the store's folder when relative.
-fn recording_path(store: &Store, ep: &mulligan_store::store::Episode) -> PathBuf {
-    let path = PathBuf::from(&ep.mcap_path);
-    match store.path().parent() {
-        Some(dir) if path.is_relative() => dir.join(path),
-        _ => path,
+    for t in tracks.iter() {
+        stats.insert(video::feature_key(&t.name), t.stats());
     }
+    write_json(&root.join("meta/stats.json"), &Value::Object(stats))?;
+    Ok(Exported {
+        episodes: n,
+        frames: total,
+        frameless: 0,
+        files: files.len(),
+        cameras_left_out: 0,
+        cameras: tracks.iter().map(|t| t.name.clone()).collect(),
+    })
 }
 
 /// `data/chunk-CCC/file-FFF.parquet` of the `i`-th data file.

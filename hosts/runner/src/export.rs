@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use mulligan_core::episode::EpisodePurpose;
-use mulligan_lerobot::{ExportOptions, Selection};
+use mulligan_lerobot::{Codec, ExportOptions, Selection, Video};
 
 use crate::campaign::config::Robot;
 use crate::{Context, Failure, other};
@@ -18,6 +18,8 @@ pub struct Request {
     pub rounds: Option<String>,
     pub purpose: Option<String>,
     pub fps: Option<u32>,
+    /// `av1`, `h264` or `none`.
+    pub video: String,
 }
 
 /// `R` or `A-B` (inclusive).
@@ -29,6 +31,17 @@ fn rounds(text: &str) -> Result<(u32, u32), Failure> {
         return Err(bad());
     }
     Ok((a, b))
+}
+
+/// `--video`: the codec and FFmpeg (`MULLIGAN_FFMPEG`, else `ffmpeg` on PATH), or none.
+fn video(text: &str) -> Result<Option<Video>, Failure> {
+    if text == "none" {
+        return Ok(None);
+    }
+    let codec =
+        Codec::parse(text).ok_or_else(|| Failure::input(format!("--video: {text:?} is not av1, h264 or none")))?;
+    let ffmpeg = std::env::var_os("MULLIGAN_FFMPEG").map_or_else(|| PathBuf::from("ffmpeg"), PathBuf::from);
+    Ok(Some(Video { codec, ffmpeg }))
 }
 
 /// Writes the dataset and says what it holds.
@@ -58,6 +71,7 @@ pub fn lerobot(r: &Request, plugins: &Path, cache: Option<&Path>) -> Result<(), 
         robot_type: config.robot.as_str().to_owned(),
         stages: info.stages.iter().map(|s| s.name.clone()).collect(),
         selection: Selection { arm: r.arm.clone(), rounds: r.rounds.as_deref().map(rounds).transpose()?, purpose },
+        video: video(&r.video)?,
     };
     let store = mulligan_store::store::Store::open_read_only(&db).map_err(other)?;
     let written = mulligan_lerobot::export(&store, &options, &r.out).map_err(|e| match e {
@@ -74,8 +88,11 @@ pub fn lerobot(r: &Request, plugins: &Path, cache: Option<&Path>) -> Result<(), 
     if written.frameless > 0 {
         eprintln!("  left out {} episode(s) reported without frames", written.frameless);
     }
+    if !written.cameras.is_empty() {
+        eprintln!("  cameras as {} video: {}", r.video, written.cameras.join(", "));
+    }
     if written.cameras_left_out > 0 {
-        eprintln!("  the camera frames of {} episode(s) are not exported (no video yet)", written.cameras_left_out);
+        eprintln!("  the camera frames of {} episode(s) are left out (--video none)", written.cameras_left_out);
     }
     Ok(())
 }

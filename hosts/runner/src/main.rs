@@ -227,10 +227,11 @@ enum ExportCommand {
     /// A LeRobotDataset v3.0 (`meta/`, `data/`; `LeRobotDataset(repo_id, root=OUT)` loads it):
     /// observation.state, action, the human flag as `intervention`, done, success and reward, and
     /// Mulligan's columns (round, purpose, stage; per episode the arm, pick reason, initial state
-    /// and outcome). Camera frames are not exported yet.
+    /// and outcome). Camera frames become the videos `observation.images.NAME`, encoded by FFmpeg
+    /// (`ffmpeg` on PATH, or MULLIGAN_FFMPEG).
     #[command(after_help = "Example:
   mulligan export lerobot --dir my-campaign --out my-dataset
-  mulligan export lerobot --dir my-campaign --out demos --purpose demo --rounds 0-0")]
+  mulligan export lerobot --dir my-campaign --out demos --purpose demo --rounds 0-0 --video h264")]
     Lerobot {
         /// The campaign folder.
         #[arg(long, value_name = "DIR")]
@@ -250,6 +251,10 @@ enum ExportCommand {
         /// Frames per second [default: the robot's control rate; 20 for mujoco-sim and external].
         #[arg(long)]
         fps: Option<u32>,
+        /// The cameras' video codec: av1 (LeRobot's default, frames of at least 64×64), h264, or
+        /// none (camera frames left out).
+        #[arg(long, default_value = "av1")]
+        video: String,
     },
 }
 
@@ -698,9 +703,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
             seconds,
         );
     }
-    if let Command::Export(ExportCommand::Lerobot { dir, out, arm, rounds, purpose, fps }) = cli.command {
+    if let Command::Export(ExportCommand::Lerobot { dir, out, arm, rounds, purpose, fps, video }) = cli.command {
         let plugins = tasks::plugins_dir(cli.plugins)?;
-        let request = export::Request { dir, out, arm, rounds, purpose, fps };
+        let request = export::Request { dir, out, arm, rounds, purpose, fps, video };
         return export::lerobot(&request, &plugins, cache_dir().as_deref());
     }
     if let Command::Import(ImportCommand::Lerobot { dir, dataset, map }) = cli.command {
