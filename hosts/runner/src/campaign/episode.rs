@@ -412,34 +412,14 @@ fn show_frame(console: &Console, cameras: &[mulligan_store::recorder::Camera], r
     console.camera(index, name, frame);
 }
 
-/// A raw `sensor_msgs/Image` as PNG (`None` for encodings the console does not show).
+/// A raw `sensor_msgs/Image` as PNG (`None` for frames that are not 8-bit pictures).
 fn raw_png(image: &mulligan_store::cdr::Image) -> Option<Vec<u8>> {
-    let (w, h, step) = (image.width as usize, image.height as usize, image.step as usize);
-    let channels = match image.encoding.as_str() {
-        "rgb8" | "bgr8" => 3,
-        "mono8" => 1,
-        _ => return None,
-    };
-    if w == 0 || h == 0 || step < w * channels || image.data.len() < step * h {
-        return None;
-    }
-    let mut rgba = Vec::with_capacity(w * h * 4);
-    for row in image.data.chunks(step).take(h) {
-        for px in row[..w * channels].chunks(channels) {
-            let (r, g, b) = match (channels, image.encoding.as_str()) {
-                (1, _) => (px[0], px[0], px[0]),
-                (_, "bgr8") => (px[2], px[1], px[0]),
-                _ => (px[0], px[1], px[2]),
-            };
-            rgba.extend([r, g, b, 255]);
-        }
-    }
-    let size = resvg::tiny_skia::IntSize::from_wh(w as u32, h as u32)?;
+    let rgb = mulligan_payload::pixels::Rgb8::from_image(image).ok()?;
+    let rgba: Vec<u8> = rgb.data.chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
+    let size = resvg::tiny_skia::IntSize::from_wh(rgb.width, rgb.height)?;
     resvg::tiny_skia::Pixmap::from_vec(rgba, size)?.encode_png().ok()
 }
 
-/// An operator's label, if its failed stage is one the task has (`stages` of them); a label
-/// naming another stage (it can come from the network) is dropped with a warning.
 impl Campaign<'_> {
     /// What the lab's code is told about an external episode, and the models it deploys.
     #[allow(clippy::too_many_arguments)]
@@ -481,6 +461,8 @@ impl Campaign<'_> {
     }
 }
 
+/// An operator's label, if its failed stage is one the task has (`stages` of them); a label
+/// naming another stage (it can come from the network) is dropped with a warning.
 fn valid_label(o: TaskOutcome, stages: usize) -> Option<TaskOutcome> {
     match o.failed_stage {
         Some(s) if s as usize >= stages => {

@@ -26,6 +26,7 @@ use std::time::Duration;
 use mulligan_core::episode::{EpisodePurpose, FrameSource};
 use mulligan_core::task::{EventKind, Placement, StageEvent, TaskInfo, TaskOutcome};
 use mulligan_robot::{Action, Observation, OperatorEvent, Robot, RobotError, Step};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -34,8 +35,24 @@ use super::robot::EpisodeRobot;
 /// The largest recording the API takes (bytes).
 pub const MAX_RECORDING_BYTES: usize = 256 << 20;
 
+/// The answer to `GET /v1/episodes/next`.
+#[derive(Clone, Debug, Serialize, JsonSchema)]
+#[serde(tag = "status", rename_all = "lowercase")]
+#[schemars(rename = "Next")]
+pub enum NextAnswer {
+    /// The campaign waits for this episode.
+    Ready {
+        /// What to run.
+        episode: NextEpisode,
+    },
+    /// The campaign trains or plans: ask again.
+    Waiting,
+    /// The campaign is complete.
+    Complete,
+}
+
 /// What the lab is told about the episode the campaign waits for.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, JsonSchema)]
 pub struct NextEpisode {
     /// This offer's id, which the recording, the report and an abort name.
     pub id: u64,
@@ -43,6 +60,7 @@ pub struct NextEpisode {
     pub round: u32,
     /// What the robot runs it for: `demo`, `counterfactual`, `collection` (the operator may
     /// take over) or `evaluation` (hands off).
+    #[schemars(extend("enum" = ["demo", "counterfactual", "collection", "evaluation"]))]
     pub purpose: &'static str,
     /// Whether the operator may take over.
     pub supervised: bool,
@@ -50,7 +68,9 @@ pub struct NextEpisode {
     pub label: Option<String>,
     /// The initial state, one value per dimension of the task's reset space.
     pub initial_state: Vec<f64>,
-    /// Where every object goes (the task plugin's placement).
+    /// Where every object goes (the task plugin's placement: `{"objects": [{"name", "kind",
+    /// "pose": {"x", "y", "z", "yaw"}, "height", "outlines"}]}`).
+    #[schemars(with = "serde_json::Map<String, Value>")]
     pub placement: Placement,
     /// The models to deploy (URLs on this server), when the policy acts.
     pub models: Option<Models>,
@@ -62,7 +82,7 @@ pub struct NextEpisode {
 }
 
 /// Where an episode's models are.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, JsonSchema)]
 pub struct Models {
     /// The actor (ONNX).
     pub actor: String,
@@ -71,7 +91,7 @@ pub struct Models {
 }
 
 /// How the runner deploys a policy.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, JsonSchema)]
 pub struct PolicyUse {
     /// The seed of the policy's noise for this episode (step `k` uses `seed ^ k`).
     pub seed: u64,
@@ -82,7 +102,7 @@ pub struct PolicyUse {
 }
 
 /// How the lab says an episode ended.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Report {
     /// Whether the task was completed.
@@ -91,7 +111,32 @@ pub struct Report {
     #[serde(default)]
     pub failed_stage: Option<u32>,
     /// The episode's length (s), robot time.
+    #[schemars(range(min = 0.0))]
     pub duration_s: f64,
+}
+
+/// Why the lab calls an episode off.
+#[derive(Clone, Debug, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Abort {
+    /// What happened (kept in the log).
+    pub reason: String,
+}
+
+/// A refusal's body.
+#[derive(Clone, Debug, Serialize, JsonSchema)]
+#[schemars(rename = "Error")]
+pub struct ErrorBody {
+    /// The field, then why.
+    pub error: String,
+    /// The field or path part at fault.
+    pub field: String,
+}
+
+impl From<&ApiError> for ErrorBody {
+    fn from(e: &ApiError) -> Self {
+        ErrorBody { error: format!("{}: {}", e.field, e.message), field: e.field.clone() }
+    }
 }
 
 /// A refusal of the API: the HTTP status, the field, and why.
@@ -179,11 +224,12 @@ impl External {
     /// `GET /v1/episodes/next`.
     pub fn next(&self) -> Value {
         let s = self.state();
-        match (&s.offer, s.complete) {
-            (Some(o), _) if s.answer.is_none() => serde_json::json!({ "status": "ready", "episode": o.next }),
-            (_, true) => serde_json::json!({ "status": "complete" }),
-            _ => serde_json::json!({ "status": "waiting" }),
-        }
+        let answer = match (&s.offer, s.complete) {
+            (Some(o), _) if s.answer.is_none() => NextAnswer::Ready { episode: o.next.clone() },
+            (_, true) => NextAnswer::Complete,
+            _ => NextAnswer::Waiting,
+        };
+        serde_json::to_value(answer).unwrap_or_default()
     }
 
     fn current<'s>(s: &'s mut State, id: &str) -> Result<&'s mut Offer, ApiError> {
@@ -252,11 +298,6 @@ impl External {
 
     /// `POST /v1/episodes/ID/abort`.
     pub fn abort(&self, id: &str, body: &[u8]) -> Result<(), ApiError> {
-        #[derive(Deserialize)]
-        #[serde(deny_unknown_fields)]
-        struct Abort {
-            reason: String,
-        }
         let a: Abort = serde_json::from_slice(body).map_err(|e| refuse(400, "reason", format!("not an abort: {e}")))?;
         let mut s = self.state();
         Self::current(&mut s, id)?;
@@ -484,6 +525,28 @@ impl EpisodeRobot for ExternalEpisode {
     }
 }
 
+/// The schemas of the API's bodies, generated from the Rust types that serialize them
+/// (responses) and parse them (requests), JSON Schema 2020-12 as OpenAPI 3.1 takes it.
+fn schemas() -> Value {
+    use schemars::generate::{Contract, SchemaSettings};
+    let mut all = serde_json::Map::new();
+    for responses in [true, false] {
+        let mut settings = SchemaSettings::draft2020_12();
+        settings.definitions_path = "/components/schemas".into();
+        settings.contract = if responses { Contract::Serialize } else { Contract::Deserialize };
+        let mut generator = settings.into_generator();
+        if responses {
+            generator.subschema_for::<NextAnswer>();
+            generator.subschema_for::<ErrorBody>();
+        } else {
+            generator.subschema_for::<Report>();
+            generator.subschema_for::<Abort>();
+        }
+        all.extend(generator.take_definitions(true));
+    }
+    Value::Object(all)
+}
+
 /// The API's OpenAPI 3.1 description (`GET /v1/openapi.json`).
 pub fn openapi() -> Value {
     let error = serde_json::json!({"$ref": "#/components/schemas/Error"});
@@ -513,26 +576,9 @@ pub fn openapi() -> Value {
             "/v1/episodes/{id}/critic.onnx": {"get": {"summary": "the critic to deploy", "parameters": id, "responses": model_responses}},
             "/v1/episodes/{id}/recording": {"put": {"summary": "the episode's MCAP recording (Mulligan's episode format)", "parameters": id, "requestBody": {"content": {"application/octet-stream": {}}}, "responses": upload_responses}},
             "/v1/episodes/{id}/report": {"post": {"summary": "how the episode ended", "parameters": id, "requestBody": {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/Report"}}}}, "responses": report_responses}},
-            "/v1/episodes/{id}/abort": {"post": {"summary": "call the episode off (it is offered again)", "parameters": id, "requestBody": {"content": {"application/json": {"schema": {"type": "object", "required": ["reason"], "properties": {"reason": {"type": "string"}}, "additionalProperties": false}}}}, "responses": abort_responses}},
+            "/v1/episodes/{id}/abort": {"post": {"summary": "call the episode off (it is offered again)", "parameters": id, "requestBody": {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/Abort"}}}}, "responses": abort_responses}},
         },
-        "components": {"schemas": {
-            "Error": {"type": "object", "required": ["error", "field"], "properties": {"error": {"type": "string"}, "field": {"type": "string"}}},
-            "Report": {"type": "object", "required": ["success", "duration_s"], "additionalProperties": false, "properties": {
-                "success": {"type": "boolean"},
-                "failed_stage": {"type": ["integer", "null"], "minimum": 0, "description": "a failure's earliest stage not held"},
-                "duration_s": {"type": "number", "minimum": 0}}},
-            "Next": {"type": "object", "required": ["status"], "properties": {
-                "status": {"enum": ["ready", "waiting", "complete"]},
-                "episode": {"type": "object", "required": ["id", "round", "purpose", "supervised", "initial_state", "placement", "horizon_steps"], "properties": {
-                    "id": {"type": "integer"}, "round": {"type": "integer"},
-                    "purpose": {"enum": ["demo", "counterfactual", "collection", "evaluation"]},
-                    "supervised": {"type": "boolean"}, "label": {"type": ["string", "null"]},
-                    "initial_state": {"type": "array", "items": {"type": "number"}},
-                    "placement": {"type": "object"},
-                    "models": {"type": ["object", "null"], "properties": {"actor": {"type": "string"}, "critic": {"type": ["string", "null"]}}},
-                    "policy": {"type": ["object", "null"], "properties": {"seed": {"type": "integer"}, "best_of_n": {"type": "integer"}, "rerank": {"type": "boolean"}}},
-                    "horizon_steps": {"type": "integer"}}}}},
-        }},
+        "components": {"schemas": schemas()},
     })
 }
 
@@ -569,6 +615,65 @@ mod tests {
             policy: None,
             horizon_steps: 10,
         }
+    }
+
+    /// Every `$ref` under `v`.
+    fn refs(v: &Value, out: &mut Vec<String>) {
+        match v {
+            Value::Object(m) => {
+                if let Some(Value::String(r)) = m.get("$ref") {
+                    out.push(r.clone());
+                }
+                m.values().for_each(|x| refs(x, out));
+            }
+            Value::Array(a) => a.iter().for_each(|x| refs(x, out)),
+            _ => {}
+        }
+    }
+
+    #[test]
+    fn the_openapi_schemas_are_made_from_the_types_and_every_reference_resolves() {
+        let doc = openapi();
+        let schemas = doc["components"]["schemas"].as_object().expect("components.schemas");
+        let mut found = Vec::new();
+        refs(&doc, &mut found);
+        assert!(found.len() >= 8, "{found:?}");
+        for r in &found {
+            let name = r.strip_prefix("#/components/schemas/").unwrap_or_else(|| panic!("{r} is not a component"));
+            assert!(schemas.contains_key(name), "{r} does not resolve: {:?}", schemas.keys().collect::<Vec<_>>());
+        }
+        // Each body's schema has the fields its type serializes (or parses), no more.
+        let props = |name: &str| -> Vec<String> {
+            let mut p: Vec<String> = schemas[name]["properties"].as_object().unwrap().keys().cloned().collect();
+            p.sort();
+            p
+        };
+        let keys = |v: Value| -> Vec<String> {
+            let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+            k.sort();
+            k
+        };
+        let mut ready = next();
+        ready.models = Some(Models { actor: "/a".into(), critic: None });
+        ready.policy = Some(PolicyUse { seed: 1, best_of_n: 4, rerank: true });
+        assert_eq!(props("NextEpisode"), keys(serde_json::to_value(&ready).unwrap()));
+        assert_eq!(
+            schemas["NextEpisode"]["properties"]["purpose"]["enum"],
+            serde_json::json!(["demo", "counterfactual", "collection", "evaluation"])
+        );
+        let error = ErrorBody::from(&refuse(400, "x", "y"));
+        assert_eq!(props("Error"), keys(serde_json::to_value(error).unwrap()));
+        assert_eq!(props("Report"), ["duration_s", "failed_stage", "success"]);
+        assert_eq!(schemas["Report"]["required"], serde_json::json!(["success", "duration_s"]));
+        assert_eq!(schemas["Report"]["additionalProperties"], false, "deny_unknown_fields");
+        assert_eq!(props("Abort"), ["reason"]);
+        // `next`'s three answers are the `Next` schema's three variants, told apart by `status`.
+        let variants = schemas["Next"]["oneOf"].as_array().expect("Next.oneOf");
+        let statuses: Vec<&Value> = variants.iter().map(|v| &v["properties"]["status"]["const"]).collect();
+        assert_eq!(
+            statuses,
+            [&serde_json::json!("ready"), &serde_json::json!("waiting"), &serde_json::json!("complete")]
+        );
     }
 
     /// An MCAP of `(topic, log time ns, JSON)` messages.

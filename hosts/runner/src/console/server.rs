@@ -275,7 +275,7 @@ async fn action(State(app): State<App>, headers: HeaderMap, uri: Uri, body: Byte
 /// The episode API's answer to a refusal: its status and `{"error", "field"}`.
 fn refused(e: ApiError) -> Response {
     let status = StatusCode::from_u16(e.status).unwrap_or(StatusCode::BAD_REQUEST);
-    (status, axum::Json(json!({ "error": format!("{}: {}", e.field, e.message), "field": e.field }))).into_response()
+    (status, axum::Json(crate::campaign::external::ErrorBody::from(&e))).into_response()
 }
 
 /// The checks, and the API of an external robot (404 on any other campaign).
@@ -531,7 +531,8 @@ mod tests {
         assert!(status == 404 && body.contains("actor.onnx"), "{status} {body}");
         let (status, body) = http(a, "GET", "/v1/openapi.json", &[bearer], "");
         let doc: serde_json::Value = serde_json::from_str(&body).unwrap_or_default();
-        let paths: Vec<&str> = doc["paths"].as_object().map(|p| p.keys().map(String::as_str).collect()).unwrap_or_default();
+        let paths: Vec<&str> =
+            doc["paths"].as_object().map(|p| p.keys().map(String::as_str).collect()).unwrap_or_default();
         // Every route the router serves under /v1/ (but the description itself) is described.
         for route in ["next", "{id}/actor.onnx", "{id}/critic.onnx", "{id}/recording", "{id}/report", "{id}/abort"] {
             assert!(status == 200 && paths.contains(&format!("/v1/episodes/{route}").as_str()), "{route}: {paths:?}");
