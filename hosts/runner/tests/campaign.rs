@@ -629,35 +629,14 @@ fn an_external_robot_through_the_python_client_gives_the_native_campaign() {
     std::fs::write(&answers_path, serde_json::to_string(&answers).unwrap()).unwrap();
 
     let external = tmp.path().join("external");
-    let cfg = tmp.path().join("external.toml");
-    std::fs::write(&cfg, TINY.replace("robot = \"mujoco-sim\"", "robot = \"external\"")).unwrap();
-    let mut run = command(&["campaign", "run", "--dir", external.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
-        .args(["--progress", "json", "--console", "127.0.0.1:0"])
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(run.stderr.take().unwrap()).lines();
-    let api = loop {
-        let line = lines.next().expect("the campaign's announcement").unwrap();
-        if let Ok(v) = serde_json::from_str::<serde_json::Value>(&line)
-            && v["event"] == "console"
-        {
-            break v["api"].as_str().expect("the episode API's address").trim_end_matches("/v1/").to_owned();
-        }
+    let client = |api: &str| {
+        Command::new(python())
+            .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/support/external_client.py"))
+            .args([api, answers_path.to_str().unwrap()])
+            .output()
+            .unwrap()
     };
-    let drain = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>().join("\n"));
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let python =
-        std::env::var_os("MULLIGAN_PYTHON").map(PathBuf::from).unwrap_or_else(|| root.join(".venv/bin/python"));
-    let client = Command::new(python)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/support/external_client.py"))
-        .args([&api, answers_path.to_str().unwrap()])
-        .output()
-        .unwrap();
-    let status = run.wait().unwrap();
-    let log = drain.join().unwrap();
-    assert!(client.status.success(), "client: {}\ncampaign: {log}", String::from_utf8_lossy(&client.stderr));
-    assert!(status.success(), "campaign: {log}");
+    let client = external_campaign(tmp.path(), &external, client);
     let said: serde_json::Value = serde_json::from_slice(&client.stdout).unwrap();
     assert_eq!(said["episodes"], answers.len(), "{said}");
     assert_eq!(said["refused"], serde_json::json!(["id", "failed_stage", "duration_s", "recording"]), "{said}");
@@ -673,6 +652,73 @@ fn an_external_robot_through_the_python_client_gives_the_native_campaign() {
         (blocks, models)
     };
     assert_eq!(keys(&external), keys(&native), "blinding keys and models");
+}
+
+/// The venv's Python (`MULLIGAN_PYTHON`, else the project's `.venv`).
+fn python() -> PathBuf {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    std::env::var_os("MULLIGAN_PYTHON").map(PathBuf::from).unwrap_or_else(|| root.join(".venv/bin/python"))
+}
+
+/// Runs the tiny campaign with `robot = "external"` in `dir`, its episodes run by `lab` (given
+/// the episode API's address) until it completes; `lab`'s output, once both succeeded.
+fn external_campaign(tmp: &Path, dir: &Path, lab: impl FnOnce(&str) -> Output) -> Output {
+    let cfg = tmp.join(format!("{}.toml", dir.file_name().unwrap().to_string_lossy()));
+    std::fs::write(&cfg, TINY.replace("robot = \"mujoco-sim\"", "robot = \"external\"")).unwrap();
+    let mut run = command(&["campaign", "run", "--dir", dir.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+        .args(["--progress", "json", "--console", "127.0.0.1:0"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(run.stderr.take().unwrap()).lines();
+    let api = loop {
+        let line = lines.next().expect("the campaign's announcement").unwrap();
+        if let Ok(v) = serde_json::from_str::<serde_json::Value>(&line)
+            && v["event"] == "console"
+        {
+            break v["api"].as_str().expect("the episode API's address").trim_end_matches("/v1/").to_owned();
+        }
+    };
+    let drain = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>().join("\n"));
+    let out = lab(&api);
+    if !out.status.success() {
+        let _ = run.kill();
+    }
+    let status = run.wait().unwrap();
+    let log = drain.join().unwrap();
+    assert!(out.status.success(), "the lab's code: {}\ncampaign: {log}", String::from_utf8_lossy(&out.stderr));
+    assert!(status.success(), "campaign: {log}");
+    out
+}
+
+/// The Python client's example (`hosts/python/examples/toy_robot.py`: a lab's own robot code,
+/// with a toy robot in plain Python) runs the whole tiny campaign through the episode API: every
+/// episode it is offered is recorded from its upload, trained on and reported.
+#[test]
+fn the_python_clients_example_runs_a_whole_campaign() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("toy");
+    let example = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../python/examples/toy_robot.py");
+    let out =
+        external_campaign(tmp.path(), &dir, |api| Command::new(python()).arg(&example).arg(api).output().unwrap());
+    let said: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let episodes = |key: &str| said[key]["episodes"].as_u64().unwrap_or(0);
+    assert_eq!(episodes("round 0 demo"), 3, "{said}");
+    // Per round: 5 arms evaluated on 4 states, and 5 collections of 3 (the autonomous arm's
+    // are run hands off, so the lab is told `evaluation`; no counterfactual was asked for).
+    for round in [1, 2] {
+        let total = episodes(&format!("round {round} evaluation")) + episodes(&format!("round {round} collection"));
+        assert_eq!(total, 5 * 4 + 5 * 3, "round {round}: {said}");
+    }
+    let status = ok(command(&["campaign", "status", "--dir", dir.to_str().unwrap()]).output().unwrap());
+    assert!(status.contains("round 2: hil-idql+mulligan") && status.contains("evaluation   4/4"), "{status}");
+    // Every episode was recorded from the toy's upload (its 7 observation values), with frames.
+    let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+    for e in store.episodes().unwrap().iter().filter(|e| e.status == mulligan_store::store::EpisodeStatus::Finished) {
+        let frames = mulligan_store::dataset::episode_frames(&store, e).unwrap();
+        assert!(!frames.is_empty() && frames.iter().all(|f| f.observation.len() == 7), "episode {}", e.id.0);
+    }
+    assert!(dir.join("report/index.html").exists());
 }
 
 /// `mulligan export lerobot` of a finished campaign: the dataset's every frame equals the
