@@ -13,7 +13,8 @@ done and success on the last frame only. Each camera feature (`observation.image
 `video`): its MP4 files decoded with PyAV, and every episode's frames (from its
 `videos/KEY/from_timestamp`) compared with the camera frame the recording holds at that
 frame's observation (the latest at or before it; decoded with `mcap-ros2-support`, PNG and JPEG
-with Pillow), within what lossy coding changes (a mean of 6 levels of 255).
+with Pillow), within what lossy coding changes (a mean of 12 levels of 255) and nearer to it than
+to the camera's neighbouring frames.
 
 With `--lerobot` (`cargo xtask test-interop`, in a venv with the real `lerobot`): the same
 dataset through `LeRobotDataset(repo_id, root=DATASET, video_backend="pyav")`, every item's
@@ -88,13 +89,17 @@ def camera_frames(path, cameras):
 
 
 def at(frames, t):
-    """The camera frame shown at time `t`: the latest at or before it (the first before any)."""
-    chosen = frames[0][1]
-    for log_time, rgb in frames:
+    """The camera frame shown at time `t` (the latest at or before it, the first before any),
+    with the frames before and after it that differ from it (for telling them apart)."""
+    chosen = 0
+    for j, (log_time, _) in enumerate(frames):
         if log_time > t:
             break
-        chosen = rgb
-    return chosen
+        chosen = j
+    want = frames[chosen][1]
+    before = next((rgb for _, rgb in reversed(frames[:chosen]) if not np.array_equal(rgb, want)), None)
+    after = next((rgb for _, rgb in frames[chosen + 1:] if not np.array_equal(rgb, want)), None)
+    return want, [n for n in (before, after) if n is not None]
 
 
 def video(root, key, chunk, file, cache={}):
@@ -108,13 +113,22 @@ def video(root, key, chunk, file, cache={}):
     return cache[path]
 
 
-def near(got, want, what):
-    """Lossy coding keeps a frame within a few levels of its source."""
+def near(got, frame, what):
+    """Lossy coding keeps a frame within a few levels of its source, and nearer to it than to
+    the camera's other frames around it that differ from it by more than that (so the right
+    frame is at the right time)."""
+    want, neighbours = frame
     if got.shape != want.shape:
         fail(f"{what}: shape {got.shape}, the recording's {want.shape}")
-    mean = np.abs(got.astype(float) - want.astype(float)).mean()
-    if mean > 6.0:
+    distance = lambda other: np.abs(got.astype(float) - other.astype(float)).mean()
+    mean = distance(want)
+    if mean > 12.0:
         fail(f"{what}: a mean of {mean:.2f} levels from the recording's frame")
+    for n in neighbours:
+        # Only where the neighbour differs from the frame by more than the coding does.
+        gap = np.abs(want.astype(float) - n.astype(float)).mean()
+        if gap > 2 * mean and distance(n) <= mean:
+            fail(f"{what}: as near to a neighbouring camera frame ({distance(n):.2f}) as to its own ({mean:.2f})")
 
 
 def check_cameras(root, info, episodes, store, fps):

@@ -207,9 +207,10 @@ fn setup_core() -> Result<(), String> {
 }
 
 /// The headless browser the console's end-to-end test drives: `$MULLIGAN_CHROMIUM`, else
-/// Debian's `chromium-headless-shell`; and FFmpeg, which the LeRobot export's video tests run
-/// (`$MULLIGAN_FFMPEG`, else `ffmpeg` on PATH). Both installed with apt when missing and run as
-/// root, in one apt call.
+/// Debian's `chromium-headless-shell`; FFmpeg, which the LeRobot export's video tests run
+/// (`$MULLIGAN_FFMPEG`, else `ffmpeg` on PATH); and Mesa's EGL with its software renderer, which
+/// the simulator's cameras render through. Installed with apt when missing and run as root, in
+/// one apt call.
 const CHROMIUM: &str = "/usr/bin/chromium-headless-shell";
 const BROWSER_TESTS: &str = "tests/browser";
 
@@ -218,18 +219,24 @@ fn setup_test_tools() -> Result<(), String> {
     let ffmpeg = std::env::var_os("MULLIGAN_FFMPEG").map_or_else(|| PathBuf::from("ffmpeg"), PathBuf::from);
     let mut missing = Vec::new();
     if !chromium.exists() {
-        missing.push(("chromium-headless-shell", "the console's browser test", "MULLIGAN_CHROMIUM"));
+        missing.push(("chromium-headless-shell", "the console's browser test", "or set MULLIGAN_CHROMIUM"));
     }
     if Command::new(&ffmpeg).arg("-version").stdout(Stdio::null()).stderr(Stdio::null()).status().is_err() {
-        missing.push(("ffmpeg", "the LeRobot export's video tests", "MULLIGAN_FFMPEG"));
+        missing.push(("ffmpeg", "the LeRobot export's video tests", "or set MULLIGAN_FFMPEG"));
+    }
+    let libraries = Command::new("ldconfig").arg("-p").output().map(|o| o.stdout).unwrap_or_default();
+    let has = |lib: &str| libraries.windows(lib.len()).any(|w| w == lib.as_bytes());
+    let dri = ["/usr/lib/x86_64-linux-gnu/dri/swrast_dri.so", "/usr/lib/aarch64-linux-gnu/dri/swrast_dri.so"];
+    if !(has("libEGL.so.1") && has("libEGL_mesa.so.0") && dri.iter().any(|p| Path::new(p).exists())) {
+        missing.push(("libegl1 libegl-mesa0 libgl1-mesa-dri", "the simulator's cameras", "Mesa's EGL"));
     }
     if missing.is_empty() {
         return Ok(());
     }
     let root_user = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"));
-    let packages: Vec<&str> = missing.iter().map(|m| m.0).collect();
+    let packages: Vec<&str> = missing.iter().flat_map(|m| m.0.split(' ')).collect();
     if !root_user {
-        let why: Vec<String> = missing.iter().map(|(p, what, var)| format!("{p} for {what} (or set {var})")).collect();
+        let why: Vec<String> = missing.iter().map(|(p, what, var)| format!("{p} for {what} ({var})")).collect();
         return Err(format!(
             "missing {}: install them (`sudo apt-get install --no-install-recommends {}`)",
             why.join(", "),
@@ -397,7 +404,9 @@ fn test_interop() -> Result<(), String> {
     // Camera frames: a recorded store with two cameras exported with AV1 video
     // (`hosts/lerobot/examples/camera_dataset.rs`), its frames as LeRobot decodes them.
     let cameras = work.join("cameras");
-    run(cargo().args(["run", "--locked", "-q", "-p", "mulligan-lerobot", "--example", "camera_dataset", "--"]).arg(&cameras))?;
+    run(cargo()
+        .args(["run", "--locked", "-q", "-p", "mulligan-lerobot", "--example", "camera_dataset", "--"])
+        .arg(&cameras))?;
     run(Command::new(python_in(&venv))
         .arg(root().join("tests/python/read_lerobot.py"))
         .arg(cameras.join("dataset"))

@@ -251,6 +251,31 @@ pub struct Config {
     /// The Franka over ROS 2 (`robot = "franka-ros2"` only; absent = its defaults).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ros2: Option<Ros2Config>,
+    /// The simulator (`robot = "mujoco-sim"` only; absent = no cameras).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sim: Option<SimTable>,
+}
+
+/// The `[sim]` table.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimTable {
+    /// The cameras the simulator renders and every episode records (`[[sim.cameras]]`).
+    #[serde(default)]
+    pub cameras: Vec<SimCamera>,
+}
+
+/// One of the simulator's cameras to render: `agentview` (in front of the table) or
+/// `eye_in_hand` (on the hand), at a size (the simulator checks both).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimCamera {
+    /// `agentview` or `eye_in_hand`.
+    pub name: String,
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
 }
 
 /// A configuration error: the field and what is wrong with it.
@@ -346,6 +371,19 @@ impl Config {
             }
             Some(ros2) => ros2.check()?,
             None => {}
+        }
+        if let Some(sim) = &self.sim {
+            if self.robot != Robot::MujocoSim {
+                return Err(bad(
+                    "sim",
+                    format!("is for robot = {MUJOCO_SIM:?} only (this campaign's is {:?})", self.robot.as_str()),
+                ));
+            }
+            for (i, c) in sim.cameras.iter().enumerate() {
+                if sim.cameras[..i].iter().any(|o| o.name == c.name) {
+                    return Err(bad(&format!("sim.cameras[{i}].name"), format!("{:?} is listed twice", c.name)));
+                }
+            }
         }
         if self.arms.is_empty() {
             return Err(bad("arms", "needs at least one arm"));

@@ -654,6 +654,62 @@ fn an_external_robot_through_the_python_client_gives_the_native_campaign() {
     assert_eq!(keys(&external), keys(&native), "blinding keys and models");
 }
 
+/// `[[sim.cameras]]`: the simulator renders its cameras at every step, every episode records
+/// them (`/camera/NAME/image_raw`, a frame at the reset and one per step), and `mulligan export
+/// lerobot` makes them the dataset's videos, checked frame by frame against the recordings
+/// (`tests/python/read_lerobot.py`); a camera the simulator lacks exits 2 naming it.
+#[test]
+fn the_simulators_cameras_are_recorded_and_exported_as_video() {
+    let tmp = tempfile::tempdir().unwrap();
+    let small =
+        with_arms(r#"["hg-dagger"]"#).replace("rounds = 2", "rounds = 1").replace("evaluation = 4", "evaluation = 2");
+    let cameras = "\n[[sim.cameras]]\nname = \"agentview\"\nwidth = 84\nheight = 84\n\n[[sim.cameras]]\nname = \"eye_in_hand\"\nwidth = 64\nheight = 64\n";
+    let cfg = tmp.path().join("cameras.toml");
+    std::fs::write(&cfg, format!("{small}{cameras}")).unwrap();
+    let dir = tmp.path().join("cameras");
+    let d = dir.to_str().unwrap();
+    ok(command(&["campaign", "run", "--dir", d, "--config", cfg.to_str().unwrap(), "--progress", "quiet"])
+        .output()
+        .unwrap());
+    let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+    let episodes: Vec<_> = store.episodes().unwrap().into_iter().filter(|e| e.finished.is_some()).collect();
+    assert!(episodes.len() >= 3 + 2 + 3, "{} episodes", episodes.len());
+    for e in &episodes {
+        let counts = mulligan_store::dataset::recording(&store, e).unwrap().unwrap().topic_counts().unwrap();
+        let frames = e.finished.as_ref().unwrap().outcome.frames;
+        for camera in ["agentview", "eye_in_hand"] {
+            assert_eq!(
+                counts.get(&format!("/camera/{camera}/image_raw")),
+                Some(&(frames + 1)),
+                "episode {}: {counts:?}",
+                e.id.0
+            );
+        }
+    }
+    let out = tmp.path().join("dataset");
+    let export = command(&["export", "lerobot", "--dir", d, "--out", out.to_str().unwrap()]).output().unwrap();
+    assert!(export.status.success(), "{}", String::from_utf8_lossy(&export.stderr));
+    assert!(String::from_utf8_lossy(&export.stderr).contains("cameras as av1 video: agentview, eye_in_hand"));
+    let check = Command::new(python())
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/python/read_lerobot.py"))
+        .arg(&out)
+        .arg(dir.join("campaign.sqlite"))
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&check.stdout);
+    assert!(check.status.success(), "{said}{}", String::from_utf8_lossy(&check.stderr));
+    let total: u64 = episodes.iter().map(|e| e.finished.as_ref().unwrap().outcome.frames).sum();
+    assert!(said.contains(&format!("\"camera_frames\": {}", 2 * total)), "{said}");
+    // A camera the simulator lacks: exit 2, naming it, before any episode.
+    std::fs::write(&cfg, format!("{small}{}", cameras.replace("eye_in_hand", "birdseye"))).unwrap();
+    let bad = tmp.path().join("bad");
+    let o = command(&["campaign", "run", "--dir", bad.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.code() == Some(2) && err.contains("sim.cameras[1]") && err.contains("birdseye"), "{err}");
+}
+
 /// The venv's Python (`MULLIGAN_PYTHON`, else the project's `.venv`).
 fn python() -> PathBuf {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");

@@ -2,7 +2,8 @@
 //!
 //! - `mujoco-sim`: a fresh [`SimRobot`] per episode, seeded by the episode (its operator's
 //!   variation) and cut off at the campaign's horizon — exactly what the runner always built, so
-//!   simulated campaigns resume bit for bit.
+//!   simulated campaigns resume bit for bit; with `[[sim.cameras]]` it renders them at every step
+//!   and they are recorded as `sensor_msgs/Image` (`rgb8`) on `/camera/NAME/image_raw`.
 //! - `franka-ros2`: one [`FrankaRos2`] per `mulligan campaign run`, created at the first episode
 //!   (it joins the DDS domain and subscribes to the tracked objects of the task's placement, in
 //!   placement order) and reused by every later one. The runner cuts an episode off after the
@@ -16,8 +17,10 @@ use std::time::Duration;
 
 use mulligan_core::task::{Placement, TaskInfo, TaskOutcome};
 use mulligan_franka_ros2::FrankaRos2;
+use mulligan_mujoco_sim::camera::CameraSpec;
 use mulligan_mujoco_sim::{SimConfig, SimRobot};
 use mulligan_robot::{Action, EpisodePurpose, FrameSource, Observation, OperatorEvent, Robot, RobotError, Step};
+use mulligan_store::cdr::{Header, Image, Time};
 use mulligan_store::recorder::{Camera, Record};
 
 use super::config::{self, Config};
@@ -86,7 +89,32 @@ pub struct RobotHealth {
 }
 
 /// The simulator records nothing besides its steps.
-impl EpisodeRobot for SimRobot {}
+impl EpisodeRobot for SimRobot {
+    fn take_records(&mut self) -> Vec<(u64, Record)> {
+        let cameras = self.cameras().to_vec();
+        self.take_frames()
+            .into_iter()
+            .filter_map(|f| {
+                let spec = cameras.get(f.camera)?;
+                let ns = (f.time.max(0.0) * 1e9) as u64;
+                let image = Image {
+                    header: Header { stamp: Time::from_nanos(ns), frame_id: spec.name.clone() },
+                    height: spec.height,
+                    width: spec.width,
+                    encoding: "rgb8".into(),
+                    is_bigendian: false,
+                    step: spec.width * 3,
+                    data: f.rgb,
+                };
+                Some((ns, Record::Image { camera: f.camera, image }))
+            })
+            .collect()
+    }
+
+    fn recorder_cameras(&self) -> Vec<Camera> {
+        self.cameras().iter().map(|c| Camera { name: c.name.clone(), compressed: false }).collect()
+    }
+}
 
 /// The robots of one run of a campaign.
 pub struct Robots {
@@ -95,14 +123,12 @@ pub struct Robots {
 }
 
 enum Kind {
-    Sim,
+    /// The simulator, rendering these cameras (`[sim]`).
+    Sim { cameras: Vec<CameraSpec> },
     /// The lab's own code, through the API.
     External(External),
     /// The plugin (boxed: it is large) with the objects it tracks, once created.
-    Ros2 {
-        config: Box<super::config::Ros2Config>,
-        plugin: Option<Box<(FrankaRos2, Vec<String>)>>,
-    },
+    Ros2 { config: Box<super::config::Ros2Config>, plugin: Option<Box<(FrankaRos2, Vec<String>)>> },
 }
 
 impl Robots {
@@ -111,7 +137,13 @@ impl Robots {
         let kind = match config.robot {
             config::Robot::MujocoSim => {
                 mulligan_mujoco_sim::check_task(info).or_input(|| "task")?;
-                Kind::Sim
+                let mut cameras = Vec::new();
+                for (i, c) in config.sim.iter().flat_map(|s| &s.cameras).enumerate() {
+                    let spec = CameraSpec { name: c.name.clone(), width: c.width, height: c.height };
+                    spec.check().map_err(|e| Failure::input(format!("sim.cameras[{i}]: {e}")))?;
+                    cameras.push(spec);
+                }
+                Kind::Sim { cameras }
             }
             config::Robot::FrankaRos2 => {
                 Kind::Ros2 { config: Box::new(config.ros2.clone().unwrap_or_default()), plugin: None }
@@ -134,7 +166,11 @@ impl Robots {
     pub fn episode(&mut self, seed: u64, placement: &Placement) -> Result<Box<dyn EpisodeRobot + '_>, Failure> {
         let horizon = self.horizon;
         match &mut self.kind {
-            Kind::Sim => Ok(Box::new(SimRobot::new(SimConfig { seed, horizon, ..SimConfig::default() }))),
+            Kind::Sim { cameras } => Ok(Box::new(
+                SimRobot::new(SimConfig { seed, horizon, ..SimConfig::default() })
+                    .with_cameras(cameras.clone())
+                    .or_other(|| "sim.cameras")?,
+            )),
             Kind::External(_) => {
                 Err(Failure::other("an external episode is made with what it is (ExternalEpisode::new)"))
             }

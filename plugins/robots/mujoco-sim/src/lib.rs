@@ -19,10 +19,14 @@
 //! then the task features [`sim::FEATURES`]: the grasp point and the peg relative to the hand
 //! and the nut (`grasp.{dx,dy,dz,dyaw}`, `peg.{dx,dy,dyaw}`).
 //!
+//! **Cameras** ([`camera`]): with [`SimRobot::with_cameras`] the robot renders `agentview`
+//! and `eye_in_hand` headless at the reset and after every step ([`SimRobot::take_frames`]).
+//!
 //! **Determinism.** MuJoCo is deterministic on one machine and build; every choice here is
 //! seeded ([`SimConfig::seed`] and the episode's index), so the same seed, initial state and
 //! policy actions give the same trajectory bit for bit.
 
+pub mod camera;
 pub mod expert;
 pub mod operator;
 pub mod scene;
@@ -32,6 +36,7 @@ use mulligan_core::rng::mix64;
 use mulligan_core::task::{EventKind, Placement, StageEvent, TaskInfo, TaskOutcome, kinds};
 use mulligan_robot::{Action, EpisodePurpose, FrameSource, Observation, OperatorEvent, Robot, RobotError, Step};
 
+use crate::camera::{CameraSpec, Cameras};
 use crate::expert::{Expert, Style};
 use crate::operator::{Decision, Gate, GateConfig};
 use crate::scene::{ObjectRole, SUBSTEPS, SceneSpec, TIMESTEP};
@@ -126,6 +131,21 @@ pub struct SimRobot {
     gate: Gate,
     operator_events: Vec<OperatorEvent>,
     done: bool,
+    camera_specs: Vec<CameraSpec>,
+    cameras: Option<Cameras>,
+    frames: Vec<CameraFrame>,
+}
+
+/// A camera frame the simulator rendered: when (robot time, s), which camera (its index in
+/// [`SimRobot::cameras`]), and its `rgb8` pixels, rows top to bottom.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraFrame {
+    /// Robot time (s).
+    pub time: f64,
+    /// The camera's index.
+    pub camera: usize,
+    /// `width * height * 3` bytes.
+    pub rgb: Vec<u8>,
 }
 
 /// The observation layout for a scene's object names.
@@ -162,7 +182,46 @@ impl SimRobot {
             gate: Gate::new(config.gate, [0.0, 0.0]),
             operator_events: Vec::new(),
             done: true,
+            camera_specs: Vec::new(),
+            cameras: None,
+            frames: Vec::new(),
         }
+    }
+
+    /// The same robot rendering `cameras` ([`camera`]) at the reset and after every step; their
+    /// frames are [`SimRobot::take_frames`]'. A camera the scenes lack or a bad size is refused.
+    pub fn with_cameras(mut self, cameras: Vec<CameraSpec>) -> Result<Self, RobotError> {
+        for c in &cameras {
+            c.check().map_err(RobotError::Backend)?;
+        }
+        self.camera_specs = cameras;
+        Ok(self)
+    }
+
+    /// The cameras it renders.
+    pub fn cameras(&self) -> &[CameraSpec] {
+        &self.camera_specs
+    }
+
+    /// The camera frames rendered since the last call.
+    pub fn take_frames(&mut self) -> Vec<CameraFrame> {
+        std::mem::take(&mut self.frames)
+    }
+
+    fn render(&mut self) -> Result<(), RobotError> {
+        if self.camera_specs.is_empty() {
+            return Ok(());
+        }
+        let time = self.time();
+        let sim = self.sim.as_mut().ok_or(RobotError::NotRunning("no scene has been reset"))?;
+        let cameras = match &mut self.cameras {
+            Some(c) => c,
+            None => self.cameras.insert(Cameras::new(sim, &self.camera_specs)?),
+        };
+        for (camera, rgb) in cameras.render(sim)?.into_iter().enumerate() {
+            self.frames.push(CameraFrame { time, camera, rgb });
+        }
+        Ok(())
     }
 
     fn sim(&self) -> Result<&Sim, RobotError> {
@@ -220,6 +279,8 @@ impl Robot for SimRobot {
             (Some(sim), Some(old)) if *old == spec => sim.reset(),
             _ => {
                 self.sim = Some(Sim::new(&spec)?);
+                // A new scene is a new model: its renderers are made again.
+                self.cameras = None;
             }
         }
         self.roles = spec.names.iter().map(|(_, r)| *r).collect();
@@ -233,7 +294,9 @@ impl Robot for SimRobot {
         self.stages = Stages::default();
         self.events.clear();
         self.operator_events.clear();
+        self.frames.clear();
         self.done = false;
+        self.render()?;
         self.observation()
     }
 
@@ -297,6 +360,7 @@ impl Robot for SimRobot {
             }
             self.operator_events.push(OperatorEvent::Outcome(self.outcome()));
         }
+        self.render()?;
         let observation = self.observation()?;
         Ok(Step { index: self.step - 1, source, action, observation, events: new_events, done: self.done })
     }

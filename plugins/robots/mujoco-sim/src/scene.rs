@@ -232,11 +232,17 @@ impl SceneSpec {
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{TIMESTEP}" integrator="implicitfast" cone="elliptic" impratio="10"/>
   <size memory="8M"/>
+  <visual>
+    <global offwidth="512" offheight="512"/>
+    <quality shadowsize="0" offsamples="0"/>
+  </visual>
   <default>
-    <geom friction="1 0.005 0.0001" solref="0.005 1" solimp="0.95 0.99 0.001"/>
+    <geom friction="1 0.005 0.0001" solref="0.005 1" solimp="0.95 0.99 0.001" rgba="0.55 0.57 0.6 1"/>
   </default>
   <worldbody>
-    <geom name="table" type="box" pos="0 0 -0.025" size="{TABLE_HALF} {TABLE_HALF} 0.025"/>
+    <light pos="0 0 1.5" dir="0 0 -1" directional="true" castshadow="false" diffuse="0.7 0.7 0.7"/>
+    <camera name="agentview" pos="0.62 0 0.48" xyaxes="0 1 0 -0.62 0 0.78" fovy="45"/>
+    <geom name="table" type="box" pos="0 0 -0.025" size="{TABLE_HALF} {TABLE_HALF} 0.025" rgba="0.72 0.62 0.48 1"/>
 "#,
             model = match self.kind {
                 SceneKind::Square => "square",
@@ -246,10 +252,16 @@ impl SceneSpec {
         let (hp, ph) = (self.peg_shape.height / 2.0, self.peg_shape.half);
         match self.kind {
             SceneKind::Square => {
-                let _ = writeln!(s, r#"    <geom name="peg" type="box" pos="{px} {py} {hp}" size="{ph} {ph} {hp}"/>"#);
+                let _ = writeln!(
+                    s,
+                    r#"    <geom name="peg" type="box" pos="{px} {py} {hp}" size="{ph} {ph} {hp}" rgba="0.35 0.35 0.4 1"/>"#
+                );
             }
             SceneKind::ThreadNut => {
-                let _ = writeln!(s, r#"    <geom name="peg" type="cylinder" pos="{px} {py} {hp}" size="{ph} {hp}"/>"#);
+                let _ = writeln!(
+                    s,
+                    r#"    <geom name="peg" type="cylinder" pos="{px} {py} {hp}" size="{ph} {hp}" rgba="0.35 0.35 0.4 1"/>"#
+                );
             }
         }
         let shape = self.nut_shape;
@@ -263,8 +275,10 @@ impl SceneSpec {
                 let (c, w) = (micrometres((body + hole) / 2.0), micrometres((body - hole) / 2.0));
                 let box_geom = |s: &mut String, x: &str, y: &str, size: [f64; 2]| {
                     let [a, b] = size;
-                    let _ =
-                        writeln!(s, r#"      <geom type="box" pos="{x} {y} 0" size="{a} {b} {t}" density="1000"/>"#);
+                    let _ = writeln!(
+                        s,
+                        r#"      <geom type="box" pos="{x} {y} 0" size="{a} {b} {t}" density="1000" rgba="0.85 0.6 0.15 1"/>"#
+                    );
                 };
                 box_geom(&mut s, "0", &format!("{c}"), [body, w]);
                 box_geom(&mut s, "0", &format!("-{c}"), [body, w]);
@@ -282,7 +296,7 @@ impl SceneSpec {
                     let (qc, qs) = ((a / 2.0).cos(), (a / 2.0).sin());
                     let _ = writeln!(
                         s,
-                        r#"      <geom type="box" pos="{} {} 0" quat="{qc} 0 0 {qs}" size="{hr} {half_tan} {t}" density="1000"/>"#,
+                        r#"      <geom type="box" pos="{} {} 0" quat="{qc} 0 0 {qs}" size="{hr} {half_tan} {t}" density="1000" rgba="0.85 0.6 0.15 1"/>"#,
                         rc * a.cos(),
                         rc * a.sin()
                     );
@@ -292,7 +306,7 @@ impl SceneSpec {
         let (h0, h1) = (shape.handle_start, shape.handle_end);
         let _ = writeln!(
             s,
-            r#"      <geom name="handle" type="box" pos="{} 0 0" size="{} {} {t}" density="1000"/>"#,
+            r#"      <geom name="handle" type="box" pos="{} 0 0" size="{} {} {t}" density="1000" rgba="0.9 0.45 0.1 1"/>"#,
             (h0 + h1) / 2.0,
             (h1 - h0) / 2.0,
             shape.handle_half_width
@@ -306,6 +320,7 @@ impl SceneSpec {
     <body name="hand" pos="{hx} {hy} {hz}" gravcomp="1">
       <freejoint name="hand"/>
       <site name="grip" pos="0 0 0" size="0.004"/>
+      <camera name="eye_in_hand" pos="0.035 0 {palm}" xyaxes="0 1 0 -0.94 0 0.34" fovy="75"/>
       <geom name="palm" type="box" pos="0 0 {palm}" size="0.02 0.055 0.01" mass="0.5"/>
       <body name="finger_l" gravcomp="1">
         <joint name="finger_l" type="slide" axis="0 1 0" range="0 {FINGER_TRAVEL}" damping="8" armature="0.01"/>

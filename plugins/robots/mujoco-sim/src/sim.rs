@@ -157,6 +157,11 @@ impl Sim {
         &self.data
     }
 
+    /// The underlying data, for the cameras' renderers (which update their scene from it).
+    pub(crate) fn data_mut(&mut self) -> &mut MjData<Box<MjModel>> {
+        &mut self.data
+    }
+
     /// One raw physics step, nothing else (the benchmark's baseline).
     pub fn raw_step(&mut self) {
         self.data.step();
