@@ -75,6 +75,48 @@ fn cameras_render_the_scene_at_every_step_the_same_for_the_same_seed() {
     assert!(episode(30) == frames, "a second robot rendered other bytes");
 }
 
+/// The cameras, the light and the colours are for rendering only: the scene without them
+/// steps to the same state bit for bit (the hand carried by its mocap target, the nut
+/// settling), so adding them changed no campaign.
+#[test]
+fn the_cameras_light_and_colours_change_no_physics() {
+    use mujoco_rs::prelude::*;
+    let (_, placement) = states(&SquareBroad, 3, 1).remove(0);
+    let xml = mulligan_mujoco_sim::scene::SceneSpec::from_placement(&placement).unwrap().mjcf();
+    let mut bare = String::new();
+    let mut in_visual = false;
+    for line in xml.lines() {
+        let t = line.trim_start();
+        in_visual |= t.starts_with("<visual>");
+        let drop = in_visual || t.starts_with("<light") || t.starts_with("<camera");
+        in_visual &= !t.starts_with("</visual>");
+        if !drop {
+            // Every ` rgba="…"` attribute out.
+            let mut l = line.to_owned();
+            while let Some(at) = l.find(" rgba=\"") {
+                let end = l[at + 7..].find('"').map_or(l.len(), |e| at + 8 + e);
+                l.replace_range(at..end, "");
+            }
+            bare.push_str(&l);
+            bare.push('\n');
+        }
+    }
+    assert!(xml.contains("<camera") && !bare.contains("<camera") && !bare.contains("rgba") && !bare.contains("<light"));
+    let trajectory = |xml: &str| -> Vec<f64> {
+        let model = MjModel::from_xml_string(xml).unwrap();
+        let mut data = MjData::new(&model);
+        let mut out = Vec::new();
+        for k in 0..600 {
+            data.mocap_pos_mut()[0][0] = -0.10 + 0.0002 * f64::from(k);
+            data.step();
+            out.extend_from_slice(data.qpos());
+        }
+        out
+    };
+    let (a, b) = (trajectory(&xml), trajectory(&bare));
+    assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()) && a.len() == b.len(), "the trajectories differ");
+}
+
 #[test]
 fn a_camera_the_scenes_lack_or_a_bad_size_is_refused_naming_it() {
     let robot = |name: &str, width: u32| {
