@@ -15,7 +15,7 @@ fn frame(kind: &str, w: u32, h: u32) -> Rgb8 {
                 d.extend([
                     (x * 255 / (w - 1).max(1)) as u8,
                     (y * 255 / (h - 1).max(1)) as u8,
-                    ((x + y) * 7 & 255) as u8,
+                    (((x + y) * 7) & 255) as u8,
                 ]);
             }
         }

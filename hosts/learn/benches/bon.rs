@@ -51,8 +51,13 @@ fn main() -> Result<(), Error> {
         &DdimConfig::default(),
         1,
     )?;
-    let aspec =
-        ActorSpec { dims, scheduler: DdimConfig::default(), action_low: vec![-1.0; A], action_high: vec![1.0; A] };
+    let aspec = ActorSpec {
+        dims,
+        sensors: Default::default(),
+        scheduler: DdimConfig::default(),
+        action_low: vec![-1.0; A],
+        action_high: vec![1.0; A],
+    };
     let cshape = CriticShape {
         obs_dim: O,
         act_dim: A,
@@ -65,7 +70,7 @@ fn main() -> Result<(), Error> {
     let critic = CriticNet::new(cshape, norm(O), norm(HE * A), 2)?;
     let (apath, cpath) = (dir.path().join("actor.onnx"), dir.path().join("critic.onnx"));
     std::fs::write(&apath, export_actor(&actor, &aspec)?)?;
-    std::fs::write(&cpath, export_critic(&critic, &CriticSpec { dims })?)?;
+    std::fs::write(&cpath, export_critic(&critic, &CriticSpec { dims, sensors: Default::default() })?)?;
 
     let rt = Runtime::from_env()?;
     let opts = SessionOptions { intra_threads: 1 };

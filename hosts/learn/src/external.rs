@@ -134,9 +134,12 @@ fn contract_err(model: &'static str, path: &Path) -> impl FnOnce(ContractError) 
     move |source| ExternalError::Contract { model, path, source }
 }
 
-fn check_dims(found: &Dims, want: &Dims) -> Result<(), ContractError> {
+/// The sizes a trained model must have; a model naming its observation values
+/// (`mulligan.obs_layout`) may take fewer than the data holds (the runner finds them by name).
+fn check_dims(found: &Dims, sensors: &contract::Sensors, want: &Dims) -> Result<(), ContractError> {
+    let obs_dim = if sensors.obs_layout.is_some() { found.obs_dim } else { want.obs_dim };
     for (key, f, w) in [
-        (contract::keys::OBS_DIM, found.obs_dim, want.obs_dim),
+        (contract::keys::OBS_DIM, found.obs_dim, obs_dim),
         (contract::keys::ACT_DIM, found.act_dim, want.act_dim),
         (contract::keys::HORIZON, found.horizon, want.horizon),
         (contract::keys::EXEC_HORIZON, found.exec_horizon, want.exec_horizon),
@@ -230,14 +233,14 @@ pub fn run_external(
     let bytes = load("actor", &actor_path)?;
     let sig = signature_from_bytes(&bytes, &actor_path.display().to_string())?;
     let actor = contract::check_actor(&sig).map_err(contract_err("actor", &actor_path))?;
-    check_dims(&actor.dims, &want).map_err(contract_err("actor", &actor_path))?;
+    check_dims(&actor.dims, &actor.sensors, &want).map_err(contract_err("actor", &actor_path))?;
     let critic = match critic_path {
         None => None,
         Some(path) => {
             let bytes = load("critic", &path)?;
             let sig = signature_from_bytes(&bytes, &path.display().to_string())?;
             let spec = contract::check_critic(&sig).map_err(contract_err("critic", &path))?;
-            check_dims(&spec.dims, &want).map_err(contract_err("critic", &path))?;
+            check_dims(&spec.dims, &spec.sensors, &want).map_err(contract_err("critic", &path))?;
             contract::check_pair(&actor, &spec).map_err(contract_err("critic", &path))?;
             Some((path, spec))
         }

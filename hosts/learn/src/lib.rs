@@ -29,6 +29,6 @@ pub mod runtime;
 pub mod supervise;
 pub mod train;
 
-pub use contract::{ActorSpec, ContractError, CriticSpec, Dims};
-pub use policy::{Actor, Critic, Decision, Policy, PolicyConfig, PolicyError};
+pub use contract::{ActorSpec, CameraInput, ContractError, CriticSpec, Dims, Sensors};
+pub use policy::{Actor, Critic, Decision, Frame, Policy, PolicyConfig, PolicyError};
 pub use runtime::{Runtime, RuntimeError, SessionOptions};

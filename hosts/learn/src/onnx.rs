@@ -18,6 +18,7 @@ use crate::nn::{ActorNet, CriticNet, LOG_SCALE_MAX, Mlp, Standardize};
 
 /// ONNX data type codes used here.
 const FLOAT: i32 = 1;
+const UINT8: i32 = 2;
 const INT64: i32 = 7;
 /// Opset of the exported graphs.
 pub const OPSET: i64 = 17;
@@ -48,6 +49,7 @@ fn elem_of(code: i32) -> ElemType {
     match code {
         FLOAT => ElemType::F32,
         INT64 => ElemType::I64,
+        UINT8 => ElemType::U8,
         other => ElemType::Other(format!("onnx type {other}")),
     }
 }

@@ -6,13 +6,19 @@
 //! N chunks in **one** call; `mulligan_core::targets::best_of_n` picks the argmax, and the first h
 //! actions of that chunk are the ones to execute. Without a critic (actor-only deployment, early
 //! rounds and HG-DAgger) N must be 1. The same observation and seed give the same actions.
+//!
+//! A contract-2 model also sees cameras: [`Policy::act_seeing`] takes the latest frame of each
+//! camera, made the size each model takes by its crop/resize rule once per decision (not once per
+//! denoising step), and hands it over repeated N times or, for `image_batch = "shared"`, once.
 
+use std::borrow::Cow;
 use std::path::Path;
 
-use ort::session::Session;
+use mulligan_payload::pixels::Rgb8;
+use ort::session::{Session, SessionInputValue};
 use ort::value::TensorRef;
 
-use crate::contract::{self, ActorSpec, ContractError, CriticSpec, names};
+use crate::contract::{self, ActorSpec, CameraInput, ContractError, CriticSpec, ImageBatch, Sensors, names};
 use crate::ddim::{DdimSchedule, SchedulerError};
 use crate::rng::Gaussian;
 use crate::runtime::{Runtime, RuntimeError, SessionOptions, session_signature};
@@ -45,6 +51,14 @@ pub enum PolicyError {
         /// What is wrong.
         problem: String,
     },
+    /// A camera's frame is missing or cannot be made the size the model takes.
+    #[error("camera `{camera}`: {problem}")]
+    Camera {
+        /// The camera.
+        camera: String,
+        /// What is wrong.
+        problem: String,
+    },
     /// A model returned something the contract does not allow (wrong size, NaN).
     #[error("{model} output `{field}`: {problem}")]
     Output {
@@ -65,11 +79,72 @@ fn read(path: &Path) -> Result<Vec<u8>, PolicyError> {
     std::fs::read(path).map_err(|source| PolicyError::Io { path: path.to_path_buf(), source })
 }
 
+/// A frame given to a policy: the camera's name and its pixels.
+pub type Frame<'a> = (&'a str, &'a Rgb8);
+
+/// A model's image inputs for one decision, channel first, each `batch` times.
+#[derive(Debug, Default)]
+struct Images {
+    /// Per camera of the model, `[batch, 3, H, W]`.
+    buffers: Vec<Vec<u8>>,
+    /// The batch they were made for.
+    batch: usize,
+}
+
+impl Images {
+    /// Makes the inputs of `cameras` from `frames` for `samples` samples (one copy if shared).
+    fn prepare(&mut self, sensors: &Sensors, frames: &[Frame], samples: usize) -> Result<(), PolicyError> {
+        let batch = match sensors.image_batch {
+            ImageBatch::PerSample => samples,
+            ImageBatch::Shared => 1,
+        };
+        self.buffers.resize_with(sensors.cameras.len(), Vec::new);
+        self.batch = batch;
+        for (c, buf) in sensors.cameras.iter().zip(&mut self.buffers) {
+            let Some((_, frame)) = frames.iter().find(|(name, _)| *name == c.name) else {
+                let have: Vec<&str> = frames.iter().map(|(n, _)| *n).collect();
+                return Err(PolicyError::Camera {
+                    camera: c.name.clone(),
+                    problem: format!("the model takes it but no frame of it was given (frames of {have:?})"),
+                });
+            };
+            let fitted = frame
+                .fit(c.fit, c.width, c.height)
+                .map_err(|e| PolicyError::Camera { camera: c.name.clone(), problem: e.problem })?;
+            let chw = fitted.to_chw();
+            buf.clear();
+            for _ in 0..batch {
+                buf.extend_from_slice(&chw);
+            }
+        }
+        Ok(())
+    }
+
+    /// The ONNX Runtime inputs, named `image.<camera>`.
+    fn inputs<'v>(
+        &'v self,
+        cameras: &[CameraInput],
+        run: &impl Fn(ort::Error) -> PolicyError,
+    ) -> Result<Vec<(Cow<'static, str>, SessionInputValue<'v>)>, PolicyError> {
+        if self.buffers.len() != cameras.len() {
+            return Err(PolicyError::Input { field: "images", problem: "no frames were given to the model".into() });
+        }
+        let mut out = Vec::with_capacity(cameras.len());
+        for (c, buf) in cameras.iter().zip(&self.buffers) {
+            let shape = [self.batch, 3, c.height as usize, c.width as usize];
+            let t = TensorRef::from_array_view((shape, buf.as_slice())).map_err(run)?;
+            out.push((Cow::Owned(c.input_name()), t.into()));
+        }
+        Ok(out)
+    }
+}
+
 /// The actor: a noise predictor in the contract.
 #[derive(Debug)]
 pub struct Actor {
     session: Session,
     spec: ActorSpec,
+    images: Images,
 }
 
 impl Actor {
@@ -82,7 +157,7 @@ impl Actor {
     pub fn from_bytes(rt: &Runtime, model: &[u8], options: &SessionOptions, what: &str) -> Result<Self, PolicyError> {
         let session = rt.session(model, options, what)?;
         let spec = contract::check_actor(&session_signature(&session)?)?;
-        Ok(Self { session, spec })
+        Ok(Self { session, spec, images: Images::default() })
     }
 
     /// The contract values.
@@ -90,8 +165,14 @@ impl Actor {
         &self.spec
     }
 
+    /// Makes the image inputs of the following calls from `frames` for batches of `samples`.
+    pub fn set_frames(&mut self, frames: &[Frame], samples: usize) -> Result<(), PolicyError> {
+        self.images.prepare(&self.spec.sensors, frames, samples)
+    }
+
     /// One batched call: predicted noise `[B, H, A]` for `obs` `[B, O]`, `x` `[B, H, A]` and
-    /// `timestep` `[B]` (row-major slices; B = `timestep.len()`).
+    /// `timestep` `[B]` (row-major slices; B = `timestep.len()`), with the images of the last
+    /// [`Actor::set_frames`] if the model takes cameras.
     pub fn predict_noise(&mut self, obs: &[f32], x: &[f32], timestep: &[i64]) -> Result<Vec<f32>, PolicyError> {
         let mut out = vec![0.0; x.len()];
         self.predict_noise_into(obs, x, timestep, &mut out)?;
@@ -104,13 +185,22 @@ impl Actor {
         check_len("obs", obs.len(), b * d.obs_dim)?;
         check_len("noisy_action", x.len(), b * d.horizon * d.act_dim)?;
         let run = ort_err("running the actor");
-        let obs = TensorRef::from_array_view(([b, d.obs_dim], obs)).map_err(&run)?;
+        let mut inputs = self.images.inputs(&self.spec.sensors.cameras, &run)?;
+        if self.images.batch != b && self.spec.sensors.image_batch == ImageBatch::PerSample && !inputs.is_empty() {
+            return Err(PolicyError::Input {
+                field: "images",
+                problem: format!("made for batches of {}, called with {b}", self.images.batch),
+            });
+        }
+        if d.obs_dim > 0 {
+            let obs = TensorRef::from_array_view(([b, d.obs_dim], obs)).map_err(&run)?;
+            inputs.push((Cow::Borrowed(names::OBS), obs.into()));
+        }
         let xs = TensorRef::from_array_view(([b, d.horizon, d.act_dim], x)).map_err(&run)?;
         let ts = TensorRef::from_array_view(([b], t)).map_err(&run)?;
-        let outputs = self
-            .session
-            .run(ort::inputs![names::OBS => obs, names::NOISY_ACTION => xs, names::TIMESTEP => ts])
-            .map_err(&run)?;
+        inputs.push((Cow::Borrowed(names::NOISY_ACTION), xs.into()));
+        inputs.push((Cow::Borrowed(names::TIMESTEP), ts.into()));
+        let outputs = self.session.run(inputs).map_err(&run)?;
         let (_, eps) = outputs[names::NOISE].try_extract_tensor::<f32>().map_err(&run)?;
         let bad = |problem: String| PolicyError::Output { model: "actor", field: names::NOISE, problem };
         if eps.len() != out.len() {
@@ -129,6 +219,7 @@ impl Actor {
 pub struct Critic {
     session: Session,
     spec: CriticSpec,
+    images: Images,
 }
 
 impl Critic {
@@ -141,7 +232,7 @@ impl Critic {
     pub fn from_bytes(rt: &Runtime, model: &[u8], options: &SessionOptions, what: &str) -> Result<Self, PolicyError> {
         let session = rt.session(model, options, what)?;
         let spec = contract::check_critic(&session_signature(&session)?)?;
-        Ok(Self { session, spec })
+        Ok(Self { session, spec, images: Images::default() })
     }
 
     /// The contract values.
@@ -149,22 +240,39 @@ impl Critic {
         &self.spec
     }
 
-    /// Q of a batch: `obs` `[B, O]`, `action` `[B, h, A]` (action units) → `[B]`.
+    /// Makes the image inputs of the following calls from `frames` for batches of `samples`.
+    pub fn set_frames(&mut self, frames: &[Frame], samples: usize) -> Result<(), PolicyError> {
+        self.images.prepare(&self.spec.sensors, frames, samples)
+    }
+
+    /// Q of a batch: `obs` `[B, O]`, `action` `[B, h, A]` (action units) → `[B]`, with the images
+    /// of the last [`Critic::set_frames`] if the model takes cameras.
     pub fn q(&mut self, obs: &[f32], action: &[f32]) -> Result<Vec<f32>, PolicyError> {
         let d = self.spec.dims;
         let per = d.exec_horizon * d.act_dim;
-        if !obs.len().is_multiple_of(d.obs_dim) || obs.is_empty() {
+        if !action.len().is_multiple_of(per) || action.is_empty() {
             return Err(PolicyError::Input {
-                field: "obs",
-                problem: format!("{} values is not a positive multiple of obs_dim {}", obs.len(), d.obs_dim),
+                field: "action",
+                problem: format!("{} values is not a positive multiple of h × act_dim = {per}", action.len()),
             });
         }
-        let b = obs.len() / d.obs_dim;
-        check_len("action", action.len(), b * per)?;
+        let b = action.len() / per;
+        check_len("obs", obs.len(), b * d.obs_dim)?;
         let run = ort_err("running the critic");
-        let o = TensorRef::from_array_view(([b, d.obs_dim], obs)).map_err(&run)?;
+        let mut inputs = self.images.inputs(&self.spec.sensors.cameras, &run)?;
+        if self.images.batch != b && self.spec.sensors.image_batch == ImageBatch::PerSample && !inputs.is_empty() {
+            return Err(PolicyError::Input {
+                field: "images",
+                problem: format!("made for batches of {}, called with {b}", self.images.batch),
+            });
+        }
+        if d.obs_dim > 0 {
+            let o = TensorRef::from_array_view(([b, d.obs_dim], obs)).map_err(&run)?;
+            inputs.push((Cow::Borrowed(names::OBS), o.into()));
+        }
         let a = TensorRef::from_array_view(([b, d.exec_horizon, d.act_dim], action)).map_err(&run)?;
-        let outputs = self.session.run(ort::inputs![names::OBS => o, names::ACTION => a]).map_err(&run)?;
+        inputs.push((Cow::Borrowed(names::ACTION), a.into()));
+        let outputs = self.session.run(inputs).map_err(&run)?;
         let (_, q) = outputs[names::Q].try_extract_tensor::<f32>().map_err(&run)?;
         if q.len() != b {
             return Err(PolicyError::Output {
@@ -276,15 +384,72 @@ impl Policy {
         self.critic.as_mut()
     }
 
-    /// One decision for observation `obs` (`obs_dim` finite values) from noise seeded by `seed`.
+    /// The cameras the actor or the critic takes (each once, actor's first).
+    pub fn cameras(&self) -> Vec<&CameraInput> {
+        let mut out: Vec<&CameraInput> = Vec::new();
+        let critic = self.critic.iter().flat_map(|c| &c.spec.sensors.cameras);
+        for c in self.actor.spec.sensors.cameras.iter().chain(critic) {
+            if !out.iter().any(|x| x.name == c.name) {
+                out.push(c);
+            }
+        }
+        out
+    }
+
+    /// Where each of the model's observation values is in a robot observation of `layout`
+    /// (`mulligan.obs_layout` by name; without one, the whole observation in order, which must
+    /// have `obs_dim` values).
+    pub fn observation_indices(&self, layout: &[String]) -> Result<Vec<usize>, PolicyError> {
+        let d = self.actor.spec.dims;
+        match &self.actor.spec.sensors.obs_layout {
+            None if layout.len() == d.obs_dim => Ok((0..d.obs_dim).collect()),
+            None => Err(PolicyError::Input {
+                field: "obs",
+                problem: format!(
+                    "the model takes {} observation values, the robot gives {} ({}); a model taking part of them names them in mulligan.obs_layout",
+                    d.obs_dim,
+                    layout.len(),
+                    layout.join(", ")
+                ),
+            }),
+            Some(names) => names
+                .iter()
+                .map(|n| {
+                    layout.iter().position(|l| l == n).ok_or_else(|| PolicyError::Input {
+                        field: "obs",
+                        problem: format!(
+                            "the model takes `{n}` (mulligan.obs_layout), which the robot's observation lacks ({})",
+                            layout.join(", ")
+                        ),
+                    })
+                })
+                .collect(),
+        }
+    }
+
+    /// One decision for observation `obs` (`obs_dim` finite values) from noise seeded by `seed`,
+    /// for models that take no camera.
     pub fn act(&mut self, obs: &[f32], seed: u64) -> Result<Decision, PolicyError> {
+        self.act_seeing(obs, &[], seed)
+    }
+
+    /// One decision for observation `obs` and the latest `frames` of the cameras (each model
+    /// takes those it names) from noise seeded by `seed`.
+    pub fn act_seeing(&mut self, obs: &[f32], frames: &[Frame], seed: u64) -> Result<Decision, PolicyError> {
         let d = self.actor.spec.dims;
         check_len("obs", obs.len(), d.obs_dim)?;
         if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
             return Err(PolicyError::Input { field: "obs", problem: format!("value {i} is {}", obs[i]) });
         }
-        for row in self.obs.chunks_exact_mut(d.obs_dim) {
-            row.copy_from_slice(obs);
+        if d.obs_dim > 0 {
+            for row in self.obs.chunks_exact_mut(d.obs_dim) {
+                row.copy_from_slice(obs);
+            }
+        }
+        // Images are made once per decision, for every denoising step and the critic.
+        self.actor.set_frames(frames, self.samples)?;
+        if let Some(c) = &mut self.critic {
+            c.set_frames(frames, self.samples)?;
         }
         let mut g = Gaussian::new(seed);
         g.fill(&mut self.x);

@@ -171,6 +171,7 @@ fn elem(ty: &ValueType) -> (ElemType, Option<Vec<Option<i64>>>) {
             let e = match ty {
                 TensorElementType::Float32 => ElemType::F32,
                 TensorElementType::Int64 => ElemType::I64,
+                TensorElementType::Uint8 => ElemType::U8,
                 other => ElemType::Other(format!("{other:?}")),
             };
             let dims = shape.iter().map(|&d| (d >= 0).then_some(d)).collect();

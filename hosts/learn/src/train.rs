@@ -354,6 +354,7 @@ pub fn train_actor(
     let secs = start.elapsed().as_secs_f64().max(1e-9);
     let spec = ActorSpec {
         dims: Dims { obs_dim: o, act_dim: a, horizon: h, exec_horizon: cfg.exec_horizon },
+        sensors: Default::default(),
         scheduler: cfg.scheduler.clone(),
         action_low: low,
         action_high: high,
@@ -511,7 +512,10 @@ pub fn train_critic(
         report(progress, "critic", cfg.report_every, step, cfg.steps, l);
     }
     let secs = start.elapsed().as_secs_f64().max(1e-9);
-    let spec = CriticSpec { dims: Dims { obs_dim: o, act_dim: a, horizon: cfg.horizon, exec_horizon: h } };
+    let spec = CriticSpec {
+        dims: Dims { obs_dim: o, act_dim: a, horizon: cfg.horizon, exec_horizon: h },
+        sensors: Default::default(),
+    };
     Ok(TrainedCritic { net, spec, report: TrainReport { losses, samples_per_sec: (cfg.steps * b) as f64 / secs } })
 }
 

@@ -65,6 +65,7 @@ fn models(dir: &Path, act_dim: usize) -> (Vec<u8>, Vec<u8>) {
     .unwrap();
     let spec = ActorSpec {
         dims,
+        sensors: Default::default(),
         scheduler: DdimConfig::default(),
         action_low: vec![-1.0; act_dim],
         action_high: vec![1.0; act_dim],
@@ -72,7 +73,10 @@ fn models(dir: &Path, act_dim: usize) -> (Vec<u8>, Vec<u8>) {
     let shape =
         CriticShape { obs_dim: O, act_dim, exec_horizon: 2, hidden: vec![16], bins: 11, v_min: 0.0, v_max: 1.0 };
     let critic = CriticNet::new(shape, norm(O), norm(2 * act_dim), 2).unwrap();
-    let (a, c) = (export_actor(&actor, &spec).unwrap(), export_critic(&critic, &CriticSpec { dims }).unwrap());
+    let (a, c) = (
+        export_actor(&actor, &spec).unwrap(),
+        export_critic(&critic, &CriticSpec { dims, sensors: Default::default() }).unwrap(),
+    );
     std::fs::write(dir.join("actor.onnx"), &a).unwrap();
     std::fs::write(dir.join("critic.onnx"), &c).unwrap();
     (a, c)

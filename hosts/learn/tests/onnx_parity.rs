@@ -29,6 +29,7 @@ fn actor() -> (ActorNet, ActorSpec) {
     let net = ActorNet::new(shape, norm(O, 1), &DdimConfig::default(), 11).unwrap();
     let spec = ActorSpec {
         dims: Dims { obs_dim: O, act_dim: A, horizon: H, exec_horizon: HE },
+        sensors: Default::default(),
         scheduler: DdimConfig::default(),
         action_low: vec![-1.0, -0.5, 0.0],
         action_high: vec![1.0, 0.5, 2.0],
@@ -47,7 +48,10 @@ fn critic() -> (CriticNet, CriticSpec) {
         v_max: 1.0,
     };
     let net = CriticNet::new(shape, norm(O, 2), norm(HE * A, 3), 12).unwrap();
-    (net, CriticSpec { dims: Dims { obs_dim: O, act_dim: A, horizon: H, exec_horizon: HE } })
+    (
+        net,
+        CriticSpec { dims: Dims { obs_dim: O, act_dim: A, horizon: H, exec_horizon: HE }, sensors: Default::default() },
+    )
 }
 
 fn randn(n: usize, seed: u64) -> Vec<f32> {
