@@ -143,6 +143,10 @@ pub struct PolicyConfig {
     pub exec_horizon: usize,
     /// DDIM inference steps.
     pub ddim_steps: usize,
+    /// A policy that sees cameras (model contract 2) stops the robot when a camera's latest
+    /// frame is older than this many seconds at a query; default two control periods.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_frame_age_s: Option<f64>,
 }
 
 /// Training.
@@ -423,6 +427,11 @@ impl Config {
         positive("policy.horizon", p.horizon as u64, 256)?;
         positive("policy.exec_horizon", p.exec_horizon as u64, p.horizon as u64)?;
         positive("policy.ddim_steps", p.ddim_steps as u64, 1000)?;
+        if let Some(age) = p.max_frame_age_s {
+            if !(age.is_finite() && age > 0.0 && age <= 60.0) {
+                return Err(bad("policy.max_frame_age_s", format!("must be in (0, 60] seconds, got {age}")));
+            }
+        }
         let t = &self.train;
         positive("train.actor_steps", t.actor_steps as u64, 1_000_000)?;
         positive("train.critic_steps", t.critic_steps as u64, 1_000_000)?;
@@ -513,6 +522,9 @@ mod tests {
         assert_eq!(with("robot = \"mujoco-sim\"", "robot = \"franka\""), "robot");
         assert_eq!(with("seed = ", "sed = 1\nseed = "), "sed");
         assert_eq!(with("best_of_n = 8", "best_of_n = -1"), "policy.best_of_n");
+        assert_eq!(with("ddim_steps = 8", "ddim_steps = 8\nmax_frame_age_s = 0.0"), "policy.max_frame_age_s");
+        let aged = DEFAULT.replacen("ddim_steps = 8", "ddim_steps = 8\nmax_frame_age_s = 0.25", 1);
+        assert_eq!(Config::parse(&aged).unwrap().policy.max_frame_age_s, Some(0.25));
         assert_eq!(with("hidden = [128, 128]", "hidden = \"wide\""), "train.hidden");
         assert_eq!(with("hidden = [128, 128]", "hidden = [128, 128]\ncommand = \" \""), "train.command");
         let external = DEFAULT.replacen("hidden = [128, 128]", "hidden = [128, 128]\ncommand = \"python train.py\"", 1);

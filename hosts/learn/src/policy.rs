@@ -120,14 +120,23 @@ impl Images {
         Ok(())
     }
 
-    /// The ONNX Runtime inputs, named `image.<camera>`.
+    /// The ONNX Runtime inputs, named `image.<camera>`, for a call of batch `b` (per-sample
+    /// images must have been made for that batch).
     fn inputs<'v>(
         &'v self,
-        cameras: &[CameraInput],
+        sensors: &Sensors,
+        b: usize,
         run: &impl Fn(ort::Error) -> PolicyError,
     ) -> Result<Vec<(Cow<'static, str>, SessionInputValue<'v>)>, PolicyError> {
+        let cameras = &sensors.cameras;
         if self.buffers.len() != cameras.len() {
             return Err(PolicyError::Input { field: "images", problem: "no frames were given to the model".into() });
+        }
+        if self.batch != b && sensors.image_batch == ImageBatch::PerSample && !cameras.is_empty() {
+            return Err(PolicyError::Input {
+                field: "images",
+                problem: format!("made for batches of {}, called with {b}", self.batch),
+            });
         }
         let mut out = Vec::with_capacity(cameras.len());
         for (c, buf) in cameras.iter().zip(&self.buffers) {
@@ -185,13 +194,7 @@ impl Actor {
         check_len("obs", obs.len(), b * d.obs_dim)?;
         check_len("noisy_action", x.len(), b * d.horizon * d.act_dim)?;
         let run = ort_err("running the actor");
-        let mut inputs = self.images.inputs(&self.spec.sensors.cameras, &run)?;
-        if self.images.batch != b && self.spec.sensors.image_batch == ImageBatch::PerSample && !inputs.is_empty() {
-            return Err(PolicyError::Input {
-                field: "images",
-                problem: format!("made for batches of {}, called with {b}", self.images.batch),
-            });
-        }
+        let mut inputs = self.images.inputs(&self.spec.sensors, b, &run)?;
         if d.obs_dim > 0 {
             let obs = TensorRef::from_array_view(([b, d.obs_dim], obs)).map_err(&run)?;
             inputs.push((Cow::Borrowed(names::OBS), obs.into()));
@@ -259,13 +262,7 @@ impl Critic {
         let b = action.len() / per;
         check_len("obs", obs.len(), b * d.obs_dim)?;
         let run = ort_err("running the critic");
-        let mut inputs = self.images.inputs(&self.spec.sensors.cameras, &run)?;
-        if self.images.batch != b && self.spec.sensors.image_batch == ImageBatch::PerSample && !inputs.is_empty() {
-            return Err(PolicyError::Input {
-                field: "images",
-                problem: format!("made for batches of {}, called with {b}", self.images.batch),
-            });
-        }
+        let mut inputs = self.images.inputs(&self.spec.sensors, b, &run)?;
         if d.obs_dim > 0 {
             let o = TensorRef::from_array_view(([b, d.obs_dim], obs)).map_err(&run)?;
             inputs.push((Cow::Borrowed(names::OBS), o.into()));

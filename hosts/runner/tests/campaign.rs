@@ -710,6 +710,58 @@ fn the_simulators_cameras_are_recorded_and_exported_as_video() {
     assert!(o.status.code() == Some(2) && err.contains("sim.cameras[1]") && err.contains("birdseye"), "{err}");
 }
 
+/// A policy that sees (model contract 2): the external trainer writes models that take the two
+/// simulated cameras (one resized, one centre-cropped) and the gripper's proprioception by name,
+/// no object poses; the campaign deploys them, feeds them the rendered frames and reranks in
+/// round 2. A model taking a camera the simulator does not render stops the campaign naming it.
+#[test]
+fn a_policy_seeing_cameras_and_proprioception_alone_runs_and_reranks() {
+    let tmp = tempfile::tempdir().unwrap();
+    let trainer = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../hosts/learn/tests/python/fake_trainer.py");
+    let seeing = "--cameras=agentview:32x32:resize,eye_in_hand:24x24:center_crop --proprio";
+    let text = with_arms(r#"["hil-idql+mulligan"]"#).replace("evaluation = 4", "evaluation = 2").replace(
+        "hidden = [32, 32]",
+        &format!("hidden = [32, 32]\ncommand = \"'{}' '{}' {seeing}\"", python().display(), trainer.display()),
+    );
+    let cameras = "\n[[sim.cameras]]\nname = \"agentview\"\nwidth = 48\nheight = 48\n\n[[sim.cameras]]\nname = \"eye_in_hand\"\nwidth = 32\nheight = 32\n";
+    let cfg = tmp.path().join("seeing.toml");
+    std::fs::write(&cfg, format!("{text}{cameras}")).unwrap();
+    let dir = tmp.path().join("seeing");
+    let d = dir.to_str().unwrap();
+    ok(command(&["campaign", "run", "--dir", d, "--config", cfg.to_str().unwrap(), "--progress", "quiet"])
+        .output()
+        .unwrap());
+    let actor = std::fs::read(dir.join("models/r2-hil-idql-mulligan-actor.onnx")).unwrap();
+    for needle in ["mulligan.cameras", "image.agentview", "image.eye_in_hand", "mulligan.obs_layout"] {
+        assert!(actor.windows(needle.len()).any(|w| w == needle.as_bytes()), "the actor lacks {needle}");
+    }
+    // Every policy query is recorded with its best-of-N scores: none in round 1, N = 4 in round 2.
+    let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+    let rounds = store.rounds().unwrap();
+    let mut queries = [0usize; 3];
+    for e in store.episodes().unwrap().into_iter().filter(|e| e.finished.is_some()) {
+        let rec = mulligan_store::dataset::recording(&store, &e).unwrap().unwrap();
+        let round = rounds.iter().find(|r| r.id == e.round).unwrap().index as usize;
+        for m in mulligan_store::mcap_reader::messages(&rec.bytes).unwrap() {
+            if m.topic == "/mulligan/action_chunk" {
+                let chunk: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                let scores = chunk["bon_scores"].as_array().unwrap().len();
+                assert_eq!(scores, if round == 2 { 4 } else { 0 }, "round {round}: {chunk}");
+                queries[round] += 1;
+            }
+        }
+    }
+    assert!(queries[1] > 0 && queries[2] > 0, "policy queries per round: {queries:?}");
+    // Without the wrist camera in the simulator, the first episode the policy drives stops.
+    std::fs::write(&cfg, format!("{text}{}", &cameras[..cameras.rfind("[[sim.cameras]]").unwrap()])).unwrap();
+    let bad = tmp.path().join("blind");
+    let o = command(&["campaign", "run", "--dir", bad.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.code() == Some(2) && err.contains("camera `eye_in_hand`"), "{}: {err}", o.status);
+}
+
 /// The venv's Python (`MULLIGAN_PYTHON`, else the project's `.venv`).
 fn python() -> PathBuf {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");

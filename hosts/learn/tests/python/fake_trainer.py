@@ -6,7 +6,11 @@ writes an actor and a critic in the model contract with the `onnx` package: the 
 noise = 0.5 * noisy_action, the critic scores Q = -mean((a - mean action of D_h)^2). With
 `--break KEY=VALUE` it overwrites one metadata entry, so the test can check that a mismatched model
 is refused (the test must be able to fail); with `--nan-while=PATH` the actor's weight is NaN while
-the file PATH exists (a trainer that diverged, fixed by removing the file).
+the file PATH exists (a trainer that diverged, fixed by removing the file). With
+`--cameras=NAME:WxH:RULE,...` it writes contract-2 models that see those cameras (built by
+camera_models.py: a fixed weighted sum of each image added to the noise and to Q), and with
+`--proprio` they take only the simulator's proprioception by name (`mulligan.obs_layout`), no
+object poses.
 """
 
 import json
@@ -16,6 +20,11 @@ import sys
 import numpy as np
 import onnx
 from onnx import TensorProto, helper
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import camera_models  # noqa: E402
+
+PROPRIO = ["ee.x", "ee.y", "ee.z", "ee.qw", "ee.qx", "ee.qy", "ee.qz", "gripper.width", "gripper.command"]
 
 
 def model(nodes, inputs, outputs, inits, meta):
@@ -45,12 +54,30 @@ def main():
         "mulligan.action_low": json.dumps(low.tolist()), "mulligan.action_high": json.dumps(high.tolist())})
     critic_meta = dict(common, **{"mulligan.role": "critic"})
     half = 0.5
+    cameras, layout = [], None
     for arg in sys.argv[1:]:
+        if arg.startswith("--cameras="):
+            for spec in arg[len("--cameras="):].split(","):
+                name, size, rule = spec.split(":")
+                w, hh_ = size.split("x")
+                cameras.append({"name": name, "width": int(w), "height": int(hh_), "resize": rule})
+        if arg == "--proprio":
+            layout = PROPRIO
         if arg.startswith("--break="):
             key, value = arg[len("--break="):].split("=", 1)
             actor_meta[key] = value
         if arg.startswith("--nan-while=") and os.path.exists(arg[len("--nan-while="):]):
             half = float("nan")
+    if cameras:
+        oo = len(layout) if layout else o
+        seed = int(job["seed"]) % (2**32)
+        act_m = camera_models.actor(oo, a, h, hh, cameras, low, high, obs_layout=layout, seed=seed, scale=0.01)
+        cri_m = camera_models.critic(oo, a, h, hh, cameras, demo.mean(axis=0), obs_layout=layout, seed=seed + 1)
+        onnx.save(act_m, job["outputs"]["actor"])
+        if job["outputs"]["critic"]:
+            onnx.save(cri_m, job["outputs"]["critic"])
+        print(f"round {job['round']}: {job['frames']} frames; wrote contract-2 models seeing {len(cameras)} cameras")
+        return
     f = TensorProto.FLOAT
     actor = model(
         [helper.make_node("Mul", ["noisy_action", "half"], ["noise"])],

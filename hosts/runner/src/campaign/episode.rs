@@ -16,6 +16,7 @@ use super::external::{ExternalEpisode, NextEpisode, PolicyUse};
 use super::progress::EpisodeReport;
 use super::robot::EpisodeRobot;
 use super::run::Campaign;
+use super::vision::Vision;
 use crate::console::{Console, EpisodeSetup, Frame};
 use crate::{Failure, other};
 
@@ -100,6 +101,9 @@ impl Campaign<'_> {
                     placement: &placement,
                 });
             }
+            // The lab's code runs the policy of an external episode; the runner runs it otherwise.
+            let runner_acts = self.robots.external().is_none();
+            let max_frame_age = self.config.policy.max_frame_age_s;
             let mut robot: Box<dyn EpisodeRobot + '_> = match self.robots.external() {
                 Some(api) => {
                     let (next, actor, critic) = self.next_external(
@@ -134,6 +138,29 @@ impl Campaign<'_> {
             let frameless = robot.frameless();
             let cameras = robot.recorder_cameras();
             let operator_labels = robot.operator_labels();
+            // What the policy sees: the observation values its models name (by the robot's
+            // layout) and the latest frames of their cameras; checked before anything is recorded.
+            let mut seeing = match policy.as_deref() {
+                Some(p) if runner_acts => {
+                    let age = max_frame_age.unwrap_or(2.0 * robot.control_period());
+                    let names: Vec<&str> = p.cameras().iter().map(|c| c.name.as_str()).collect();
+                    let made = p
+                        .observation_indices(robot.observation_layout())
+                        .map_err(|e| Failure::input(format!("the policy cannot run on this robot: {e}")))
+                        .and_then(|index| Ok((index, Vision::new(&names, &cameras, age)?)));
+                    match made {
+                        Ok(v) => Some(v),
+                        Err(e) => {
+                            let _ = robot.stop();
+                            if let Some(c) = &console {
+                                c.message(&format!("the episode cannot start: {}", e.message()));
+                            }
+                            return Err(e);
+                        }
+                    }
+                }
+                _ => None,
+            };
             if let Some(c) = &console {
                 c.control_period(robot.control_period());
                 c.running();
@@ -165,10 +192,46 @@ impl Campaign<'_> {
                     }
                     rec.record(ns(obs.time), Record::Observation { step: step_index, values: obs.values.clone() })
                         .map_err(other)?;
+                    pass_records(&mut *robot, &mut rec, console.as_ref(), &cameras, seeing.as_mut().map(|s| &mut s.1))?;
                     let steps = match (robot.controller(), policy.as_deref_mut()) {
                         (FrameSource::Policy, Some(policy)) => {
-                            let o: Vec<f32> = obs.values.iter().map(|&v| v as f32).collect();
-                            let decision = policy.act(&o, episode_seed ^ step_index).map_err(other)?;
+                            // Frames come on their own clock (a real robot's cameras): the first
+                            // query of an episode waits a little for each camera's first frame.
+                            if let Some((_, vision)) = &mut seeing {
+                                let deadline = std::time::Instant::now() + FIRST_FRAMES;
+                                while vision.missing() && std::time::Instant::now() < deadline {
+                                    std::thread::sleep(std::time::Duration::from_millis(2));
+                                    pass_records(
+                                        &mut *robot,
+                                        &mut rec,
+                                        console.as_ref(),
+                                        &cameras,
+                                        Some(&mut *vision),
+                                    )?;
+                                }
+                            }
+                            let (o, frames) = match &seeing {
+                                Some((index, vision)) => {
+                                    let o = index
+                                        .iter()
+                                        .map(|&i| obs.values.get(i).map(|&v| v as f32))
+                                        .collect::<Option<Vec<f32>>>()
+                                        .ok_or_else(|| {
+                                            Failure::other(format!(
+                                                "the robot's observation has {} values, its layout {}",
+                                                obs.values.len(),
+                                                robot.observation_layout().len()
+                                            ))
+                                        })?;
+                                    let frames =
+                                        if vision.is_empty() { Vec::new() } else { vision.frames(ns(obs.time))? };
+                                    (o, frames)
+                                }
+                                None => (obs.values.iter().map(|&v| v as f32).collect(), Vec::new()),
+                            };
+                            let views: Vec<mulligan_learn::Frame> =
+                                frames.iter().map(|(n, f)| (n.as_str(), f)).collect();
+                            let decision = policy.act_seeing(&o, &views, episode_seed ^ step_index).map_err(other)?;
                             let dim = Action::DIM;
                             let actions: Vec<Action> = decision
                                 .executed
@@ -196,12 +259,6 @@ impl Campaign<'_> {
                         }
                         _ => vec![robot.step(None).map_err(other)?],
                     };
-                    for (t, r) in robot.take_records() {
-                        if let Some(c) = &console {
-                            show_frame(c, &cameras, &r);
-                        }
-                        rec.record(t, r).map_err(other)?;
-                    }
                     let mut done = false;
                     for (j, s) in steps.iter().enumerate() {
                         if j > 0 {
@@ -264,6 +321,7 @@ impl Campaign<'_> {
                             c.tick(step_index, s.source);
                         }
                     }
+                    pass_records(&mut *robot, &mut rec, console.as_ref(), &cameras, seeing.as_mut().map(|s| &mut s.1))?;
                     if console.as_ref().is_some_and(Console::abort_requested) {
                         aborted = true;
                         return Ok(());
@@ -392,6 +450,31 @@ impl Campaign<'_> {
             });
         }
     }
+}
+
+/// How long a seeing policy's first query of an episode waits for each camera's first frame.
+const FIRST_FRAMES: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Records what the robot handed over since the last call (robot state, camera frames), shows
+/// its camera frames on the console, and keeps the latest frame of each camera a seeing policy
+/// takes (`vision`) for its next query.
+fn pass_records(
+    robot: &mut (dyn EpisodeRobot + '_),
+    rec: &mut Recorder,
+    console: Option<&Console>,
+    cameras: &[mulligan_store::recorder::Camera],
+    mut vision: Option<&mut Vision>,
+) -> Result<(), Failure> {
+    for (t, r) in robot.take_records() {
+        if let Some(c) = console {
+            show_frame(c, cameras, &r);
+        }
+        if let Some(v) = vision.as_deref_mut() {
+            v.keep(t, &r);
+        }
+        rec.record(t, r).map_err(other)?;
+    }
+    Ok(())
 }
 
 /// Hands a camera frame among the robot's records to the console: compressed frames as they

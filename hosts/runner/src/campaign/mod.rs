@@ -17,6 +17,7 @@ pub mod run;
 pub mod seeds;
 pub mod train;
 pub mod verify;
+pub mod vision;
 
 use std::path::{Path, PathBuf};
 

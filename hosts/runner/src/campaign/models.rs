@@ -155,8 +155,9 @@ impl Campaign<'_> {
     }
 }
 
-/// Loads the models just written and makes one decision with them on a zero observation (the
-/// critic reranking two samples when there is one): an error if either gives non-finite values.
+/// Loads the models just written and makes one decision with them on a zero observation and
+/// black frames of the cameras they take (the critic reranking two samples when there is one):
+/// an error if either gives non-finite values.
 fn probe_models(runtime: &Runtime, actor: &Path, critic: Option<&Path>) -> Result<(), String> {
     let options = SessionOptions::default();
     let actor = Actor::load(runtime, actor, &options).map_err(|e| e.to_string())?;
@@ -165,7 +166,16 @@ fn probe_models(runtime: &Runtime, actor: &Path, critic: Option<&Path>) -> Resul
     let samples = if critic.is_some() { 2 } else { 1 };
     let mut policy =
         Policy::new(actor, critic, &PolicyConfig { samples, inference_steps: 2 }).map_err(|e| e.to_string())?;
-    let d = policy.act(&obs, 0).map_err(|e| e.to_string())?;
+    let black: Vec<(String, mulligan_payload::pixels::Rgb8)> = policy
+        .cameras()
+        .iter()
+        .map(|c| {
+            let data = vec![0; c.width as usize * c.height as usize * 3];
+            (c.name.clone(), mulligan_payload::pixels::Rgb8 { width: c.width, height: c.height, data })
+        })
+        .collect();
+    let frames: Vec<mulligan_learn::Frame> = black.iter().map(|(n, f)| (n.as_str(), f)).collect();
+    let d = policy.act_seeing(&obs, &frames, 0).map_err(|e| e.to_string())?;
     match d.samples.iter().chain(&d.q).find(|v| !v.is_finite()) {
         Some(v) => Err(format!("a decision on a zero observation holds {v}")),
         None => Ok(()),
