@@ -322,3 +322,113 @@ fn a_campaign_round_runs_through_ros2_against_the_simulated_franka_node() {
     drop(node);
     eprintln!("checked in {:?}", t0.elapsed());
 }
+
+/// `config` for a policy that sees: no object poses (`track_objects = false`), the node's two
+/// rendered cameras read over DDS, and an external trainer writing contract-2 models that take
+/// those cameras and the proprioception by name; a critic arm reranking 4 samples from round 1.
+fn seeing_config(domain: u16) -> String {
+    let trainer = common::root().join("hosts/learn/tests/python/fake_trainer.py");
+    let seeing = "--cameras=agentview:32x32:resize,eye_in_hand:24x24:center_crop --proprio";
+    config(domain)
+        .replace("arms = [\"hg-dagger+mulligan\"]", "arms = [\"hil-idql+mulligan\"]")
+        .replace("best_of_n = 1", "best_of_n = 4\nmax_frame_age_s = 0.5")
+        .replace(
+            "hidden = [32, 32]",
+            &format!(
+                "hidden = [32, 32]\ncommand = \"'{}' '{}' {seeing}\"",
+                common::python().display(),
+                trainer.display()
+            ),
+        )
+        .replace("base_frame = \"table\"", "base_frame = \"table\"\ntrack_objects = false")
+        + "\n[[ros2.cameras]]\nname = \"agentview\"\ntopic = \"/lab/camera/front\"\n\n\
+           [[ros2.cameras]]\nname = \"eye_in_hand\"\ntopic = \"/camera/eye_in_hand/image_raw\"\n"
+}
+
+/// The vision round over ROS 2: the simulated Franka node renders `agentview` (on the lab's
+/// topic) and `eye_in_hand` and publishes no object poses; the campaign's policy, which takes
+/// only the two cameras and the proprioception, runs its round through the plugin, each episode
+/// records both cameras and a 9-value observation, and every query of round 1 reranks 4
+/// samples. Then a node that does not publish the wrist camera: the first policy query waits
+/// for its frame, stops the robot and fails the campaign naming the camera.
+#[test]
+fn a_round_whose_policy_sees_the_nodes_cameras_runs_over_ros2() {
+    if in_netns("a_round_whose_policy_sees_the_nodes_cameras_runs_over_ros2") {
+        return;
+    }
+    let d = domain(41);
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let cfg = tmp.path().join("seeing.toml");
+    std::fs::write(&cfg, seeing_config(d)).expect("write the config");
+    let node = |cameras: &[&str]| {
+        let mut cmd = Command::new(sim_franka());
+        cmd.arg("--ros2").arg(&cfg).args(["--seed", "7", "--horizon", &HORIZON.to_string(), "--seconds", "150"]);
+        for c in cameras {
+            cmd.args(["--camera", c]);
+        }
+        let mut node = Peer::spawn(cmd, "mulligan-sim-franka");
+        node.wait_for(Duration::from_secs(10), "ready", |v| v["topic"] == "ready");
+        node
+    };
+    let campaign = |dir: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_mulligan"))
+            .args(["campaign", "run", "--progress", "quiet", "--dir"])
+            .arg(dir)
+            .arg("--config")
+            .arg(&cfg)
+            .env("MULLIGAN_PLUGINS", built("MULLIGAN_PLUGINS", "plugins"))
+            .env("MULLIGAN_PLANNER_WASM", built("MULLIGAN_COMPONENTS", "components").join("planner.wasm"))
+            .env("XDG_CACHE_HOME", std::env::temp_dir().join("mulligan-campaign-test-cache"))
+            .output()
+            .expect("mulligan campaign run")
+    };
+    let mut sim = node(&["agentview:48x48", "eye_in_hand:32x32"]);
+    let dir = tmp.path().join("seeing");
+    let out = campaign(&dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "the campaign failed ({}):\n{stderr}\nnode:\n{}", out.status, sim.stderr());
+    let actor = std::fs::read(dir.join("models/r1-hil-idql-mulligan-actor.onnx")).expect("round 1's actor");
+    for needle in ["image.agentview", "image.eye_in_hand", "mulligan.obs_layout"] {
+        assert!(actor.windows(needle.len()).any(|w| w == needle.as_bytes()), "the actor lacks {needle}");
+    }
+    let store = Store::open_read_only(dir.join("campaign.sqlite")).expect("store");
+    let mut reranked = 0;
+    for e in store.episodes().expect("episodes").iter().filter(|e| e.status == EpisodeStatus::Finished) {
+        let rec = mulligan_store::dataset::recording(&store, e).expect("read").expect("a recording");
+        let mut count = BTreeMap::<String, usize>::new();
+        for m in mulligan_store::mcap_reader::messages(&rec.bytes).expect("the MCAP") {
+            *count.entry(m.topic.clone()).or_default() += 1;
+            let v: Value = match m.topic.as_str() {
+                "/mulligan/observation" | "/mulligan/action_chunk" => serde_json::from_slice(&m.data).expect("JSON"),
+                _ => continue,
+            };
+            if m.topic == "/mulligan/observation" {
+                assert_eq!(v["values"].as_array().map(Vec::len), Some(9), "no object poses: {v}");
+            } else {
+                assert_eq!(v["bon_scores"].as_array().map(Vec::len), Some(4), "{v}");
+                reranked += 1;
+            }
+        }
+        for camera in ["agentview", "eye_in_hand"] {
+            let topic = format!("/camera/{camera}/image_raw");
+            assert!(count.get(&topic).copied().unwrap_or(0) > 0, "{}: no {topic} in {count:?}", e.purpose.as_str());
+        }
+    }
+    assert!(reranked > 0, "no policy query was recorded");
+    drop(sim);
+
+    // A wrist camera nobody publishes: round 1's first policy query stops the robot.
+    sim = node(&["agentview:48x48"]);
+    let blind = tmp.path().join("blind");
+    let out = campaign(&blind);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("camera `eye_in_hand`: no frame since the episode started"),
+        "{}:\n{stderr}",
+        out.status
+    );
+    let store = Store::open_read_only(blind.join("campaign.sqlite")).expect("store");
+    let episodes = store.episodes().expect("episodes");
+    assert!(episodes.iter().any(|e| e.status == EpisodeStatus::Aborted), "{episodes:?}");
+    drop(sim);
+}

@@ -71,6 +71,11 @@ pub struct Ros2Settings {
     /// The SpaceMouse.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub teleop: Option<TeleopSettings>,
+    /// Read the placement's objects' poses (default `true`); `false`: no object-pose topics
+    /// and none in the observation (a policy that sees the objects through cameras needs no
+    /// motion capture).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track_objects: Option<bool>,
     /// Pose topics (`geometry_msgs/PoseStamped`) by object name; the placement's objects not
     /// listed are on `/mocap/NAME/pose`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -233,6 +238,14 @@ impl Ros2Settings {
             }
             in_range("ros2.teleop.hold_ms", t.hold_ms, 10_000)?;
         }
+        if self.track_objects == Some(false)
+            && let Some(name) = self.objects.iter().flatten().map(|(n, _)| n).next()
+        {
+            return Err(bad(
+                &format!("ros2.objects.{name}"),
+                "a pose topic, but ros2.track_objects = false reads no object poses",
+            ));
+        }
         for (name, topic) in self.objects.iter().flatten() {
             let field = format!("ros2.objects.{name}");
             if !plain_name(name) {
@@ -259,7 +272,7 @@ impl Ros2Settings {
     }
 
     /// The plugin's settings for a task whose placements hold `objects` (names, in placement
-    /// order: the observation layout's order). Fails naming `ros2.objects.NAME` when an object
+    /// order: the observation layout's order; none when `track_objects = false`). Fails naming `ros2.objects.NAME` when an object
     /// topic is given for an object the placement does not have, and naming both keys when two
     /// topics are the same.
     pub fn franka(&self, objects: &[String]) -> Result<FrankaConfig, SettingsError> {
@@ -312,6 +325,7 @@ impl Ros2Settings {
             c.operator_hold = t.hold_ms.map_or(c.operator_hold, Duration::from_millis);
         }
         let topics = self.objects.clone().unwrap_or_default();
+        let objects = if self.track_objects == Some(false) { &[][..] } else { objects };
         if let Some(name) = topics.keys().find(|n| !objects.contains(n)) {
             return Err(bad(
                 &format!("ros2.objects.{name}"),
@@ -432,5 +446,16 @@ mod tests {
         assert_eq!((e.field.as_str(), e.problem.contains("ros2.topics.joint_states")), ("ros2.objects.peg", true));
         let s = settings("[[cameras]]\nname = \"a\"\ntopic = \"/mocap/nut/pose\"\n").unwrap();
         assert_eq!(s.franka(&["nut".into()]).unwrap_err().field, "ros2.cameras[0].topic");
+    }
+
+    #[test]
+    fn untracked_objects_have_no_topics_and_a_topic_for_one_is_refused() {
+        let s = settings("track_objects = false\n[[cameras]]\nname = \"agentview\"\ntopic = \"/cam\"\n").unwrap();
+        let c = s.franka(&["nut".into(), "peg".into()]).unwrap();
+        assert!(c.topics.objects.is_empty(), "{:?}", c.topics.objects);
+        assert_eq!(c.topics.cameras.len(), 1);
+        assert_eq!(field("track_objects = false\n[objects]\nnut = \"/n\"\n"), "ros2.objects.nut");
+        let tracked = settings("track_objects = true\n").unwrap().franka(&["nut".into()]).unwrap();
+        assert_eq!(tracked.topics.objects[0].topic, "/mocap/nut/pose");
     }
 }

@@ -23,6 +23,11 @@
 //!   controller's command timeout does: later targets are ignored (and logged) until the next
 //!   reset, so a runner killed mid-episode, or one that stalls, never moves the arm on a stale
 //!   stream.
+//! - **Cameras** ([`SimNodeConfig::cameras`]): the scene's `agentview` and `eye_in_hand`
+//!   rendered by MuJoCo's offscreen renderer (`mulligan_mujoco_sim::camera`) at the reset,
+//!   after every step and at [`SimNodeConfig::camera_rate`] in between (a camera does not wait
+//!   for the arm), published as `sensor_msgs/Image` (rgb8) on the plugin's
+//!   `[[ros2.cameras]]` topic of that name, else `/camera/NAME/image_raw`.
 //! - **Without labels** ([`SimNodeConfig::labels`] `false`, `--no-labels`): no reset
 //!   confirmations, stage events, outcomes or counterfactual requests: an operator UI answers
 //!   the reset requests and labels the outcomes, as it must on a Franka with no stage detection.
@@ -33,6 +38,7 @@ use std::time::{Duration, Instant};
 
 use mulligan_core::rng::mix64;
 use mulligan_core::task::{PlacedObject, Placement, Pose, kinds};
+use mulligan_mujoco_sim::camera::{CameraSpec, Cameras};
 use mulligan_mujoco_sim::expert::{Expert, Style};
 use mulligan_mujoco_sim::operator::Gate;
 use mulligan_mujoco_sim::scene::{ObjectRole, SceneSpec};
@@ -78,6 +84,10 @@ pub struct SimNodeConfig {
     /// position, the gripper's (darker when lower) — not a rendering of the scene. It gives a
     /// console or a recorder a camera stream to show; `None`: no camera.
     pub schematic_camera: Option<String>,
+    /// The scene's cameras to render and publish (see the module's doc); empty: none.
+    pub cameras: Vec<CameraSpec>,
+    /// Camera frames per second between steps (default 30).
+    pub camera_rate: f64,
     /// The longest gap between two end-effector targets of an episode before the node stops
     /// the arm until the next reset; `None`: no timeout.
     pub command_timeout: Option<Duration>,
@@ -108,12 +118,15 @@ impl SimNodeConfig {
             frame_id: plugin.base_frame.clone(),
             labels: true,
             schematic_camera: None,
+            cameras: Vec::new(),
+            camera_rate: 30.0,
             command_timeout: Some(COMMAND_TIMEOUT),
         }
     }
 }
 
-/// The topic of the schematic camera `name`.
+/// The default topic of camera `name` (the schematic camera's, and a rendered camera's the
+/// plugin's `[[ros2.cameras]]` does not name).
 pub fn camera_topic(name: &str) -> String {
     format!("/camera/{name}/image_raw")
 }
@@ -192,6 +205,9 @@ struct Scene {
     last_target: Option<Instant>,
     /// The command stream stopped for longer than the timeout: the arm holds until a reset.
     timed_out: bool,
+    /// The renderers of [`SimNodeConfig::cameras`] on this scene's model (made at its first
+    /// frame: a new scene is a new model).
+    views: Option<Cameras>,
 }
 
 impl Scene {
@@ -218,6 +234,7 @@ impl Scene {
             operator_was_active: false,
             last_target: None,
             timed_out: false,
+            views: None,
         })
     }
 
@@ -226,7 +243,12 @@ impl Scene {
     /// powered-on robot does (`mulligan robot check` sees it); it ignores targets. `None` unless
     /// two objects are tracked.
     fn idle(config: &SimNodeConfig) -> Result<Option<Self>, SimNodeError> {
-        let [nut, peg] = &config.topics.objects[..] else { return Ok(None) };
+        // Untracked objects (a vision policy's lab has no motion capture) take the task's names.
+        let (nut, peg) = match &config.topics.objects[..] {
+            [nut, peg] => (nut.name.as_str(), peg.name.as_str()),
+            [] => ("nut", "peg"),
+            _ => return Ok(None),
+        };
         // The simulator reads every size from the placement, and no task has placed anything yet:
         // robosuite's square nut (87.5 mm, a 31.75 mm handle reaching 79.25 mm, a 45.5 mm hole)
         // and its 32 mm peg, 130 mm tall. Every later scene comes from a task's placement.
@@ -243,13 +265,41 @@ impl Scene {
         let rect = mulligan_core::task::shapes::rect;
         let placement = Placement {
             objects: vec![
-                object(&nut.name, kinds::SQUARE_NUT, -0.1, 0.1, 0.02, vec![nut_outline, rect(0.0455, 0.0455)]),
-                object(&peg.name, kinds::SQUARE_PEG, 0.1, -0.1, 0.13, vec![rect(0.032, 0.032)]),
+                object(nut, kinds::SQUARE_NUT, -0.1, 0.1, 0.02, vec![nut_outline, rect(0.0455, 0.0455)]),
+                object(peg, kinds::SQUARE_PEG, 0.1, -0.1, 0.13, vec![rect(0.032, 0.032)]),
             ],
         };
         let mut scene = Scene::new(config, &placement, EpisodePurpose::Evaluation, 0)?;
         scene.done = true;
         Ok(Some(scene))
+    }
+
+    /// Renders the cameras of `specs` and publishes each frame on its topic.
+    fn publish_frames(&mut self, specs: &[CameraSpec], pubs: &Pubs, frame: &str) -> Result<(), SimNodeError> {
+        if specs.is_empty() {
+            return Ok(());
+        }
+        let sim_error = |e: mulligan_robot::RobotError| SimNodeError::Sim(e.to_string());
+        let views = match &mut self.views {
+            Some(v) => v,
+            None => self.views.insert(Cameras::new(&self.sim, specs).map_err(sim_error)?),
+        };
+        let stamp = msg::now_stamp();
+        for ((spec, publisher), data) in
+            specs.iter().zip(&pubs.cameras).zip(views.render(&mut self.sim).map_err(sim_error)?)
+        {
+            let image = Image {
+                header: Header { stamp, frame_id: frame.to_owned() },
+                height: spec.height,
+                width: spec.width,
+                encoding: "rgb8".into(),
+                is_bigendian: false,
+                step: spec.width * 3,
+                data,
+            };
+            warn_on("a camera frame", publisher.publish(image));
+        }
+        Ok(())
     }
 }
 
@@ -262,6 +312,8 @@ struct Pubs {
     twist: Publisher<Twist>,
     joy: Publisher<Joy>,
     camera: Option<Publisher<Image>>,
+    /// One per [`SimNodeConfig::cameras`].
+    cameras: Vec<Publisher<Image>>,
 }
 
 fn warn_on<E: std::fmt::Debug>(what: &str, r: Result<(), E>) {
@@ -310,8 +362,17 @@ impl Pubs {
 
 /// Runs the node until `stop` is set.
 pub fn run(config: &SimNodeConfig, stop: &AtomicBool) -> Result<(), SimNodeError> {
-    let mut tr = Transport::new(&config.dds)?;
     let t = &config.topics;
+    for c in &config.cameras {
+        c.check().map_err(SimNodeError::Sim)?;
+        if t.cameras.iter().any(|p| p.name == c.name && p.compressed) {
+            return Err(SimNodeError::Sim(format!(
+                "camera {}: the plugin reads it as a CompressedImage; the node publishes raw rgb8 images",
+                c.name
+            )));
+        }
+    }
+    let mut tr = Transport::new(&config.dds)?;
     let q = config.qos;
     let targets = tr.subscription::<PoseStamped>(&t.ee_target, types::POSE_STAMPED, q.ee_target.profile())?;
     let grippers =
@@ -334,12 +395,26 @@ pub fn run(config: &SimNodeConfig, stop: &AtomicBool) -> Result<(), SimNodeError
             Some(name) => Some(tr.publisher(&camera_topic(name), types::IMAGE, q.cameras.profile())?),
             None => None,
         },
+        cameras: config
+            .cameras
+            .iter()
+            .map(|c| {
+                let topic = t
+                    .cameras
+                    .iter()
+                    .find(|p| p.name == c.name)
+                    .map_or_else(|| camera_topic(&c.name), |p| p.topic.clone());
+                tr.publisher(&topic, types::IMAGE, q.cameras.profile())
+            })
+            .collect::<Result<Vec<_>, TransportError>>()?,
     };
     let limits = msg::Limits::default();
     let mut scene = Scene::idle(config)?;
     let mut gripper = -1.0;
     let period = Duration::from_secs_f64(1.0 / config.state_rate.max(1.0));
     let mut next_state = Instant::now();
+    let frame_period = Duration::from_secs_f64(1.0 / config.camera_rate.max(1.0));
+    let mut next_frames = Instant::now();
     while !stop.load(Ordering::Relaxed) {
         while let Ok(Some((m, _))) = resets.take() {
             let req: ResetRequest = match serde_json::from_str(&m.data) {
@@ -356,6 +431,7 @@ pub fn run(config: &SimNodeConfig, stop: &AtomicBool) -> Result<(), SimNodeError
             }
             if let Some(s) = &mut scene {
                 pubs.state(s, &config.frame_id);
+                s.publish_frames(&config.cameras, &pubs, &config.frame_id)?;
                 if config.labels {
                     pubs.event(OperatorText::ResetConfirmed(req.episode));
                 }
@@ -415,6 +491,7 @@ pub fn run(config: &SimNodeConfig, stop: &AtomicBool) -> Result<(), SimNodeError
             if let Some(camera) = &pubs.camera {
                 warn_on("the camera", camera.publish(schematic(s, &config.frame_id)));
             }
+            s.publish_frames(&config.cameras, &pubs, &config.frame_id)?;
             if s.done && config.labels {
                 if s.purpose == EpisodePurpose::Collection && s.gate.counterfactual_due() {
                     pubs.event(OperatorText::Counterfactual);
@@ -431,6 +508,12 @@ pub fn run(config: &SimNodeConfig, stop: &AtomicBool) -> Result<(), SimNodeError
             if next_state < Instant::now() {
                 next_state = Instant::now() + period;
             }
+        }
+        if !config.cameras.is_empty() && Instant::now() >= next_frames {
+            if let Some(s) = &mut scene {
+                s.publish_frames(&config.cameras, &pubs, &config.frame_id)?;
+            }
+            next_frames = Instant::now() + frame_period;
         }
         std::thread::sleep(Duration::from_micros(500));
     }

@@ -3,7 +3,7 @@
 //!
 //! usage: mulligan-sim-franka (--domain N [--loopback] | --ros2 FILE [--domain N]) [--seed S]
 //!        [--horizon STEPS] [--objects nut,peg] [--seconds T] [--no-labels]
-//!        [--schematic-camera NAME] [--command-timeout SECONDS]
+//!        [--schematic-camera NAME] [--camera NAME:WxH]... [--command-timeout SECONDS]
 //!
 //! `--ros2 FILE` takes the domain, network, topic names, QoS, base frame and teleoperation
 //! scales from a `[ros2]` table (a campaign's TOML, or a file holding just the table's keys), so
@@ -12,7 +12,10 @@
 //! the table's `[ros2.objects]` topics);
 //! `--seconds` ends it after T seconds (default: run until killed); `--no-labels` leaves the
 //! reset confirmations and the outcomes to an operator UI (the console); `--schematic-camera
-//! NAME` publishes a schematic top view on `/camera/NAME/image_raw` (rgb8, 96 × 96);
+//! NAME` publishes a schematic top view on `/camera/NAME/image_raw` (rgb8, 96 × 96); `--camera
+//! NAME:WxH` renders the scene's camera NAME (`agentview` or `eye_in_hand`) at W × H pixels and
+//! publishes it at the reset and after every step (rgb8, on the table's `[[ros2.cameras]]`
+//! topic of that name, else `/camera/NAME/image_raw`; repeat for more cameras);
 //! `--command-timeout` is the longest gap between an episode's targets before the arm stops
 //! until the next reset (default 2 s; 0: none). Warnings go to standard error.
 
@@ -24,6 +27,7 @@ use std::time::Duration;
 use mulligan_franka_ros2::DdsConfig;
 use mulligan_franka_ros2::settings::Ros2Settings;
 use mulligan_franka_ros2::sim_node::{SimNodeConfig, run};
+use mulligan_mujoco_sim::camera::CameraSpec;
 use serde::Deserialize;
 
 /// The `[ros2]` table of `path`: its `ros2` table when it has one (a campaign's TOML), else the
@@ -39,11 +43,26 @@ fn ros2_table(path: &str) -> Result<Ros2Settings, String> {
     Ros2Settings::deserialize(table).map_err(|e| format!("--ros2 {path}: ros2: {}", e.message()))
 }
 
+/// `NAME:WxH` (a camera of the scene and its frame size), checked.
+fn camera_spec(text: &str) -> Result<CameraSpec, String> {
+    let bad = || format!("--camera {text:?}: not NAME:WIDTHxHEIGHT (e.g. agentview:84x84)");
+    let (name, size) = text.split_once(':').ok_or_else(bad)?;
+    let (w, h) = size.split_once('x').ok_or_else(bad)?;
+    let spec = CameraSpec {
+        name: name.to_owned(),
+        width: w.parse().map_err(|_| bad())?,
+        height: h.parse().map_err(|_| bad())?,
+    };
+    spec.check().map_err(|e| format!("--camera {text:?}: {e}"))?;
+    Ok(spec)
+}
+
 fn parse() -> Result<(SimNodeConfig, Option<f64>), String> {
     let mut args = std::env::args().skip(1);
     let (mut domain, mut loopback, mut seed, mut horizon, mut objects, mut seconds, mut labels) =
         (None, false, 0u64, None, Vec::new(), None, true);
     let (mut camera, mut table, mut timeout) = (None, None, Some(mulligan_franka_ros2::sim_node::COMMAND_TIMEOUT));
+    let mut cameras = Vec::new();
     while let Some(a) = args.next() {
         let mut value = |name: &str| args.next().ok_or_else(|| format!("{name} needs a value"));
         match a.as_str() {
@@ -52,6 +71,7 @@ fn parse() -> Result<(SimNodeConfig, Option<f64>), String> {
             "--ros2" => table = Some(ros2_table(&value("--ros2")?)?),
             "--no-labels" => labels = false,
             "--schematic-camera" => camera = Some(value("--schematic-camera")?),
+            "--camera" => cameras.push(camera_spec(&value("--camera")?)?),
             "--seed" => seed = value("--seed")?.parse().map_err(|e| format!("--seed: {e}"))?,
             "--horizon" => horizon = Some(value("--horizon")?.parse().map_err(|e| format!("--horizon: {e}"))?),
             "--objects" => objects = value("--objects")?.split(',').map(str::to_owned).collect(),
@@ -88,6 +108,7 @@ fn parse() -> Result<(SimNodeConfig, Option<f64>), String> {
     c.sim.seed = seed;
     c.labels = labels;
     c.schematic_camera = camera;
+    c.cameras = cameras;
     c.command_timeout = timeout;
     if let Some(h) = horizon {
         c.sim.horizon = h;
