@@ -122,6 +122,9 @@ pub struct Selection {
     pub rounds: Option<(u32, u32)>,
     /// Only episodes run for this.
     pub purpose: Option<EpisodePurpose>,
+    /// Only these episodes (the store's ids, as an external trainer's data manifest lists them);
+    /// each must be a finished episode of the campaign.
+    pub episodes: Option<Vec<i64>>,
 }
 
 /// What to write besides the episodes.
@@ -202,15 +205,24 @@ pub fn export(store: &Store, options: &ExportOptions, out: &Path) -> Result<Expo
         }
     }
     let sel = &options.selection;
+    let all = store.episodes()?;
+    if let Some(id) =
+        sel.episodes.iter().flatten().find(|id| {
+            !all.iter().any(|e| e.id.0 == **id && e.status == EpisodeStatus::Finished && e.finished.is_some())
+        })
+    {
+        return Err(invalid("--episodes", format!("{id} is not a finished episode of this campaign")));
+    }
     let mut episodes = Vec::new();
     let mut frameless = 0;
-    for ep in store.episodes()? {
+    for ep in all {
         let Some(fin) = ep.finished.as_ref().filter(|_| ep.status == EpisodeStatus::Finished) else { continue };
         let round = rounds.get(&ep.round.0).copied().unwrap_or(0);
         let arm = arms.get(&ep.arm.0).cloned().unwrap_or_default();
         if sel.arm.as_ref().is_some_and(|a| *a != arm)
             || sel.rounds.is_some_and(|(lo, hi)| !(lo..=hi).contains(&round))
             || sel.purpose.is_some_and(|p| p != ep.purpose)
+            || sel.episodes.as_ref().is_some_and(|ids| !ids.contains(&ep.id.0))
         {
             continue;
         }

@@ -17,6 +17,8 @@ pub struct Request {
     pub arm: Option<String>,
     pub rounds: Option<String>,
     pub purpose: Option<String>,
+    /// Store episode ids, comma-separated.
+    pub episodes: Option<String>,
     pub fps: Option<u32>,
     /// `av1`, `h264` or `none`.
     pub video: String,
@@ -31,6 +33,17 @@ fn rounds(text: &str) -> Result<(u32, u32), Failure> {
         return Err(bad());
     }
     Ok((a, b))
+}
+
+/// `--episodes`: comma-separated episode ids.
+fn episode_ids(text: &str) -> Result<Vec<i64>, Failure> {
+    text.split(',')
+        .map(|id| {
+            id.trim().parse::<i64>().ok().filter(|&id| id > 0).ok_or_else(|| {
+                Failure::input(format!("--episodes: {id:?} is not an episode id (comma-separated ids, e.g. 3,4,9)"))
+            })
+        })
+        .collect()
 }
 
 /// `--video`: the codec and FFmpeg (`MULLIGAN_FFMPEG`, else `ffmpeg` on PATH), or none.
@@ -70,7 +83,12 @@ pub fn lerobot(r: &Request, plugins: &Path, cache: Option<&Path>) -> Result<(), 
         task: format!("{}: {}", info.name, info.description),
         robot_type: config.robot.as_str().to_owned(),
         stages: info.stages.iter().map(|s| s.name.clone()).collect(),
-        selection: Selection { arm: r.arm.clone(), rounds: r.rounds.as_deref().map(rounds).transpose()?, purpose },
+        selection: Selection {
+            arm: r.arm.clone(),
+            rounds: r.rounds.as_deref().map(rounds).transpose()?,
+            purpose,
+            episodes: r.episodes.as_deref().map(episode_ids).transpose()?,
+        },
         video: video(&r.video)?,
     };
     let store = mulligan_store::store::Store::open_read_only(&db).map_err(other)?;

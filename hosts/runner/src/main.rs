@@ -248,6 +248,10 @@ enum ExportCommand {
         /// Only episodes run for this: demo, counterfactual, collection, evaluation.
         #[arg(long)]
         purpose: Option<String>,
+        /// Only these episodes: the store's ids, comma-separated (an external trainer's data
+        /// manifest, `train.json`'s `data_manifest`, lists its episodes' ids).
+        #[arg(long, value_name = "IDS")]
+        episodes: Option<String>,
         /// Frames per second [default: the robot's control rate; 20 for mujoco-sim and external].
         #[arg(long)]
         fps: Option<u32>,
@@ -703,9 +707,11 @@ fn run(cli: Cli) -> Result<(), Failure> {
             seconds,
         );
     }
-    if let Command::Export(ExportCommand::Lerobot { dir, out, arm, rounds, purpose, fps, video }) = cli.command {
+    if let Command::Export(ExportCommand::Lerobot { dir, out, arm, rounds, purpose, episodes, fps, video }) =
+        cli.command
+    {
         let plugins = tasks::plugins_dir(cli.plugins)?;
-        let request = export::Request { dir, out, arm, rounds, purpose, fps, video };
+        let request = export::Request { dir, out, arm, rounds, purpose, episodes, fps, video };
         return export::lerobot(&request, &plugins, cache_dir().as_deref());
     }
     if let Command::Import(ImportCommand::Lerobot { dir, dataset, map }) = cli.command {

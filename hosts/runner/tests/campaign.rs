@@ -847,6 +847,8 @@ fn exports_as_a_lerobot_dataset(tmp: &Path, campaign: &Path) {
         (&["--rounds", "2-1"][..], "--rounds"),
         (&["--purpose", "lunch"][..], "--purpose"),
         (&["--fps", "0"][..], "--fps"),
+        (&["--episodes", "3,x"][..], "--episodes"),
+        (&["--episodes", "99999"][..], "--episodes"),
         (&["--purpose", "counterfactual", "--rounds", "0"][..], "--dir: no finished episode"),
     ] {
         let o = export(args);
@@ -888,6 +890,24 @@ fn exports_as_a_lerobot_dataset(tmp: &Path, campaign: &Path) {
             });
         assert!(same, "episode {}", got.index);
     }
+    // Two episodes by id (what an external trainer's data manifest lists): just those.
+    let ids: Vec<String> = store
+        .episodes()
+        .unwrap()
+        .iter()
+        .filter(|e| e.finished.is_some())
+        .skip(1)
+        .step_by(3)
+        .take(2)
+        .map(|e| e.id.0.to_string())
+        .collect();
+    let two = tmp.join("two-episodes");
+    let o = command(&["export", "lerobot", "--dir", campaign.to_str().unwrap(), "--out", two.to_str().unwrap()])
+        .args(["--episodes", &ids.join(",")])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(mulligan_lerobot::read(&two).unwrap().1.len(), 2, "--episodes {}", ids.join(","));
 }
 
 /// Round trip: the straight campaign's round-0 demonstrations exported as a LeRobot dataset and
