@@ -368,7 +368,8 @@ fn bench_interop() -> Result<(), String> {
 /// campaign (`tests/campaigns/tiny.toml`) run and exported with `mulligan export lerobot`; the
 /// dataset loaded with `LeRobotDataset(..., video_backend="pyav")` and compared value for value
 /// with the campaign's recordings, `delta_timestamps` windows included
-/// (`tests/python/read_lerobot.py --lerobot`).
+/// (`tests/python/read_lerobot.py --lerobot`); then a LeRobot Diffusion Policy exported as a
+/// contract-2 actor and checked against LeRobot's own outputs.
 fn test_interop() -> Result<(), String> {
     let components = build_components()?;
     let venv = target_dir().join("interop-venv");
@@ -413,7 +414,61 @@ fn test_interop() -> Result<(), String> {
         .arg(cameras.join("campaign/campaign.sqlite"))
         .arg("--lerobot")
         .env("HF_HUB_OFFLINE", "1")
-        .env("HF_HOME", work.join("hf")))
+        .env("HF_HOME", work.join("hf")))?;
+    // LeRobot's Diffusion Policy as a contract-2 actor: a freshly initialised two-camera policy
+    // exported by `hosts/learn/export/lerobot_diffusion.py`, loaded the way the runner loads an
+    // actor, and its noise on the same frames, state, chunk and timesteps equal to LeRobot's own.
+    let dp = work.join("lerobot-dp");
+    std::fs::create_dir_all(&dp).map_err(|e| format!("creating {}: {e}", dp.display()))?;
+    run(Command::new(python_in(&venv))
+        .arg(root().join("hosts/learn/export/lerobot_diffusion.py"))
+        .args(["--fresh", "--out"])
+        .arg(dp.join("actor.onnx"))
+        .arg("--check")
+        .arg(dp.join("expected.json"))
+        .env("HF_HUB_OFFLINE", "1")
+        .env("HF_HOME", work.join("hf")))?;
+    run(cargo()
+        .args(["run", "--locked", "-q", "-p", "mulligan-learn", "--example", "check_actor", "--"])
+        .arg(dp.join("actor.onnx"))
+        .arg(dp.join("expected.json"))
+        .env("MULLIGAN_ORT_DYLIB", ort_dylib()?))?;
+    // The train.command recipe end to end: a round on the simulator whose actor is a LeRobot
+    // Diffusion Policy trained by lerobot-train (two steps: the plumbing, not the skill) on the
+    // demonstrations' camera frames and deployed through the runner.
+    let dp_campaign = work.join("lerobot-dp-campaign");
+    let recipe = root().join("hosts/learn/export/train_lerobot_diffusion.py");
+    let layout = "ee.x,ee.y,ee.z,ee.qw,ee.qx,ee.qy,ee.qz,gripper.width,gripper.command";
+    let lerobot_args = "--steps=2 --batch_size=2 --save_freq=2 --policy.crop_shape=[84,84] \
+                        --policy.down_dims=[32,64] --policy.diffusion_step_embed_dim=32";
+    let toml = format!(
+        "name = \"lerobot-dp\"\ntask = \"square-broad\"\nrobot = \"mujoco-sim\"\nseed = 4\narms = [\"hg-dagger\"]\n\
+         rounds = 1\nbudget = 2\nevaluation = 2\npromotion_cap = 1\ncandidates = 64\nhardness_bias = 0.0\n\
+         horizon_steps = 200\n\n[policy]\nbest_of_n = 1\nrerank_from_round = 1\nhorizon = 8\nexec_horizon = 4\n\
+         ddim_steps = 4\n\n[train]\nactor_steps = 1\ncritic_steps = 1\nbatch = 8\nhidden = [8]\n\
+         command = \"'{}' '{}' --mulligan '{}' --obs-layout {layout} -- {lerobot_args}\"\n\n\
+         [[sim.cameras]]\nname = \"agentview\"\nwidth = 96\nheight = 96\n\n\
+         [[sim.cameras]]\nname = \"eye_in_hand\"\nwidth = 96\nheight = 96\n",
+        python_in(&venv).display(),
+        recipe.display(),
+        target_dir().join("debug").join("mulligan").display(),
+    );
+    let dp_config = work.join("lerobot-dp.toml");
+    std::fs::write(&dp_config, toml).map_err(|e| format!("writing {}: {e}", dp_config.display()))?;
+    run(mulligan()
+        .args(["campaign", "run", "--progress", "quiet", "--dir"])
+        .arg(&dp_campaign)
+        .arg("--config")
+        .arg(&dp_config)
+        .env("MULLIGAN_ORT_DYLIB", ort_dylib()?)
+        .env("HF_HOME", work.join("hf")))?;
+    let actor = dp_campaign.join("models/r1-hg-dagger-actor.onnx");
+    let bytes = std::fs::read(&actor).map_err(|e| format!("{}: {e}", actor.display()))?;
+    if !bytes.windows(15).any(|w| w == b"image.agentview") {
+        return Err(format!("{}: not the exported Diffusion Policy (no image.agentview input)", actor.display()));
+    }
+    eprintln!("xtask: a round ran with a LeRobot Diffusion Policy trained by lerobot-train ({})", actor.display());
+    Ok(())
 }
 
 /// Builds every component (one cargo invocation) and copies the planner to
