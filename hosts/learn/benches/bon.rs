@@ -1,7 +1,9 @@
 //! `cargo bench -p mulligan-learn --bench bon`: one best-of-N step (N = 32 chunks, 16 DDIM steps:
 //! 16 batched actor calls and one critic call) on one core with the reference actor and critic,
 //! against onnxruntime-python running the same two ONNX files with the same batches in
-//! `benches/bon_baseline.py` (same run); then the trainer's throughput at the reference sizes.
+//! `benches/bon_baseline.py` (same run); the same with two 96 × 96 cameras through a small
+//! convolutional encoder, images batched per sample and shared (contract 2); then the trainer's
+//! throughput at the reference sizes.
 //!
 //! Reference sizes: observation 32, action 7, H = 16, h = 8; actor MLP 256-256 with a 32-wide
 //! timestep embedding; critic MLPs 256-256 (rescaling, Q). Goal: ≤ 5 ms median, ≤ 10 ms p99,
@@ -13,13 +15,15 @@ use std::process::Command;
 use std::time::Instant;
 
 use mulligan_learn::contract::Dims;
+use mulligan_learn::contract::ImageBatch;
 use mulligan_learn::data::{Episode, TrainingSet};
 use mulligan_learn::ddim::{DdimConfig, DdimSchedule};
 use mulligan_learn::nn::{ActorNet, ActorShape, CriticNet, CriticShape, Standardize};
 use mulligan_learn::onnx::{export_actor, export_critic};
 use mulligan_learn::rng::Gaussian;
 use mulligan_learn::train::{ActorConfig, CriticConfig, train_actor, train_critic};
-use mulligan_learn::{Actor, ActorSpec, Critic, CriticSpec, Policy, PolicyConfig, Runtime, SessionOptions};
+use mulligan_learn::{Actor, ActorSpec, Critic, CriticSpec, Frame, Policy, PolicyConfig, Runtime, SessionOptions};
+use mulligan_payload::pixels::Rgb8;
 
 const O: usize = 32;
 const A: usize = 7;
@@ -39,6 +43,111 @@ fn python() -> PathBuf {
     std::env::var_os("MULLIGAN_PYTHON")
         .map(PathBuf::from)
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python"))
+}
+
+/// One best-of-N benchmark: two ONNX files, the observation, the camera frames, iterations.
+struct Case {
+    label: String,
+    actor: PathBuf,
+    critic: PathBuf,
+    obs: Vec<f32>,
+    frames: Vec<(String, Rgb8)>,
+    iters: usize,
+}
+
+/// What a case should reach: rust/python ratio (median and p99) at most `ratio`, and the Rust
+/// side's median and p99 at most these many ms.
+struct Goal {
+    ratio: f64,
+    median_ms: f64,
+    p99_ms: f64,
+}
+
+/// Times `case` through [`Policy::act_seeing`] and through onnxruntime-python
+/// (`benches/bon_baseline.py`) in the same run, checks both make the same decision for one
+/// noise, and prints the ratio and whether `goal` was met.
+fn side_by_side(rt: &Runtime, case: &Case, tmp: &Path, goal: &Goal) -> Result<(), Error> {
+    let opts = SessionOptions { intra_threads: 1 };
+    let mut policy = Policy::new(
+        Actor::load(rt, &case.actor, &opts)?,
+        Some(Critic::load(rt, &case.critic, &opts)?),
+        &PolicyConfig { samples: N, inference_steps: STEPS },
+    )?;
+    let frames: Vec<Frame> = case.frames.iter().map(|(n, f)| (n.as_str(), f)).collect();
+    let warmup = (case.iters / 10).max(3);
+    for i in 0..warmup as u64 {
+        policy.act_seeing(&case.obs, &frames, i)?;
+    }
+    let mut times = Vec::with_capacity(case.iters);
+    for i in 0..case.iters as u64 {
+        let t = Instant::now();
+        std::hint::black_box(policy.act_seeing(&case.obs, &frames, i)?);
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(f64::total_cmp);
+    let (med, p99) = (percentile(&times, 0.5), percentile(&times, 0.99));
+    println!("{} (rust, ort): N={N}, {STEPS} DDIM steps, 1 thread: median {med:.3} ms, p99 {p99:.3} ms", case.label);
+
+    // The same graphs, batches, images and DDIM update from onnxruntime-python.
+    let spec = policy.actor().spec().clone();
+    let schedule = DdimSchedule::new(&spec.scheduler, STEPS)?;
+    let coeffs: Vec<serde_json::Value> = schedule
+        .steps()
+        .iter()
+        .map(|c| {
+            serde_json::json!([
+                c.timestep,
+                c.sqrt_alpha,
+                c.sqrt_one_minus_alpha,
+                c.sqrt_alpha_prev,
+                c.sqrt_one_minus_alpha_prev
+            ])
+        })
+        .collect();
+    let d = spec.dims;
+    // A cross-check that both sides compute the same step: seed 0's noise, decision and chunk.
+    let check = policy.act_seeing(&case.obs, &frames, 0)?;
+    let mut noise = vec![0f32; N * d.horizon * d.act_dim];
+    Gaussian::new(0).fill(&mut noise);
+    let mut images = serde_json::Map::new();
+    for (name, f) in &case.frames {
+        let path = tmp.join(format!("{name}.rgb"));
+        std::fs::write(&path, &f.data)?;
+        images.insert(name.clone(), serde_json::json!({"path": path, "width": f.width, "height": f.height}));
+    }
+    let batch = if spec.sensors.image_batch == ImageBatch::Shared { "shared" } else { "per_sample" };
+    let job = serde_json::json!({"actor": case.actor, "critic": case.critic, "n": N, "obs": case.obs,
+        "obs_dim": d.obs_dim, "act_dim": d.act_dim, "check_noise": noise, "images": images, "image_batch": batch,
+        "horizon": d.horizon, "exec_horizon": d.exec_horizon, "steps": coeffs, "iters": case.iters, "warmup": warmup});
+    let job_path = tmp.join("job.json");
+    std::fs::write(&job_path, serde_json::to_vec(&job)?)?;
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/bon_baseline.py");
+    let out = Command::new(python()).arg(&script).arg(&job_path).output()?;
+    if !out.status.success() {
+        return Err(format!("baseline failed: {}", String::from_utf8_lossy(&out.stderr)).into());
+    }
+    let base: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+    let (bmed, bp99) = (base["median_ms"].as_f64().unwrap_or(f64::NAN), base["p99_ms"].as_f64().unwrap_or(f64::NAN));
+    println!("{} (python, onnxruntime {}): median {bmed:.3} ms, p99 {bp99:.3} ms", case.label, base["ort_version"]);
+    let py_chunk: Vec<f64> =
+        base["check_chunk"].as_array().map(|v| v.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default();
+    let diff = check.chunk.iter().zip(&py_chunk).map(|(a, b)| (f64::from(*a) - b).abs()).fold(0.0, f64::max);
+    println!(
+        "same computation: chosen sample {} (rust) vs {} (python), max |chunk difference| {diff:.2e} over {} values",
+        check.index,
+        base["check_index"],
+        py_chunk.len()
+    );
+    let (rm, rp) = (med / bmed, p99 / bp99);
+    let met = rm <= goal.ratio && rp <= goal.ratio && med <= goal.median_ms && p99 <= goal.p99_ms;
+    println!(
+        "ratio rust/python: median {rm:.3}x, p99 {rp:.3}x (goal <= {:.1}x, median <= {} ms, p99 <= {} ms: {})",
+        goal.ratio,
+        goal.median_ms,
+        goal.p99_ms,
+        if met { "met" } else { "not met" }
+    );
+    Ok(())
 }
 
 fn main() -> Result<(), Error> {
@@ -73,73 +182,49 @@ fn main() -> Result<(), Error> {
     std::fs::write(&cpath, export_critic(&critic, &CriticSpec { dims, sensors: Default::default() })?)?;
 
     let rt = Runtime::from_env()?;
-    let opts = SessionOptions { intra_threads: 1 };
-    let mut policy = Policy::new(
-        Actor::load(&rt, &apath, &opts)?,
-        Some(Critic::load(&rt, &cpath, &opts)?),
-        &PolicyConfig { samples: N, inference_steps: STEPS },
-    )?;
     let mut obs = vec![0f32; O];
     Gaussian::new(3).fill(&mut obs);
-    for i in 0..30 {
-        policy.act(&obs, i)?;
-    }
-    let mut times = Vec::with_capacity(ITERS);
-    for i in 0..ITERS as u64 {
-        let t = Instant::now();
-        std::hint::black_box(policy.act(&obs, i)?);
-        times.push(t.elapsed().as_secs_f64() * 1e3);
-    }
-    times.sort_by(f64::total_cmp);
-    let (med, p99) = (percentile(&times, 0.5), percentile(&times, 0.99));
-    println!("bon (rust, ort): N={N}, {STEPS} DDIM steps, 1 thread: median {med:.3} ms, p99 {p99:.3} ms");
+    let mlp = Case { label: "bon".into(), actor: apath, critic: cpath, obs, frames: Vec::new(), iters: ITERS };
+    side_by_side(&rt, &mlp, dir.path(), &Goal { ratio: 1.1, median_ms: 5.0, p99_ms: 10.0 })?;
 
-    // The same graphs, batches and DDIM update from onnxruntime-python.
-    let schedule = DdimSchedule::new(&aspec.scheduler, STEPS)?;
-    let coeffs: Vec<serde_json::Value> = schedule
-        .steps()
-        .iter()
-        .map(|c| {
-            serde_json::json!([
-                c.timestep,
-                c.sqrt_alpha,
-                c.sqrt_one_minus_alpha,
-                c.sqrt_alpha_prev,
-                c.sqrt_one_minus_alpha_prev
-            ])
-        })
-        .collect();
-    // A cross-check that both sides compute the same step: seed 0's noise, decision and chunk.
-    let check = policy.act(&obs, 0)?;
-    let mut noise = vec![0f32; N * H * A];
-    Gaussian::new(0).fill(&mut noise);
-    let job = serde_json::json!({"actor": apath, "critic": cpath, "n": N, "obs": obs, "obs_dim": O, "act_dim": A,
-        "check_noise": noise,
-        "horizon": H, "exec_horizon": HE, "steps": coeffs, "iters": ITERS, "warmup": 30});
-    let job_path = dir.path().join("job.json");
-    std::fs::write(&job_path, serde_json::to_vec(&job)?)?;
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/bon_baseline.py");
-    let out = Command::new(python()).arg(&script).arg(&job_path).output()?;
-    if !out.status.success() {
-        return Err(format!("baseline failed: {}", String::from_utf8_lossy(&out.stderr)).into());
+    // With two 96 x 96 cameras through a small convolutional encoder (tests/python/camera_models.py
+    // --bench), images batched per sample (encoded N times per denoising step) and shared (once).
+    for (shared, iters) in [(true, 100), (false, 10)] {
+        let models = dir.path().join(if shared { "shared" } else { "per-sample" });
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/camera_models.py");
+        let mut cmd = Command::new(python());
+        cmd.arg(&script).arg("--bench").arg(&models);
+        if shared {
+            cmd.arg("--shared");
+        }
+        let out = cmd.output()?;
+        if !out.status.success() {
+            return Err(format!("camera_models.py --bench: {}", String::from_utf8_lossy(&out.stderr)).into());
+        }
+        let frames = ["agentview", "eye_in_hand"]
+            .iter()
+            .enumerate()
+            .map(|(k, name)| {
+                let data = (0..96 * 96 * 3u64).map(|i| (((i + 1000 * k as u64) * 2_654_435_761) >> 7) as u8).collect();
+                (name.to_string(), Rgb8 { width: 96, height: 96, data })
+            })
+            .collect();
+        let mut obs = vec![0f32; 9];
+        Gaussian::new(5).fill(&mut obs);
+        let case = Case {
+            label: format!(
+                "bon with 2 cameras 96x96, conv encoder, images {}",
+                if shared { "shared" } else { "per sample" }
+            ),
+            actor: models.join("actor.onnx"),
+            critic: models.join("critic.onnx"),
+            obs,
+            frames,
+            iters,
+        };
+        // Within the 10 Hz control period of a camera policy.
+        side_by_side(&rt, &case, dir.path(), &Goal { ratio: 1.0, median_ms: 100.0, p99_ms: 100.0 })?;
     }
-    let base: serde_json::Value = serde_json::from_slice(&out.stdout)?;
-    let (bmed, bp99) = (base["median_ms"].as_f64().unwrap_or(f64::NAN), base["p99_ms"].as_f64().unwrap_or(f64::NAN));
-    println!("bon (python, onnxruntime {}): median {bmed:.3} ms, p99 {bp99:.3} ms", base["ort_version"]);
-    let py_chunk: Vec<f64> =
-        base["check_chunk"].as_array().map(|v| v.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default();
-    let diff = check.chunk.iter().zip(&py_chunk).map(|(a, b)| (f64::from(*a) - b).abs()).fold(0.0, f64::max);
-    println!(
-        "same computation: chosen sample {} (rust) vs {} (python), max |chunk difference| {diff:.2e} over {} values",
-        check.index,
-        base["check_index"],
-        py_chunk.len()
-    );
-    println!(
-        "ratio rust/python: median {:.3}x, p99 {:.3}x (goal <= 1.1x; goal median <= 5 ms, p99 <= 10 ms)",
-        med / bmed,
-        p99 / bp99
-    );
 
     // Training throughput at the reference sizes (synthetic data, 64 episodes of 50 frames).
     let mut g = Gaussian::new(4);

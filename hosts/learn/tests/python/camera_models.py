@@ -12,6 +12,12 @@ the test checks Mulligan's whole path from a frame to the model's output.
 Each camera's image enters through a fixed weighted sum over its pixels per channel (3 features,
 so a wrong channel order, crop offset or size changes them); the actor's noise is
 0.5 * noisy_action + features @ W (+ obs @ V), the critic's Q is features @ u - mean((a - c)^2).
+With `conv=True` each image goes through a small convolutional encoder instead (robomimic's
+low-resolution scale: 3x3 convolutions of 16 and 32 channels at stride 2 with ReLU, global
+average pooling, a linear map to 3 features), for the best-of-N benchmark with cameras:
+    camera_models.py --bench OUTDIR [--shared]
+writes such an actor and critic seeing two 96 x 96 cameras (`exact`) and 9 proprioceptive values,
+with the benchmark's sizes (action 7, H = 16, h = 8).
 """
 
 import json
@@ -25,11 +31,41 @@ from onnx import TensorProto, helper
 F = TensorProto.FLOAT
 
 
-def _features(cameras, rng, inits, nodes):
+def _conv_features(name, rng, inits, nodes):
+    """A small convolutional encoder of camera `name`'s image to 3 features."""
+    def tensor(key, shape, std):
+        v = (std * rng.standard_normal(shape)).astype(np.float32)
+        inits.append(helper.make_tensor(f"{key}.{name}", F, v.shape, v.ravel().tolist()))
+        return f"{key}.{name}"
+
+    if "inv255" not in [i.name for i in inits]:
+        inits.append(helper.make_tensor("inv255", F, [], [1.0 / 255.0]))
+    w1, b1 = tensor("c1w", (16, 3, 3, 3), 0.3), tensor("c1b", (16,), 0.1)
+    w2, b2 = tensor("c2w", (32, 16, 3, 3), 0.1), tensor("c2b", (32,), 0.1)
+    lin = tensor("lin", (32, 3), 0.2)
+    conv = {"kernel_shape": [3, 3], "strides": [2, 2], "pads": [1, 1, 1, 1]}
+    nodes += [
+        helper.make_node("Cast", [f"image.{name}"], [f"f.{name}"], to=F),
+        helper.make_node("Mul", [f"f.{name}", "inv255"], [f"u.{name}"]),
+        helper.make_node("Conv", [f"u.{name}", w1, b1], [f"k1.{name}"], **conv),
+        helper.make_node("Relu", [f"k1.{name}"], [f"r1.{name}"]),
+        helper.make_node("Conv", [f"r1.{name}", w2, b2], [f"k2.{name}"], **conv),
+        helper.make_node("Relu", [f"k2.{name}"], [f"r2.{name}"]),
+        helper.make_node("GlobalAveragePool", [f"r2.{name}"], [f"p.{name}"]),
+        helper.make_node("Flatten", [f"p.{name}"], [f"g.{name}"], axis=1),
+        helper.make_node("MatMul", [f"g.{name}", lin], [f"s.{name}"]),
+    ]
+    return f"s.{name}"
+
+
+def _features(cameras, rng, inits, nodes, conv=False):
     """Nodes turning each camera's uint8 image into 3 features; returns the feature tensor names."""
     out = []
     for c in cameras:
         name, w, h = c["name"], c["width"], c["height"]
+        if conv:
+            out.append(_conv_features(name, rng, inits, nodes))
+            continue
         weight = (rng.standard_normal((1, 3, h, w)) / (255.0 * h * w)).astype(np.float32)
         inits.append(helper.make_tensor(f"w.{name}", F, weight.shape, weight.ravel().tolist()))
         nodes += [
@@ -38,7 +74,7 @@ def _features(cameras, rng, inits, nodes):
             helper.make_node("ReduceSum", [f"m.{name}", "axes23"], [f"s.{name}"], keepdims=0),
         ]
         out.append(f"s.{name}")
-    if "axes23" not in [i.name for i in inits]:
+    if not conv and "axes23" not in [i.name for i in inits]:
         inits.append(helper.make_tensor("axes23", TensorProto.INT64, [2], [2, 3]))
     return out
 
@@ -83,10 +119,10 @@ def common_meta(o, a, h, hh, cameras, obs_layout, shared):
     return meta
 
 
-def actor(o, a, h, hh, cameras, low, high, obs_layout=None, shared=False, seed=0, scale=1.0):
+def actor(o, a, h, hh, cameras, low, high, obs_layout=None, shared=False, seed=0, scale=1.0, conv=False):
     rng = np.random.default_rng(seed)
     inits, nodes = [], []
-    feats = _features(cameras, rng, inits, nodes)
+    feats = _features(cameras, rng, inits, nodes, conv)
     width = 3 * len(cameras)
     nodes.append(helper.make_node("Concat", feats, ["feat"], axis=1))
     feat = _broadcast("feat", "noisy_action", nodes, inits, width) if shared else "feat"
@@ -119,10 +155,10 @@ def actor(o, a, h, hh, cameras, low, high, obs_layout=None, shared=False, seed=0
     return _model(nodes, inputs, [helper.make_tensor_value_info("noise", F, ["batch", h, a])], inits, meta)
 
 
-def critic(o, a, h, hh, cameras, centre, obs_layout=None, shared=False, seed=1):
+def critic(o, a, h, hh, cameras, centre, obs_layout=None, shared=False, seed=1, conv=False):
     rng = np.random.default_rng(seed)
     inits, nodes = [], []
-    feats = _features(cameras, rng, inits, nodes)
+    feats = _features(cameras, rng, inits, nodes, conv)
     width = 3 * len(cameras)
     nodes.append(helper.make_node("Concat", feats, ["feat"], axis=1))
     feat = _broadcast("feat", "action", nodes, inits, width) if shared else "feat"
@@ -163,9 +199,22 @@ def _fit(frame, c):
     return np.ascontiguousarray(out.transpose(2, 0, 1))
 
 
+def bench_models(out_dir, shared):
+    """The best-of-N benchmark's models (see the module's doc)."""
+    o, a, h, hh = 9, 7, 16, 8
+    cams = [{"name": n, "width": 96, "height": 96, "resize": "exact"} for n in ("agentview", "eye_in_hand")]
+    os.makedirs(out_dir, exist_ok=True)
+    onnx.save(actor(o, a, h, hh, cams, [-1.0] * a, [1.0] * a, shared=shared, scale=0.1, conv=True),
+              os.path.join(out_dir, "actor.onnx"))
+    onnx.save(critic(o, a, h, hh, cams, [0.0] * a, shared=shared, conv=True), os.path.join(out_dir, "critic.onnx"))
+
+
 def main():
     import onnxruntime as ort
 
+    if sys.argv[1] == "--bench":
+        bench_models(sys.argv[2], "--shared" in sys.argv[3:])
+        return
     out_dir = sys.argv[1]
     shared = "--shared" in sys.argv[2:]
     o, a, h, hh, n = 2, 3, 4, 2, 3
