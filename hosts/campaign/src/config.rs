@@ -427,10 +427,10 @@ impl Config {
         positive("policy.horizon", p.horizon as u64, 256)?;
         positive("policy.exec_horizon", p.exec_horizon as u64, p.horizon as u64)?;
         positive("policy.ddim_steps", p.ddim_steps as u64, 1000)?;
-        if let Some(age) = p.max_frame_age_s {
-            if !(age.is_finite() && age > 0.0 && age <= 60.0) {
-                return Err(bad("policy.max_frame_age_s", format!("must be in (0, 60] seconds, got {age}")));
-            }
+        if let Some(age) = p.max_frame_age_s
+            && !(age.is_finite() && age > 0.0 && age <= 60.0)
+        {
+            return Err(bad("policy.max_frame_age_s", format!("must be in (0, 60] seconds, got {age}")));
         }
         let t = &self.train;
         positive("train.actor_steps", t.actor_steps as u64, 1_000_000)?;
