@@ -56,6 +56,14 @@ def recorded(path, with_steps=False):
     return [(obs[step], source, values) for step, source, values in act]
 
 
+def layout(path):
+    """The names of the observation's values the episode's header gives, or None."""
+    with open(path, "rb") as f:
+        for _, _, message in make_reader(f).iter_messages(topics=["/mulligan/header"]):
+            return json.loads(message.data).get("observation_layout")
+    return None
+
+
 def camera_frames(path, cameras):
     """Per camera of `cameras`: the recording's frames as (log time, RGB array), in time order;
     and each step's observation log time."""
@@ -174,6 +182,7 @@ def main():
     store = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
     frames = 0
     expected_from = 0
+    layouts = []
     for e in episodes:
         i, lo, hi = e["episode_index"], e["dataset_from_index"], e["dataset_to_index"]
         if lo != expected_from or hi - lo != e["length"]:
@@ -181,6 +190,7 @@ def main():
         expected_from = hi
         (path,) = store.execute("SELECT mcap_path FROM episodes WHERE id = ?", (e["mulligan/episode_id"],)).fetchone()
         want = recorded(path)
+        layouts.append(layout(path))
         if len(want) != hi - lo:
             fail(f"episode {i}: {hi - lo} rows, its MCAP has {len(want)} frames")
         for k, (o, source, a) in enumerate(want):
@@ -209,7 +219,12 @@ def main():
             frames += 1
     if frames != n:
         fail(f"{frames} frames checked, {n} rows")
-    out = {"episodes": len(episodes), "frames": frames, "fps": fps}
+    # The state's names: the recordings' observation layout where they all give the same one.
+    names = layouts[0] if layouts and all(l == layouts[0] for l in layouts) else None
+    for key in ("observation.state", "mulligan.observation"):
+        if info["features"][key]["names"] != names:
+            fail(f"info.json {key} names {info['features'][key]['names']}, the recordings' {names}")
+    out = {"episodes": len(episodes), "frames": frames, "fps": fps, "state_names": names is not None}
     out.update(check_cameras(root, info, episodes, store, fps))
     if use_lerobot:
         out.update(through_lerobot(root, info, data, episodes, store, fps))

@@ -64,8 +64,9 @@ pub struct PoseStamped {
     pub orientation: [f64; 4],
 }
 
-/// `sensor_msgs/Image`: an uncompressed camera frame.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+/// `sensor_msgs/Image`: an uncompressed camera frame. `clone_from` reuses the buffers (a policy
+/// keeps each camera's latest frame that way, at the camera's rate).
+#[derive(Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Image {
     /// Header.
     pub header: Header,
@@ -84,8 +85,8 @@ pub struct Image {
     pub data: Vec<u8>,
 }
 
-/// `sensor_msgs/CompressedImage`: a compressed camera frame.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+/// `sensor_msgs/CompressedImage`: a compressed camera frame (`clone_from` reuses the buffers).
+#[derive(Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CompressedImage {
     /// Header.
     pub header: Header,
@@ -94,6 +95,40 @@ pub struct CompressedImage {
     /// The compressed bytes.
     #[serde(with = "bytes")]
     pub data: Vec<u8>,
+}
+
+impl Clone for Image {
+    fn clone(&self) -> Self {
+        let mut out = Self::default();
+        out.clone_from(self);
+        out
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        // Every field by name: a field added to the struct must be added here.
+        let Image { header, height, width, encoding, is_bigendian, step, data } = source;
+        self.header.stamp = header.stamp;
+        self.header.frame_id.clone_from(&header.frame_id);
+        (self.height, self.width, self.is_bigendian, self.step) = (*height, *width, *is_bigendian, *step);
+        self.encoding.clone_from(encoding);
+        self.data.clone_from(data);
+    }
+}
+
+impl Clone for CompressedImage {
+    fn clone(&self) -> Self {
+        let mut out = Self::default();
+        out.clone_from(self);
+        out
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        let CompressedImage { header, format, data } = source;
+        self.header.stamp = header.stamp;
+        self.header.frame_id.clone_from(&header.frame_id);
+        self.format.clone_from(format);
+        self.data.clone_from(data);
+    }
 }
 
 /// `uint8[]` through serde as one byte string (length + bytes in CDR) rather than a sequence of
@@ -505,6 +540,27 @@ mod tests {
         // header(4) + u32 @0 + pad 4 + f64 @8
         assert_eq!(b.len(), 4 + 4 + 4 + 8);
         assert_eq!(&b[8..12], &[0, 0, 0, 0]);
+    }
+
+    #[test]
+    fn an_image_cloned_is_equal_and_clone_from_reuses_its_buffer() {
+        let header = Header { stamp: Time { sec: 3, nanosec: 4 }, frame_id: "cam".into() };
+        let a = Image {
+            header,
+            height: 1,
+            width: 2,
+            encoding: "rgb8".into(),
+            is_bigendian: false,
+            step: 6,
+            data: vec![7; 6],
+        };
+        let mut b = a.clone();
+        assert_eq!(a, b);
+        let before = b.data.as_ptr();
+        b.clone_from(&Image { data: vec![9; 6], ..a.clone() });
+        assert_eq!((b.data.as_ptr(), b.data[0]), (before, 9));
+        let c = CompressedImage { header: a.header.clone(), format: "png".into(), data: vec![1, 2] };
+        assert_eq!(c.clone(), c);
     }
 
     #[test]

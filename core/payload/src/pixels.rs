@@ -41,6 +41,17 @@ fn check_size(width: u64, height: u64) -> Result<(), PixelError> {
 }
 
 impl Rgb8 {
+    /// The pixels of a recorded camera message: a CDR `CompressedImage` if `compressed`, else a
+    /// raw `Image`.
+    pub fn from_cdr(compressed: bool, data: &[u8]) -> Result<Self, PixelError> {
+        let cdr = |e: crate::cdr::CdrError| PixelError { field: e.field, problem: e.problem };
+        if compressed {
+            Self::from_compressed(&CompressedImage::decode(data).map_err(cdr)?)
+        } else {
+            Self::from_image(&Image::decode(data).map_err(cdr)?)
+        }
+    }
+
     /// The pixels of a raw frame.
     pub fn from_image(im: &Image) -> Result<Self, PixelError> {
         let (w, h) = (u64::from(im.width), u64::from(im.height));

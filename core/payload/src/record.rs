@@ -28,6 +28,17 @@ impl Camera {
     }
 }
 
+/// The camera a recording topic carries and whether its frames are compressed (the inverse of
+/// [`Camera::topic`]).
+pub fn camera_of_topic(topic: &str) -> Option<(&str, bool)> {
+    let rest = topic.strip_prefix("/camera/")?;
+    if let Some(name) = rest.strip_suffix("/image_raw/compressed") {
+        Some((name, true))
+    } else {
+        rest.strip_suffix("/image_raw").map(|name| (name, false))
+    }
+}
+
 /// A stage event's type.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -117,4 +128,19 @@ pub enum Record {
         /// The frame.
         image: CompressedImage,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cameras_topic_names_it_back() {
+        for compressed in [false, true] {
+            let c = Camera { name: "eye_in_hand".into(), compressed };
+            assert_eq!(camera_of_topic(&c.topic()), Some(("eye_in_hand", compressed)));
+        }
+        assert_eq!(camera_of_topic("/mulligan/observation"), None);
+        assert_eq!(camera_of_topic("/camera/wrist/depth"), None);
+    }
 }

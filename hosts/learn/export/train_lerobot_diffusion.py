@@ -15,9 +15,10 @@ Run by the campaign in `models/train/<round>-<arm>/` with `MULLIGAN_TRAIN_MANIFE
 3. exports the trained policy with `lerobot_diffusion.py` to the actor path the manifest names.
 
 The policy's state is the `--obs-layout` values: the export's `observation.state` is the robot's
-whole observation, so before training the recipe keeps the values at `--state-index` (default
-the first as many as `--obs-layout` names: the arm's nine come first on `mujoco-sim` and
-`franka-ros2`) in the data, `meta/info.json` (with their names) and `meta/stats.json`.
+whole observation, named in `meta/info.json` by the recordings' headers, so before training the
+recipe keeps the values of those names (`--state-index` gives positions instead, for recordings
+made before the headers named them; default there: the first as many as `--obs-layout` names) in
+the data, `meta/info.json` (with their names) and `meta/stats.json`.
 
 It writes no critic: use it for arms without one (hg-dagger, hg-dagger+mulligan; a critic arm
 needs `train.command` to write a critic too). `--mulligan` is the runner binary (default
@@ -63,6 +64,18 @@ def state_index(text, count):
     if len(index) != count or min(index) < 0:
         fail(f"--state-index {text!r}: {len(index)} positions for the {count} --obs-layout names")
     return index
+
+
+def named_index(dataset, names):
+    """Where the `names` are in the export's `observation.state`, by the names `info.json` gives
+    it; None if it gives none."""
+    have = json.load(open(dataset / "meta/info.json"))["features"]["observation.state"].get("names")
+    if not have:
+        return None
+    missing = [n for n in names if n not in have]
+    if missing:
+        fail(f"--obs-layout names {missing}, which the robot's observation lacks (it has {have})")
+    return [have.index(n) for n in names]
 
 
 def keep_state(dataset, index, names):
@@ -122,7 +135,8 @@ def main():
     run([mulligan, "export", "lerobot", "--dir", Path(a.campaign).resolve(), "--out", dataset,
          "--episodes", ",".join(ids)])
     names = a.obs_layout.split(",")
-    keep_state(dataset, state_index(a.state_index, len(names)), names)
+    by_name = None if a.state_index is not None else named_index(dataset, names)
+    keep_state(dataset, by_name if by_name is not None else state_index(a.state_index, len(names)), names)
     h, hh = int(job["horizon"]), int(job["exec_horizon"])
     env = dict(os.environ, HF_HUB_OFFLINE="1")
     run([sys.executable, "-m", "lerobot.scripts.lerobot_train",

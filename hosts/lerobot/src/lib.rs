@@ -12,7 +12,9 @@
 //! | `meta/episodes/chunk-000/file-000.parquet` | per episode: `episode_index`, `tasks`, `length`, `data/chunk_index`, `data/file_index`, `dataset_from_index`, `dataset_to_index`, and Mulligan's `mulligan/*` (episode id, round, arm, purpose, pick reason, initial state, success, failed stage, duration, stage events as JSON) |
 //! | `data/chunk-CCC/file-FFF.parquet` | per frame, below; whole episodes per file, a new file every [`FRAMES_PER_FILE`] frames |
 //!
-//! Per frame: `observation.state` and `action` (float32, what LeRobot policies train on),
+//! Per frame: `observation.state` and `action` (float32, what LeRobot policies train on; the
+//! state's `names` in `info.json` are the observation's, where every exported recording's header
+//! gives the same ones),
 //! `timestamp` (`frame_index / fps`), `frame_index`, `episode_index`, `index` (the global row),
 //! `task_index`, `next.done`, `next.success` (the last frame of a success), `next.reward` (1
 //! there, else 0), the human flag as `intervention` and `complementary_info.is_intervention`,
@@ -178,6 +180,8 @@ struct Episode {
     row: mulligan_store::store::Episode,
     /// The cameras its recording has frames of.
     cameras: Vec<String>,
+    /// The names of its observation's values, if its recording's header gives them.
+    layout: Option<Vec<String>>,
 }
 
 /// Writes the selected finished episodes of the campaign in `store` as a LeRobotDataset v3.0 in
@@ -255,6 +259,7 @@ pub fn export(store: &Store, options: &ExportOptions, out: &Path) -> Result<Expo
             stage_events,
             frames,
             cameras,
+            layout: recording.observation_layout().ok(),
             row: ep,
         });
     }
@@ -305,10 +310,10 @@ fn sibling(path: &Path, suffix: &str) -> PathBuf {
 }
 
 /// The data files' features: (name, dtype, shape, names).
-fn features(obs_dim: usize) -> Vec<(&'static str, &'static str, usize, Value)> {
+fn features(obs_dim: usize, names: Value) -> Vec<(&'static str, &'static str, usize, Value)> {
     let actions = json!(ACTION_NAMES);
     vec![
-        ("observation.state", "float32", obs_dim, Value::Null),
+        ("observation.state", "float32", obs_dim, names.clone()),
         ("action", "float32", ACTION_NAMES.len(), actions.clone()),
         ("timestamp", "float32", 1, Value::Null),
         ("frame_index", "int64", 1, Value::Null),
@@ -320,7 +325,7 @@ fn features(obs_dim: usize) -> Vec<(&'static str, &'static str, usize, Value)> {
         ("next.reward", "float32", 1, Value::Null),
         ("intervention", "bool", 1, Value::Null),
         ("complementary_info.is_intervention", "bool", 1, Value::Null),
-        ("mulligan.observation", "float64", obs_dim, Value::Null),
+        ("mulligan.observation", "float64", obs_dim, names),
         ("mulligan.action", "float64", ACTION_NAMES.len(), actions),
         ("mulligan.stage", "int64", 1, Value::Null),
         ("mulligan.round", "int64", 1, Value::Null),
@@ -345,7 +350,12 @@ fn write_dataset(
     obs_dim: usize,
     tracks: &mut [video::CameraTrack],
 ) -> Result<Exported, LeRobotError> {
-    let feats = features(obs_dim);
+    // The observation's names, where every episode's recording gives the same ones.
+    let layout = episodes
+        .first()
+        .and_then(|e| e.layout.as_ref())
+        .filter(|l| l.len() == obs_dim && episodes.iter().all(|e| e.layout.as_ref() == Some(*l)));
+    let feats = features(obs_dim, layout.map_or(Value::Null, |l| json!(l)));
     let mut columns: Vec<Column> = feats
         .iter()
         .map(|&(name, _, width, _)| Column { name, width, values: Vec::new(), strings: Vec::new() })

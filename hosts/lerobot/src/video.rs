@@ -11,7 +11,6 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
 
-use mulligan_payload::cdr::{CompressedImage, Image};
 use mulligan_payload::pixels::Rgb8;
 use serde_json::{Value, json};
 
@@ -72,15 +71,7 @@ pub fn video_path(key: &str, i: usize) -> String {
     format!("videos/{key}/chunk-{:03}/file-{:03}.mp4", i / crate::CHUNKS_SIZE, i % crate::CHUNKS_SIZE)
 }
 
-/// The camera a recording topic carries, and whether its frames are compressed.
-pub fn camera_of_topic(topic: &str) -> Option<(&str, bool)> {
-    let rest = topic.strip_prefix("/camera/")?;
-    if let Some(name) = rest.strip_suffix("/image_raw/compressed") {
-        Some((name, true))
-    } else {
-        rest.strip_suffix("/image_raw").map(|name| (name, false))
-    }
-}
+pub use mulligan_payload::record::camera_of_topic;
 
 /// One FFmpeg process encoding one video file.
 struct Encoder {
@@ -241,19 +232,8 @@ impl CameraTrack {
     }
 }
 
-/// A camera's frames in one recording: log time and the message, in time order.
-type Frames = Vec<(u64, bool, Vec<u8>)>;
-
 fn decode(episode: i64, camera: &str, compressed: bool, data: &[u8]) -> Result<Rgb8, LeRobotError> {
-    let field = || format!("episode {episode} camera {camera}");
-    let pixels = if compressed {
-        let m = CompressedImage::decode(data).map_err(|e| invalid(field(), e.to_string()))?;
-        Rgb8::from_compressed(&m)
-    } else {
-        let m = Image::decode(data).map_err(|e| invalid(field(), e.to_string()))?;
-        Rgb8::from_image(&m)
-    };
-    pixels.map_err(|e| invalid(field(), e.to_string()))
+    Rgb8::from_cdr(compressed, data).map_err(|e| invalid(format!("episode {episode} camera {camera}"), e.to_string()))
 }
 
 /// The video files of one data file: an encoder per camera, started at its first frame.
@@ -281,20 +261,8 @@ impl<'v> FileVideos<'v> {
     ) -> Result<(), LeRobotError> {
         let messages = mulligan_store::mcap_reader::messages(bytes)
             .map_err(|e| invalid(format!("episode {episode}"), format!("recording: {e}")))?;
-        // When each step's observation was logged.
-        let mut step_time: BTreeMap<u64, u64> = BTreeMap::new();
-        let mut frames: BTreeMap<&str, Frames> = BTreeMap::new();
-        for m in &messages {
-            if m.topic == "/mulligan/observation" {
-                if let Some(step) = serde_json::from_slice::<Value>(&m.data).ok().and_then(|v| v["step"].as_u64()) {
-                    step_time.entry(step).or_insert(m.log_time);
-                }
-            } else if let Some((name, compressed)) = camera_of_topic(&m.topic) {
-                frames.entry(name).or_default().push((m.log_time, compressed, m.data.clone()));
-            }
-        }
         for track in tracks.iter_mut() {
-            let Some(mut list) = frames.remove(track.name.as_str()) else {
+            let Some(seen) = mulligan_store::dataset::camera_frames(&messages, &track.name, steps) else {
                 return Err(invalid(
                     format!("episode {episode}"),
                     format!(
@@ -303,17 +271,11 @@ impl<'v> FileVideos<'v> {
                     ),
                 ));
             };
-            list.sort_by_key(|f| f.0);
-            let mut next = 0;
             let mut current: Option<(usize, Rgb8)> = None;
-            for step in steps {
-                let t = step_time.get(step).copied().unwrap_or(0);
-                while next + 1 < list.len() && list[next + 1].0 <= t {
-                    next += 1;
-                }
+            for &next in &seen.seen {
                 if current.as_ref().is_none_or(|(i, _)| *i != next) {
-                    let (_, compressed, data) = &list[next];
-                    current = Some((next, decode(episode, &track.name, *compressed, data)?));
+                    let (compressed, data) = seen.frames[next];
+                    current = Some((next, decode(episode, &track.name, compressed, data)?));
                 }
                 let Some((_, frame)) = &current else { continue };
                 let size = (frame.width, frame.height);

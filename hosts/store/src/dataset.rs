@@ -124,9 +124,82 @@ impl Recording {
         Ok(self.topic_counts()?.get("/mulligan/counterfactual").is_some_and(|&n| n > 0))
     }
 
+    /// Every message, in file order.
+    pub fn messages(&self) -> Result<Vec<crate::mcap_reader::Message>> {
+        crate::mcap_reader::messages(&self.bytes).map_err(|what| self.bad(what))
+    }
+
+    /// The names of the observation's values, as its header gives them (`observation_layout`);
+    /// an error if the recording predates them or they are not a list of names.
+    pub fn observation_layout(&self) -> Result<Vec<String>> {
+        let messages = crate::mcap_reader::messages(&self.bytes).map_err(|what| self.bad(what))?;
+        let header = messages
+            .iter()
+            .find(|m| m.topic == "/mulligan/header")
+            .ok_or_else(|| self.bad("/mulligan/header: none".into()))?;
+        let v: Value = serde_json::from_slice(&header.data).map_err(|e| self.bad(format!("/mulligan/header: {e}")))?;
+        v["observation_layout"]
+            .as_array()
+            .and_then(|a| a.iter().map(|n| n.as_str().map(str::to_owned)).collect::<Option<Vec<_>>>())
+            .ok_or_else(|| {
+                self.bad(
+                    "/mulligan/header: no `observation_layout` (recorded before the recorder kept the observation's names)"
+                        .into(),
+                )
+            })
+    }
+
     fn bad(&self, what: String) -> DatasetError {
         DatasetError::Bad { episode: self.episode, path: self.path.clone(), what }
     }
+}
+
+/// What one camera's frames of a recording were when each of its frames was decided.
+#[derive(Debug)]
+pub struct CameraFrames<'m> {
+    /// The camera's messages in log-time order: whether it is a `CompressedImage` (else an
+    /// `Image`) and its CDR bytes.
+    pub frames: Vec<(bool, &'m [u8])>,
+    /// Per step asked for: the index in `frames` of the camera's latest frame logged at or before
+    /// that step's observation (its first frame before one had arrived).
+    pub seen: Vec<usize>,
+}
+
+/// The frames of camera `name` in `messages` (a recording's) that each of `steps` saw, as the
+/// runner shows them to a policy and `mulligan export lerobot` writes them as video; `None` if
+/// the recording has no frame of that camera.
+pub fn camera_frames<'m>(
+    messages: &'m [crate::mcap_reader::Message],
+    name: &str,
+    steps: &[u64],
+) -> Option<CameraFrames<'m>> {
+    let mut step_time: BTreeMap<u64, u64> = BTreeMap::new();
+    let mut list: Vec<(u64, bool, &[u8])> = Vec::new();
+    for m in messages {
+        if m.topic == "/mulligan/observation" {
+            if let Some(step) = serde_json::from_slice::<Value>(&m.data).ok().and_then(|v| v["step"].as_u64()) {
+                step_time.entry(step).or_insert(m.log_time);
+            }
+        } else if let Some((camera, compressed)) = mulligan_payload::record::camera_of_topic(&m.topic)
+            && camera == name
+        {
+            list.push((m.log_time, compressed, &m.data));
+        }
+    }
+    if list.is_empty() {
+        return None;
+    }
+    list.sort_by_key(|f| f.0);
+    let mut next = 0;
+    let mut seen = Vec::with_capacity(steps.len());
+    for step in steps {
+        let t = step_time.get(step).copied().unwrap_or(0);
+        while next + 1 < list.len() && list[next + 1].0 <= t {
+            next += 1;
+        }
+        seen.push(next);
+    }
+    Some(CameraFrames { frames: list.into_iter().map(|(_, c, d)| (c, d)).collect(), seen })
 }
 
 /// The recording of a finished episode, its sha256 checked (`None` for in-flight or aborted
@@ -321,4 +394,36 @@ pub fn d_all(store: &Store) -> Result<Frames<'_>> {
 /// D_h: the human frames of successful finished episodes. Stops after the first error.
 pub fn d_h(store: &Store) -> Result<Frames<'_>> {
     frames(store, true)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mcap_reader::Message;
+
+    fn message(topic: &str, log_time: u64, data: &[u8]) -> Message {
+        Message { topic: topic.into(), sequence: 0, log_time, data: data.to_vec() }
+    }
+
+    #[test]
+    fn each_step_sees_the_cameras_latest_frame_at_its_observation() {
+        let obs = |step: u64, t: u64| message("/mulligan/observation", t, format!("{{\"step\": {step}}}").as_bytes());
+        let messages = [
+            obs(0, 10),
+            message("/camera/wrist/image_raw", 12, b"a"),
+            obs(1, 20),
+            message("/camera/front/image_raw/compressed", 20, b"f"),
+            message("/camera/wrist/image_raw", 20, b"b"),
+            message("/camera/wrist/image_raw", 25, b"c"),
+            obs(2, 30),
+            obs(3, 40),
+        ];
+        // Step 0 comes before the first frame and sees it; frames logged with an observation count.
+        let wrist = camera_frames(&messages, "wrist", &[0, 1, 2, 3]).unwrap();
+        assert_eq!(wrist.seen, [0, 1, 2, 2]);
+        assert_eq!(wrist.frames[1], (false, &b"b"[..]));
+        let front = camera_frames(&messages, "front", &[0, 1]).unwrap();
+        assert_eq!((front.seen, front.frames), (vec![0, 0], vec![(true, &b"f"[..])]));
+        assert!(camera_frames(&messages, "birdseye", &[0]).is_none());
+    }
 }

@@ -43,15 +43,17 @@ pub(super) fn json_schema(slot: usize) -> (&'static str, Value) {
                "properties": props, "required": required})
     };
     match slot {
-        T_HEADER => (
-            "mulligan.EpisodeHeader",
-            object(
+        T_HEADER => {
+            let mut header = object(
                 "mulligan.EpisodeHeader",
                 json!({"task": {"type": "string"}, "plugin_version": {"type": "string"}, "initial_state": {},
                        "arm_label": {"type": "string"}, "episode_id": {"type": "integer"},
                        "purpose": {"type": "string", "enum": ["demo", "counterfactual", "collection", "evaluation"]}}),
-            ),
-        ),
+            );
+            // Optional: the names of the observation's values, when the runner gives them.
+            header["properties"]["observation_layout"] = json!({"type": "array", "items": {"type": "string"}});
+            ("mulligan.EpisodeHeader", header)
+        }
         T_OBS => {
             ("mulligan.Observation", object("mulligan.Observation", json!({"step": step, "values": number_array()})))
         }

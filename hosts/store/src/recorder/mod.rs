@@ -208,6 +208,9 @@ pub struct RecorderOptions {
     pub flush_interval: Duration,
     /// The cameras, one channel each (see the module docs for the topics).
     pub cameras: Vec<Camera>,
+    /// The names of the observation's values, in order (the robot's layout), kept in the
+    /// header so training can take values by name; empty: not recorded.
+    pub observation_layout: Vec<String>,
     /// Test hook: called by [`Recorder::start`] right after it created the file and before it
     /// inserted the episode row (the crash test kills the process there).
     #[doc(hidden)]
@@ -226,6 +229,7 @@ impl Default for RecorderOptions {
             compression_threads: 0,
             flush_interval: Duration::from_secs(1),
             cameras: Vec::new(),
+            observation_layout: Vec::new(),
             on_file_created: None,
         }
     }
@@ -247,6 +251,9 @@ pub struct EpisodeHeader {
     pub episode_id: i64,
     /// What the episode is run for.
     pub purpose: String,
+    /// The names of the observation's values, in order (absent if not given).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub observation_layout: Vec<String>,
 }
 
 /// Back-pressure observed on the queue to the writer thread.
@@ -408,16 +415,15 @@ impl Recorder {
                 return Err(e.into());
             }
         };
-        let channels =
-            match write_preamble(store, id, episode, (task, plugin_version), &options.cameras, &path, &mut writer) {
-                Ok(c) => c,
-                Err(e) => {
-                    drop(writer);
-                    let _ = std::fs::remove_file(&path);
-                    let _ = store.abort_episode(id, &format!("recorder failed to start: {e}"));
-                    return Err(e);
-                }
-            };
+        let channels = match write_preamble(store, id, episode, (task, plugin_version), options, &path, &mut writer) {
+            Ok(c) => c,
+            Err(e) => {
+                drop(writer);
+                let _ = std::fs::remove_file(&path);
+                let _ = store.abort_episode(id, &format!("recorder failed to start: {e}"));
+                return Err(e);
+            }
+        };
         let (tx, rx) = sync_channel((options.capacity / options.batch).max(1));
         let thread_path = path.clone();
         let interval = options.flush_interval;

@@ -9,11 +9,11 @@ pub(super) fn write_preamble(
     id: EpisodeId,
     episode: &NewEpisode,
     (task, plugin_version): (&str, &str),
-    cameras: &[Camera],
+    options: &RecorderOptions,
     path: &Path,
     writer: &mut Writer,
 ) -> Result<Vec<u16>> {
-    let channels = writer_header(path, writer, cameras)?;
+    let channels = writer_header(path, writer, &options.cameras)?;
     let stored = store.episode(id)?;
     let arm_label = match stored.blinded_label {
         Some(l) => l,
@@ -26,6 +26,7 @@ pub(super) fn write_preamble(
         arm_label,
         episode_id: id.0,
         purpose: episode.purpose.as_str().to_owned(),
+        observation_layout: options.observation_layout.clone(),
     };
     let bytes = serde_json::to_vec(&header).map_err(|e| RecordError::Invalid {
         field: "initial_state",
