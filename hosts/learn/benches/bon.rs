@@ -3,7 +3,8 @@
 //! against onnxruntime-python running the same two ONNX files with the same batches in
 //! `benches/bon_baseline.py` (same run); the same with two 96 × 96 cameras through a small
 //! convolutional encoder, images batched per sample and shared (contract 2); then the trainer's
-//! throughput at the reference sizes.
+//! throughput at the reference sizes, and its step time with two 48 × 48 cameras through the
+//! built-in encoders beside the same networks without them.
 //!
 //! Reference sizes: observation 32, action 7, H = 16, h = 8; actor MLP 256-256 with a 32-wide
 //! timestep embedding; critic MLPs 256-256 (rescaling, Q). Goal: ≤ 5 ms median, ≤ 10 ms p99,
@@ -14,6 +15,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
+use mulligan_learn::CameraInput;
 use mulligan_learn::contract::Dims;
 use mulligan_learn::contract::ImageBatch;
 use mulligan_learn::data::{Episode, TrainingSet};
@@ -24,6 +26,7 @@ use mulligan_learn::rng::Gaussian;
 use mulligan_learn::train::{ActorConfig, CriticConfig, train_actor, train_critic};
 use mulligan_learn::{Actor, ActorSpec, Critic, CriticSpec, Frame, Policy, PolicyConfig, Runtime, SessionOptions};
 use mulligan_payload::pixels::Rgb8;
+use mulligan_payload::resample::Fit;
 
 const O: usize = 32;
 const A: usize = 7;
@@ -155,7 +158,7 @@ fn main() -> Result<(), Error> {
     let norm = |n| Standardize { mean: vec![0.0; n], inv_std: vec![1.0; n] };
     let dims = Dims { obs_dim: O, act_dim: A, horizon: H, exec_horizon: HE };
     let actor = ActorNet::new(
-        ActorShape { obs_dim: O, act_dim: A, horizon: H, time_embed: 32, hidden: vec![256, 256] },
+        ActorShape { obs_dim: O, act_dim: A, horizon: H, time_embed: 32, hidden: vec![256, 256], cameras: vec![] },
         norm(O),
         &DdimConfig::default(),
         1,
@@ -175,6 +178,7 @@ fn main() -> Result<(), Error> {
         bins: 51,
         v_min: 0.0,
         v_max: 1.0,
+        cameras: vec![],
     };
     let critic = CriticNet::new(cshape, norm(O), norm(HE * A), 2)?;
     let (apath, cpath) = (dir.path().join("actor.onnx"), dir.path().join("critic.onnx"));
@@ -241,6 +245,16 @@ fn main() -> Result<(), Error> {
         })
         .collect();
     let data = TrainingSet::new(O, A, episodes)?;
+    // The same frames with two 48 × 48 cameras (the built-in encoders), and without, at batch 64.
+    let frames = data.frames();
+    let cams: Vec<CameraInput> = ["agentview", "eye_in_hand"]
+        .iter()
+        .map(|n| CameraInput { name: n.to_string(), width: 48, height: 48, fit: Fit::Resize })
+        .collect();
+    let pixels: Vec<Vec<u8>> = (0..2)
+        .map(|k| (0..frames * 3 * 48 * 48).map(|i| ((i * 2_654_435_761 + k * 977) >> 9) as u8).collect())
+        .collect();
+    let seeing = data.clone().with_images(cams, pixels)?;
     let acfg =
         ActorConfig { horizon: H, exec_horizon: HE, steps: 30, batch: 256, report_every: 0, ..Default::default() };
     let ccfg =
@@ -260,6 +274,22 @@ fn main() -> Result<(), Error> {
         println!(
             "training throughput (batch 256, 256-256 MLPs, candle threads: {threads}): actor {:.0} samples/s, critic {:.0} samples/s",
             a.report.samples_per_sec, c.report.samples_per_sec
+        );
+        let small = |steps| {
+            (ActorConfig { steps, batch: 64, ..acfg.clone() }, CriticConfig { steps, batch: 64, ..ccfg.clone() })
+        };
+        let (sa, sc) = small(10);
+        let blind = (train_actor(&data, &sa, &mut |_| {})?, train_critic(&data, &sc, &mut |_| {})?);
+        let seen = (train_actor(&seeing, &sa, &mut |_| {})?, train_critic(&seeing, &sc, &mut |_| {})?);
+        let ms = |r: &mulligan_learn::train::TrainReport| 64.0 * 1e3 / r.samples_per_sec;
+        println!(
+            "training with two 48x48 cameras (batch 64, candle threads: {threads}): actor {:.1} ms/step ({:.1}x the {:.1} ms without cameras), critic {:.1} ms/step ({:.1}x the {:.1} ms; its 10 steps include one refresh of V over all 3,200 frames)",
+            ms(&seen.0.report),
+            ms(&seen.0.report) / ms(&blind.0.report),
+            ms(&blind.0.report),
+            ms(&seen.1.report),
+            ms(&seen.1.report) / ms(&blind.1.report),
+            ms(&blind.1.report)
         );
     }
     Ok(())

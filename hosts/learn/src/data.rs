@@ -7,8 +7,39 @@
 //! - Critic samples (D_all): one per frame t, the observation at t and the h executed actions
 //!   t..t+h of the same episode, padded with the episode's last action. Their λ-return targets
 //!   are computed by [`crate::train`] from the episode's rewards (see there).
+//!
+//! For networks that see (model contract 2), a set may also hold camera images: per camera, the
+//! frame each step saw (the camera's latest at or before the step's observation, as the runner
+//! shows the policy and `mulligan export lerobot` writes the video), fitted to the camera's input
+//! size by its rule (`mulligan_payload::resample`), channel first. Samples name their frame, so
+//! images are kept once however many samples use them. And its observation may be narrowed to
+//! named values of the robot's layout (`mulligan.obs_layout`).
 
+use mulligan_payload::pixels::Rgb8;
 use mulligan_store::Store;
+
+use crate::contract::CameraInput;
+
+/// The most image bytes a training set holds (they are kept in memory, once per frame).
+pub const MAX_IMAGE_BYTES: u64 = 8 << 30;
+
+/// An error naming `cameras` if `frames` frames of `cameras` would hold more than
+/// [`MAX_IMAGE_BYTES`].
+fn check_image_bytes(frames: usize, cameras: &[CameraInput]) -> Result<(), DataError> {
+    let per_frame: u64 = cameras.iter().map(|c| 3 * u64::from(c.width) * u64::from(c.height)).sum();
+    let bytes = frames as u64 * per_frame;
+    if bytes > MAX_IMAGE_BYTES {
+        return Err(invalid(
+            "cameras",
+            format!(
+                "{frames} frames would hold {:.1} GiB of images, more than the {} GiB kept in memory: give the cameras smaller sizes",
+                bytes as f64 / f64::from(1u32 << 30),
+                MAX_IMAGE_BYTES >> 30
+            ),
+        ));
+    }
+    Ok(())
+}
 
 /// Errors building a training set.
 #[derive(Debug, thiserror::Error)]
@@ -51,6 +82,12 @@ pub struct TrainingSet {
     obs_dim: usize,
     act_dim: usize,
     episodes: Vec<Episode>,
+    /// The observation's names, if it was narrowed to them.
+    obs_layout: Option<Vec<String>>,
+    /// The cameras the images are of.
+    cameras: Vec<CameraInput>,
+    /// Per camera: every frame's image `[3, height, width]`, in episode then frame order.
+    images: Vec<Vec<u8>>,
 }
 
 /// Paired observations and action chunks, row-major.
@@ -60,6 +97,8 @@ pub struct Samples {
     pub obs: Vec<f32>,
     /// `[M, len, act_dim]`.
     pub actions: Vec<f32>,
+    /// `[M]`: each sample's frame (its index in episode then frame order), whose images it sees.
+    pub frames: Vec<usize>,
     /// M.
     pub len: usize,
 }
@@ -103,7 +142,82 @@ impl TrainingSet {
                 ));
             }
         }
-        Ok(Self { obs_dim, act_dim, episodes })
+        Ok(Self { obs_dim, act_dim, episodes, obs_layout: None, cameras: Vec::new(), images: Vec::new() })
+    }
+
+    /// The same set with camera images: `images[k]` holds camera `cameras[k]`'s image of every
+    /// frame (`[3, height, width]` each, in episode then frame order).
+    pub fn with_images(mut self, cameras: Vec<CameraInput>, images: Vec<Vec<u8>>) -> Result<Self, DataError> {
+        if images.len() != cameras.len() {
+            return Err(invalid("images", format!("{} image sets for {} cameras", images.len(), cameras.len())));
+        }
+        for (c, im) in cameras.iter().zip(&images) {
+            let want = self.frames() * 3 * c.width as usize * c.height as usize;
+            if c.width == 0 || c.height == 0 {
+                return Err(invalid(format!("cameras.{}", c.name), "has no pixels"));
+            }
+            if im.len() != want {
+                return Err(invalid(format!("images.{}", c.name), format!("has {} bytes, expected {want}", im.len())));
+            }
+        }
+        self.cameras = cameras;
+        self.images = images;
+        Ok(self)
+    }
+
+    /// The same set with only the observation values `names` of the robot's observation
+    /// `layout` (its names, in order), in the order of `names`.
+    pub fn select_observation(mut self, layout: &[String], names: &[String]) -> Result<Self, DataError> {
+        if layout.len() != self.obs_dim {
+            return Err(invalid(
+                "observation layout",
+                format!("names {} values, the observations have {}", layout.len(), self.obs_dim),
+            ));
+        }
+        if names.is_empty() {
+            return Err(invalid("obs", "names no observation value"));
+        }
+        let mut pick = Vec::with_capacity(names.len());
+        for (i, n) in names.iter().enumerate() {
+            if names[..i].contains(n) {
+                return Err(invalid(format!("obs[{i}]"), format!("`{n}` is named twice")));
+            }
+            let Some(j) = layout.iter().position(|l| l == n) else {
+                return Err(invalid(
+                    format!("obs[{i}]"),
+                    format!("`{n}` is not in the robot's observation ({})", layout.join(", ")),
+                ));
+            };
+            pick.push(j);
+        }
+        let o = self.obs_dim;
+        for e in &mut self.episodes {
+            e.obs = e.obs.chunks_exact(o).flat_map(|row| pick.iter().map(move |&j| row[j])).collect();
+        }
+        self.obs_dim = pick.len();
+        self.obs_layout = Some(names.to_vec());
+        Ok(self)
+    }
+
+    /// The observation's names, if [`Self::select_observation`] narrowed it.
+    pub fn obs_layout(&self) -> Option<&[String]> {
+        self.obs_layout.as_deref()
+    }
+
+    /// The cameras the set has images of.
+    pub fn cameras(&self) -> &[CameraInput] {
+        &self.cameras
+    }
+
+    /// Camera `k`'s images of `frames`, `[frames.len(), 3, height, width]` as f32 0..=255.
+    pub fn images_of(&self, k: usize, frames: &[usize]) -> Vec<f32> {
+        let c = &self.cameras[k];
+        let n = 3 * c.width as usize * c.height as usize;
+        let mut out = Vec::with_capacity(frames.len() * n);
+        for &f in frames {
+            out.extend(self.images[k][f * n..(f + 1) * n].iter().map(|&v| f32::from(v)));
+        }
+        out
     }
 
     /// D_all of a campaign store, grouped by episode (finished episodes only).
@@ -153,6 +267,74 @@ impl TrainingSet {
         Self::new(od, ad, out)
     }
 
+    /// The frames of `episodes` as [`Self::from_episodes`], with each camera of `cameras`' image
+    /// of every frame (see the module docs) and, if `obs` names values, only those of the
+    /// observation (by the names the recordings' headers give its layout).
+    pub fn from_episodes_seeing(
+        store: &Store,
+        episodes: &[mulligan_store::store::Episode],
+        cameras: &[CameraInput],
+        obs: Option<&[String]>,
+    ) -> Result<Self, DataError> {
+        let set = Self::from_episodes(store, episodes)?;
+        check_image_bytes(set.frames(), cameras)?;
+        let mut images: Vec<Vec<u8>> = cameras.iter().map(|_| Vec::new()).collect();
+        let mut layout: Option<(i64, Vec<String>)> = None;
+        for ep in episodes {
+            let (Some(rec), Some(fin)) = (mulligan_store::dataset::recording(store, ep)?, &ep.finished) else {
+                continue;
+            };
+            let frames = rec.frames(&fin.outcome)?;
+            if frames.is_empty() {
+                continue;
+            }
+            let steps: Vec<u64> = frames.iter().map(|f| f.step).collect();
+            let at = |what: &str| format!("episode {} {what}", ep.id.0);
+            if obs.is_some() {
+                let names = rec.observation_layout()?;
+                match &layout {
+                    None => layout = Some((ep.id.0, names)),
+                    Some((first, l)) if *l != names => {
+                        return Err(invalid(
+                            at("observation layout"),
+                            format!("is [{}], episode {first}'s [{}]", names.join(", "), l.join(", ")),
+                        ));
+                    }
+                    Some(_) => {}
+                }
+            }
+            if cameras.is_empty() {
+                continue;
+            }
+            let messages = rec.messages()?;
+            for (c, out) in cameras.iter().zip(&mut images) {
+                let field = || at(&format!("camera {}", c.name));
+                let Some(seen) = mulligan_store::dataset::camera_frames(&messages, &c.name, &steps) else {
+                    return Err(invalid(field(), "has no frames in the recording, and the models take it"));
+                };
+                let mut last: Option<(usize, Vec<u8>)> = None;
+                for &i in &seen.seen {
+                    if last.as_ref().is_none_or(|(j, _)| *j != i) {
+                        let (compressed, data) = seen.frames[i];
+                        let fitted = Rgb8::from_cdr(compressed, data)
+                            .and_then(|px| px.fit(c.fit, c.width, c.height))
+                            .map_err(|e| invalid(field(), e.to_string()))?;
+                        last = Some((i, fitted.to_chw()));
+                    }
+                    if let Some((_, chw)) = &last {
+                        out.extend_from_slice(chw);
+                    }
+                }
+            }
+        }
+        let set = match (obs, layout) {
+            (Some(names), Some((_, layout))) => set.select_observation(&layout, names)?,
+            (Some(_), None) => return Err(invalid("store", "has no finished episode frames")),
+            (None, _) => set,
+        };
+        set.with_images(cameras.to_vec(), images)
+    }
+
     /// The same set with the actor's frames chosen per episode instead of D_h: every frame of
     /// the episodes `keep` accepts, none of the others (self-imitation keeps every episode,
     /// filtered BC the successful ones, `Episode::terminated`). The critic's data is unchanged.
@@ -193,6 +375,7 @@ impl TrainingSet {
     pub fn bc_samples(&self, horizon: usize) -> Samples {
         let (o, a) = (self.obs_dim, self.act_dim);
         let mut s = Samples::default();
+        let mut base = 0;
         for e in &self.episodes {
             let t_len = e.rewards.len();
             let mut t = 0;
@@ -207,6 +390,7 @@ impl TrainingSet {
                 }
                 for start in t..end {
                     s.obs.extend_from_slice(&e.obs[start * o..(start + 1) * o]);
+                    s.frames.push(base + start);
                     for k in 0..horizon {
                         let idx = (start + k).min(end - 1);
                         s.actions.extend_from_slice(&e.actions[idx * a..(idx + 1) * a]);
@@ -215,6 +399,7 @@ impl TrainingSet {
                 }
                 t = end;
             }
+            base += t_len;
         }
         s
     }
@@ -228,6 +413,7 @@ impl TrainingSet {
             let t_len = e.rewards.len();
             for t in 0..t_len {
                 s.obs.extend_from_slice(&e.obs[t * o..(t + 1) * o]);
+                s.frames.push(s.len);
                 for k in 0..exec_horizon {
                     let idx = (t + k).min(t_len - 1);
                     s.actions.extend_from_slice(&e.actions[idx * a..(idx + 1) * a]);
@@ -276,6 +462,44 @@ mod tests {
         let everything = set.clone().imitate_whole_episodes(|_| true);
         assert_eq!(everything.d_h_frames(), 5);
         assert_eq!(everything.critic_samples(1), set.critic_samples(1));
+    }
+
+    #[test]
+    fn named_observation_values_and_images_are_checked_and_samples_name_their_frames() {
+        let two = |t: usize| Episode {
+            obs: (0..2 * t).map(|i| i as f32).collect(),
+            actions: vec![0.0; t],
+            rewards: vec![0.0; t],
+            terminated: false,
+            in_d_h: vec![true; t],
+        };
+        let set = TrainingSet::new(2, 1, vec![two(2), two(3)]).unwrap();
+        let layout = ["a".to_string(), "b".to_string()];
+        let picked = set.clone().select_observation(&layout, &["b".into()]).unwrap();
+        assert_eq!((picked.obs_dim(), picked.episodes()[1].obs.clone()), (1, vec![1.0, 3.0, 5.0]));
+        let field = |e: DataError| match e {
+            DataError::Invalid { field, .. } => field,
+            other => panic!("{other}"),
+        };
+        assert_eq!(field(set.clone().select_observation(&layout, &["b".into(), "c".into()]).unwrap_err()), "obs[1]");
+        assert_eq!(field(set.clone().select_observation(&layout, &["a".into(), "a".into()]).unwrap_err()), "obs[1]");
+        assert_eq!(
+            field(set.clone().select_observation(&layout[..1], &["a".into()]).unwrap_err()),
+            "observation layout"
+        );
+        let cam =
+            CameraInput { name: "wrist".into(), width: 2, height: 1, fit: mulligan_payload::resample::Fit::Exact };
+        let bytes: Vec<u8> = (0..5 * 6).map(|i| i as u8).collect();
+        let seeing = set.clone().with_images(vec![cam.clone()], vec![bytes.clone()]).unwrap();
+        // The second episode's first frame is frame 2: its image is bytes 12..18.
+        assert_eq!(seeing.critic_samples(1).frames, [0, 1, 2, 3, 4]);
+        assert_eq!(seeing.bc_samples(2).frames, [0, 1, 2, 3, 4]);
+        assert_eq!(seeing.images_of(0, &[2]), (12..18).map(|v| v as f32).collect::<Vec<_>>());
+        assert_eq!(field(set.with_images(vec![cam.clone()], vec![bytes[1..].to_vec()]).unwrap_err()), "images.wrist");
+        // Images are held in memory: a set too large for it is refused before it is read.
+        let big = CameraInput { width: 256, height: 256, ..cam };
+        assert!(check_image_bytes(1000, std::slice::from_ref(&big)).is_ok());
+        assert_eq!(field(check_image_bytes(100_000, &[big]).unwrap_err()), "cameras");
     }
 
     #[test]

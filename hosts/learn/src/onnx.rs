@@ -2,7 +2,10 @@
 //! external trainer's output is checked against the contract before it is loaded), and the export
 //! of the built-in [`ActorNet`] / [`CriticNet`] to the contract as opset-17 graphs of standard
 //! operators (`Gemm`, `Sigmoid`, `Mul`, `Concat`, `Sin`, `Cos`, `Gather`, `Slice`, `Tanh`, `Exp`, …) that
-//! compute exactly the candle forward passes.
+//! compute exactly the candle forward passes. A network that sees cameras takes each as
+//! `image.<camera>` once per call (`mulligan.image_batch = shared`): its encoder (`Cast`, `Conv`,
+//! `Relu`, `Softmax`, `MatMul`) runs on the one frame and its features are `Expand`ed over the
+//! batch, so best-of-N encodes the images once per call rather than N times.
 
 use std::collections::BTreeMap;
 
@@ -13,8 +16,8 @@ use onnx_protobuf::{
     TensorProto, TensorShapeProto, TypeProto, ValueInfoProto, type_proto,
 };
 
-use crate::contract::{self, ActorSpec, CriticSpec, ElemType, Signature, TensorSig, names};
-use crate::nn::{ActorNet, CriticNet, LOG_SCALE_MAX, Mlp, Standardize};
+use crate::contract::{self, ActorSpec, CriticSpec, ElemType, ImageBatch, Sensors, Signature, TensorSig, names};
+use crate::nn::{ActorNet, CriticNet, ENCODER_CHANNELS, Encoder, LOG_SCALE_MAX, Mlp, Standardize};
 
 /// ONNX data type codes used here.
 const FLOAT: i32 = 1;
@@ -98,6 +101,10 @@ fn attr_int(name: &str, v: i64) -> AttributeProto {
     AttributeProto { name: name.into(), type_: AttributeType::INT.into(), i: v, ..Default::default() }
 }
 
+fn attr_ints(name: &str, v: &[i64]) -> AttributeProto {
+    AttributeProto { name: name.into(), type_: AttributeType::INTS.into(), ints: v.to_vec(), ..Default::default() }
+}
+
 impl Builder {
     fn fresh(&mut self, hint: &str) -> String {
         self.count += 1;
@@ -153,6 +160,62 @@ impl Builder {
         self.op("Mul", &[&c, &k], vec![])
     }
 
+    /// A camera's [`Encoder`] on the uint8 image input `x` → `[n, 64]`.
+    fn encoder(&mut self, x: &str, enc: &Encoder) -> Result<String, OnnxError> {
+        let f = self.op("Cast", &[x], vec![attr_int("to", i64::from(FLOAT))]);
+        let k = self.f32s("inv255", &[], &[1.0 / 255.0]);
+        let mut h = self.op("Mul", &[&f, &k], vec![]);
+        for (i, c) in enc.convs.iter().enumerate() {
+            let (out, inp, kh, kw) = c.w.as_tensor().dims4()?;
+            let w = self.f32s(
+                "conv_w",
+                &[out as i64, inp as i64, kh as i64, kw as i64],
+                &c.w.as_tensor().flatten_all()?.to_vec1::<f32>()?,
+            );
+            let b = self.f32s("conv_b", &[out as i64], &c.b.as_tensor().to_vec1::<f32>()?);
+            let s = c.stride as i64;
+            let attrs = vec![
+                attr_ints("kernel_shape", &[3, 3]),
+                attr_ints("strides", &[s, s]),
+                attr_ints("pads", &[1, 1, 1, 1]),
+            ];
+            h = self.op("Conv", &[&h, &w, &b], attrs);
+            if i + 1 < enc.convs.len() {
+                h = self.op("Relu", &[&h], vec![]);
+            }
+        }
+        let (mh, mw) = enc.map_size();
+        let kp = ENCODER_CHANNELS[2] as i64;
+        let maps = self.i64s("maps", &[-1, kp, (mh * mw) as i64]);
+        let flat = self.op("Reshape", &[&h, &maps], vec![]);
+        let attention = self.op("Softmax", &[&flat], vec![attr_int("axis", -1)]);
+        let pos = self.f32s("positions", &[(mh * mw) as i64, 2], &enc.positions);
+        let points = self.op("MatMul", &[&attention, &pos], vec![]);
+        let rows = self.i64s("features", &[-1, 2 * kp]);
+        Ok(self.op("Reshape", &[&points, &rows], vec![]))
+    }
+
+    /// The networks' state: the standardized `obs`, then each camera's features (encoded once
+    /// from its shared frame and expanded to the batch of `obs`).
+    fn state(&mut self, norm: &Standardize, encoders: &[Encoder]) -> Result<String, OnnxError> {
+        let on = self.standardize(names::OBS, norm);
+        if encoders.is_empty() {
+            return Ok(on);
+        }
+        let shape = self.op("Shape", &[names::OBS], vec![]);
+        let zero = self.i64s("zero", &[0]);
+        let batch = self.op("Gather", &[&shape, &zero], vec![attr_int("axis", 0)]);
+        let mut parts = vec![on];
+        for e in encoders {
+            let feat = self.encoder(&e.camera.input_name(), e)?;
+            let width = self.i64s("width", &[e.features() as i64]);
+            let to = self.op("Concat", &[&batch, &width], vec![attr_int("axis", 0)]);
+            parts.push(self.op("Expand", &[&feat, &to], vec![]));
+        }
+        let refs: Vec<&str> = parts.iter().map(String::as_str).collect();
+        Ok(self.op("Concat", &refs, vec![attr_int("axis", 1)]))
+    }
+
     fn mlp(&mut self, x: &str, mlp: &Mlp) -> Result<String, OnnxError> {
         let mut h = x.to_string();
         for (i, l) in mlp.layers.iter().enumerate() {
@@ -193,6 +256,24 @@ fn value_info(name: &str, elem: i32, dims: &[Option<i64>]) -> ValueInfoProto {
         }),
         ..Default::default()
     }
+}
+
+/// The model's inputs besides its action or noisy action: `obs`, and one uint8 image per camera
+/// of `sensors` (batch 1: shared), which must be the cameras of `encoders`.
+fn sensor_inputs(o: i64, sensors: &Sensors, encoders: &[Encoder]) -> Result<Vec<ValueInfoProto>, OnnxError> {
+    let cameras: Vec<&contract::CameraInput> = encoders.iter().map(|e| &e.camera).collect();
+    if sensors.cameras.iter().collect::<Vec<_>>() != cameras {
+        return Err(OnnxError::Write("the spec's cameras are not the network's".into()));
+    }
+    if !cameras.is_empty() && sensors.image_batch != ImageBatch::Shared {
+        return Err(OnnxError::Write("the built-in networks take their images shared (mulligan.image_batch)".into()));
+    }
+    let mut inputs = vec![value_info(names::OBS, FLOAT, &[None, Some(o)])];
+    for c in cameras {
+        let dims = [Some(1), Some(3), Some(i64::from(c.height)), Some(i64::from(c.width))];
+        inputs.push(value_info(&c.input_name(), UINT8, &dims));
+    }
+    Ok(inputs)
 }
 
 fn model(
@@ -236,8 +317,9 @@ pub fn export_actor(net: &ActorNet, spec: &ActorSpec) -> Result<Vec<u8>, OnnxErr
             spec.scheduler.num_train_timesteps
         )));
     }
+    let mut inputs = sensor_inputs(o, &spec.sensors, &net.encoders)?;
     let mut b = Builder::default();
-    let on = b.standardize(names::OBS, &net.obs_norm);
+    let on = b.state(&net.obs_norm, &net.encoders)?;
     let xf = b.op("Flatten", &[names::NOISY_ACTION], vec![attr_int("axis", 1)]);
     let tf = b.op("Cast", &[names::TIMESTEP], vec![attr_int("to", i64::from(FLOAT))]);
     let col = b.i64s("col", &[-1, 1]);
@@ -261,14 +343,12 @@ pub fn export_actor(net: &ActorNet, spec: &ActorSpec) -> Result<Vec<u8>, OnnxErr
     let y = b.op("Mul", &[&diff, &inv2], vec![]);
     let shape = b.i64s("chunk_shape", &[-1, h, a]);
     b.op_to("Reshape", &[&y, &shape], vec![], names::NOISE.into());
+    inputs.push(value_info(names::NOISY_ACTION, FLOAT, &[None, Some(h), Some(a)]));
+    inputs.push(value_info(names::TIMESTEP, INT64, &[None]));
     model(
         b,
         "mulligan_actor",
-        vec![
-            value_info(names::OBS, FLOAT, &[None, Some(o)]),
-            value_info(names::NOISY_ACTION, FLOAT, &[None, Some(h), Some(a)]),
-            value_info(names::TIMESTEP, INT64, &[None]),
-        ],
+        inputs,
         vec![value_info(names::NOISE, FLOAT, &[None, Some(h), Some(a)])],
         contract::actor_metadata(spec),
     )
@@ -279,8 +359,9 @@ pub fn export_critic(net: &CriticNet, spec: &CriticSpec) -> Result<Vec<u8>, Onnx
     let d = spec.dims;
     let (o, h, a) = (d.obs_dim as i64, d.exec_horizon as i64, d.act_dim as i64);
     let ha = h * a;
+    let mut inputs = sensor_inputs(o, &spec.sensors, &net.encoders)?;
     let mut b = Builder::default();
-    let on = b.standardize(names::OBS, &net.obs_norm);
+    let on = b.state(&net.obs_norm, &net.encoders)?;
     let af = b.op("Flatten", &[names::ACTION], vec![attr_int("axis", 1)]);
     let an = b.standardize(&af, &net.act_norm);
     let s = b.mlp(&on, &net.rescale)?;
@@ -298,16 +379,8 @@ pub fn export_critic(net: &CriticNet, spec: &CriticSpec) -> Result<Vec<u8>, Onnx
     let q = b.mlp(&cat, &net.q)?;
     let flat = b.i64s("flat", &[-1]);
     b.op_to("Reshape", &[&q, &flat], vec![], names::Q.into());
-    model(
-        b,
-        "mulligan_critic",
-        vec![
-            value_info(names::OBS, FLOAT, &[None, Some(o)]),
-            value_info(names::ACTION, FLOAT, &[None, Some(h), Some(a)]),
-        ],
-        vec![value_info(names::Q, FLOAT, &[None])],
-        contract::critic_metadata(spec),
-    )
+    inputs.push(value_info(names::ACTION, FLOAT, &[None, Some(h), Some(a)]));
+    model(b, "mulligan_critic", inputs, vec![value_info(names::Q, FLOAT, &[None])], contract::critic_metadata(spec))
 }
 
 /// Replaces (or adds) metadata entries of an ONNX model; used by tests to build models that break

@@ -332,6 +332,11 @@ pub struct Policy {
     eps: Vec<f32>,
     t: Vec<i64>,
     first: Vec<f32>,
+    /// The robot it is bound to ([`Policy::on_robot`]): its observation's length and where each
+    /// of the model's values is in it.
+    robot: Option<(usize, Vec<usize>)>,
+    /// The model's values picked from the robot's observation.
+    picked: Vec<f32>,
 }
 
 impl Policy {
@@ -366,6 +371,8 @@ impl Policy {
             eps: vec![0.0; n * d.horizon * d.act_dim],
             t: vec![0; n],
             first: vec![0.0; n * d.exec_horizon * d.act_dim],
+            robot: None,
+            picked: Vec::with_capacity(d.obs_dim),
             actor,
             critic,
         })
@@ -422,6 +429,36 @@ impl Policy {
                 })
                 .collect(),
         }
+    }
+
+    /// Binds the policy to a robot whose observation's values are named `layout` (in order), so
+    /// that [`Self::act_on_robot`] takes the values its models name from the robot's whole
+    /// observation; an error naming a value the robot lacks ([`Self::observation_indices`]).
+    pub fn on_robot(&mut self, layout: &[String]) -> Result<(), PolicyError> {
+        self.robot = Some((layout.len(), self.observation_indices(layout)?));
+        Ok(())
+    }
+
+    /// One decision from the robot's whole observation `robot_obs` and camera `frames`: the
+    /// values the models take picked as [`Self::on_robot`] bound them (unbound: all of them, in
+    /// order), then [`Self::act_seeing`].
+    pub fn act_on_robot(&mut self, robot_obs: &[f64], frames: &[Frame], seed: u64) -> Result<Decision, PolicyError> {
+        let mut picked = std::mem::take(&mut self.picked);
+        picked.clear();
+        match &self.robot {
+            Some((len, _)) if robot_obs.len() != *len => {
+                self.picked = picked;
+                return Err(PolicyError::Input {
+                    field: "obs",
+                    problem: format!("the robot's observation has {} values, its layout {len}", robot_obs.len()),
+                });
+            }
+            Some((_, index)) => picked.extend(index.iter().map(|&i| robot_obs[i] as f32)),
+            None => picked.extend(robot_obs.iter().map(|&v| v as f32)),
+        }
+        let decision = self.act_seeing(&picked, frames, seed);
+        self.picked = picked;
+        decision
     }
 
     /// One decision for observation `obs` (`obs_dim` finite values) from noise seeded by `seed`,

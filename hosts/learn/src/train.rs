@@ -23,6 +23,11 @@
 //!   `mulligan_core::targets::categorical_projection` of the current (detached) Q. For a
 //!   one-bin-wide σ → 0 and a fine support this is expectile regression of V onto Q.
 //!
+//! **Cameras** — a training set with camera images ([`TrainingSet::with_images`]) gives both
+//! networks a convolutional encoder per camera ([`crate::nn::Encoder`]), trained end to end: the
+//! actor's by the BC loss, the critic's by its Q and V losses together. Each minibatch gathers
+//! its samples' frames; V is refreshed over every frame in blocks of 256.
+//!
 //! Threads: candle's CPU matmul uses `RAYON_NUM_THREADS` threads (default: every core). On a
 //! busy shared 2-core machine `RAYON_NUM_THREADS=1` was between 1.5× and 5× faster for the
 //! reference actor (`cargo bench -p mulligan-learn --bench bon` prints both).
@@ -39,8 +44,8 @@ use mulligan_core::targets::{
     LambdaSchedule, categorical_projection, chunk_rewards, expectile_weights, lambda_returns,
 };
 
-use crate::contract::{ActorSpec, CriticSpec, Dims};
-use crate::data::TrainingSet;
+use crate::contract::{ActorSpec, CriticSpec, Dims, ImageBatch, Sensors};
+use crate::data::{Samples, TrainingSet};
 use crate::ddim::DdimConfig;
 use crate::nn::{ActorNet, ActorShape, CriticNet, CriticShape, Standardize};
 use crate::rng::Gaussian;
@@ -267,6 +272,24 @@ fn check_common(
     Ok(())
 }
 
+/// What models trained on `data` see: its cameras (taken once per call, as the exported graphs
+/// do) and its observation's names, if it was narrowed to them.
+fn sensors_of(data: &TrainingSet) -> Sensors {
+    let cameras = data.cameras().to_vec();
+    let image_batch = if cameras.is_empty() { ImageBatch::default() } else { ImageBatch::Shared };
+    Sensors { cameras, obs_layout: data.obs_layout().map(<[String]>::to_vec), image_batch }
+}
+
+/// Each camera's images of `frames`, `[frames.len(), 3, height, width]` (f32 0..=255).
+fn images(data: &TrainingSet, frames: &[usize]) -> Result<Vec<Tensor>, TrainError> {
+    let mut out = Vec::with_capacity(data.cameras().len());
+    for (k, c) in data.cameras().iter().enumerate() {
+        let shape = (frames.len(), 3, c.height as usize, c.width as usize);
+        out.push(Tensor::from_vec(data.images_of(k, frames), shape, &Device::Cpu)?);
+    }
+    Ok(out)
+}
+
 fn report(cb: &mut dyn FnMut(&Progress), model: &'static str, every: usize, step: usize, steps: usize, loss: f64) {
     if every > 0 && (step.is_multiple_of(every) || step == steps) {
         cb(&Progress { model, step, steps, loss });
@@ -311,8 +334,14 @@ pub fn train_actor(
         })
         .collect();
     let obs_norm = Standardize::fit(&samples.obs, o);
-    let shape =
-        ActorShape { obs_dim: o, act_dim: a, horizon: h, time_embed: cfg.time_embed, hidden: cfg.hidden.clone() };
+    let shape = ActorShape {
+        obs_dim: o,
+        act_dim: a,
+        horizon: h,
+        time_embed: cfg.time_embed,
+        hidden: cfg.hidden.clone(),
+        cameras: data.cameras().to_vec(),
+    };
     let net = ActorNet::new(shape, obs_norm, &cfg.scheduler, cfg.seed)?;
     let mut opt =
         AdamW::new(net.vars(), ParamsAdamW { lr: cfg.lr, weight_decay: cfg.weight_decay, ..Default::default() })?;
@@ -323,6 +352,7 @@ pub fn train_actor(
     let (mut bo, mut bx, mut be, mut b0) =
         (vec![0f32; b * o], vec![0f32; b * chunk], vec![0f32; b * chunk], vec![0f32; b * chunk]);
     let mut bt = vec![0f32; b];
+    let mut bf = vec![0usize; b];
     let mut losses = Vec::with_capacity(cfg.steps);
     let start = Instant::now();
     for step in 1..=cfg.steps {
@@ -331,6 +361,7 @@ pub fn train_actor(
             let k = rng.below(samples.len);
             let t = rng.below(tcount);
             bt[i] = t as f32;
+            bf[i] = samples.frames[k];
             bo[i * o..(i + 1) * o].copy_from_slice(&samples.obs[k * o..(k + 1) * o]);
             let (sa, s1a) = (ac[t].sqrt() as f32, (1.0 - ac[t]).sqrt() as f32);
             b0[i * chunk..(i + 1) * chunk].copy_from_slice(&normalized[k * chunk..(k + 1) * chunk]);
@@ -342,7 +373,8 @@ pub fn train_actor(
         let x = Tensor::from_slice(&bx, (b, chunk), &Device::Cpu)?;
         let x0 = Tensor::from_slice(&b0, (b, chunk), &Device::Cpu)?;
         let t = Tensor::from_slice(&bt, b, &Device::Cpu)?;
-        let loss = (net.predict_sample(&obs, &x, &t)? - x0)?.sqr()?.mean_all()?;
+        let im = images(data, &bf)?;
+        let loss = (net.predict_sample(&obs, &im, &x, &t)? - x0)?.sqr()?.mean_all()?;
         let l = f64::from(loss.to_scalar::<f32>()?);
         if !l.is_finite() {
             return Err(TrainError::NonFinite { model: "actor", step, loss: l });
@@ -354,7 +386,7 @@ pub fn train_actor(
     let secs = start.elapsed().as_secs_f64().max(1e-9);
     let spec = ActorSpec {
         dims: Dims { obs_dim: o, act_dim: a, horizon: h, exec_horizon: cfg.exec_horizon },
-        sensors: Default::default(),
+        sensors: sensors_of(data),
         scheduler: cfg.scheduler.clone(),
         action_low: low,
         action_high: high,
@@ -397,11 +429,16 @@ pub fn lambda_targets(
     Ok(out)
 }
 
-fn values_of(net: &CriticNet, obs: &[f32], o: usize) -> Result<Vec<f64>, TrainError> {
-    let mut out = Vec::with_capacity(obs.len() / o);
-    for rows in obs.chunks(4096 * o) {
+/// V at every critic sample's state.
+fn values_of(net: &CriticNet, data: &TrainingSet, samples: &Samples) -> Result<Vec<f64>, TrainError> {
+    let o = data.obs_dim();
+    // Images take far more memory per row than observations.
+    let rows_per = if data.cameras().is_empty() { 4096 } else { 256 };
+    let mut out = Vec::with_capacity(samples.len);
+    for (rows, frames) in samples.obs.chunks(rows_per * o).zip(samples.frames.chunks(rows_per)) {
         let t = Tensor::from_slice(rows, (rows.len() / o, o), &Device::Cpu)?;
-        out.extend(net.v_value(&t)?.to_vec1::<f32>()?.into_iter().map(f64::from));
+        let state = net.state(&t, &images(data, frames)?)?;
+        out.extend(net.v_value(&state)?.to_vec1::<f32>()?.into_iter().map(f64::from));
     }
     Ok(out)
 }
@@ -452,6 +489,7 @@ pub fn train_critic(
         bins: cfg.bins,
         v_min: cfg.v_min,
         v_max: cfg.v_max,
+        cameras: data.cameras().to_vec(),
     };
     let net =
         CriticNet::new(shape, Standardize::fit(&samples.obs, o), Standardize::fit(&samples.actions, ha), cfg.seed)?;
@@ -463,27 +501,30 @@ pub fn train_critic(
     let mut rng = Gaussian::new(cfg.seed ^ 0xc217_1c00);
     let b = cfg.batch;
     let (mut bo, mut ba, mut by) = (vec![0f32; b * o], vec![0f32; b * ha], vec![0f32; b]);
+    let mut bf = vec![0usize; b];
     let mut targets = Vec::new();
     let mut losses = Vec::with_capacity(cfg.steps);
     let start = Instant::now();
     for step in 1..=cfg.steps {
         if (step - 1) % cfg.target_interval == 0 {
             let lambda = schedule.at((step - 1) as u64)?;
-            targets = lambda_targets(data, &values_of(&net, &samples.obs, o)?, cfg.gamma, h, lambda)?;
+            targets = lambda_targets(data, &values_of(&net, data, &samples)?, cfg.gamma, h, lambda)?;
         }
         for i in 0..b {
             let k = rng.below(samples.len);
             bo[i * o..(i + 1) * o].copy_from_slice(&samples.obs[k * o..(k + 1) * o]);
             ba[i * ha..(i + 1) * ha].copy_from_slice(&samples.actions[k * ha..(k + 1) * ha]);
             by[i] = targets[k] as f32;
+            bf[i] = samples.frames[k];
         }
         let obs = Tensor::from_slice(&bo, (b, o), &Device::Cpu)?;
         let act = Tensor::from_slice(&ba, (b, ha), &Device::Cpu)?;
         let y = Tensor::from_slice(&by, b, &Device::Cpu)?;
-        let q = net.q_forward(&obs, &act)?;
+        let state = net.state(&obs, &images(data, &bf)?)?;
+        let q = net.q_forward(&state, &act)?;
         let q_loss = (&q - y)?.sqr()?.mean_all()?;
         // DIVL value loss against the detached Q.
-        let logits = net.v_logits(&obs)?;
+        let logits = net.v_logits(&state)?;
         let logp = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
         let v = logp.exp()?.broadcast_mul(&centers)?.sum(1)?;
         let qd: Vec<f64> = q.detach().to_vec1::<f32>()?.into_iter().map(f64::from).collect();
@@ -514,7 +555,7 @@ pub fn train_critic(
     let secs = start.elapsed().as_secs_f64().max(1e-9);
     let spec = CriticSpec {
         dims: Dims { obs_dim: o, act_dim: a, horizon: cfg.horizon, exec_horizon: h },
-        sensors: Default::default(),
+        sensors: sensors_of(data),
     };
     Ok(TrainedCritic { net, spec, report: TrainReport { losses, samples_per_sec: (cfg.steps * b) as f64 / secs } })
 }

@@ -100,5 +100,12 @@ fn camera_models_give_onnxruntime_pythons_outputs_from_the_same_frames() {
         assert_eq!(policy.observation_indices(&layout).unwrap(), [2, 1]);
         let e = policy.observation_indices(&layout[..2]).unwrap_err().to_string();
         assert!(e.contains("`ee.x`"), "{e}");
+        // Bound to that robot, a decision takes the named values from its whole observation.
+        assert!(policy.on_robot(&layout[..2]).is_err());
+        policy.on_robot(&layout).unwrap();
+        let robot_obs = [7.0, f64::from(obs[1]), f64::from(obs[0])];
+        assert_eq!(policy.act_on_robot(&robot_obs, &frames, 5).unwrap(), a);
+        let e = policy.act_on_robot(&robot_obs[..2], &frames, 5).unwrap_err().to_string();
+        assert!(e.contains("has 2 values, its layout 3"), "{e}");
     }
 }

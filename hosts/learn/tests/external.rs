@@ -57,7 +57,7 @@ fn models(dir: &Path, act_dim: usize) -> (Vec<u8>, Vec<u8>) {
     let dims = Dims { obs_dim: O, act_dim, horizon: 4, exec_horizon: 2 };
     let norm = |n| Standardize { mean: vec![0.0; n], inv_std: vec![1.0; n] };
     let actor = ActorNet::new(
-        ActorShape { obs_dim: O, act_dim, horizon: 4, time_embed: 8, hidden: vec![16] },
+        ActorShape { obs_dim: O, act_dim, horizon: 4, time_embed: 8, hidden: vec![16], cameras: vec![] },
         norm(O),
         &DdimConfig::default(),
         1,
@@ -70,8 +70,16 @@ fn models(dir: &Path, act_dim: usize) -> (Vec<u8>, Vec<u8>) {
         action_low: vec![-1.0; act_dim],
         action_high: vec![1.0; act_dim],
     };
-    let shape =
-        CriticShape { obs_dim: O, act_dim, exec_horizon: 2, hidden: vec![16], bins: 11, v_min: 0.0, v_max: 1.0 };
+    let shape = CriticShape {
+        obs_dim: O,
+        act_dim,
+        exec_horizon: 2,
+        hidden: vec![16],
+        bins: 11,
+        v_min: 0.0,
+        v_max: 1.0,
+        cameras: vec![],
+    };
     let critic = CriticNet::new(shape, norm(O), norm(2 * act_dim), 2).unwrap();
     let (a, c) = (
         export_actor(&actor, &spec).unwrap(),

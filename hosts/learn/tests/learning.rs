@@ -218,3 +218,131 @@ fn training_is_reproducible_and_stops_on_nan() {
     let err = train_actor(&data, &ActorConfig { exec_horizon: 5, ..cfg }, &mut |_| {}).unwrap_err();
     assert!(err.to_string().contains("`exec_horizon`"), "{err}");
 }
+
+/// A 16×16 frame, dark but for a bright 3×3 dot centred at `(x, y)` ∈ [−1, 1]² (image
+/// coordinates: x to the right, y down), channel first as a training set holds it.
+fn dot_image(x: f32, y: f32) -> Vec<u8> {
+    const N: usize = 16;
+    let (cx, cy) =
+        (((x + 1.0) * 0.5 * (N - 1) as f32).round() as i64, ((y + 1.0) * 0.5 * (N - 1) as f32).round() as i64);
+    let mut out = vec![20u8; 3 * N * N];
+    for c in 0..3 {
+        for r in 0..N as i64 {
+            for col in 0..N as i64 {
+                if (r - cy).abs() <= 1 && (col - cx).abs() <= 1 {
+                    out[c * N * N + (r * N as i64 + col) as usize] = 230;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The built-in networks see: where to reach is shown only in a camera's image (a dot at the
+/// target), the observation is the same in every frame. The actor trained through its
+/// convolutional encoder puts its chunks near the dot, which it cannot without the image; the
+/// critic trains on the same images; both export to contract 2 (the camera named, the
+/// observation's layout, images shared), load through the contract checks, and are the same
+/// bytes for the same seed.
+#[test]
+fn the_built_in_networks_learn_from_a_cameras_pixels() {
+    use mulligan_learn::CameraInput;
+    use mulligan_payload::pixels::Rgb8;
+    use mulligan_payload::resample::Fit;
+
+    let mut rng = Gaussian::new(77);
+    let (mut episodes, mut images, mut targets) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..120 {
+        let p = [(rng.uniform() * 1.6 - 0.8) as f32, (rng.uniform() * 1.6 - 0.8) as f32];
+        let t = 3;
+        for _ in 0..t {
+            images.extend(dot_image(p[0], p[1]));
+        }
+        let obs = vec![0.5, -0.25].repeat(t);
+        let actions = p.repeat(t);
+        let mut rewards = vec![0.0; t];
+        rewards[t - 1] = 1.0;
+        episodes.push(Episode { obs, actions, rewards, terminated: true, in_d_h: vec![true; t] });
+        targets.push(p);
+    }
+    let camera = CameraInput { name: "agentview".into(), width: 16, height: 16, fit: Fit::Resize };
+    let names = vec!["ee.x".to_string(), "ee.y".to_string()];
+    let data = TrainingSet::new(
+        3,
+        2,
+        episodes
+            .iter()
+            .map(|e| Episode { obs: e.obs.chunks(2).flat_map(|r| [r[0], r[1], 9.0]).collect(), ..e.clone() })
+            .collect(),
+    )
+    .unwrap()
+    .select_observation(&["ee.x".into(), "ee.y".into(), "nut.x".into()], &names)
+    .unwrap()
+    .with_images(vec![camera.clone()], vec![images])
+    .unwrap();
+    assert_eq!((data.obs_dim(), data.obs_layout()), (2, Some(&names[..])));
+    let cfg = ActorConfig {
+        horizon: 2,
+        exec_horizon: 1,
+        hidden: vec![64, 64],
+        time_embed: 8,
+        steps: 600,
+        batch: 64,
+        lr: 2e-3,
+        seed: 3,
+        report_every: 0,
+        ..Default::default()
+    };
+    let a = train_actor(&data, &cfg, &mut |_| {}).unwrap();
+    let ccfg = CriticConfig {
+        horizon: 2,
+        exec_horizon: 1,
+        hidden: vec![16],
+        bins: 11,
+        steps: 30,
+        batch: 32,
+        target_interval: 10,
+        seed: 4,
+        report_every: 0,
+        ..Default::default()
+    };
+    let c = train_critic(&data, &ccfg, &mut |_| {}).unwrap();
+    assert!(c.report.losses.iter().all(|l| l.is_finite()));
+    let abytes = export_actor(&a.net, &a.spec).unwrap();
+    let cbytes = export_critic(&c.net, &c.spec).unwrap();
+    // Deterministic for the seed.
+    let again = train_actor(&data, &ActorConfig { steps: 20, ..cfg.clone() }, &mut |_| {}).unwrap();
+    let twice = train_actor(&data, &ActorConfig { steps: 20, ..cfg.clone() }, &mut |_| {}).unwrap();
+    assert_eq!(export_actor(&again.net, &again.spec).unwrap(), export_actor(&twice.net, &twice.spec).unwrap());
+
+    let rt = common::runtime();
+    let opts = SessionOptions::default();
+    let actor = Actor::from_bytes(&rt, &abytes, &opts, "actor").unwrap();
+    let sensors = &actor.spec().sensors;
+    assert_eq!((sensors.cameras.as_slice(), sensors.obs_layout.as_deref()), (&[camera][..], Some(&names[..])));
+    let critic = Critic::from_bytes(&rt, &cbytes, &opts, "critic").unwrap();
+    let mut policy = Policy::new(actor, Some(critic), &PolicyConfig { samples: 4, inference_steps: 10 }).unwrap();
+    // Held-out dots: the chosen chunk's first action against the dot, and against the mean
+    // target (what an actor blind to the image can do at best).
+    let (mut err, mut blind) = (0.0f64, 0.0f64);
+    let mean = [
+        targets.iter().map(|t| f64::from(t[0])).sum::<f64>() / targets.len() as f64,
+        targets.iter().map(|t| f64::from(t[1])).sum::<f64>() / targets.len() as f64,
+    ];
+    let trials = 20;
+    for i in 0..trials {
+        let p = [(rng.uniform() * 1.6 - 0.8) as f32, (rng.uniform() * 1.6 - 0.8) as f32];
+        let px = dot_image(p[0], p[1]);
+        // Channel first back to rows of RGB pixels, as a camera gives them.
+        let n = 16 * 16;
+        let rgb: Vec<u8> = (0..n).flat_map(|j| [px[j], px[n + j], px[2 * n + j]]).collect();
+        let frame = Rgb8 { width: 16, height: 16, data: rgb };
+        let d = policy.act_seeing(&[0.5, -0.25], &[("agentview", &frame)], i).unwrap();
+        for k in 0..2 {
+            err += (f64::from(d.executed[k]) - f64::from(p[k])).abs();
+            blind += (mean[k] - f64::from(p[k])).abs();
+        }
+    }
+    eprintln!("pixels: mean error {:.3}, blind to the image {:.3}", err / 40.0, blind / 40.0);
+    assert!(err < 0.5 * blind, "mean error {:.3} against {:.3} blind to the image", err / 40.0, blind / 40.0);
+}

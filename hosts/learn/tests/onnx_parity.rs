@@ -1,15 +1,21 @@
 //! The exported ONNX graphs compute the trainer's own forward passes (ONNX Runtime vs candle,
-//! within 1e-4), load through the contract checks, and best-of-N is deterministic per seed.
+//! within 1e-4), with and without cameras (the convolutional encoders and their spatial softmax,
+//! images shared), load through the contract checks, and best-of-N is deterministic per seed.
 
 mod common;
 
 use candle_core::{Device, Tensor};
 use mulligan_learn::contract::Dims;
+use mulligan_learn::contract::ImageBatch;
 use mulligan_learn::ddim::DdimConfig;
 use mulligan_learn::nn::{ActorNet, ActorShape, CriticNet, CriticShape, Standardize};
 use mulligan_learn::onnx::{export_actor, export_critic};
 use mulligan_learn::rng::Gaussian;
-use mulligan_learn::{Actor, ActorSpec, Critic, CriticSpec, Policy, PolicyConfig, PolicyError, SessionOptions};
+use mulligan_learn::{
+    Actor, ActorSpec, CameraInput, Critic, CriticSpec, Policy, PolicyConfig, PolicyError, Sensors, SessionOptions,
+};
+use mulligan_payload::pixels::Rgb8;
+use mulligan_payload::resample::Fit;
 
 const O: usize = 5;
 const A: usize = 3;
@@ -25,7 +31,8 @@ fn norm(dim: usize, seed: u64) -> Standardize {
 }
 
 fn actor() -> (ActorNet, ActorSpec) {
-    let shape = ActorShape { obs_dim: O, act_dim: A, horizon: H, time_embed: 16, hidden: vec![32, 32] };
+    let shape =
+        ActorShape { obs_dim: O, act_dim: A, horizon: H, time_embed: 16, hidden: vec![32, 32], cameras: vec![] };
     let net = ActorNet::new(shape, norm(O, 1), &DdimConfig::default(), 11).unwrap();
     let spec = ActorSpec {
         dims: Dims { obs_dim: O, act_dim: A, horizon: H, exec_horizon: HE },
@@ -46,6 +53,7 @@ fn critic() -> (CriticNet, CriticSpec) {
         bins: 21,
         v_min: 0.0,
         v_max: 1.0,
+        cameras: vec![],
     };
     let net = CriticNet::new(shape, norm(O, 2), norm(HE * A, 3), 12).unwrap();
     (
@@ -81,6 +89,7 @@ fn actor_onnx_matches_candle() {
     let want = net
         .forward(
             &Tensor::from_slice(&obs, (b, O), &dev).unwrap(),
+            &[],
             &Tensor::from_slice(&x, (b, H * A), &dev).unwrap(),
             &Tensor::from_vec(t.iter().map(|&v| v as f32).collect::<Vec<_>>(), b, &dev).unwrap(),
         )
@@ -107,7 +116,7 @@ fn critic_onnx_matches_candle() {
     let dev = Device::Cpu;
     let want = net
         .q_forward(
-            &Tensor::from_slice(&obs, (b, O), &dev).unwrap(),
+            &net.state(&Tensor::from_slice(&obs, (b, O), &dev).unwrap(), &[]).unwrap(),
             &Tensor::from_slice(&a, (b, HE * A), &dev).unwrap(),
         )
         .unwrap()
@@ -115,6 +124,99 @@ fn critic_onnx_matches_candle() {
         .unwrap();
     let d = max_diff(&got, &want);
     assert!(d < 1e-4, "max |ort - candle| = {d}");
+}
+
+/// Two cameras of different sizes (one odd, so the convolutions' sides round), a resize rule.
+fn cameras() -> Vec<CameraInput> {
+    vec![
+        CameraInput { name: "agentview".into(), width: 20, height: 15, fit: Fit::Resize },
+        CameraInput { name: "eye_in_hand".into(), width: 12, height: 12, fit: Fit::Resize },
+    ]
+}
+
+fn seeing_sensors() -> Sensors {
+    Sensors {
+        cameras: cameras(),
+        obs_layout: Some((0..O).map(|i| format!("v{i}")).collect()),
+        image_batch: ImageBatch::Shared,
+    }
+}
+
+/// A camera frame of the camera's input size, its bytes drawn from `seed`.
+fn frame(c: &CameraInput, seed: u64) -> Rgb8 {
+    let mut g = Gaussian::new(seed);
+    let data = (0..c.width * c.height * 3).map(|_| (g.uniform() * 256.0) as u8).collect();
+    Rgb8 { width: c.width, height: c.height, data }
+}
+
+/// The frames repeated for a batch of `b` as candle takes them (f32 0..=255, channel first).
+fn image_tensors(frames: &[Rgb8], b: usize) -> Vec<Tensor> {
+    frames
+        .iter()
+        .map(|f| {
+            let chw = f.to_chw();
+            let rows: Vec<f32> = (0..b).flat_map(|_| chw.iter().map(|&v| f32::from(v))).collect();
+            Tensor::from_vec(rows, (b, 3, f.height as usize, f.width as usize), &Device::Cpu).unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn networks_that_see_match_onnx_runtime_with_images_shared() {
+    let rt = common::runtime();
+    let dev = Device::Cpu;
+    let shape = ActorShape { obs_dim: O, act_dim: A, horizon: H, time_embed: 16, hidden: vec![32], cameras: cameras() };
+    let net = ActorNet::new(shape, norm(O, 1), &DdimConfig::default(), 21).unwrap();
+    let spec = ActorSpec { sensors: seeing_sensors(), ..actor().1 };
+    let bytes = export_actor(&net, &spec).unwrap();
+    let mut ort_actor = Actor::from_bytes(&rt, &bytes, &SessionOptions::default(), "actor").unwrap();
+    assert_eq!(ort_actor.spec(), &spec);
+    let frames: Vec<Rgb8> = cameras().iter().enumerate().map(|(k, c)| frame(c, 50 + k as u64)).collect();
+    let given: Vec<(&str, &Rgb8)> = vec![("eye_in_hand", &frames[1]), ("agentview", &frames[0])];
+    let b = 5;
+    ort_actor.set_frames(&given, b).unwrap();
+    let obs = randn(b * O, 22);
+    let x = randn(b * H * A, 23);
+    let t: Vec<i64> = (0..b as i64).map(|i| i * 17 % 100).collect();
+    let got = ort_actor.predict_noise(&obs, &x, &t).unwrap();
+    let want = net
+        .forward(
+            &Tensor::from_slice(&obs, (b, O), &dev).unwrap(),
+            &image_tensors(&frames, b),
+            &Tensor::from_slice(&x, (b, H * A), &dev).unwrap(),
+            &Tensor::from_vec(t.iter().map(|&v| v as f32).collect::<Vec<_>>(), b, &dev).unwrap(),
+        )
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
+    let d = max_diff(&got, &want);
+    assert!(d < 1e-4, "actor: max |ort - candle| = {d}");
+    // The images matter: another agentview frame changes the prediction.
+    let other = frame(&cameras()[0], 99);
+    ort_actor.set_frames(&[("agentview", &other), ("eye_in_hand", &frames[1])], b).unwrap();
+    let changed = ort_actor.predict_noise(&obs, &x, &t).unwrap();
+    assert!(max_diff(&changed, &got) > 1e-4, "the agentview frame does not reach the output");
+
+    let cshape = CriticShape { cameras: cameras(), ..critic().0.shape };
+    let cnet = CriticNet::new(cshape, norm(O, 2), norm(HE * A, 3), 22).unwrap();
+    let cspec = CriticSpec { sensors: seeing_sensors(), ..critic().1 };
+    let cbytes = export_critic(&cnet, &cspec).unwrap();
+    let mut c = Critic::from_bytes(&rt, &cbytes, &SessionOptions::default(), "critic").unwrap();
+    c.set_frames(&given, b).unwrap();
+    let a = randn(b * HE * A, 24);
+    let got = c.q(&obs, &a).unwrap();
+    let state = cnet.state(&Tensor::from_slice(&obs, (b, O), &dev).unwrap(), &image_tensors(&frames, b)).unwrap();
+    let want =
+        cnet.q_forward(&state, &Tensor::from_slice(&a, (b, HE * A), &dev).unwrap()).unwrap().to_vec1::<f32>().unwrap();
+    let d = max_diff(&got, &want);
+    assert!(d < 1e-4, "critic: max |ort - candle| = {d}");
+    // A whole decision with both, images given once.
+    let mut p = Policy::new(ort_actor, Some(c), &PolicyConfig { samples: 4, inference_steps: 3 }).unwrap();
+    let d1 = p.act_seeing(&randn(O, 25), &given, 3).unwrap();
+    assert_eq!(d1, p.act_seeing(&randn(O, 25), &given, 3).unwrap());
+    assert_eq!(d1.q.len(), 4);
 }
 
 #[test]
