@@ -161,6 +161,16 @@ pub struct TrainConfig {
     pub batch: usize,
     /// Hidden layer widths of both networks.
     pub hidden: Vec<usize>,
+    /// The observation values the built-in networks take, by the robot's names for them
+    /// (`mulligan campaign config` shows the simulator's); absent: the whole observation. A
+    /// policy that sees names its proprioception here and leaves the objects' poses out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub obs: Option<Vec<String>>,
+    /// Cameras the built-in networks see, each through a small convolutional encoder of its own
+    /// (`[[train.cameras]]`; `hosts/learn/MODELS.md`, "The built-in networks"); the robot must
+    /// record them (`[[sim.cameras]]`, `[[ros2.cameras]]`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub cameras: Vec<TrainCamera>,
     /// An external trainer instead of the built-in one (`hosts/learn/MODELS.md`, "External
     /// trainers"): a shell command run per arm and round in `models/train/<round>-<arm>/` on that
     /// arm's training data; its models are checked against the contract before they deploy. The
@@ -171,6 +181,27 @@ pub struct TrainConfig {
     /// (minutes, 1..=10080; default [`DEFAULT_TRAIN_TIMEOUT_MINUTES`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub timeout_minutes: Option<u64>,
+}
+
+/// A camera the built-in networks see: the robot's camera `name`, its frames made
+/// `width × height` by `fit`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainCamera {
+    /// The robot's camera.
+    pub name: String,
+    /// Columns the encoder takes (8..=256).
+    pub width: u32,
+    /// Rows the encoder takes (8..=256).
+    pub height: u32,
+    /// How a frame of another size is made this one: `resize` (the default), `center_crop`
+    /// or `exact`.
+    #[serde(default = "default_fit")]
+    pub fit: String,
+}
+
+fn default_fit() -> String {
+    "resize".into()
 }
 
 /// The external trainer's default timeout: 12 hours.
@@ -439,6 +470,35 @@ impl Config {
         if t.hidden.is_empty() || t.hidden.iter().any(|&h| h == 0 || h > 4096) {
             return Err(bad("train.hidden", "needs 1 or more layers of 1..=4096 units"));
         }
+        for (i, c) in t.cameras.iter().enumerate() {
+            let field = |f: &str| format!("train.cameras[{i}].{f}");
+            if t.cameras[..i].iter().any(|o| o.name == c.name) {
+                return Err(bad(&field("name"), format!("{:?} is listed twice", c.name)));
+            }
+            for (f, v) in [("width", c.width), ("height", c.height)] {
+                if !(8..=256).contains(&v) {
+                    return Err(bad(&field(f), format!("must be in 8..=256 pixels, got {v}")));
+                }
+            }
+            if mulligan_payload::resample::Fit::parse(&c.fit).is_none() {
+                return Err(bad(&field("fit"), format!("{:?} is not resize, center_crop or exact", c.fit)));
+            }
+        }
+        if let Some(names) = &t.obs {
+            if names.is_empty() {
+                return Err(bad("train.obs", "names no value (leave it out for the whole observation)"));
+            }
+            if let Some(i) = (0..names.len()).find(|&i| names[..i].contains(&names[i])) {
+                return Err(bad(&format!("train.obs[{i}]"), format!("{:?} is named twice", names[i])));
+            }
+        }
+        if t.command.is_some() && (t.obs.is_some() || !t.cameras.is_empty()) {
+            let f = if t.obs.is_some() { "train.obs" } else { "train.cameras" };
+            return Err(bad(
+                f,
+                "is for the built-in trainer: an external train.command says what its models see in their metadata",
+            ));
+        }
         if let Some(m) = t.timeout_minutes {
             if t.command.is_none() {
                 return Err(bad("train.timeout_minutes", "is for an external train.command only"));
@@ -537,6 +597,24 @@ mod tests {
         };
         assert_eq!(timeout("timeout_minutes = 5").unwrap_err(), "train.timeout_minutes", "no command");
         assert_eq!(timeout("command = \"t\"\ntimeout_minutes = 0").unwrap_err(), "train.timeout_minutes");
+        // What the built-in networks see.
+        let camera =
+            |extra: &str| format!("\n[[train.cameras]]\nname = \"agentview\"\nwidth = 48\nheight = 48\n{extra}");
+        let seeing = |obs: &str, cams: &str| {
+            let text = DEFAULT.replacen("hidden = [128, 128]", &format!("hidden = [128, 128]\n{obs}"), 1);
+            let at = text.find("\n# robot = \"franka-ros2\" only").unwrap();
+            Config::parse(&format!("{}{cams}{}", &text[..at], &text[at..])).map_err(|e| e.field)
+        };
+        let ok = seeing("obs = [\"ee.x\", \"gripper.width\"]", &camera("fit = \"center_crop\"")).unwrap();
+        assert_eq!(ok.train.obs.as_deref().map(<[String]>::len), Some(2));
+        assert_eq!((ok.train.cameras[0].width, ok.train.cameras[0].fit.as_str()), (48, "center_crop"));
+        assert_eq!(seeing("", &camera("")).unwrap().train.cameras[0].fit, "resize");
+        assert_eq!(seeing("obs = []", "").unwrap_err(), "train.obs");
+        assert_eq!(seeing("obs = [\"ee.x\", \"ee.x\"]", "").unwrap_err(), "train.obs[1]");
+        assert_eq!(seeing("", &camera("fit = \"stretch\"")).unwrap_err(), "train.cameras[0].fit");
+        assert_eq!(seeing("", &camera("").replace("width = 48", "width = 4")).unwrap_err(), "train.cameras[0].width");
+        assert_eq!(seeing("", &format!("{}{}", camera(""), camera(""))).unwrap_err(), "train.cameras[1].name");
+        assert_eq!(seeing("command = \"t\"\nobs = [\"ee.x\"]", "").unwrap_err(), "train.obs");
     }
 
     /// The default configuration on the Franka over ROS 2, with `ros2` appended.

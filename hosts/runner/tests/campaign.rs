@@ -735,14 +735,78 @@ fn a_policy_seeing_cameras_and_proprioception_alone_runs_and_reranks() {
     for needle in ["mulligan.cameras", "image.agentview", "image.eye_in_hand", "mulligan.obs_layout"] {
         assert!(actor.windows(needle.len()).any(|w| w == needle.as_bytes()), "the actor lacks {needle}");
     }
-    // Every policy query is recorded with its best-of-N scores: none in round 1, N = 4 in round 2.
     let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+    policy_queries_rerank_in_round_2(&store);
+    // Without the wrist camera in the simulator, the first episode the policy drives stops.
+    std::fs::write(&cfg, format!("{text}{}", &cameras[..cameras.rfind("[[sim.cameras]]").unwrap()])).unwrap();
+    let bad = tmp.path().join("blind");
+    let o = command(&["campaign", "run", "--dir", bad.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.code() == Some(2) && err.contains("camera `eye_in_hand`"), "{}: {err}", o.status);
+}
+
+/// The built-in trainer's networks see (`[[train.cameras]]`, `train.obs`): a campaign whose actor
+/// and critic take the two rendered cameras through their convolutional encoders and the
+/// proprioception by name, no object poses, trains, deploys and reranks them (N = 4 in round
+/// 2); every recording's header names the observation's values. A camera the simulator does not
+/// render, or a value its observation lacks, is refused before any episode, naming the field.
+#[test]
+fn the_built_in_trainer_learns_from_the_cameras_and_proprioception_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let proprio = r#"["ee.x", "ee.y", "ee.z", "ee.qw", "ee.qx", "ee.qy", "ee.qz", "gripper.width", "gripper.command"]"#;
+    let text = with_arms(r#"["hil-idql+mulligan"]"#)
+        .replace("evaluation = 4", "evaluation = 2")
+        .replace("hidden = [32, 32]", &format!("hidden = [32, 32]\nobs = {proprio}"));
+    let seeing = "\n[[train.cameras]]\nname = \"agentview\"\nwidth = 24\nheight = 24\n\n[[train.cameras]]\nname = \"eye_in_hand\"\nwidth = 24\nheight = 24\nfit = \"exact\"\n";
+    let cameras = "\n[sim]\n[[sim.cameras]]\nname = \"agentview\"\nwidth = 32\nheight = 32\n\n[[sim.cameras]]\nname = \"eye_in_hand\"\nwidth = 24\nheight = 24\n";
+    let cfg = tmp.path().join("seeing.toml");
+    std::fs::write(&cfg, format!("{text}{seeing}{cameras}")).unwrap();
+    let dir = tmp.path().join("seeing");
+    let d = dir.to_str().unwrap();
+    ok(command(&["campaign", "run", "--dir", d, "--config", cfg.to_str().unwrap(), "--progress", "quiet"])
+        .output()
+        .unwrap());
+    for model in ["actor", "critic"] {
+        let bytes = std::fs::read(dir.join(format!("models/r2-hil-idql-mulligan-{model}.onnx"))).unwrap();
+        let layout: Vec<String> = serde_json::from_str(proprio).unwrap();
+        let layout = serde_json::to_string(&layout).unwrap();
+        for needle in ["image.agentview", "image.eye_in_hand", "mulligan.obs_layout", &layout, "Conv"] {
+            assert!(bytes.windows(needle.len()).any(|w| w == needle.as_bytes()), "the {model} lacks {needle}");
+        }
+    }
+    let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+    policy_queries_rerank_in_round_2(&store);
+    for e in store.episodes().unwrap().into_iter().filter(|e| e.finished.is_some()) {
+        let names = mulligan_store::dataset::recording(&store, &e).unwrap().unwrap().observation_layout().unwrap();
+        assert!(names.len() > 9 && names[8] == "gripper.command", "episode {}: {names:?}", e.id.0);
+    }
+    // Refused before any episode: a camera the simulator does not render, a value it lacks.
+    for (bad, field) in [
+        (seeing.replace("\"eye_in_hand\"", "\"birdseye\""), "train.cameras[1].name"),
+        (seeing.to_string(), "train.obs[1]"),
+    ] {
+        let text = if field == "train.obs[1]" { text.replace("\"ee.y\"", "\"ee.w\"") } else { text.clone() };
+        std::fs::write(&cfg, format!("{text}{bad}{cameras}")).unwrap();
+        let other = tmp.path().join(field);
+        let o = command(&["campaign", "run", "--dir", other.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.code() == Some(2) && err.contains(field), "{}: {err}", o.status);
+    }
+}
+
+/// Every policy query of the campaign in `store` is recorded with its best-of-N scores: none in
+/// round 1, N = 4 in round 2, and both rounds have queries.
+fn policy_queries_rerank_in_round_2(store: &mulligan_store::Store) {
     let rounds = store.rounds().unwrap();
     let mut queries = [0usize; 3];
     for e in store.episodes().unwrap().into_iter().filter(|e| e.finished.is_some()) {
-        let rec = mulligan_store::dataset::recording(&store, &e).unwrap().unwrap();
+        let rec = mulligan_store::dataset::recording(store, &e).unwrap().unwrap();
         let round = rounds.iter().find(|r| r.id == e.round).unwrap().index as usize;
-        for m in mulligan_store::mcap_reader::messages(&rec.bytes).unwrap() {
+        for m in rec.messages().unwrap() {
             if m.topic == "/mulligan/action_chunk" {
                 let chunk: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
                 let scores = chunk["bon_scores"].as_array().unwrap().len();
@@ -752,14 +816,6 @@ fn a_policy_seeing_cameras_and_proprioception_alone_runs_and_reranks() {
         }
     }
     assert!(queries[1] > 0 && queries[2] > 0, "policy queries per round: {queries:?}");
-    // Without the wrist camera in the simulator, the first episode the policy drives stops.
-    std::fs::write(&cfg, format!("{text}{}", &cameras[..cameras.rfind("[[sim.cameras]]").unwrap()])).unwrap();
-    let bad = tmp.path().join("blind");
-    let o = command(&["campaign", "run", "--dir", bad.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.code() == Some(2) && err.contains("camera `eye_in_hand`"), "{}: {err}", o.status);
 }
 
 /// The venv's Python (`MULLIGAN_PYTHON`, else the project's `.venv`).
@@ -871,6 +927,7 @@ fn exports_as_a_lerobot_dataset(tmp: &Path, campaign: &Path) {
         .unwrap();
     assert!(check.status.success(), "{}", String::from_utf8_lossy(&check.stderr));
     let counts: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
+    assert_eq!(counts["state_names"], true, "info.json names the state's values: {counts}");
     // Read back in Rust: every episode's frames, sources, observations and actions exactly.
     let store = mulligan_store::Store::open_read_only(&db).unwrap();
     let (fps, read) = mulligan_lerobot::read(&out).unwrap();

@@ -138,16 +138,22 @@ impl Campaign<'_> {
             let frameless = robot.frameless();
             let cameras = robot.recorder_cameras();
             let operator_labels = robot.operator_labels();
+            if let Err(e) = super::train::check_robot(&self.config, robot.observation_layout(), &cameras) {
+                let _ = robot.stop();
+                return Err(e);
+            }
             // What the policy sees: the observation values its models name (by the robot's
             // layout) and the latest frames of their cameras; checked before anything is recorded.
-            let mut seeing = match policy.as_deref() {
+            let mut seeing = match policy.as_deref_mut() {
                 Some(p) if runner_acts => {
                     let age = max_frame_age.unwrap_or(2.0 * robot.control_period());
-                    let names: Vec<&str> = p.cameras().iter().map(|c| c.name.as_str()).collect();
                     let made = p
-                        .observation_indices(robot.observation_layout())
+                        .on_robot(robot.observation_layout())
                         .map_err(|e| Failure::input(format!("the policy cannot run on this robot: {e}")))
-                        .and_then(|index| Ok((index, Vision::new(&names, &cameras, age)?)));
+                        .and_then(|()| {
+                            let names: Vec<&str> = p.cameras().iter().map(|c| c.name.as_str()).collect();
+                            Vision::new(&names, &cameras, age)
+                        });
                     match made {
                         Ok(v) => Some(v),
                         Err(e) => {
@@ -174,7 +180,11 @@ impl Campaign<'_> {
                 initial_state: json!(state),
                 mcap_path: path.to_string_lossy().into_owned(),
             };
-            let options = RecorderOptions { cameras: cameras.clone(), ..RecorderOptions::default() };
+            let options = RecorderOptions {
+                cameras: cameras.clone(),
+                observation_layout: robot.observation_layout().to_vec(),
+                ..RecorderOptions::default()
+            };
             let mut rec =
                 Recorder::start(&mut self.store, &new, &self.info.id, &self.info.version, &options).map_err(other)?;
             let started = std::time::Instant::now();
@@ -192,12 +202,12 @@ impl Campaign<'_> {
                     }
                     rec.record(ns(obs.time), Record::Observation { step: step_index, values: obs.values.clone() })
                         .map_err(other)?;
-                    pass_records(&mut *robot, &mut rec, console.as_ref(), &cameras, seeing.as_mut().map(|s| &mut s.1))?;
+                    pass_records(&mut *robot, &mut rec, console.as_ref(), &cameras, seeing.as_mut())?;
                     let steps = match (robot.controller(), policy.as_deref_mut()) {
                         (FrameSource::Policy, Some(policy)) => {
                             // Frames come on their own clock (a real robot's cameras): the first
                             // query of an episode waits a little for each camera's first frame.
-                            if let Some((_, vision)) = &mut seeing {
+                            if let Some(vision) = &mut seeing {
                                 let deadline = std::time::Instant::now() + FIRST_FRAMES;
                                 while vision.missing() && std::time::Instant::now() < deadline {
                                     std::thread::sleep(std::time::Duration::from_millis(2));
@@ -210,28 +220,14 @@ impl Campaign<'_> {
                                     )?;
                                 }
                             }
-                            let (o, frames) = match &seeing {
-                                Some((index, vision)) => {
-                                    let o = index
-                                        .iter()
-                                        .map(|&i| obs.values.get(i).map(|&v| v as f32))
-                                        .collect::<Option<Vec<f32>>>()
-                                        .ok_or_else(|| {
-                                            Failure::other(format!(
-                                                "the robot's observation has {} values, its layout {}",
-                                                obs.values.len(),
-                                                robot.observation_layout().len()
-                                            ))
-                                        })?;
-                                    let frames =
-                                        if vision.is_empty() { Vec::new() } else { vision.frames(ns(obs.time))? };
-                                    (o, frames)
-                                }
-                                None => (obs.values.iter().map(|&v| v as f32).collect(), Vec::new()),
+                            let frames = match &seeing {
+                                Some(vision) if !vision.is_empty() => vision.frames(ns(obs.time))?,
+                                _ => Vec::new(),
                             };
                             let views: Vec<mulligan_learn::Frame> =
                                 frames.iter().map(|(n, f)| (n.as_str(), f)).collect();
-                            let decision = policy.act_seeing(&o, &views, episode_seed ^ step_index).map_err(other)?;
+                            let decision =
+                                policy.act_on_robot(&obs.values, &views, episode_seed ^ step_index).map_err(other)?;
                             let dim = Action::DIM;
                             let actions: Vec<Action> = decision
                                 .executed
@@ -321,7 +317,7 @@ impl Campaign<'_> {
                             c.tick(step_index, s.source);
                         }
                     }
-                    pass_records(&mut *robot, &mut rec, console.as_ref(), &cameras, seeing.as_mut().map(|s| &mut s.1))?;
+                    pass_records(&mut *robot, &mut rec, console.as_ref(), &cameras, seeing.as_mut())?;
                     if console.as_ref().is_some_and(Console::abort_requested) {
                         aborted = true;
                         return Ok(());

@@ -36,7 +36,7 @@ impl Campaign<'_> {
             let job = super::train::job(command, &self.config, round, seed, critic);
             return super::train::external(&self.store, episodes, &work, &job, progress);
         }
-        let set = super::train::training_set(&self.store, episodes)?;
+        let set = super::train::training_set(&self.store, episodes, &self.config)?;
         let set = match imitate {
             Imitate::HumanFrames => set,
             Imitate::Everything => set.imitate_whole_episodes(|_| true),

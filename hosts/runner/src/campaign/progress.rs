@@ -29,7 +29,13 @@ pub struct Progress {
     run: usize,
     started: Instant,
     tty: bool,
+    /// When the last training progress line or event was written (at most one per
+    /// [`TRAINING_EVERY`], so long training shows it is alive without flooding the log).
+    training_shown: Option<Instant>,
 }
+
+/// How often long training is reported, at most (`json` events; `bar` lines off a terminal).
+pub const TRAINING_EVERY: std::time::Duration = std::time::Duration::from_secs(10);
 
 impl Progress {
     /// A reporter in `mode`.
@@ -45,6 +51,7 @@ impl Progress {
             run: 0,
             started: Instant::now(),
             tty: std::io::stderr().is_terminal(),
+            training_shown: None,
         }
     }
 
@@ -114,13 +121,50 @@ impl Progress {
 
     /// Training progress of `model`.
     pub fn training(&mut self, model: &str, step: usize, steps: usize, loss: f64) {
-        match self.mode {
-            Mode::Bar if self.tty => {
-                let _ = write!(std::io::stderr().lock(), "\r\x1b[2Kround {} · {:<28} {model} step {step}/{steps} · loss {loss:.4}", self.round, self.phase);
-            }
-            Mode::Json if step == steps => self.json(serde_json::json!({ "event": "trained", "round": self.round, "phase": self.phase, "model": model, "steps": steps, "loss": loss })),
-            _ => {}
+        if self.mode == Mode::Bar && self.tty {
+            let _ = write!(
+                std::io::stderr().lock(),
+                "\r\x1b[2Kround {} · {:<28} {model} step {step}/{steps} · loss {loss:.4}",
+                self.round,
+                self.phase
+            );
+            return;
         }
+        let Some(event) = self.training_event(model, step, steps, loss, Instant::now()) else { return };
+        match self.mode {
+            Mode::Json => self.json(event),
+            Mode::Bar => {
+                eprintln!("round {} · {} · {model} step {step}/{steps} · loss {loss:.4}", self.round, self.phase)
+            }
+            Mode::Quiet => {}
+        }
+    }
+
+    /// The training event to show at `now`, if any: `trained` at the last step, `training` at
+    /// most once per [`TRAINING_EVERY`] before it (the first after [`TRAINING_EVERY`] of it).
+    fn training_event(
+        &mut self,
+        model: &str,
+        step: usize,
+        steps: usize,
+        loss: f64,
+        now: Instant,
+    ) -> Option<serde_json::Value> {
+        let (round, phase) = (self.round, &self.phase);
+        if step == steps {
+            self.training_shown = None;
+            return Some(
+                serde_json::json!({ "event": "trained", "round": round, "phase": phase, "model": model, "steps": steps, "loss": loss }),
+            );
+        }
+        let since = *self.training_shown.get_or_insert(now);
+        if now.duration_since(since) < TRAINING_EVERY {
+            return None;
+        }
+        self.training_shown = Some(now);
+        Some(
+            serde_json::json!({ "event": "training", "round": round, "phase": phase, "model": model, "step": step, "steps": steps, "loss": loss }),
+        )
     }
 
     /// A remark worth a line.
@@ -176,4 +220,25 @@ fn is_zero(v: &u64) -> bool {
 
 fn purpose_name<S: serde::Serializer>(p: &EpisodePurpose, s: S) -> Result<S::Ok, S::Error> {
     s.serialize_str(p.as_str())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn long_training_is_reported_every_ten_seconds_and_at_its_end() {
+        let mut p = Progress::new(Mode::Json);
+        let t0 = Instant::now();
+        let at = |s: u64| t0 + std::time::Duration::from_secs(s);
+        assert_eq!(p.training_event("actor", 50, 1000, 0.5, at(0)), None);
+        assert_eq!(p.training_event("actor", 100, 1000, 0.5, at(9)), None);
+        let e = p.training_event("actor", 150, 1000, 0.4, at(10)).unwrap();
+        assert_eq!((e["event"].as_str(), e["step"].as_u64()), (Some("training"), Some(150)));
+        assert_eq!(p.training_event("actor", 200, 1000, 0.4, at(15)), None);
+        assert!(p.training_event("actor", 250, 1000, 0.4, at(20)).is_some());
+        assert_eq!(p.training_event("actor", 1000, 1000, 0.3, at(21)).unwrap()["event"], "trained");
+        // The next model starts its own clock.
+        assert_eq!(p.training_event("critic", 50, 100, 0.9, at(40)), None);
+    }
 }

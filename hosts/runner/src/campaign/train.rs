@@ -6,9 +6,12 @@
 
 use std::path::Path;
 
+use mulligan_learn::CameraInput;
 use mulligan_learn::data::TrainingSet;
 use mulligan_learn::external::{ExternalJob, run_external};
 use mulligan_learn::train::{ActorConfig, CriticConfig, train_actor, train_critic};
+use mulligan_payload::resample::Fit;
+use mulligan_store::recorder::Camera;
 use mulligan_store::store::{Episode, Store};
 
 use super::config::Config;
@@ -16,9 +19,45 @@ use super::progress::Progress;
 use crate::Context;
 use crate::Failure;
 
-/// The training set of `episodes` (finished episodes of the store).
-pub fn training_set(store: &Store, episodes: &[Episode]) -> Result<TrainingSet, Failure> {
-    TrainingSet::from_episodes(store, episodes).or_other(|| "training data")
+/// The training set of `episodes` (finished episodes of the store): with the images of the
+/// cameras `train.cameras` names and only the observation values `train.obs` names, if any.
+pub fn training_set(store: &Store, episodes: &[Episode], config: &Config) -> Result<TrainingSet, Failure> {
+    let t = &config.train;
+    if t.cameras.is_empty() && t.obs.is_none() {
+        return TrainingSet::from_episodes(store, episodes).or_other(|| "training data");
+    }
+    let mut cameras = Vec::with_capacity(t.cameras.len());
+    for (i, c) in t.cameras.iter().enumerate() {
+        let fit = Fit::parse(&c.fit).ok_or_else(|| Failure::input(format!("train.cameras[{i}].fit: {:?}", c.fit)))?;
+        cameras.push(CameraInput { name: c.name.clone(), width: c.width, height: c.height, fit });
+    }
+    TrainingSet::from_episodes_seeing(store, episodes, &cameras, t.obs.as_deref()).or_other(|| "training data")
+}
+
+/// Whether a robot with observation `layout` and `cameras` records what the built-in networks
+/// are to see (`train.obs`, `train.cameras`): checked before each episode is recorded, so a
+/// campaign that could not train on its episodes stops before the first, naming the field.
+pub fn check_robot(config: &Config, layout: &[String], cameras: &[Camera]) -> Result<(), Failure> {
+    let t = &config.train;
+    for (i, name) in t.obs.iter().flatten().enumerate() {
+        if !layout.contains(name) {
+            return Err(Failure::input(format!(
+                "train.obs[{i}]: the robot's observation has no {name:?} (it has: {})",
+                layout.join(", ")
+            )));
+        }
+    }
+    for (i, c) in t.cameras.iter().enumerate() {
+        if !cameras.iter().any(|r| r.name == c.name) {
+            let have: Vec<&str> = cameras.iter().map(|r| r.name.as_str()).collect();
+            return Err(Failure::input(format!(
+                "train.cameras[{i}].name: the robot records no camera {:?} (its cameras: [{}]; mujoco-sim: [[sim.cameras]], franka-ros2: [[ros2.cameras]])",
+                c.name,
+                have.join(", ")
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// Trains the actor and returns its ONNX bytes.

@@ -54,18 +54,28 @@ impl Vision {
         self.latest.iter().any(Option::is_none)
     }
 
-    /// Keeps `record` if it is a frame of a camera the policy takes (logged at `t`).
+    /// Keeps `record` if it is a frame of a camera the policy takes (logged at `t`): copied into
+    /// the camera's slot, whose buffers are reused from frame to frame (the record itself goes on
+    /// to the recorder).
     pub(crate) fn keep(&mut self, t: u64, record: &Record) {
-        let (camera, frame) = match record {
-            Record::Image { camera, image } => (*camera, Latest::Raw(image.clone())),
-            Record::CompressedImage { camera, image } => (*camera, Latest::Compressed(image.clone())),
+        let camera = match record {
+            Record::Image { camera, .. } | Record::CompressedImage { camera, .. } => *camera,
             _ => return,
         };
-        for ((_, index), slot) in self.cameras.iter().zip(&mut self.latest) {
-            if *index == camera {
-                *slot = Some((t, frame));
-                return;
+        let Some(k) = self.cameras.iter().position(|(_, index)| *index == camera) else { return };
+        let slot = &mut self.latest[k];
+        match (slot, record) {
+            (Some((at, Latest::Raw(kept))), Record::Image { image, .. }) => {
+                *at = t;
+                kept.clone_from(image);
             }
+            (Some((at, Latest::Compressed(kept))), Record::CompressedImage { image, .. }) => {
+                *at = t;
+                kept.clone_from(image);
+            }
+            (slot, Record::Image { image, .. }) => *slot = Some((t, Latest::Raw(image.clone()))),
+            (slot, Record::CompressedImage { image, .. }) => *slot = Some((t, Latest::Compressed(image.clone()))),
+            _ => {}
         }
     }
 
@@ -129,6 +139,14 @@ mod tests {
         v.keep(0, &raw(3));
         assert!(!v.missing());
         v.keep(50_000_000, &raw(9));
+        // The slot's buffer is reused, not replaced.
+        let kept = |v: &Vision| match &v.latest[0] {
+            Some((_, Latest::Raw(im))) => im.data.as_ptr(),
+            _ => std::ptr::null(),
+        };
+        let before = kept(&v);
+        v.keep(50_000_000, &raw(9));
+        assert_eq!(kept(&v), before);
         // A frame of a camera the policy does not take is not kept.
         v.keep(60_000_000, &Record::Image { camera: 0, image: Image::default() });
         let f = v.frames(100_000_000).unwrap();
