@@ -10,8 +10,10 @@
 
 use crate::pixels::{PixelError, Rgb8};
 
-/// How a frame becomes the size a model takes (`resize` in a camera of `mulligan.cameras`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// How a frame becomes the size a model takes (`resize` in a camera of `mulligan.cameras`,
+/// `fit` in a campaign's `[[train.cameras]]`; the same names through serde).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Fit {
     /// The frame must already be the model's size.
     Exact,

@@ -4,6 +4,7 @@
 //! checked with an error naming it; the embedded default is a small SQUARE-BROAD campaign that
 //! runs in minutes on two cores.
 
+use mulligan_payload::resample::Fit;
 use serde::{Deserialize, Serialize};
 
 /// The embedded default configuration (what `mulligan campaign run` uses without `--config`).
@@ -197,11 +198,11 @@ pub struct TrainCamera {
     /// How a frame of another size is made this one: `resize` (the default), `center_crop`
     /// or `exact`.
     #[serde(default = "default_fit")]
-    pub fit: String,
+    pub fit: Fit,
 }
 
-fn default_fit() -> String {
-    "resize".into()
+fn default_fit() -> Fit {
+    Fit::Resize
 }
 
 /// The external trainer's default timeout: 12 hours.
@@ -480,9 +481,6 @@ impl Config {
                     return Err(bad(&field(f), format!("must be in 8..=256 pixels, got {v}")));
                 }
             }
-            if mulligan_payload::resample::Fit::parse(&c.fit).is_none() {
-                return Err(bad(&field("fit"), format!("{:?} is not resize, center_crop or exact", c.fit)));
-            }
         }
         if let Some(names) = &t.obs {
             if names.is_empty() {
@@ -607,8 +605,8 @@ mod tests {
         };
         let ok = seeing("obs = [\"ee.x\", \"gripper.width\"]", &camera("fit = \"center_crop\"")).unwrap();
         assert_eq!(ok.train.obs.as_deref().map(<[String]>::len), Some(2));
-        assert_eq!((ok.train.cameras[0].width, ok.train.cameras[0].fit.as_str()), (48, "center_crop"));
-        assert_eq!(seeing("", &camera("")).unwrap().train.cameras[0].fit, "resize");
+        assert_eq!((ok.train.cameras[0].width, ok.train.cameras[0].fit), (48, Fit::CenterCrop));
+        assert_eq!(seeing("", &camera("")).unwrap().train.cameras[0].fit, Fit::Resize);
         assert_eq!(seeing("obs = []", "").unwrap_err(), "train.obs");
         assert_eq!(seeing("obs = [\"ee.x\", \"ee.x\"]", "").unwrap_err(), "train.obs[1]");
         assert_eq!(seeing("", &camera("fit = \"stretch\"")).unwrap_err(), "train.cameras[0].fit");

@@ -41,6 +41,37 @@ fn check_image_bytes(frames: usize, cameras: &[CameraInput]) -> Result<(), DataE
     Ok(())
 }
 
+/// One training episode of a recording's `frames` (not empty), every frame's observation and
+/// action sizes checked against `dims` (the first frame's, set if `None`).
+fn episode_of(
+    frames: &[mulligan_store::dataset::Frame],
+    dims: &mut Option<(usize, usize)>,
+) -> Result<Episode, DataError> {
+    let mut e = Episode { obs: vec![], actions: vec![], rewards: vec![], terminated: false, in_d_h: vec![] };
+    for f in frames {
+        let (od, ad) = *dims.get_or_insert((f.observation.len(), f.action.len()));
+        let at = || format!("episode {} step {}", f.episode.0, f.step);
+        if f.observation.len() != od {
+            return Err(invalid(
+                format!("{}: observation", at()),
+                format!("has {} values, earlier frames {od}", f.observation.len()),
+            ));
+        }
+        if f.action.len() != ad {
+            return Err(invalid(
+                format!("{}: action", at()),
+                format!("has {} values, earlier frames {ad}", f.action.len()),
+            ));
+        }
+        e.obs.extend(f.observation.iter().map(|&v| v as f32));
+        e.actions.extend(f.action.iter().map(|&v| v as f32));
+        e.rewards.push(f.reward);
+        e.in_d_h.push(f.in_d_h);
+        e.terminated = f.terminated;
+    }
+    Ok(e)
+}
+
 /// Errors building a training set.
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
@@ -229,42 +260,7 @@ impl TrainingSet {
     /// The frames of `episodes` (finished ones; others contribute nothing), grouped by episode:
     /// a campaign trains each arm on its own episodes and the shared demonstrations.
     pub fn from_episodes(store: &Store, episodes: &[mulligan_store::store::Episode]) -> Result<Self, DataError> {
-        let mut out: Vec<Episode> = Vec::new();
-        let mut dims: Option<(usize, usize)> = None;
-        for ep in episodes {
-            let frames = mulligan_store::dataset::episode_frames(store, ep)?;
-            if frames.is_empty() {
-                continue;
-            }
-            let mut e = Episode { obs: vec![], actions: vec![], rewards: vec![], terminated: false, in_d_h: vec![] };
-            for f in frames {
-                let (od, ad) = *dims.get_or_insert((f.observation.len(), f.action.len()));
-                let at = || format!("episode {} step {}", f.episode.0, f.step);
-                if f.observation.len() != od {
-                    return Err(invalid(
-                        format!("{}: observation", at()),
-                        format!("has {} values, earlier frames {od}", f.observation.len()),
-                    ));
-                }
-                if f.action.len() != ad {
-                    return Err(invalid(
-                        format!("{}: action", at()),
-                        format!("has {} values, earlier frames {ad}", f.action.len()),
-                    ));
-                }
-                e.obs.extend(f.observation.iter().map(|&v| v as f32));
-                e.actions.extend(f.action.iter().map(|&v| v as f32));
-                e.rewards.push(f.reward);
-                e.in_d_h.push(f.in_d_h);
-                e.terminated = f.terminated;
-            }
-            out.push(e);
-        }
-        let (od, ad) = dims.unwrap_or((0, 0));
-        if out.is_empty() {
-            return Err(invalid("store", "has no finished episode frames"));
-        }
-        Self::new(od, ad, out)
+        Self::from_episodes_seeing(store, episodes, &[], None)
     }
 
     /// The frames of `episodes` as [`Self::from_episodes`], with each camera of `cameras`' image
@@ -276,10 +272,13 @@ impl TrainingSet {
         cameras: &[CameraInput],
         obs: Option<&[String]>,
     ) -> Result<Self, DataError> {
-        let set = Self::from_episodes(store, episodes)?;
-        check_image_bytes(set.frames(), cameras)?;
+        let mut out: Vec<Episode> = Vec::new();
+        let mut dims: Option<(usize, usize)> = None;
         let mut images: Vec<Vec<u8>> = cameras.iter().map(|_| Vec::new()).collect();
         let mut layout: Option<(i64, Vec<String>)> = None;
+        let mut total = 0;
+        // Each recording is read, checked and parsed once for its frames, its header's names and
+        // its cameras' frames.
         for ep in episodes {
             let (Some(rec), Some(fin)) = (mulligan_store::dataset::recording(store, ep)?, &ep.finished) else {
                 continue;
@@ -288,7 +287,9 @@ impl TrainingSet {
             if frames.is_empty() {
                 continue;
             }
-            let steps: Vec<u64> = frames.iter().map(|f| f.step).collect();
+            out.push(episode_of(&frames, &mut dims)?);
+            total += frames.len();
+            check_image_bytes(total, cameras)?;
             let at = |what: &str| format!("episode {} {what}", ep.id.0);
             if obs.is_some() {
                 let names = rec.observation_layout()?;
@@ -306,10 +307,10 @@ impl TrainingSet {
             if cameras.is_empty() {
                 continue;
             }
-            let messages = rec.messages()?;
+            let mut seen_by_camera = rec.camera_frames(&frames)?;
             for (c, out) in cameras.iter().zip(&mut images) {
                 let field = || at(&format!("camera {}", c.name));
-                let Some(seen) = mulligan_store::dataset::camera_frames(&messages, &c.name, &steps) else {
+                let Some(seen) = seen_by_camera.remove(c.name.as_str()) else {
                     return Err(invalid(field(), "has no frames in the recording, and the models take it"));
                 };
                 let mut last: Option<(usize, Vec<u8>)> = None;
@@ -327,12 +328,15 @@ impl TrainingSet {
                 }
             }
         }
-        let set = match (obs, layout) {
-            (Some(names), Some((_, layout))) => set.select_observation(&layout, names)?,
-            (Some(_), None) => return Err(invalid("store", "has no finished episode frames")),
-            (None, _) => set,
-        };
-        set.with_images(cameras.to_vec(), images)
+        if out.is_empty() {
+            return Err(invalid("store", "has no finished episode frames"));
+        }
+        let (od, ad) = dims.unwrap_or((0, 0));
+        let mut set = Self::new(od, ad, out)?;
+        if let (Some(names), Some((_, layout))) = (obs, layout) {
+            set = set.select_observation(&layout, names)?;
+        }
+        if cameras.is_empty() { Ok(set) } else { set.with_images(cameras.to_vec(), images) }
     }
 
     /// The same set with the actor's frames chosen per episode instead of D_h: every frame of

@@ -258,7 +258,7 @@ fn the_built_in_networks_learn_from_a_cameras_pixels() {
         for _ in 0..t {
             images.extend(dot_image(p[0], p[1]));
         }
-        let obs = vec![0.5, -0.25].repeat(t);
+        let obs = [0.5, -0.25].repeat(t);
         let actions = p.repeat(t);
         let mut rewards = vec![0.0; t];
         rewards[t - 1] = 1.0;

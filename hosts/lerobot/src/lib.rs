@@ -230,16 +230,12 @@ pub fn export(store: &Store, options: &ExportOptions, out: &Path) -> Result<Expo
         {
             continue;
         }
-        // Read once: the frames, the recording's own stage records and its camera topics.
+        // Read and parsed once: the frames, the recording's own stage records, its cameras and
+        // the observation's names.
         let Some(recording) = mulligan_store::dataset::recording(store, &ep)? else { continue };
         let frames = recording.frames(&fin.outcome)?;
         let stage_events = recording.stage_records()?;
-        let cameras: Vec<String> = recording
-            .topic_counts()?
-            .iter()
-            .filter(|&(_, &n)| n > 0)
-            .filter_map(|(topic, _)| video::camera_of_topic(topic).map(|(name, _)| name.to_owned()))
-            .collect();
+        let cameras: Vec<String> = recording.camera_frames(&[])?.into_keys().map(str::to_owned).collect();
         if frames.is_empty() {
             frameless += 1;
             continue;
@@ -437,8 +433,7 @@ fn write_dataset(
             for (e, _) in episodes.iter().zip(&rows).filter(|(_, r)| r.2 == fi) {
                 let recording = mulligan_store::dataset::recording(store, &e.row)?
                     .ok_or_else(|| invalid(format!("episode {}", e.store_id), "is no longer finished"))?;
-                let steps: Vec<u64> = e.frames.iter().map(|f| f.step).collect();
-                videos.episode(tracks, e.store_id, &recording.bytes, &steps)?;
+                videos.episode(tracks, e.store_id, &recording, &e.frames)?;
             }
             videos.finish()?;
         }

@@ -71,8 +71,6 @@ pub fn video_path(key: &str, i: usize) -> String {
     format!("videos/{key}/chunk-{:03}/file-{:03}.mp4", i / crate::CHUNKS_SIZE, i % crate::CHUNKS_SIZE)
 }
 
-pub use mulligan_payload::record::camera_of_topic;
-
 /// One FFmpeg process encoding one video file.
 struct Encoder {
     child: Child,
@@ -250,19 +248,18 @@ impl<'v> FileVideos<'v> {
         Self { video, fps, file, root: root.to_path_buf(), encoders: BTreeMap::new() }
     }
 
-    /// Writes an episode's frames for every camera in `tracks`: `bytes` is its recording, `steps`
-    /// its frames' steps in order.
+    /// Writes an episode's frames for every camera in `tracks`: `recording` is its recording,
+    /// `frames` its frames in order.
     pub fn episode(
         &mut self,
         tracks: &mut [CameraTrack],
         episode: i64,
-        bytes: &[u8],
-        steps: &[u64],
+        recording: &mulligan_store::dataset::Recording,
+        frames: &[mulligan_store::dataset::Frame],
     ) -> Result<(), LeRobotError> {
-        let messages = mulligan_store::mcap_reader::messages(bytes)
-            .map_err(|e| invalid(format!("episode {episode}"), format!("recording: {e}")))?;
+        let mut cameras = recording.camera_frames(frames)?;
         for track in tracks.iter_mut() {
-            let Some(seen) = mulligan_store::dataset::camera_frames(&messages, &track.name, steps) else {
+            let Some(seen) = cameras.remove(track.name.as_str()) else {
                 return Err(invalid(
                     format!("episode {episode}"),
                     format!(

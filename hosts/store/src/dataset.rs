@@ -11,12 +11,14 @@
 //! a success), `done` (last frame of the episode), `terminated` (`done` and success; a failure
 //! ends by truncation), and the current stage (the latest stage entered at or before the step).
 
+use std::cell::OnceCell;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use mulligan_core::episode::{FrameSource, d_h_mask, sparse_rewards};
 use serde_json::Value;
 
+use crate::mcap_reader::Message;
 use crate::recorder::RecordError;
 use crate::store::{Episode, EpisodeId, EpisodeOutcome, EpisodeStatus, Store, StoreError, sha256_hex};
 
@@ -82,6 +84,9 @@ pub struct Frame {
     pub terminated: bool,
     /// The current stage, if one has been entered.
     pub stage: Option<String>,
+    /// When the step's observation was logged (nanoseconds since the episode started): what
+    /// [`camera_frames`] matches camera frames against.
+    pub time: u64,
     /// Whether the frame belongs to D_h.
     pub in_d_h: bool,
 }
@@ -91,7 +96,7 @@ fn floats(v: &Value) -> Option<Vec<f64>> {
 }
 
 /// A finished episode's recording (its MCAP file), read once and checked against the sha256
-/// the store holds.
+/// the store holds; its messages are parsed once, on first use, for every question asked of it.
 #[derive(Debug)]
 pub struct Recording {
     /// The episode.
@@ -100,20 +105,34 @@ pub struct Recording {
     pub path: PathBuf,
     /// The file's bytes.
     pub bytes: Vec<u8>,
+    parsed: OnceCell<std::result::Result<Vec<Message>, String>>,
 }
 
 impl Recording {
+    /// The recording `bytes` of `episode`, read from `path`.
+    pub fn new(episode: EpisodeId, path: PathBuf, bytes: Vec<u8>) -> Self {
+        Self { episode, path, bytes, parsed: OnceCell::new() }
+    }
+
+    /// Every message, in file order (parsed on first use).
+    pub fn messages(&self) -> Result<&[Message]> {
+        match self.parsed.get_or_init(|| crate::mcap_reader::messages(&self.bytes)) {
+            Ok(m) => Ok(m),
+            Err(what) => Err(self.bad(what.clone())),
+        }
+    }
+
     /// Its frames, checked against the stored outcome `o` ([`frames_of_recording`]).
     pub fn frames(&self, o: &EpisodeOutcome) -> Result<Vec<Frame>> {
-        frames_of_recording(&self.bytes, self.episode, &self.path, o)
+        frames_of_messages(self.messages()?, self.episode, &self.path, o)
     }
 
     /// Its stage records, in file order ([`stage_records`]).
     pub fn stage_records(&self) -> Result<Vec<StageRecord>> {
-        stage_records(&self.bytes).map_err(|what| self.bad(what))
+        stage_records_of(self.messages()?).map_err(|what| self.bad(what))
     }
 
-    /// How many messages it holds on each topic.
+    /// How many messages it holds on each topic (every channel's, zero included).
     pub fn topic_counts(&self) -> Result<BTreeMap<String, u64>> {
         crate::mcap_reader::topic_counts(&self.bytes).map_err(|what| self.bad(what))
     }
@@ -124,16 +143,11 @@ impl Recording {
         Ok(self.topic_counts()?.get("/mulligan/counterfactual").is_some_and(|&n| n > 0))
     }
 
-    /// Every message, in file order.
-    pub fn messages(&self) -> Result<Vec<crate::mcap_reader::Message>> {
-        crate::mcap_reader::messages(&self.bytes).map_err(|what| self.bad(what))
-    }
-
     /// The names of the observation's values, as its header gives them (`observation_layout`);
     /// an error if the recording predates them or they are not a list of names.
     pub fn observation_layout(&self) -> Result<Vec<String>> {
-        let messages = crate::mcap_reader::messages(&self.bytes).map_err(|what| self.bad(what))?;
-        let header = messages
+        let header = self
+            .messages()?
             .iter()
             .find(|m| m.topic == "/mulligan/header")
             .ok_or_else(|| self.bad("/mulligan/header: none".into()))?;
@@ -149,57 +163,57 @@ impl Recording {
             })
     }
 
+    /// The cameras it has frames of, each camera's frames matched to `frames` ([`camera_frames`]).
+    pub fn camera_frames(&self, frames: &[Frame]) -> Result<BTreeMap<&str, CameraFrames<'_>>> {
+        let times: Vec<u64> = frames.iter().map(|f| f.time).collect();
+        Ok(camera_frames(self.messages()?, &times))
+    }
+
     fn bad(&self, what: String) -> DatasetError {
         DatasetError::Bad { episode: self.episode, path: self.path.clone(), what }
     }
 }
 
-/// What one camera's frames of a recording were when each of its frames was decided.
+/// One camera's frames in a recording, and which of them each frame of the episode saw.
 #[derive(Debug)]
 pub struct CameraFrames<'m> {
     /// The camera's messages in log-time order: whether it is a `CompressedImage` (else an
     /// `Image`) and its CDR bytes.
     pub frames: Vec<(bool, &'m [u8])>,
-    /// Per step asked for: the index in `frames` of the camera's latest frame logged at or before
-    /// that step's observation (its first frame before one had arrived).
+    /// Per observation time asked for: the index in `frames` of the camera's latest frame logged
+    /// at or before it (its first frame before one had arrived).
     pub seen: Vec<usize>,
 }
 
-/// The frames of camera `name` in `messages` (a recording's) that each of `steps` saw, as the
-/// runner shows them to a policy and `mulligan export lerobot` writes them as video; `None` if
-/// the recording has no frame of that camera.
-pub fn camera_frames<'m>(
-    messages: &'m [crate::mcap_reader::Message],
-    name: &str,
-    steps: &[u64],
-) -> Option<CameraFrames<'m>> {
-    let mut step_time: BTreeMap<u64, u64> = BTreeMap::new();
-    let mut list: Vec<(u64, bool, &[u8])> = Vec::new();
+/// Every camera's frames in `messages` (a recording's), by camera, each matched to the
+/// observations logged at `times` (in step order, [`Frame::time`]), as the runner shows them to
+/// a policy and `mulligan export lerobot` writes them as video. One pass over the messages.
+pub fn camera_frames<'m>(messages: &'m [Message], times: &[u64]) -> BTreeMap<&'m str, CameraFrames<'m>> {
+    /// A camera message: its log time, whether it is a `CompressedImage`, its CDR bytes.
+    type Logged<'m> = (u64, bool, &'m [u8]);
+    let mut lists: BTreeMap<&str, Vec<Logged>> = BTreeMap::new();
     for m in messages {
-        if m.topic == "/mulligan/observation" {
-            if let Some(step) = serde_json::from_slice::<Value>(&m.data).ok().and_then(|v| v["step"].as_u64()) {
-                step_time.entry(step).or_insert(m.log_time);
-            }
-        } else if let Some((camera, compressed)) = mulligan_payload::record::camera_of_topic(&m.topic)
-            && camera == name
-        {
-            list.push((m.log_time, compressed, &m.data));
+        if let Some((camera, compressed)) = mulligan_payload::record::camera_of_topic(&m.topic) {
+            lists.entry(camera).or_default().push((m.log_time, compressed, &m.data));
         }
     }
-    if list.is_empty() {
-        return None;
-    }
-    list.sort_by_key(|f| f.0);
-    let mut next = 0;
-    let mut seen = Vec::with_capacity(steps.len());
-    for step in steps {
-        let t = step_time.get(step).copied().unwrap_or(0);
-        while next + 1 < list.len() && list[next + 1].0 <= t {
-            next += 1;
-        }
-        seen.push(next);
-    }
-    Some(CameraFrames { frames: list.into_iter().map(|(_, c, d)| (c, d)).collect(), seen })
+    lists
+        .into_iter()
+        .map(|(camera, mut list)| {
+            list.sort_by_key(|f| f.0);
+            let mut next = 0;
+            let seen = times
+                .iter()
+                .map(|&t| {
+                    while next + 1 < list.len() && list[next + 1].0 <= t {
+                        next += 1;
+                    }
+                    next
+                })
+                .collect();
+            (camera, CameraFrames { frames: list.into_iter().map(|(_, c, d)| (c, d)).collect(), seen })
+        })
+        .collect()
 }
 
 /// The recording of a finished episode, its sha256 checked (`None` for in-flight or aborted
@@ -228,7 +242,7 @@ pub fn recording(store: &Store, ep: &Episode) -> Result<Option<Recording>> {
             found: sha,
         });
     }
-    Ok(Some(Recording { episode, path, bytes }))
+    Ok(Some(Recording::new(episode, path, bytes)))
 }
 
 /// The frames of one finished episode (empty for in-flight or aborted ones).
@@ -244,11 +258,21 @@ pub fn episode_frames(store: &Store, ep: &Episode) -> Result<Vec<Frame>> {
 /// against the frame counts the store holds. Any bytes give frames or a typed error, never a
 /// panic (a fuzz target, `tests/fuzz`).
 pub fn frames_of_recording(bytes: &[u8], episode: EpisodeId, path: &Path, o: &EpisodeOutcome) -> Result<Vec<Frame>> {
+    let messages = crate::mcap_reader::messages(bytes).map_err(|what| DatasetError::Bad {
+        episode,
+        path: path.to_path_buf(),
+        what,
+    })?;
+    frames_of_messages(&messages, episode, path, o)
+}
+
+/// [`frames_of_recording`] of a recording's parsed messages.
+fn frames_of_messages(messages: &[Message], episode: EpisodeId, path: &Path, o: &EpisodeOutcome) -> Result<Vec<Frame>> {
     let bad = |what: String| DatasetError::Bad { episode, path: path.to_path_buf(), what };
-    let mut observations: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+    let mut observations: BTreeMap<u64, (u64, Vec<f64>)> = BTreeMap::new();
     let mut actions: Vec<(u64, FrameSource, Vec<f64>)> = Vec::new();
     let mut stages: Vec<(u64, String)> = Vec::new();
-    for m in crate::mcap_reader::messages(bytes).map_err(bad)? {
+    for m in messages {
         let topic = m.topic.as_str();
         if !matches!(topic, "/mulligan/observation" | "/mulligan/action" | "/mulligan/stage") {
             continue;
@@ -259,7 +283,8 @@ pub fn frames_of_recording(bytes: &[u8], episode: EpisodeId, path: &Path, o: &Ep
         let field = |name: &str| bad(format!("{topic} step {step}: bad `{name}`"));
         match topic {
             "/mulligan/observation" => {
-                observations.insert(step, floats(&v["values"]).ok_or_else(|| field("values"))?);
+                let values = floats(&v["values"]).ok_or_else(|| field("values"))?;
+                observations.insert(step, (m.log_time, values));
             }
             "/mulligan/action" => {
                 let source =
@@ -294,7 +319,7 @@ pub fn frames_of_recording(bytes: &[u8], episode: EpisodeId, path: &Path, o: &Ep
             stage = Some(stages[stage_i].1.clone());
             stage_i += 1;
         }
-        let observation =
+        let (time, observation) =
             observations.remove(&step).ok_or_else(|| bad(format!("/mulligan/observation: none for step {step}")))?;
         let done = i + 1 == n;
         frames.push(Frame {
@@ -308,6 +333,7 @@ pub fn frames_of_recording(bytes: &[u8], episode: EpisodeId, path: &Path, o: &Ep
             terminated: done && o.success,
             stage: stage.clone(),
             in_d_h: mask[i],
+            time,
         });
     }
     Ok(frames)
@@ -326,8 +352,12 @@ pub struct StageRecord {
 
 /// The stage records of the recording `bytes`, in file order.
 pub fn stage_records(bytes: &[u8]) -> std::result::Result<Vec<StageRecord>, String> {
+    stage_records_of(&crate::mcap_reader::messages(bytes)?)
+}
+
+fn stage_records_of(messages: &[Message]) -> std::result::Result<Vec<StageRecord>, String> {
     let mut out = Vec::new();
-    for m in crate::mcap_reader::messages(bytes)? {
+    for m in messages {
         if m.topic != "/mulligan/stage" {
             continue;
         }
@@ -399,7 +429,6 @@ pub fn d_h(store: &Store) -> Result<Frames<'_>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mcap_reader::Message;
 
     fn message(topic: &str, log_time: u64, data: &[u8]) -> Message {
         Message { topic: topic.into(), sequence: 0, log_time, data: data.to_vec() }
@@ -407,23 +436,31 @@ mod tests {
 
     #[test]
     fn each_step_sees_the_cameras_latest_frame_at_its_observation() {
-        let obs = |step: u64, t: u64| message("/mulligan/observation", t, format!("{{\"step\": {step}}}").as_bytes());
         let messages = [
-            obs(0, 10),
+            message("/mulligan/observation", 10, b"{}"),
             message("/camera/wrist/image_raw", 12, b"a"),
-            obs(1, 20),
             message("/camera/front/image_raw/compressed", 20, b"f"),
             message("/camera/wrist/image_raw", 20, b"b"),
             message("/camera/wrist/image_raw", 25, b"c"),
-            obs(2, 30),
-            obs(3, 40),
         ];
-        // Step 0 comes before the first frame and sees it; frames logged with an observation count.
-        let wrist = camera_frames(&messages, "wrist", &[0, 1, 2, 3]).unwrap();
+        // Observations logged at 10, 20, 30, 40: the first comes before the first frame and
+        // sees it; a frame logged with an observation counts.
+        let cameras = camera_frames(&messages, &[10, 20, 30, 40]);
+        assert_eq!(cameras.keys().copied().collect::<Vec<_>>(), ["front", "wrist"]);
+        let wrist = &cameras["wrist"];
         assert_eq!(wrist.seen, [0, 1, 2, 2]);
         assert_eq!(wrist.frames[1], (false, &b"b"[..]));
-        let front = camera_frames(&messages, "front", &[0, 1]).unwrap();
-        assert_eq!((front.seen, front.frames), (vec![0, 0], vec![(true, &b"f"[..])]));
-        assert!(camera_frames(&messages, "birdseye", &[0]).is_none());
+        let front = &cameras["front"];
+        assert_eq!((&front.seen, &front.frames), (&vec![0, 0, 0, 0], &vec![(true, &b"f"[..])]));
+    }
+
+    #[test]
+    fn a_recording_is_parsed_once_and_bad_bytes_stay_an_error() {
+        let r = Recording::new(EpisodeId(3), "x.mcap".into(), b"not an mcap file".to_vec());
+        for _ in 0..2 {
+            let e = r.messages().unwrap_err().to_string();
+            assert!(e.starts_with("episode 3: x.mcap: "), "{e}");
+        }
+        assert!(r.observation_layout().is_err() && r.stage_records().is_err());
     }
 }

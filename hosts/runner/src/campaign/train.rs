@@ -10,7 +10,6 @@ use mulligan_learn::CameraInput;
 use mulligan_learn::data::TrainingSet;
 use mulligan_learn::external::{ExternalJob, run_external};
 use mulligan_learn::train::{ActorConfig, CriticConfig, train_actor, train_critic};
-use mulligan_payload::resample::Fit;
 use mulligan_store::recorder::Camera;
 use mulligan_store::store::{Episode, Store};
 
@@ -26,11 +25,11 @@ pub fn training_set(store: &Store, episodes: &[Episode], config: &Config) -> Res
     if t.cameras.is_empty() && t.obs.is_none() {
         return TrainingSet::from_episodes(store, episodes).or_other(|| "training data");
     }
-    let mut cameras = Vec::with_capacity(t.cameras.len());
-    for (i, c) in t.cameras.iter().enumerate() {
-        let fit = Fit::parse(&c.fit).ok_or_else(|| Failure::input(format!("train.cameras[{i}].fit: {:?}", c.fit)))?;
-        cameras.push(CameraInput { name: c.name.clone(), width: c.width, height: c.height, fit });
-    }
+    let cameras: Vec<CameraInput> = t
+        .cameras
+        .iter()
+        .map(|c| CameraInput { name: c.name.clone(), width: c.width, height: c.height, fit: c.fit })
+        .collect();
     TrainingSet::from_episodes_seeing(store, episodes, &cameras, t.obs.as_deref()).or_other(|| "training data")
 }
 
