@@ -69,6 +69,16 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     let status = ok(command(&["campaign", "status", "--dir", s]).output().unwrap());
     assert!(status.contains("round 0: 3/3 demonstrations"), "{status}");
     assert!(status.contains("round 2: hil-idql+mulligan") && status.contains("evaluation   4/4"), "{status}");
+    // Where the time went: every activity, and training per round and arm.
+    for line in
+        ["time: ", "  training ", "  episodes ", "  operator ", "  planning ", "  reports ", "training by round"]
+    {
+        assert!(status.contains(line), "no {line:?} in {status}");
+    }
+    assert!(
+        status.contains("round 1  shared checkpoint") && status.contains("round 2  hg-dagger+mulligan"),
+        "{status}"
+    );
     let verify = ok(command(&["campaign", "verify", "--dir", s]).output().unwrap());
     assert!(verify.contains("plans recomputed bit for bit") && !verify.contains("DIFFERENT"), "{verify}");
     assert!(verify.contains("select_initial_states") || verify.contains("collection"), "{verify}");
@@ -86,6 +96,16 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     let html = std::fs::read_to_string(straight.join("report/index.html")).unwrap();
     assert!(html.contains("Paired per-state tests") && html.contains("hg-dagger+mulligan"));
     assert!(html.contains("Failure concentration") && html.contains("time to completion"));
+    assert!(html.contains("Where the time went") && html.contains("Training by round and arm"));
+    let time: serde_json::Value = serde_json::from_str::<serde_json::Value>(
+        &std::fs::read_to_string(straight.join("report/summary.json")).unwrap(),
+    )
+    .unwrap()["time"]
+        .clone();
+    let seconds = |v: &serde_json::Value| v.as_f64().unwrap();
+    assert!(seconds(&time["activities"]["training"]) > 0.0 && seconds(&time["activities"]["episodes"]) > 0.0, "{time}");
+    let per_round: f64 = time["training"].as_array().unwrap().iter().map(|r| seconds(&r["seconds"])).sum();
+    assert!((per_round - seconds(&time["activities"]["training"])).abs() < 1e-9, "{time}");
     // Every arm branches from one round-1 checkpoint; later rounds train per arm.
     let model = |name: &str| std::fs::read(straight.join("models").join(name)).unwrap();
     let r1 = model("r1-hg-dagger-actor.onnx");
@@ -147,8 +167,14 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
         .spawn()
         .unwrap();
     let mut episodes = 0;
+    let mut times = Vec::new();
     for line in BufReader::new(child.stderr.take().unwrap()).lines() {
-        if line.unwrap().contains("\"event\":\"episode\"") {
+        let v: serde_json::Value = serde_json::from_str(&line.unwrap()).unwrap_or_default();
+        if v["event"] == "time" {
+            times.push((v["activity"].clone(), v["what"].clone(), v["arm"].clone()));
+        }
+        if v["event"] == "episode" {
+            assert!(v["episode"]["waited_s"].as_f64().is_some_and(|w| w >= 0.0), "{v}");
             episodes += 1;
             if episodes == 9 {
                 break;
@@ -158,6 +184,17 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     child.kill().unwrap();
     child.wait().unwrap();
     assert_eq!(episodes, 9, "the campaign ended before it could be killed");
+    // The JSON log carries the time of the work between episodes: round 0's plan, round 1's
+    // shared checkpoint (no arm) and its evaluation block.
+    let json = |a: &str, w: &str| (serde_json::json!(a), serde_json::json!(w));
+    for (activity, what) in
+        [json("planning", "demonstrations"), json("training", "actor"), json("planning", "evaluation")]
+    {
+        assert!(
+            times.iter().any(|(a, w, arm)| (a, w) == (&activity, &what) && arm.is_null()),
+            "no {activity} {what} in {times:?}"
+        );
+    }
     let status = ok(command(&["campaign", "status", "--dir", r]).output().unwrap());
     assert!(!status.contains("round 2:"), "killed too late: {status}");
     ok(command(&["campaign", "run", "--dir", r, "--progress", "quiet"]).output().unwrap());

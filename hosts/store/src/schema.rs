@@ -9,7 +9,7 @@
 //! have been written by another tool.
 
 /// The migrations, in order; `MIGRATIONS[i]` takes the schema from version `i` to `i + 1`.
-pub(crate) const MIGRATIONS: &[&str] = &[V1, V2];
+pub(crate) const MIGRATIONS: &[&str] = &[V1, V2, V3];
 
 /// The schema version this build writes and reads.
 pub const SCHEMA_VERSION: u32 = MIGRATIONS.len() as u32;
@@ -135,5 +135,21 @@ const V2: &str = r#"
 CREATE TABLE file_intents (
     path          TEXT PRIMARY KEY CHECK (length(path) > 0),
     created_at_ms INTEGER NOT NULL
+) STRICT;
+"#;
+
+/// Version 3: where a campaign's wall-clock time went, one row per timed piece of work (see
+/// [`crate::store::TimeSpent`]).
+const V3: &str = r#"
+-- round_id and arm_id are NULL where the work belongs to no one round or arm (round 1's shared
+-- checkpoint has no arm; a report no round).
+CREATE TABLE time_spent (
+    id             INTEGER PRIMARY KEY,
+    round_id       INTEGER REFERENCES rounds(id),
+    arm_id         INTEGER REFERENCES arms(id),
+    activity       TEXT NOT NULL CHECK (activity IN ('training', 'episodes', 'operator', 'planning', 'reports')),
+    what           TEXT NOT NULL CHECK (length(what) > 0),
+    seconds        REAL NOT NULL CHECK (seconds >= 0),
+    recorded_at_ms INTEGER NOT NULL
 ) STRICT;
 "#;

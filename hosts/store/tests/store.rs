@@ -378,6 +378,46 @@ fn corrupt_rows_are_typed_errors() {
     corrupt("UPDATE picks SET position = 3 WHERE id = 1", "picks", "position", plans);
     corrupt("UPDATE arms SET config_json = 'nope' WHERE id = 1", "arms", "config_json", |s| s.arms().map(drop));
     corrupt("UPDATE rounds SET idx = -4 WHERE id = 1", "rounds", "idx", |s| s.rounds().map(drop));
+    let time = |s: &Store| s.time_spent().map(drop);
+    let row = |activity: &str, seconds: &str| {
+        format!("INSERT INTO time_spent VALUES (1, NULL, NULL, '{activity}', 'x', {seconds}, 0)")
+    };
+    corrupt(&row("napping", "1.0"), "time_spent", "activity", time);
+    corrupt(&row("training", "-2.0"), "time_spent", "seconds", time);
+}
+
+#[test]
+fn time_spent_is_kept_across_a_reopen_and_bad_durations_are_refused() {
+    use mulligan_store::store::{Activity, TimeSpent};
+    let mut f = fixture();
+    let before = dump(&f.store);
+    for bad in [f64::NAN, -1.0, f64::INFINITY] {
+        let t = TimeSpent { round: None, arm: None, activity: Activity::Reports, what: "report".into(), seconds: bad };
+        let e = f.store.add_time_spent(&t).unwrap_err().to_string();
+        assert!(e.contains("time_spent.seconds"), "{e}");
+    }
+    let t = TimeSpent { round: None, arm: None, activity: Activity::Planning, what: String::new(), seconds: 1.0 };
+    assert!(f.store.add_time_spent(&t).unwrap_err().to_string().contains("time_spent.what"));
+    assert_eq!(dump(&f.store), before, "refused rows leave nothing");
+    let rows = [
+        TimeSpent { round: Some(f.round), arm: None, activity: Activity::Training, what: "actor".into(), seconds: 2.5 },
+        TimeSpent {
+            round: Some(f.round),
+            arm: Some(f.arms[1]),
+            activity: Activity::Episodes,
+            what: "evaluation".into(),
+            seconds: 0.0,
+        },
+    ];
+    for r in &rows {
+        f.store.add_time_spent(r).unwrap();
+    }
+    drop(f.store);
+    let store = Store::open_read_only(&f.path).unwrap();
+    assert_eq!(store.time_spent().unwrap(), rows);
+    for a in Activity::ALL {
+        assert_eq!(Activity::parse(a.as_str()), Some(a));
+    }
 }
 
 #[test]

@@ -9,7 +9,7 @@ use mulligan_core::task::{EventKind, StageEvent, TaskOutcome};
 use mulligan_learn::Policy;
 use mulligan_robot::{Action, OperatorEvent};
 use mulligan_store::recorder::{Outcome as RecOutcome, Record, Recorder, RecorderOptions, StageEventKind};
-use mulligan_store::store::{ArmId, BlockId, NewEpisode, Pick, RoundId};
+use mulligan_store::store::{Activity, ArmId, BlockId, NewEpisode, Pick, RoundId, Store, TimeSpent};
 use serde_json::json;
 
 use super::external::{ExternalEpisode, NextEpisode, PolicyUse};
@@ -121,7 +121,12 @@ impl Campaign<'_> {
                 }
                 None => self.robots.episode(episode_seed, &placement)?,
             };
-            let mut obs = match robot.reset(&placement, robot_purpose) {
+            // Waiting for the robot and the operator: the reset (a person placing the objects, on
+            // a real robot) and, below, the outcome label.
+            let reset_started = std::time::Instant::now();
+            let reset = robot.reset(&placement, robot_purpose);
+            let mut waited_s = reset_started.elapsed().as_secs_f64();
+            let mut obs = match reset {
                 Ok(o) => o,
                 Err(e) => {
                     if let Some(c) = &console {
@@ -133,6 +138,7 @@ impl Campaign<'_> {
             if let Some(reason) = robot.aborted() {
                 // Called off before it started: nothing recorded, offered again.
                 log::info!("{} episode aborted by the lab's code: {reason}", purpose.as_str());
+                spent_on_episode(&mut self.store, rid, arm, "aborted", 0.0, waited_s)?;
                 continue;
             }
             let frameless = robot.frameless();
@@ -194,6 +200,7 @@ impl Campaign<'_> {
             let mut aborted = false;
             let mut step_index = 0u64;
             let ns = |t: f64| (t.max(0.0) * 1e9) as u64;
+            let mut label_wait_s = 0.0;
             let result = (|| -> Result<(), Failure> {
                 loop {
                     // An external episode reported without its recording has no frames to record.
@@ -332,7 +339,8 @@ impl Campaign<'_> {
                     if let Some(c) = &console {
                         c.ask_outcome();
                     }
-                    let deadline = std::time::Instant::now() + robot.label_timeout();
+                    let asked = std::time::Instant::now();
+                    let deadline = asked + robot.label_timeout();
                     while labelled.is_none() {
                         if console.as_ref().is_some_and(Console::abort_requested) {
                             aborted = true;
@@ -348,6 +356,7 @@ impl Campaign<'_> {
                             .wait_for_outcome(std::time::Duration::from_millis(100))
                             .and_then(|o| valid_label(o, self.info.stages.len()));
                     }
+                    label_wait_s = asked.elapsed().as_secs_f64();
                     for op in robot.take_operator_events() {
                         if let OperatorEvent::CounterfactualRequested { time } = op {
                             cf = true;
@@ -383,11 +392,15 @@ impl Campaign<'_> {
                 }
                 return Err(e);
             }
+            // The episode's time: the label's wait is the operator's, the rest the episode's.
+            waited_s += label_wait_s;
+            let wall_s = (started.elapsed().as_secs_f64() - label_wait_s).max(0.0);
             if aborted {
                 rec.abort(&mut self.store, "aborted by the operator").map_err(other)?;
                 if let Some(c) = &console {
                     c.finished(false, None, true, started.elapsed().as_secs_f64());
                 }
+                spent_on_episode(&mut self.store, rid, arm, "aborted", wall_s, waited_s)?;
                 continue;
             }
             let mut outcome = self.task.outcome(&events).map_err(other)?;
@@ -428,10 +441,10 @@ impl Campaign<'_> {
                     },
                 )
                 .map_err(other)?;
-            let wall_s = started.elapsed().as_secs_f64();
             if let Some(c) = &console {
-                c.finished(outcome.success, failed_stage.clone(), false, wall_s);
+                c.finished(outcome.success, failed_stage.clone(), false, started.elapsed().as_secs_f64());
             }
+            spent_on_episode(&mut self.store, rid, arm, purpose.as_str(), wall_s, waited_s)?;
             return Ok(EpisodeReport {
                 purpose,
                 success: outcome.success,
@@ -441,11 +454,29 @@ impl Campaign<'_> {
                 interventions: recording.interventions,
                 counterfactual_requested: cf,
                 wall_s,
+                waited_s,
                 robot_rejected: health.rejected,
                 robot_dropped_records: health.dropped_records,
             });
         }
     }
+}
+
+/// Records an episode's time in the store's ledger: `wall_s` running it (as `what`, its purpose),
+/// `waited_s` waiting for the robot and the operator.
+fn spent_on_episode(
+    store: &mut Store,
+    rid: RoundId,
+    arm: ArmId,
+    what: &str,
+    wall_s: f64,
+    waited_s: f64,
+) -> Result<(), Failure> {
+    for (activity, seconds) in [(Activity::Episodes, wall_s), (Activity::Operator, waited_s)] {
+        let t = TimeSpent { round: Some(rid), arm: Some(arm), activity, what: what.into(), seconds };
+        store.add_time_spent(&t).map_err(other)?;
+    }
+    Ok(())
 }
 
 /// How long a seeing policy's first query of an episode waits for each camera's first frame.

@@ -15,6 +15,7 @@ pub mod report;
 pub mod robot;
 pub mod run;
 pub mod seeds;
+pub mod time;
 pub mod train;
 pub mod verify;
 pub mod vision;
@@ -155,7 +156,21 @@ pub fn command(
             result?;
             drop(campaign);
             let out = dir.join("report");
+            let started = std::time::Instant::now();
             report::write(dir, &out, plugins, cache)?;
+            // Counted in the ledger (and so in the next report and `campaign status`).
+            let seconds = started.elapsed().as_secs_f64();
+            mulligan_store::store::Store::open(run::database(dir))
+                .and_then(|mut s| {
+                    s.add_time_spent(&mulligan_store::store::TimeSpent {
+                        round: None,
+                        arm: None,
+                        activity: mulligan_store::store::Activity::Reports,
+                        what: "report".into(),
+                        seconds,
+                    })
+                })
+                .map_err(other)?;
             eprintln!("campaign complete; the report is {}", out.join("index.html").display());
             Ok(())
         }

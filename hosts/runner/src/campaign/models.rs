@@ -5,9 +5,10 @@
 //! policy (best-of-N reranking from `policy.rerank_from_round` for the critic arms).
 
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use mulligan_learn::{Actor, Critic, Policy, PolicyConfig, Runtime, SessionOptions};
-use mulligan_store::store::{ArmId, Episode, RoundId};
+use mulligan_store::store::{Activity, ArmId, Episode, RoundId};
 
 use super::config::{Imitate, Method};
 use super::progress::Progress;
@@ -19,10 +20,12 @@ impl Campaign<'_> {
     /// Trains one round's models on `episodes`: with the configuration's external `train.command`
     /// in `models/train/<stem>/` (the configuration allows it only where D_h is the human
     /// frames), else with the built-in trainer, the actor on the frames `imitate` chooses. Returns
-    /// the actor's ONNX bytes and, if `critic`, the critic's.
+    /// the actor's ONNX bytes and, if `critic`, the critic's. The time each part takes goes in the
+    /// ledger under round `rid` and `arm` (none for round 1's shared checkpoint).
     #[allow(clippy::too_many_arguments)]
     fn fit(
-        &self,
+        &mut self,
+        (rid, arm): (RoundId, Option<ArmId>),
         episodes: &[Episode],
         stem: &str,
         round: u32,
@@ -31,10 +34,13 @@ impl Campaign<'_> {
         critic: bool,
         progress: &mut Progress,
     ) -> Result<(Vec<u8>, Option<Vec<u8>>), Failure> {
+        let started = Instant::now();
         if let Some(command) = &self.config.train.command {
             let work = self.dir.join("models").join("train").join(stem);
             let job = super::train::job(command, &self.config, round, seed, critic);
-            return super::train::external(&self.store, episodes, &work, &job, progress);
+            let models = super::train::external(&self.store, episodes, &work, &job, progress)?;
+            self.spent(progress, Some(rid), arm, Activity::Training, "external", started)?;
+            return Ok(models);
         }
         let set = super::train::training_set(&self.store, episodes, &self.config)?;
         let set = match imitate {
@@ -42,8 +48,18 @@ impl Campaign<'_> {
             Imitate::Everything => set.imitate_whole_episodes(|_| true),
             Imitate::Successes => set.imitate_whole_episodes(|e| e.terminated),
         };
+        self.spent(progress, Some(rid), arm, Activity::Training, "data", started)?;
+        let started = Instant::now();
         let actor = super::train::actor(&set, &self.config, seed, progress)?;
-        let critic = if critic { Some(super::train::critic(&set, &self.config, seed, progress)?) } else { None };
+        self.spent(progress, Some(rid), arm, Activity::Training, "actor", started)?;
+        let critic = if critic {
+            let started = Instant::now();
+            let critic = super::train::critic(&set, &self.config, seed, progress)?;
+            self.spent(progress, Some(rid), arm, Activity::Training, "critic", started)?;
+            Some(critic)
+        } else {
+            None
+        };
         Ok((actor, critic))
     }
 
@@ -90,8 +106,16 @@ impl Campaign<'_> {
                     let episodes = self.data_episodes(arm, round)?;
                     // With a critic if any arm has one.
                     let critic = self.arms.iter().any(|(_, m)| m.critic());
-                    let models =
-                        self.fit(&episodes, "r1-shared", round, seed, Imitate::HumanFrames, critic, progress)?;
+                    let models = self.fit(
+                        (rid, None),
+                        &episodes,
+                        "r1-shared",
+                        round,
+                        seed,
+                        Imitate::HumanFrames,
+                        critic,
+                        progress,
+                    )?;
                     self.shared = Some(models);
                 }
                 if let Some((actor, critic)) = &self.shared {
@@ -103,8 +127,16 @@ impl Campaign<'_> {
             } else {
                 let episodes = self.data_episodes(arm, round)?;
                 let seed = super::run::salt::training(self.config.seed, round, self.arm_key(arm));
-                let (actor, critic) =
-                    self.fit(&episodes, &stem, round, seed, method.imitates(), need_critic, progress)?;
+                let (actor, critic) = self.fit(
+                    (rid, Some(arm)),
+                    &episodes,
+                    &stem,
+                    round,
+                    seed,
+                    method.imitates(),
+                    need_critic,
+                    progress,
+                )?;
                 write_model(&actor_path, &actor)?;
                 if let Some(critic) = critic {
                     write_model(&critic_path, &critic)?;

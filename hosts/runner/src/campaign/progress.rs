@@ -176,11 +176,21 @@ impl Progress {
         }
     }
 
-    /// The campaign is complete.
-    pub fn finish(&mut self) {
+    /// `seconds` of work on `activity` (`what` exactly, for `arm` if it belongs to one) of the
+    /// current round: a `time` event in the JSON log (episodes carry theirs in their own event).
+    pub fn time(&mut self, arm: Option<&str>, activity: &str, what: &str, seconds: f64) {
+        if self.mode == Mode::Json {
+            self.json(serde_json::json!({
+                "event": "time", "round": self.round, "arm": arm, "activity": activity, "what": what, "seconds": seconds
+            }));
+        }
+    }
+
+    /// The campaign is complete: where its time went (every run of it), as the last line.
+    pub fn finish(&mut self, time: &super::time::Split) {
         match self.mode {
-            Mode::Bar => eprintln!(),
-            Mode::Json => self.json(serde_json::json!({ "event": "finished" })),
+            Mode::Bar => eprint!("\n{}", time.text()),
+            Mode::Json => self.json(serde_json::json!({ "event": "finished", "time": time.json() })),
             Mode::Quiet => {}
         }
     }
@@ -204,8 +214,11 @@ pub struct EpisodeReport {
     pub interventions: u64,
     /// The operator asked for a counterfactual demonstration.
     pub counterfactual_requested: bool,
-    /// Wall-clock seconds.
+    /// Wall-clock seconds, from the first observation to the recorded outcome.
     pub wall_s: f64,
+    /// Wall-clock seconds waiting for the robot and the operator: the reset (placing the
+    /// objects) and the outcome label.
+    pub waited_s: f64,
     /// Messages the robot plugin rejected during the episode (left out of the JSON when 0).
     #[serde(skip_serializing_if = "is_zero")]
     pub robot_rejected: u64,

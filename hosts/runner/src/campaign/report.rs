@@ -5,8 +5,9 @@
 //! counterfactual demos' ablation against both; per round and pooled), stage-wise success, time
 //! to completion, failure concentration, failure and coverage maps over the first two reset
 //! dimensions, and the collection statistics (human-frame share, interventions, counterfactual
-//! demos, completion rate, throughput). Plots come from [`super::plots`] (SVG) and are rendered
-//! to PNG with resvg, like the reset cards.
+//! demos, completion rate, throughput), and where the campaign's time went ([`super::time`]).
+//! Plots come from [`super::plots`] (SVG) and are rendered to PNG with resvg, like the reset
+//! cards.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -32,6 +33,7 @@ struct Data {
     stages: Vec<String>,
     dims: Vec<(String, f64, f64)>,
     episodes: Vec<(u32, String, Episode)>,
+    time: super::time::Split,
 }
 
 fn load(dir: &Path, stages: Vec<String>, dims: Vec<(String, f64, f64)>) -> Result<Data, Failure> {
@@ -55,6 +57,7 @@ fn load(dir: &Path, stages: Vec<String>, dims: Vec<(String, f64, f64)>) -> Resul
         stages,
         dims,
         episodes,
+        time: super::time::Split::of(&store)?,
     })
 }
 
@@ -101,6 +104,7 @@ pub fn status(dir: &Path) -> Result<String, Failure> {
     if aborted > 0 {
         s += &format!("{aborted} episode(s) aborted (rerun on resume)\n");
     }
+    s += &d.time.text();
     Ok(s)
 }
 
@@ -368,6 +372,7 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
     }
     html += "</table><h2>Failure and coverage maps</h2><p>First two reset dimensions; green = success, red = failure, blue = collected initial state.</p>";
     html += &maps;
+    html += &d.time.html();
     write_atomically(&out.join("index.html"), html.as_bytes()).or_other(|| "writing index.html")?;
     // The whole configuration but its name and seed: what `campaign compare` requires the
     // campaigns it pools to share.
@@ -376,7 +381,7 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
         m.remove("name");
         m.remove("seed");
     }
-    let summary = json!({ "campaign": d.name, "task": d.task, "rounds": d.rounds, "seed": config.seed, "budget": config.budget, "evaluation": config.evaluation, "config": shared, "results": summary });
+    let summary = json!({ "campaign": d.name, "task": d.task, "rounds": d.rounds, "seed": config.seed, "budget": config.budget, "evaluation": config.evaluation, "config": shared, "results": summary, "time": d.time.json() });
     write_atomically(&out.join("summary.json"), serde_json::to_string_pretty(&summary).map_err(other)?.as_bytes())
         .or_other(|| "writing summary.json")?;
     Ok(())

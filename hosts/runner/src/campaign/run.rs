@@ -28,7 +28,7 @@ use mulligan_core::sobol::Purpose;
 use mulligan_core::task::TaskInfo;
 use mulligan_host::{Planner, TaskHost};
 use mulligan_learn::{Policy, Runtime};
-use mulligan_store::store::{ArmId, Episode, EpisodeStatus, PickId, Plan, RoundId, Store};
+use mulligan_store::store::{Activity, ArmId, Episode, EpisodeStatus, PickId, Plan, RoundId, Store, TimeSpent};
 use serde_json::json;
 
 use super::config::{Config, Method};
@@ -229,10 +229,10 @@ impl<'h> Campaign<'h> {
             let rid = self.round(round)?;
             let mut policies = self.train(runtime, rid, round, progress)?;
             self.evaluate(rid, round, &mut policies, progress)?;
-            let plans = self.analyze(rid, round)?;
+            let plans = self.analyze(rid, round, progress)?;
             self.collect(rid, round, &plans, &mut policies, progress)?;
         }
-        progress.finish();
+        progress.finish(&super::time::Split::of(&self.store)?);
         self.ui(Console::complete);
         Ok(())
     }
@@ -248,7 +248,9 @@ impl<'h> Campaign<'h> {
 
     /// Round 0: the operator demonstrates at M scrambled-Sobol states, shared by every arm.
     fn demonstrations(&mut self, progress: &mut Progress) -> Result<(), Failure> {
+        let started = std::time::Instant::now();
         let (r0, plan) = self.demo_plan()?;
+        self.spent(progress, Some(r0), None, Activity::Planning, "demonstrations", started)?;
         progress.phase(0, "demonstrations", plan.picks.len());
         self.ui(|c| c.phase(0, "demonstrations", plan.picks.len()));
         for (pick, state) in plan.picks.iter().zip(Self::states_of(&plan)?) {
@@ -291,8 +293,33 @@ impl<'h> Campaign<'h> {
     }
 
     /// Analyze: every arm's collection plan for `round`, in the arms' order.
-    fn analyze(&mut self, rid: RoundId, round: u32) -> Result<Vec<Plan>, Failure> {
-        self.arms.clone().into_iter().map(|(arm, method)| self.collection_plan(rid, round, arm, method)).collect()
+    fn analyze(&mut self, rid: RoundId, round: u32, progress: &mut Progress) -> Result<Vec<Plan>, Failure> {
+        let mut plans = Vec::with_capacity(self.arms.len());
+        for (arm, method) in self.arms.clone() {
+            let started = std::time::Instant::now();
+            plans.push(self.collection_plan(rid, round, arm, method)?);
+            self.spent(progress, Some(rid), Some(arm), Activity::Planning, "collection", started)?;
+        }
+        Ok(plans)
+    }
+
+    /// Records the time since `started` as `what` of `activity` (of `round` and `arm`, where it
+    /// belongs to one) in the store's ledger and the JSON progress log.
+    pub(crate) fn spent(
+        &mut self,
+        progress: &mut Progress,
+        round: Option<RoundId>,
+        arm: Option<ArmId>,
+        activity: Activity,
+        what: &str,
+        started: std::time::Instant,
+    ) -> Result<(), Failure> {
+        let seconds = started.elapsed().as_secs_f64();
+        let t = TimeSpent { round, arm, activity, what: what.into(), seconds };
+        self.store.add_time_spent(&t).map_err(other)?;
+        let arm = arm.map(|a| self.arms.iter().find(|(id, _)| *id == a).map_or(BASE_ARM, |(_, m)| m.as_str()));
+        progress.time(arm, activity.as_str(), what, seconds);
+        Ok(())
     }
 
     /// Collect: every arm's collection plan run, one phase on the console over every arm (it
@@ -339,9 +366,11 @@ impl<'h> Campaign<'h> {
         policies: &mut [Policy],
         progress: &mut Progress,
     ) -> Result<(), Failure> {
+        let started = std::time::Instant::now();
         let seed = self.seed(Purpose::Evaluation, round)?;
         let plan = self.sobol_plan(rid, None, EpisodePurpose::Evaluation, seed, self.config.evaluation)?;
         let states = Self::states_of(&plan)?;
+        self.spent(progress, Some(rid), None, Activity::Planning, "evaluation", started)?;
         // The blinding keys: a seeded permutation of letters over the arms.
         let block = match self.store.evaluation_blocks(rid).map_err(other)?.into_iter().next() {
             Some(b) => b.id,

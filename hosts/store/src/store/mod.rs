@@ -20,8 +20,8 @@
 //!   [`Store::quarantined_on_open`].
 //!
 //! This module is the [`Store`] and its queries; beside it are the errors (`error`), the hashes
-//! (`hash`), the writer's lock (`lock`) and the row types with their checked decoding (`rows`),
-//! all re-exported here.
+//! (`hash`), the writer's lock (`lock`), the row types with their checked decoding (`rows`) and
+//! the time ledger (`time`), all re-exported here.
 
 use std::fs::File;
 use std::io::Write;
@@ -38,6 +38,7 @@ mod error;
 mod hash;
 mod lock;
 mod rows;
+mod time;
 
 pub use error::{Result, StoreError};
 use error::{invalid, sql_err};
@@ -47,6 +48,7 @@ pub use lock::lock_path;
 use lock::lock_writer;
 pub use rows::*;
 use rows::{Cols, episode_row};
+pub use time::{Activity, TimeSpent};
 
 fn check_nonempty(field: &str, s: &str) -> Result<()> {
     if s.is_empty() { Err(invalid(field, "must not be empty")) } else { Ok(()) }
