@@ -4,7 +4,7 @@
 //! ```text
 //! cargo bench -p mulligan-core --bench core -- select P M C D REPS [DUMP_DIR]
 //! cargo bench -p mulligan-core --bench core -- sobol N D REPS
-//! cargo bench -p mulligan-core --bench core -- lambda N REPS   (allocating, and into a buffer)
+//! cargo bench -p mulligan-core --bench core -- lambda N REPS   (allocating, into a buffer, and a same-bytes memory pass)
 //! cargo bench -p mulligan-core --bench core -- memory P M C D
 //! ```
 //! `select` with P = 0 is plain farthest-point selection. With DUMP_DIR, the candidates and the
@@ -15,7 +15,7 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use mulligan_core::select::{SelectConfig, select_initial_states};
-use mulligan_core::sobol::{sobol, sobol_unit};
+use mulligan_core::sobol::{MAX_VALUES, sobol, sobol_unit};
 use mulligan_core::space::{Dimension, ResetSpace};
 use mulligan_core::targets::{lambda_returns, lambda_returns_into};
 
@@ -58,6 +58,30 @@ fn peak_rss_mb() -> f64 {
         .map_or(f64::NAN, |kb| kb / 1024.0)
 }
 
+/// Reads `a`, `b` and `c` and writes `out` once each, in order (what the λ-return recursion
+/// moves, without its dependency chain): the memory bandwidth bound of `lambda_returns_into`.
+#[inline(never)]
+fn memory_pass(out: &mut [f64], a: &[f64], b: &[f64], c: &[f64]) {
+    for (((o, &x), &y), &z) in out.iter_mut().zip(a).zip(b).zip(c) {
+        *o = x + y * z;
+    }
+    black_box(&out);
+}
+
+/// Points `0..n` of the unit-cube sequence for `seed`, point-major, in calls of at most
+/// [`MAX_VALUES`] values (the core's per-call limit), as a caller wanting more must make them.
+fn unit_points(d: usize, seed: u32, n: u32) -> Vec<f64> {
+    let block = (MAX_VALUES / d as u64) as u32;
+    let mut out = Vec::with_capacity(n as usize * d);
+    let mut skip = 0;
+    while skip < n {
+        let count = block.min(n - skip);
+        out.extend(sobol_unit(d, seed, skip, count).expect("sobol"));
+        skip += count;
+    }
+    out
+}
+
 const CANDIDATE_SEED: u32 = 7;
 const COLLECTED_SEED: u32 = 1234;
 
@@ -84,7 +108,7 @@ fn main() {
             let reps: usize = arg(&args, 5, "REPS");
             if let Some(dir) = args.get(6) {
                 let dir = std::path::Path::new(dir);
-                write_f64(&dir.join("candidates.f64"), &sobol_unit(d, CANDIDATE_SEED, 0, c).expect("candidates"));
+                write_f64(&dir.join("candidates.f64"), &unit_points(d, CANDIDATE_SEED, c));
                 let flat: Vec<f64> = collected.iter().flatten().copied().collect();
                 write_f64(&dir.join("collected.f64"), &flat);
             }
@@ -98,7 +122,7 @@ fn main() {
         }
         Some("sobol") => {
             let (n, d, reps): (u32, usize, usize) = (arg(&args, 1, "N"), arg(&args, 2, "D"), arg(&args, 3, "REPS"));
-            let (median, min, pts) = time(reps, || sobol_unit(d, CANDIDATE_SEED, 0, n).expect("sobol"));
+            let (median, min, pts) = time(reps, || unit_points(d, CANDIDATE_SEED, n));
             let mean = pts.iter().sum::<f64>() / pts.len() as f64;
             println!(
                 "{{\"case\":\"sobol\",\"N\":{n},\"d\":{d},\"median_s\":{median:.6},\"min_s\":{min:.6},\"mean\":{mean:.6}}}"
@@ -112,11 +136,23 @@ fn main() {
             let values: Vec<f64> = (0..n).map(|_| rng.next_f64()).collect();
             let (median, min, g) = time(reps, || lambda_returns(&rewards, &discounts, &values, 0.95).expect("lambda"));
             let mut out = vec![0.0; n];
-            let (median_into, _, ()) = time(reps, || {
-                lambda_returns_into(&mut out, &rewards, &discounts, &values, 0.95).expect("lambda");
-            });
+            // The physical limit, alternating with ours so noise hits both: one pass over the
+            // same bytes (read the three inputs, write the output), vectorized, no recursion.
+            let (mut into, mut pass) = (Vec::with_capacity(reps), Vec::with_capacity(reps));
+            for _ in 0..reps.max(1) {
+                into.push(
+                    time(1, || lambda_returns_into(&mut out, &rewards, &discounts, &values, 0.95).expect("lambda")).0,
+                );
+                pass.push(time(1, || memory_pass(&mut out, &rewards, &discounts, &values)).0);
+            }
+            let median_of = |mut v: Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
             println!(
-                "{{\"case\":\"lambda\",\"N\":{n},\"median_s\":{median:.6},\"min_s\":{min:.6},\"median_into_s\":{median_into:.6},\"checksum\":{:.9}}}",
+                "{{\"case\":\"lambda\",\"N\":{n},\"median_s\":{median:.6},\"min_s\":{min:.6},\"median_into_s\":{:.6},\"median_memory_pass_s\":{:.6},\"checksum\":{:.9}}}",
+                median_of(into),
+                median_of(pass),
                 g.iter().sum::<f64>()
             );
         }
