@@ -73,6 +73,23 @@ fn max_diff(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
 }
 
+/// The candle actor's prediction for a batch of `b` (what the ONNX graph must equal).
+fn candle_actor(net: &ActorNet, obs: &[f32], images: &[Tensor], x: &[f32], t: &[i64], b: usize) -> Vec<f32> {
+    let dev = Device::Cpu;
+    let steps: Vec<f32> = t.iter().map(|&v| v as f32).collect();
+    net.forward(
+        &Tensor::from_slice(obs, (b, O), &dev).unwrap(),
+        images,
+        &Tensor::from_slice(x, (b, H * A), &dev).unwrap(),
+        &Tensor::from_vec(steps, b, &dev).unwrap(),
+    )
+    .unwrap()
+    .flatten_all()
+    .unwrap()
+    .to_vec1::<f32>()
+    .unwrap()
+}
+
 #[test]
 fn actor_onnx_matches_candle() {
     let rt = common::runtime();
@@ -85,19 +102,7 @@ fn actor_onnx_matches_candle() {
     let x = randn(b * H * A, 21);
     let t: Vec<i64> = (0..b as i64).map(|i| i * 13 % 100).collect();
     let got = ort_actor.predict_noise(&obs, &x, &t).unwrap();
-    let dev = Device::Cpu;
-    let want = net
-        .forward(
-            &Tensor::from_slice(&obs, (b, O), &dev).unwrap(),
-            &[],
-            &Tensor::from_slice(&x, (b, H * A), &dev).unwrap(),
-            &Tensor::from_vec(t.iter().map(|&v| v as f32).collect::<Vec<_>>(), b, &dev).unwrap(),
-        )
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1::<f32>()
-        .unwrap();
+    let want = candle_actor(&net, &obs, &[], &x, &t, b);
     let d = max_diff(&got, &want);
     assert!(d < 1e-4, "max |ort - candle| = {d}");
     assert!(want.iter().any(|v| v.abs() > 1e-2), "degenerate outputs");
@@ -179,18 +184,7 @@ fn networks_that_see_match_onnx_runtime_with_images_shared() {
     let x = randn(b * H * A, 23);
     let t: Vec<i64> = (0..b as i64).map(|i| i * 17 % 100).collect();
     let got = ort_actor.predict_noise(&obs, &x, &t).unwrap();
-    let want = net
-        .forward(
-            &Tensor::from_slice(&obs, (b, O), &dev).unwrap(),
-            &image_tensors(&frames, b),
-            &Tensor::from_slice(&x, (b, H * A), &dev).unwrap(),
-            &Tensor::from_vec(t.iter().map(|&v| v as f32).collect::<Vec<_>>(), b, &dev).unwrap(),
-        )
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1::<f32>()
-        .unwrap();
+    let want = candle_actor(&net, &obs, &image_tensors(&frames, b), &x, &t, b);
     let d = max_diff(&got, &want);
     assert!(d < 1e-4, "actor: max |ort - candle| = {d}");
     // The images matter: another agentview frame changes the prediction.

@@ -106,7 +106,7 @@ impl Split {
         let total = self.total_s();
         let share = |s: f64| if total > 0.0 { 100.0 * s / total } else { 0.0 };
         let mut html = format!(
-            "<h2>Where the time went</h2><p>{total:.1} s of work recorded (wall clock on the machine that ran it, kept across resumes; this report's own writing is counted in the next one).</p><table><tr><th>activity</th><th>seconds</th><th>share</th><th>what it is</th></tr>"
+            "<h2>Where the time went</h2><p>{total:.1} s of work recorded (wall clock on the machine that ran it, kept across resumes; this report's own writing is counted in the next one).</p><table><tr><th>activity</th><th>seconds</th><th>share</th><th style=\"text-align:left\">what it is</th></tr>"
         );
         for (a, s) in &self.activities {
             let _ = write!(
@@ -119,7 +119,7 @@ impl Split {
         }
         html += "</table>";
         if !self.training.is_empty() {
-            html += "<h3>Training by round and arm</h3><table><tr><th>round</th><th>arm</th><th>seconds</th><th>parts</th></tr>";
+            html += "<h3>Training by round and arm</h3><table><tr><th>round</th><th>arm</th><th>seconds</th><th style=\"text-align:left\">parts</th></tr>";
             for ((round, arm), parts) in &self.training {
                 let detail: Vec<String> = parts.iter().map(|(p, s)| format!("{p} {s:.1} s")).collect();
                 let _ = write!(
