@@ -84,7 +84,7 @@ fn main() -> ExitCode {
         Some("bench-interop") => setup_core().and_then(|()| test_interop()).and_then(|()| bench_interop()),
         Some("help") | None => {
             println!(
-                "usage: cargo xtask <command>\n  setup             install the Rust targets and the Python test venv (.venv)\n  build-components  build the WebAssembly components into target/components/\n  test              setup, build-components, then the whole test suite\n  test-interop      the checks against the real `lerobot` (own venv, torch: about 3 GB)\n  bench-interop     test-interop, then the export's throughput against LeRobot's own writer\n  campaign [ARGS]   setup, build-components, then `mulligan campaign run --dir target/campaign ARGS`\n                    (the embedded small SQUARE-BROAD campaign unless ARGS say otherwise)\n  fuzz [--runs N] [TARGET...]\n                    run the fuzz targets under libFuzzer (nightly, cargo-fuzz; default 10^6\n                    executions each, every target), then minimise their corpus"
+                "usage: cargo xtask <command>\n  setup             install the Rust targets and the Python test venv (.venv)\n  build-components  build the WebAssembly components into target/components/\n  test              setup, build-components, then the whole test suite\n  test-interop      the checks against the real `lerobot` (own venv, torch: about 3 GB)\n  bench-interop     test-interop, then the export's throughput against LeRobot's own writer\n                    and the built-in trainer's steps per second against PyTorch's\n  campaign [ARGS]   setup, build-components, then `mulligan campaign run --dir target/campaign ARGS`\n                    (the embedded small SQUARE-BROAD campaign unless ARGS say otherwise)\n  fuzz [--runs N] [TARGET...]\n                    run the fuzz targets under libFuzzer (nightly, cargo-fuzz; default 10^6\n                    executions each, every target), then minimise their corpus"
             );
             Ok(())
         }
@@ -347,7 +347,8 @@ fn ensure_venv(venv: &Path, requirements: &[&str], editable: Option<&str>) -> Re
 /// `cargo xtask bench-interop`: after `test-interop`, `mulligan export lerobot` of its campaign
 /// against LeRobot's own writer on the same frames, three runs each, side by side, and the same
 /// with two cameras' AV1 video (`tests/interop/bench_export.py`). Ours is the debug build the
-/// tests use, so its speed is a lower bound.
+/// tests use, so its speed is a lower bound. Then the built-in trainer against PyTorch
+/// (`cargo bench -p mulligan-learn --bench train`) with the venv's torch.
 fn bench_interop() -> Result<(), String> {
     let work = target_dir().join("interop");
     run(cargo().args(["build", "--locked", "-q", "-p", "mulligan-lerobot", "--example", "camera_dataset"]))?;
@@ -359,7 +360,11 @@ fn bench_interop() -> Result<(), String> {
         .arg("--cameras")
         .arg(target_dir().join("debug/examples/camera_dataset"))
         .env("HF_HUB_OFFLINE", "1")
-        .env("HF_HOME", work.join("hf")))
+        .env("HF_HOME", work.join("hf")))?;
+    // The built-in trainer beside PyTorch (the venv's torch) training the same networks.
+    run(cargo()
+        .args(["bench", "--locked", "-p", "mulligan-learn", "--bench", "train"])
+        .env("MULLIGAN_TORCH_PYTHON", python_in(&target_dir().join("interop-venv"))))
 }
 
 /// `cargo xtask test-interop`: the checks that need the real `lerobot` (with torch, about 3 GB;
