@@ -10,8 +10,10 @@
 //! - [`runtime`]: ONNX Runtime loaded at run time from the PyPI wheel's library.
 //! - [`policy`]: actor / critic sessions and best-of-N sampling.
 //! - [`data`]: training sets (chunks of D_h, chunk transitions of D_all) from the campaign store.
-//! - [`nn`]: the built-in MLP actor and critic (candle).
+//! - [`nn`]: the built-in MLP actor and critic (candle: inference, export, camera encoders).
 //! - [`train`]: BC and IQL training with a progress callback.
+//! - [`fused`]: the MLPs' forward, backward and AdamW passes over preallocated buffers, which
+//!   [`train`] runs.
 //! - [`onnx`]: export of the built-in models to the contract, and signatures of ONNX files.
 //! - [`external`]: running a campaign's own `train.command` and validating what it returns.
 //! - [`rng`]: seeded noise.
@@ -21,6 +23,7 @@ pub mod contract;
 pub mod data;
 pub mod ddim;
 pub mod external;
+pub mod fused;
 pub mod nn;
 pub mod onnx;
 pub mod policy;

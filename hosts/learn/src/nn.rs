@@ -120,6 +120,13 @@ impl Standardize {
         Self { mean: mean.into_iter().map(|m| m as f32).collect(), inv_std }
     }
 
+    /// One row `x` standardized into `out` (the same f32 arithmetic as the tensor form).
+    pub fn apply_row(&self, x: &[f32], out: &mut [f32]) {
+        for (((o, &v), &m), &s) in out.iter_mut().zip(x).zip(&self.mean).zip(&self.inv_std) {
+            *o = (v - m) * s;
+        }
+    }
+
     fn apply(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let n = self.mean.len();
         let m = Tensor::from_slice(&self.mean, (1, n), &Device::Cpu)?;

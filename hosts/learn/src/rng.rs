@@ -1,10 +1,10 @@
 //! Seeded random numbers for sampling noise, weight initialization and minibatches: the core's
-//! SplitMix64 (`mulligan_core::rng`) with Box–Muller for Gaussians, so every random choice of this
+//! SplitMix64 (`mulligan_core::rng`) with Marsaglia's polar method for Gaussians, so every random choice of this
 //! crate is fixed by a seed and identical on every platform.
 
 use mulligan_core::rng::SplitMix64;
 
-/// Standard normal `f32`s from a seed (Box–Muller, both outputs used).
+/// Standard normal `f32`s from a seed (the polar method, both outputs used).
 #[derive(Clone, Debug)]
 pub struct Gaussian {
     rng: SplitMix64,
@@ -22,13 +22,18 @@ impl Gaussian {
         if let Some(s) = self.spare.take() {
             return s;
         }
-        // u1 in (0, 1] so ln(u1) is finite.
-        let u1 = 1.0 - self.rng.next_f64();
-        let u2 = self.rng.next_f64();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-        self.spare = Some(r * s);
-        r * c
+        // Marsaglia's polar form: a point uniform in the unit disc (1.27 draws of two uniforms
+        // on average) and no trigonometry.
+        loop {
+            let u = 2.0 * self.rng.next_f64() - 1.0;
+            let v = 2.0 * self.rng.next_f64() - 1.0;
+            let s = u * u + v * v;
+            if s > 0.0 && s < 1.0 {
+                let k = (-2.0 * s.ln() / s).sqrt();
+                self.spare = Some(v * k);
+                return u * k;
+            }
+        }
     }
 
     /// Fills `out` with standard normal values.

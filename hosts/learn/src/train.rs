@@ -1,5 +1,8 @@
 //! The built-in trainer (HiL-IDQL, Sec. 3.2): the actor by BC on D_h, the critic by IQL on D_all,
-//! decoupled (no gradient passes between them), both with AdamW on the CPU through candle.
+//! decoupled (no gradient passes between them), both with AdamW on the CPU. The MLPs train
+//! through [`crate::fused`] (each layer's forward and backward pass and AdamW over buffers
+//! allocated once); the networks' candle form ([`crate::nn`]) holds the result, and candle's
+//! autograd trains only the camera encoders.
 //!
 //! **Actor** — the denoising loss of DDPM/Diffusion Policy in its clean-sample form: for a D_h
 //! sample (s, a_{t:t+H}) with the chunk x_0 normalized to [−1, 1] per action dimension (bounds
@@ -26,11 +29,14 @@
 //! **Cameras** — a training set with camera images ([`TrainingSet::with_images`]) gives both
 //! networks a convolutional encoder per camera ([`crate::nn::Encoder`]), trained end to end: the
 //! actor's by the BC loss, the critic's by its Q and V losses together. Each minibatch gathers
-//! its samples' frames; V is refreshed over every frame in blocks of 256.
+//! its samples' frames; their features go into the fused MLPs, and the gradient the MLPs send
+//! back to them is pushed through candle's graph of the encoders (the surrogate loss
+//! `Σ features · gradient`) into the encoders' own AdamW.
 //!
-//! Threads: candle's CPU matmul uses `RAYON_NUM_THREADS` threads (default: every core). On a
-//! busy shared 2-core machine `RAYON_NUM_THREADS=1` was between 1.5× and 5× faster for the
-//! reference actor (`cargo bench -p mulligan-learn --bench bon` prints both).
+//! Threads: each minibatch is worked in two fixed halves, on two of rayon's threads when it has
+//! them (`RAYON_NUM_THREADS`; default every core), with the same bits on one thread or two
+//! ([`crate::fused::Halves`]). `cargo bench -p mulligan-learn --bench train` times both beside
+//! PyTorch.
 //!
 //! Every random choice (initialization, minibatches, timesteps, noise) comes from the seed. A
 //! non-finite loss stops training with [`TrainError::NonFinite`]. Progress (step, loss) goes to a
@@ -38,7 +44,7 @@
 
 use std::time::Instant;
 
-use candle_core::{D, Device, Tensor};
+use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use mulligan_core::targets::{
     LambdaSchedule, categorical_projection, chunk_rewards, expectile_weights, lambda_returns,
@@ -47,7 +53,8 @@ use mulligan_core::targets::{
 use crate::contract::{ActorSpec, CriticSpec, Dims, ImageBatch, Sensors};
 use crate::data::{Samples, TrainingSet};
 use crate::ddim::DdimConfig;
-use crate::nn::{ActorNet, ActorShape, CriticNet, CriticShape, Standardize};
+use crate::fused::{self, Replica};
+use crate::nn::{ActorNet, ActorShape, CriticNet, CriticShape, Encoder, LOG_SCALE_MAX, Standardize};
 use crate::rng::Gaussian;
 
 /// Errors of training.
@@ -343,16 +350,29 @@ pub fn train_actor(
         cameras: data.cameras().to_vec(),
     };
     let net = ActorNet::new(shape, obs_norm, &cfg.scheduler, cfg.seed)?;
-    let mut opt =
-        AdamW::new(net.vars(), ParamsAdamW { lr: cfg.lr, weight_decay: cfg.weight_decay, ..Default::default() })?;
+    let (b, chunk) = (cfg.batch, h * a);
+    let mut encoders = Encoders::new(&net.encoders, cfg.lr, cfg.weight_decay)?;
+    let feats = encoders.features;
+    let mut halves = fused::Halves::new(b, |rows| -> Result<_, TrainError> {
+        let mlp = fused::Mlp::from_candle(&net.mlp, rows)?;
+        let dx = vec![0f32; if feats > 0 { rows * mlp.input_dim() } else { 0 }];
+        Ok(ActorPart { dy: vec![0f32; rows * chunk], dx, mlp })
+    })?;
+    let mut opt = fused::AdamW::new(&[&halves.parts[0].mlp], cfg.lr, cfg.weight_decay);
     let ac = cfg.scheduler.alphas_cumprod();
     let tcount = cfg.scheduler.num_train_timesteps;
     let mut rng = Gaussian::new(cfg.seed ^ 0x5eed_ac70);
-    let (b, chunk) = (cfg.batch, h * a);
     let (mut bo, mut bx, mut be, mut b0) =
         (vec![0f32; b * o], vec![0f32; b * chunk], vec![0f32; b * chunk], vec![0f32; b * chunk]);
-    let mut bt = vec![0f32; b];
+    let mut bt = vec![0usize; b];
     let mut bf = vec![0usize; b];
+    // [sin(k·f), cos(k·f)] of every training timestep k.
+    let embedding: Vec<f32> = (0..tcount)
+        .flat_map(|k| {
+            let args = net.freqs.iter().map(move |&f| k as f32 * f);
+            args.clone().map(f32::sin).chain(args.map(f32::cos))
+        })
+        .collect();
     let mut losses = Vec::with_capacity(cfg.steps);
     let start = Instant::now();
     for step in 1..=cfg.steps {
@@ -360,7 +380,7 @@ pub fn train_actor(
         for i in 0..b {
             let k = rng.below(samples.len);
             let t = rng.below(tcount);
-            bt[i] = t as f32;
+            bt[i] = t;
             bf[i] = samples.frames[k];
             bo[i * o..(i + 1) * o].copy_from_slice(&samples.obs[k * o..(k + 1) * o]);
             let (sa, s1a) = (ac[t].sqrt() as f32, (1.0 - ac[t]).sqrt() as f32);
@@ -369,20 +389,32 @@ pub fn train_actor(
                 bx[i * chunk + j] = sa * normalized[k * chunk + j] + s1a * be[i * chunk + j];
             }
         }
-        let obs = Tensor::from_slice(&bo, (b, o), &Device::Cpu)?;
-        let x = Tensor::from_slice(&bx, (b, chunk), &Device::Cpu)?;
-        let x0 = Tensor::from_slice(&b0, (b, chunk), &Device::Cpu)?;
-        let t = Tensor::from_slice(&bt, b, &Device::Cpu)?;
-        let im = images(data, &bf)?;
-        let loss = (net.predict_sample(&obs, &im, &x, &t)? - x0)?.sqr()?.mean_all()?;
-        let l = f64::from(loss.to_scalar::<f32>()?);
+        let seen = encoders.forward(data, &bf)?;
+        let batch = ActorBatch {
+            norm: &net.obs_norm,
+            obs: &bo,
+            features: &seen.values,
+            x: &bx,
+            t: &bt,
+            x0: &b0,
+            embedding: &embedding,
+            rows: b,
+        };
+        let [s0, s1] = halves.run(|part, rows| part.step(&batch, rows));
+        let l = (s0 + s1) / (b * chunk) as f64;
         if !l.is_finite() {
             return Err(TrainError::NonFinite { model: "actor", step, loss: l });
         }
-        opt.backward_step(&loss)?;
+        halves.sum_gradients();
+        opt.step(&mut halves.parts[0].mlps());
+        halves.sync();
+        let width = halves.parts[0].mlp.input_dim();
+        let rows = halves.parts.iter().zip(&halves.rows).flat_map(|(p, r)| p.dx[..r.len() * width].chunks_exact(width));
+        encoders.step(&seen, rows, o)?;
         losses.push(l);
         report(progress, "actor", cfg.report_every, step, cfg.steps, l);
     }
+    halves.parts[0].mlp.write_to(&net.mlp)?;
     let secs = start.elapsed().as_secs_f64().max(1e-9);
     let spec = ActorSpec {
         dims: Dims { obs_dim: o, act_dim: a, horizon: h, exec_horizon: cfg.exec_horizon },
@@ -429,16 +461,32 @@ pub fn lambda_targets(
     Ok(out)
 }
 
-/// V at every critic sample's state.
-fn values_of(net: &CriticNet, data: &TrainingSet, samples: &Samples) -> Result<Vec<f64>, TrainError> {
-    let o = data.obs_dim();
-    // Images take far more memory per row than observations.
-    let rows_per = if data.cameras().is_empty() { 4096 } else { 256 };
+/// V at every critic sample's state, through `heads`' value MLP in blocks of its rows (the
+/// encoders' features from candle).
+fn values_of(
+    heads: &mut CriticHeads,
+    net: &CriticNet,
+    encoders: &Encoders,
+    divl: &Divl,
+    data: &TrainingSet,
+    samples: &Samples,
+) -> Result<Vec<f64>, TrainError> {
+    let (o, sd) = (data.obs_dim(), heads.state_dim);
+    let (rows_per, bins) = (heads.dq.len().max(1), divl.centers.len());
+    let feats = sd - o;
     let mut out = Vec::with_capacity(samples.len);
-    for (rows, frames) in samples.obs.chunks(rows_per * o).zip(samples.frames.chunks(rows_per)) {
-        let t = Tensor::from_slice(rows, (rows.len() / o, o), &Device::Cpu)?;
-        let state = net.state(&t, &images(data, frames)?)?;
-        out.extend(net.v_value(&state)?.to_vec1::<f32>()?.into_iter().map(f64::from));
+    let mut soft = vec![0f32; bins];
+    for (obs, frames) in samples.obs.chunks(rows_per * o).zip(samples.frames.chunks(rows_per)) {
+        let seen = encoders.forward(data, frames)?;
+        let n = frames.len();
+        for (i, row) in heads.v.input_mut(n).chunks_exact_mut(sd).enumerate() {
+            net.obs_norm.apply_row(&obs[i * o..(i + 1) * o], &mut row[..o]);
+            row[o..].copy_from_slice(&seen.values[i * feats..(i + 1) * feats]);
+        }
+        for logits in heads.v.forward(n).chunks_exact(bins) {
+            divl.softmax(logits, &mut soft);
+            out.push(f64::from(soft.iter().zip(&divl.centers).map(|(p, c)| p * c).sum::<f32>()));
+        }
     }
     Ok(out)
 }
@@ -493,13 +541,13 @@ pub fn train_critic(
     };
     let net =
         CriticNet::new(shape, Standardize::fit(&samples.obs, o), Standardize::fit(&samples.actions, ha), cfg.seed)?;
-    let mut vars = net.q_vars();
-    vars.extend(net.v_vars());
-    let mut opt = AdamW::new(vars, ParamsAdamW { lr: cfg.lr, weight_decay: 0.0, ..Default::default() })?;
-    let sigma = cfg.sigma_bins * (cfg.v_max - cfg.v_min) / f64::from(cfg.bins);
-    let centers = net.centers()?;
-    let mut rng = Gaussian::new(cfg.seed ^ 0xc217_1c00);
     let b = cfg.batch;
+    let mut encoders = Encoders::new(&net.encoders, cfg.lr, 0.0)?;
+    let divl = Divl::new(cfg)?;
+    let mut halves = fused::Halves::new(b, |rows| CriticHeads::new(&net, rows))?;
+    let heads = &halves.parts[0];
+    let mut opt = fused::AdamW::new(&[&heads.rescale, &heads.q, &heads.v], cfg.lr, 0.0);
+    let mut rng = Gaussian::new(cfg.seed ^ 0xc217_1c00);
     let (mut bo, mut ba, mut by) = (vec![0f32; b * o], vec![0f32; b * ha], vec![0f32; b]);
     let mut bf = vec![0usize; b];
     let mut targets = Vec::new();
@@ -508,7 +556,8 @@ pub fn train_critic(
     for step in 1..=cfg.steps {
         if (step - 1) % cfg.target_interval == 0 {
             let lambda = schedule.at((step - 1) as u64)?;
-            targets = lambda_targets(data, &values_of(&net, data, &samples)?, cfg.gamma, h, lambda)?;
+            let values = values_of(&mut halves.parts[0], &net, &encoders, &divl, data, &samples)?;
+            targets = lambda_targets(data, &values, cfg.gamma, h, lambda)?;
         }
         for i in 0..b {
             let k = rng.below(samples.len);
@@ -517,47 +566,361 @@ pub fn train_critic(
             by[i] = targets[k] as f32;
             bf[i] = samples.frames[k];
         }
-        let obs = Tensor::from_slice(&bo, (b, o), &Device::Cpu)?;
-        let act = Tensor::from_slice(&ba, (b, ha), &Device::Cpu)?;
-        let y = Tensor::from_slice(&by, b, &Device::Cpu)?;
-        let state = net.state(&obs, &images(data, &bf)?)?;
-        let q = net.q_forward(&state, &act)?;
-        let q_loss = (&q - y)?.sqr()?.mean_all()?;
-        // DIVL value loss against the detached Q.
-        let logits = net.v_logits(&state)?;
-        let logp = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
-        let v = logp.exp()?.broadcast_mul(&centers)?.sum(1)?;
-        let qd: Vec<f64> = q.detach().to_vec1::<f32>()?.into_iter().map(f64::from).collect();
-        let vd: Vec<f64> = v.detach().to_vec1::<f32>()?.into_iter().map(f64::from).collect();
-        let diffs: Vec<f64> = qd.iter().zip(&vd).map(|(q, v)| q - v).collect();
-        if let Some(bad) = diffs.iter().find(|d| !d.is_finite()) {
-            return Err(TrainError::NonFinite { model: "critic", step, loss: *bad });
-        }
-        let w = expectile_weights(&diffs, cfg.tau)?;
-        let proj = categorical_projection(&qd, cfg.v_min, cfg.v_max, cfg.bins, sigma)?;
-        let w = Tensor::from_vec(w.into_iter().map(|x| x as f32).collect::<Vec<_>>(), b, &Device::Cpu)?;
-        let proj = Tensor::from_vec(
-            proj.into_iter().map(|x| x as f32).collect::<Vec<_>>(),
-            (b, cfg.bins as usize),
-            &Device::Cpu,
-        )?;
-        let ce = (proj * logp)?.sum(1)?.neg()?;
-        let v_loss = (ce * w)?.mean_all()?;
-        let loss = (q_loss + v_loss)?;
-        let l = f64::from(loss.to_scalar::<f32>()?);
+        let seen = encoders.forward(data, &bf)?;
+        let batch = CriticBatch { net: &net, divl: &divl, obs: &bo, act: &ba, y: &by, features: &seen.values, step };
+        let [l0, l1] = halves.run(|heads, rows| heads.step(&batch, rows));
+        let l = l0? + l1?;
         if !l.is_finite() {
             return Err(TrainError::NonFinite { model: "critic", step, loss: l });
         }
-        opt.backward_step(&loss)?;
+        halves.sum_gradients();
+        opt.step(&mut halves.parts[0].mlps());
+        halves.sync();
+        let sd = halves.parts[0].state_dim;
+        let rows = halves.parts.iter().zip(&halves.rows).flat_map(|(p, r)| p.d_state[..r.len() * sd].chunks_exact(sd));
+        encoders.step(&seen, rows, o)?;
         losses.push(l);
         report(progress, "critic", cfg.report_every, step, cfg.steps, l);
     }
+    halves.parts[0].write_to(&net)?;
     let secs = start.elapsed().as_secs_f64().max(1e-9);
     let spec = CriticSpec {
         dims: Dims { obs_dim: o, act_dim: a, horizon: cfg.horizon, exec_horizon: h },
         sensors: sensors_of(data),
     };
     Ok(TrainedCritic { net, spec, report: TrainReport { losses, samples_per_sec: (cfg.steps * b) as f64 / secs } })
+}
+
+/// One actor minibatch as the sampler drew it (row-major, `rows` rows).
+struct ActorBatch<'a> {
+    norm: &'a Standardize,
+    obs: &'a [f32],
+    /// Camera features (empty without cameras).
+    features: &'a [f32],
+    /// The noisy chunks x_k, the timesteps k and the clean chunks x_0.
+    x: &'a [f32],
+    t: &'a [usize],
+    x0: &'a [f32],
+    /// `[sin(k·f), cos(k·f)]` per training timestep.
+    embedding: &'a [f32],
+    rows: usize,
+}
+
+/// The actor's MLP for one half of each minibatch ([`fused::Halves`]) and its gradients.
+struct ActorPart {
+    mlp: fused::Mlp,
+    dy: Vec<f32>,
+    /// The gradient with respect to the input row (only with cameras).
+    dx: Vec<f32>,
+}
+
+impl fused::Replica for ActorPart {
+    fn mlps(&mut self) -> Vec<&mut fused::Mlp> {
+        vec![&mut self.mlp]
+    }
+}
+
+impl ActorPart {
+    /// Forward and backward over `rows` of `batch`: the input row is
+    /// `[standardized obs, camera features, x_k, sin(k·f), cos(k·f)]`, the loss the squared error
+    /// of x̂_0 averaged over the whole batch. Returns the rows' sum of squared errors.
+    fn step(&mut self, batch: &ActorBatch, rows: std::ops::Range<usize>) -> f64 {
+        let (o, width) = (batch.norm.mean.len(), self.mlp.input_dim());
+        let (chunk, feats) = (batch.x.len() / batch.rows, batch.features.len() / batch.rows);
+        let e = width - o - feats - chunk;
+        let n = rows.len();
+        for (row, i) in self.mlp.input_mut(n).chunks_exact_mut(width).zip(rows.clone()) {
+            batch.norm.apply_row(&batch.obs[i * o..(i + 1) * o], &mut row[..o]);
+            row[o..o + feats].copy_from_slice(&batch.features[i * feats..(i + 1) * feats]);
+            row[o + feats..o + feats + chunk].copy_from_slice(&batch.x[i * chunk..(i + 1) * chunk]);
+            row[o + feats + chunk..].copy_from_slice(&batch.embedding[batch.t[i] * e..(batch.t[i] + 1) * e]);
+        }
+        let out = self.mlp.forward(n);
+        let total = (batch.rows * chunk) as f32;
+        let mut sum = 0.0f64;
+        for ((g, &y), &want) in self.dy.iter_mut().zip(out).zip(&batch.x0[rows.start * chunk..rows.end * chunk]) {
+            let d = y - want;
+            sum += f64::from(d * d);
+            *g = d / total * 2.0;
+        }
+        let dx = (feats > 0).then_some(&mut self.dx[..]);
+        self.mlp.backward(&self.dy[..n * chunk], dx);
+        sum
+    }
+}
+
+/// The camera encoders of a network while its fused MLPs train: their features of a minibatch
+/// come from candle's graph, and the gradient the MLPs send back to those features goes through
+/// that graph (as the surrogate loss `Σ features · gradient`) into the encoders' own AdamW, with
+/// the MLPs' settings.
+struct Encoders<'a> {
+    encoders: &'a [Encoder],
+    opt: Option<AdamW>,
+    /// Features of all cameras together.
+    features: usize,
+}
+
+/// A minibatch's camera features: the tensor for the backward pass, and its values row by row.
+struct Seen {
+    tensor: Option<Tensor>,
+    values: Vec<f32>,
+}
+
+impl<'a> Encoders<'a> {
+    fn new(encoders: &'a [Encoder], lr: f64, weight_decay: f64) -> Result<Self, TrainError> {
+        let vars: Vec<_> = encoders.iter().flat_map(Encoder::vars).collect();
+        let opt = if vars.is_empty() {
+            None
+        } else {
+            Some(AdamW::new(vars, ParamsAdamW { lr, weight_decay, ..Default::default() })?)
+        };
+        Ok(Self { encoders, opt, features: encoders.iter().map(Encoder::features).sum() })
+    }
+
+    /// The features of `frames`' images, `[frames.len(), features]`.
+    fn forward(&self, data: &TrainingSet, frames: &[usize]) -> Result<Seen, TrainError> {
+        if self.encoders.is_empty() {
+            return Ok(Seen { tensor: None, values: Vec::new() });
+        }
+        let images = images(data, frames)?;
+        let parts = self.encoders.iter().zip(&images).map(|(e, im)| e.forward(im)).collect::<Result<Vec<_>, _>>()?;
+        let tensor = Tensor::cat(&parts, 1)?;
+        let values = tensor.flatten_all()?.to_vec1::<f32>()?;
+        Ok(Seen { tensor: Some(tensor), values })
+    }
+
+    /// One update from the gradient rows of the MLPs' input, the features at `offset`.
+    fn step<'g>(
+        &mut self,
+        seen: &Seen,
+        grad_rows: impl Iterator<Item = &'g [f32]>,
+        offset: usize,
+    ) -> Result<(), TrainError> {
+        let (Some(tensor), Some(opt)) = (&seen.tensor, &mut self.opt) else { return Ok(()) };
+        let rows = tensor.dim(0)?;
+        let g: Vec<f32> = grad_rows.flat_map(|r| r[offset..offset + self.features].iter().copied()).collect();
+        let g = Tensor::from_vec(g, (rows, self.features), &Device::Cpu)?;
+        opt.backward_step(&(tensor * g)?.sum_all()?)?;
+        Ok(())
+    }
+}
+
+/// One critic minibatch as the sampler drew it (row-major, `y.len()` rows).
+struct CriticBatch<'a> {
+    net: &'a CriticNet,
+    divl: &'a Divl,
+    obs: &'a [f32],
+    act: &'a [f32],
+    /// The λ-return targets.
+    y: &'a [f32],
+    /// Camera features (empty without cameras).
+    features: &'a [f32],
+    step: usize,
+}
+
+/// The critic's heads in their fused form for one half of each minibatch ([`fused::Halves`]),
+/// and one step's buffers: the state row
+/// `[standardized obs, camera features]` that every head takes, Q's input `[state, ã]` with eq.
+/// 4's ã = (a − μ(s)) ⊙ exp(−ℓ(s)), ℓ = 3·tanh(·), and the gradients flowing back.
+struct CriticHeads {
+    rescale: fused::Mlp,
+    q: fused::Mlp,
+    v: fused::Mlp,
+    /// Width of the state row.
+    state_dim: usize,
+    state: Vec<f32>,
+    /// The standardized actions, `exp(−ℓ)`, `tanh(·)` of ℓ and ã, `[B, h·A]` each.
+    an: Vec<f32>,
+    scale: Vec<f32>,
+    tanh: Vec<f32>,
+    at: Vec<f32>,
+    dq: Vec<f32>,
+    dq_in: Vec<f32>,
+    ds: Vec<f32>,
+    d_rescale: Vec<f32>,
+    /// The loss's gradient with respect to the state, from all three heads (only with cameras).
+    d_state: Vec<f32>,
+}
+
+impl fused::Replica for CriticHeads {
+    fn mlps(&mut self) -> Vec<&mut fused::Mlp> {
+        vec![&mut self.rescale, &mut self.q, &mut self.v]
+    }
+}
+
+impl CriticHeads {
+    fn new(net: &CriticNet, rows: usize) -> Result<Self, TrainError> {
+        let (rescale, q, v) = (
+            fused::Mlp::from_candle(&net.rescale, rows)?,
+            fused::Mlp::from_candle(&net.q, rows)?,
+            fused::Mlp::from_candle(&net.v, rows)?,
+        );
+        let (sd, ha) = (rescale.input_dim(), rescale.output_dim() / 2);
+        let v_of = |n: usize| vec![0f32; rows * n];
+        Ok(Self {
+            rescale,
+            q,
+            v,
+            state_dim: sd,
+            state: v_of(sd),
+            an: v_of(ha),
+            scale: v_of(ha),
+            tanh: v_of(ha),
+            at: v_of(ha),
+            dq: v_of(1),
+            dq_in: v_of(sd + ha),
+            ds: v_of(2 * ha),
+            d_rescale: v_of(sd),
+            d_state: v_of(sd),
+        })
+    }
+
+    /// Forward and backward over `rows` of `batch`: returns their part of the loss (Q's MSE plus
+    /// the DIVL value loss, each averaged over the whole batch) and leaves every head's gradient,
+    /// and the state's in `d_state` when there are camera features.
+    fn step(&mut self, batch: &CriticBatch, rows: std::ops::Range<usize>) -> Result<f64, TrainError> {
+        let net = batch.net;
+        let (o, total, b) = (net.obs_norm.mean.len(), batch.y.len(), rows.len());
+        if b == 0 {
+            self.mlps().into_iter().for_each(fused::Mlp::zero_gradients);
+            return Ok(0.0);
+        }
+        let (sd, ha) = (self.state_dim, self.rescale.output_dim() / 2);
+        let (obs, act, y) = (&batch.obs[rows.start * o..], &batch.act[rows.start * ha..], &batch.y[rows.clone()]);
+        let feats = sd - o;
+        for (i, row) in self.state[..b * sd].chunks_exact_mut(sd).enumerate() {
+            net.obs_norm.apply_row(&obs[i * o..(i + 1) * o], &mut row[..o]);
+            let f = rows.start + i;
+            row[o..].copy_from_slice(&batch.features[f * feats..(f + 1) * feats]);
+            net.act_norm.apply_row(&act[i * ha..(i + 1) * ha], &mut self.an[i * ha..(i + 1) * ha]);
+        }
+        self.rescale.input_mut(b).copy_from_slice(&self.state[..b * sd]);
+        self.v.input_mut(b).copy_from_slice(&self.state[..b * sd]);
+        let s = self.rescale.forward(b);
+        for (i, row) in self.q.input_mut(b).chunks_exact_mut(sd + ha).enumerate() {
+            row[..sd].copy_from_slice(&self.state[i * sd..(i + 1) * sd]);
+            let (mu, raw) = s[i * 2 * ha..(i + 1) * 2 * ha].split_at(ha);
+            for j in 0..ha {
+                let r = i * ha + j;
+                self.tanh[r] = raw[j].tanh();
+                self.scale[r] = (-(self.tanh[r] * LOG_SCALE_MAX)).exp();
+                self.at[r] = (self.an[r] - mu[j]) * self.scale[r];
+                row[sd + j] = self.at[r];
+            }
+        }
+        let q = self.q.forward(b);
+        let qd: Vec<f64> = q.iter().map(|&v| f64::from(v)).collect();
+        let mut q_sum = 0.0f64;
+        for ((g, &q), &y) in self.dq.iter_mut().zip(q).zip(y) {
+            let d = q - y;
+            q_sum += f64::from(d * d);
+            *g = d / total as f32 * 2.0;
+        }
+        let (v_loss, dlogits) = batch.divl.loss(self.v.forward(b), &qd, total, batch.step)?;
+        // Backward: Q, then through ã into μ and ℓ and the rescaling MLP; V on its own loss.
+        self.q.backward(&self.dq[..b], Some(&mut self.dq_in));
+        for i in 0..b {
+            for j in 0..ha {
+                let (r, d_at) = (i * ha + j, self.dq_in[i * (sd + ha) + sd + j]);
+                let th = self.tanh[r];
+                self.ds[i * 2 * ha + j] = -(d_at * self.scale[r]);
+                self.ds[i * 2 * ha + ha + j] = -(d_at * self.at[r]) * LOG_SCALE_MAX * (1.0 - th * th);
+            }
+        }
+        let cameras = feats > 0;
+        self.rescale.backward(&self.ds, cameras.then_some(&mut self.d_rescale[..]));
+        self.v.backward(&dlogits, cameras.then_some(&mut self.d_state[..]));
+        if cameras {
+            for i in 0..b * sd {
+                self.d_state[i] += self.d_rescale[i] + self.dq_in[(i / sd) * (sd + ha) + i % sd];
+            }
+        }
+        Ok(q_sum / total as f64 + v_loss)
+    }
+
+    /// Writes the heads' parameters back into `net`.
+    fn write_to(&self, net: &CriticNet) -> Result<(), TrainError> {
+        self.rescale.write_to(&net.rescale)?;
+        self.q.write_to(&net.q)?;
+        self.v.write_to(&net.v)?;
+        Ok(())
+    }
+}
+
+/// The DIVL value loss (see the module docs) of a batch, and its gradient with respect to the
+/// value head's logits.
+struct Divl {
+    v_min: f64,
+    v_max: f64,
+    bins: u32,
+    sigma: f64,
+    tau: f64,
+    centers: Vec<f32>,
+}
+
+impl Divl {
+    fn new(cfg: &CriticConfig) -> Result<Self, TrainError> {
+        let sigma = cfg.sigma_bins * (cfg.v_max - cfg.v_min) / f64::from(cfg.bins);
+        Self::with(cfg.v_min, cfg.v_max, cfg.bins, sigma, cfg.tau)
+    }
+
+    fn with(v_min: f64, v_max: f64, bins: u32, sigma: f64, tau: f64) -> Result<Self, TrainError> {
+        let centers = mulligan_core::targets::bin_centers(v_min, v_max, bins)?.into_iter().map(|c| c as f32).collect();
+        Ok(Self { v_min, v_max, bins, sigma, tau, centers })
+    }
+
+    /// The softmax of one row of logits into `p`; returns the row's max and `ln Σ e^(x − max)`,
+    /// from which its log-softmax is `(x − max) − ln Σ e^(x − max)` as candle computes it.
+    fn softmax(&self, logits: &[f32], p: &mut [f32]) -> (f32, f32) {
+        let max = logits.iter().fold(f32::NEG_INFINITY, |m, &x| m.max(x));
+        for (p, &x) in p.iter_mut().zip(logits) {
+            *p = fused::exp(x - max);
+        }
+        let sum = p.iter().sum::<f32>();
+        p.iter_mut().for_each(|p| *p /= sum);
+        (max, sum.ln())
+    }
+
+    /// `logits` `[B, bins]` and the detached Q `[B]` → the sum over rows, divided by `total`
+    /// (the whole minibatch's rows, `B` or more), of
+    /// `|τ − 1[q − V < 0]| · (−Σ_i Π(q)_i log softmax(logits)_i)`, V = Σ softmax(logits)·centres,
+    /// and its gradient `w/total · (softmax · ΣΠ(q) − Π(q))` with respect to `logits`. A non-finite
+    /// `q − V` is [`TrainError::NonFinite`] at `step`.
+    fn loss(&self, logits: &[f32], q: &[f64], total: usize, step: usize) -> Result<(f64, Vec<f32>), TrainError> {
+        let (n, b) = (self.bins as usize, q.len());
+        if logits.len() != b * n {
+            return Err(cfg_err("logits", format!("has {} values, expected {}", logits.len(), b * n)));
+        }
+        let (mut logp, mut prob) = (vec![0f32; b * n], vec![0f32; b * n]);
+        let mut diffs = Vec::with_capacity(b);
+        for (((row, lp), p), &q) in
+            logits.chunks_exact(n).zip(logp.chunks_exact_mut(n)).zip(prob.chunks_exact_mut(n)).zip(q)
+        {
+            let (max, log_sum) = self.softmax(row, p);
+            for (l, &x) in lp.iter_mut().zip(row) {
+                *l = (x - max) - log_sum;
+            }
+            diffs.push(q - f64::from(p.iter().zip(&self.centers).map(|(p, c)| p * c).sum::<f32>()));
+        }
+        if let Some(bad) = diffs.iter().find(|d| !d.is_finite()) {
+            return Err(TrainError::NonFinite { model: "critic", step, loss: *bad });
+        }
+        let w = expectile_weights(&diffs, self.tau)?;
+        let proj = categorical_projection(q, self.v_min, self.v_max, self.bins, self.sigma)?;
+        let mut loss = 0.0;
+        let mut grad = vec![0f32; b * n];
+        let rows =
+            grad.chunks_exact_mut(n).zip(logp.chunks_exact(n)).zip(prob.chunks_exact(n)).zip(proj.chunks_exact(n));
+        for ((((g, lp), soft), pr), &w) in rows.zip(&w) {
+            let ce: f64 = -pr.iter().zip(lp).map(|(&p, &l)| p * f64::from(l)).sum::<f64>();
+            loss += ce * w;
+            let (mass, k) = (pr.iter().sum::<f64>(), w / total as f64);
+            for ((g, &s), &p) in g.iter_mut().zip(soft).zip(pr) {
+                *g = (k * (f64::from(s) * mass - p)) as f32;
+            }
+        }
+        Ok((loss / total as f64, grad))
+    }
 }
 
 /// The DIVL value loss of one batch, as the trainer computes it: mean over rows of
@@ -572,20 +935,114 @@ pub fn divl_loss(
     sigma: f64,
     tau: f64,
 ) -> Result<f64, TrainError> {
-    let n = bins as usize;
-    let b = q.len();
-    if logits.len() != b * n {
-        return Err(cfg_err("logits", format!("has {} values, expected {}", logits.len(), b * n)));
+    Ok(Divl::with(v_min, v_max, bins, sigma, tau)?.loss(logits, q, q.len(), 0)?.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use candle_core::{D, Device, Tensor, Var};
+    use mulligan_core::targets::{categorical_projection, expectile_weights};
+
+    use super::{CriticBatch, CriticHeads, Divl};
+    use crate::fused;
+    use crate::nn::{CriticNet, CriticShape, Standardize};
+    use crate::rng::Gaussian;
+
+    fn randn(n: usize, seed: u64) -> Vec<f32> {
+        let mut v = vec![0f32; n];
+        Gaussian::new(seed).fill(&mut v);
+        v
     }
-    let centers = mulligan_core::targets::bin_centers(v_min, v_max, bins)?;
-    let lt = Tensor::from_slice(logits, (b, n), &Device::Cpu)?;
-    let logp = candle_nn::ops::log_softmax(&lt, D::Minus1)?;
-    let ct = Tensor::from_vec(centers.iter().map(|&c| c as f32).collect::<Vec<_>>(), (1, n), &Device::Cpu)?;
-    let v: Vec<f64> = logp.exp()?.broadcast_mul(&ct)?.sum(1)?.to_vec1::<f32>()?.into_iter().map(f64::from).collect();
-    let diffs: Vec<f64> = q.iter().zip(&v).map(|(q, v)| q - v).collect();
-    let w = expectile_weights(&diffs, tau)?;
-    let proj = categorical_projection(q, v_min, v_max, bins, sigma)?;
-    let proj = Tensor::from_vec(proj.into_iter().map(|x| x as f32).collect::<Vec<_>>(), (b, n), &Device::Cpu)?;
-    let ce: Vec<f32> = (proj * logp)?.sum(1)?.neg()?.to_vec1()?;
-    Ok(ce.iter().zip(&w).map(|(&c, &w)| f64::from(c) * w).sum::<f64>() / b as f64)
+
+    fn norm(n: usize, seed: u64) -> Standardize {
+        let r = randn(2 * n, seed);
+        Standardize { mean: r[..n].to_vec(), inv_std: r[n..].iter().map(|v| 0.5 + v.abs()).collect() }
+    }
+
+    fn close(got: &[f32], want: &[f32], what: &str) {
+        assert_eq!(got.len(), want.len(), "{what}");
+        for (i, (g, w)) in got.iter().zip(want).enumerate() {
+            assert!((g - w).abs() <= 2e-5 * (1.0 + w.abs()), "{what}[{i}]: {g} vs candle {w}");
+        }
+    }
+
+    /// The fused critic step against candle's autograd of the same loss (the trainer's candle
+    /// form before it was fused): the loss, every head's gradients and, with camera features,
+    /// the state's gradient.
+    #[test]
+    fn the_critic_step_is_candles_autograd() {
+        let (o, a, h, bins, b) = (3, 2, 2, 7u32, 7);
+        let ha = h * a;
+        for feats in [0usize, 4] {
+            let shape = CriticShape {
+                obs_dim: o + feats,
+                act_dim: a,
+                exec_horizon: h,
+                hidden: vec![8, 8],
+                bins,
+                v_min: 0.0,
+                v_max: 1.0,
+                cameras: vec![],
+            };
+            // The camera features stand in as extra state columns (the encoders are candle's).
+            let mut net = CriticNet::new(shape, norm(o + feats, 1), norm(ha, 2), 5).unwrap();
+            net.obs_norm = norm(o, 1);
+            let (obs, act, features) = (randn(b * o, 6), randn(b * ha, 7), randn(b * feats, 8));
+            let y: Vec<f32> = randn(b, 9).iter().map(|v| 0.5 + 0.3 * v).collect();
+            let (sigma, tau) = (0.1, 0.7);
+            let divl = Divl::with(0.0, 1.0, bins, sigma, tau).unwrap();
+            let batch =
+                CriticBatch { net: &net, divl: &divl, obs: &obs, act: &act, y: &y, features: &features, step: 1 };
+            // Two unequal halves, their gradients summed, as the trainer runs them.
+            let mut halves = fused::Halves::new(b, |rows| CriticHeads::new(&net, rows)).unwrap();
+            let [l0, l1] = halves.run(|heads, rows| heads.step(&batch, rows));
+            let loss = l0.unwrap() + l1.unwrap();
+            halves.sum_gradients();
+
+            let mut state = vec![0f32; b * (o + feats)];
+            for (i, row) in state.chunks_exact_mut(o + feats).enumerate() {
+                net.obs_norm.apply_row(&obs[i * o..(i + 1) * o], &mut row[..o]);
+                row[o..].copy_from_slice(&features[i * feats..(i + 1) * feats]);
+            }
+            let on = Var::from_vec(state, (b, o + feats), &Device::Cpu).unwrap();
+            let act_t = Tensor::from_slice(&act, (b, ha), &Device::Cpu).unwrap();
+            let q = net.q_forward(on.as_tensor(), &act_t).unwrap();
+            let y_t = Tensor::from_slice(&y, b, &Device::Cpu).unwrap();
+            let q_loss = (&q - y_t).unwrap().sqr().unwrap().mean_all().unwrap();
+            let logp = candle_nn::ops::log_softmax(&net.v_logits(on.as_tensor()).unwrap(), D::Minus1).unwrap();
+            let v = logp.exp().unwrap().broadcast_mul(&net.centers().unwrap()).unwrap().sum(1).unwrap();
+            let qd: Vec<f64> = q.to_vec1::<f32>().unwrap().into_iter().map(f64::from).collect();
+            let vd: Vec<f64> = v.to_vec1::<f32>().unwrap().into_iter().map(f64::from).collect();
+            let diffs: Vec<f64> = qd.iter().zip(&vd).map(|(q, v)| q - v).collect();
+            let w: Vec<f32> = expectile_weights(&diffs, tau).unwrap().into_iter().map(|x| x as f32).collect();
+            let proj: Vec<f32> =
+                categorical_projection(&qd, 0.0, 1.0, bins, sigma).unwrap().into_iter().map(|x| x as f32).collect();
+            let proj = Tensor::from_vec(proj, (b, bins as usize), &Device::Cpu).unwrap();
+            let ce = (proj * logp).unwrap().sum(1).unwrap().neg().unwrap();
+            let v_loss = (ce * Tensor::from_vec(w, b, &Device::Cpu).unwrap()).unwrap().mean_all().unwrap();
+            let total = (q_loss + v_loss).unwrap();
+            let want = f64::from(total.to_scalar::<f32>().unwrap());
+            assert!((loss - want).abs() < 1e-5 * (1.0 + want.abs()), "loss {loss} vs candle {want}");
+            let grads = total.backward().unwrap();
+
+            let heads = &halves.parts[0];
+            let ours = heads.rescale.gradients().chain(heads.q.gradients()).chain(heads.v.gradients());
+            let vars = net.rescale.vars().into_iter().chain(net.q.vars()).chain(net.v.vars());
+            for (k, (g, v)) in ours.zip(vars).enumerate() {
+                let want = grads.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                close(g, &want, &format!("features {feats}: parameter {k}"));
+            }
+            if feats > 0 {
+                let want = grads.get(on.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                let sd = o + feats;
+                let got: Vec<f32> = halves
+                    .parts
+                    .iter()
+                    .zip(&halves.rows)
+                    .flat_map(|(p, r)| p.d_state[..r.len() * sd].to_vec())
+                    .collect();
+                close(&got, &want, "the state");
+            }
+        }
+    }
 }

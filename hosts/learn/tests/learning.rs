@@ -185,8 +185,11 @@ fn training_is_reproducible_and_stops_on_nan() {
         seed: 9,
         ..Default::default()
     };
-    let a = train_actor(&data, &cfg, &mut |_| {}).unwrap();
-    let b = train_actor(&data, &cfg, &mut |_| {}).unwrap();
+    // The same models from one thread and from two (the trainer splits each minibatch in two
+    // fixed halves, whatever the thread count).
+    let pool = |n: usize| rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+    let a = pool(1).install(|| train_actor(&data, &cfg, &mut |_| {})).unwrap();
+    let b = pool(2).install(|| train_actor(&data, &cfg, &mut |_| {})).unwrap();
     assert_eq!(a.report.losses, b.report.losses);
     assert_eq!(export_actor(&a.net, &a.spec).unwrap(), export_actor(&b.net, &b.spec).unwrap());
     let c = train_actor(&data, &ActorConfig { seed: 10, ..cfg.clone() }, &mut |_| {}).unwrap();
@@ -201,9 +204,15 @@ fn training_is_reproducible_and_stops_on_nan() {
         seed: 3,
         ..Default::default()
     };
-    let x = train_critic(&data, &ccfg, &mut |_| {}).unwrap();
-    let y = train_critic(&data, &ccfg, &mut |_| {}).unwrap();
+    let x = pool(1).install(|| train_critic(&data, &ccfg, &mut |_| {})).unwrap();
+    let y = pool(2).install(|| train_critic(&data, &ccfg, &mut |_| {})).unwrap();
     assert_eq!(x.report.losses, y.report.losses);
+    assert_eq!(export_critic(&x.net, &x.spec).unwrap(), export_critic(&y.net, &y.spec).unwrap());
+    // An odd batch, one of one row (an empty half), still trains.
+    for batch in [1, 33] {
+        train_critic(&data, &CriticConfig { batch, ..ccfg.clone() }, &mut |_| {}).unwrap();
+        train_actor(&data, &ActorConfig { batch, ..cfg.clone() }, &mut |_| {}).unwrap();
+    }
 
     // A learning rate that blows the weights up ends in a typed error, not NaN weights.
     let err = train_actor(&data, &ActorConfig { lr: 1e30, steps: 200, ..cfg.clone() }, &mut |_| {}).unwrap_err();

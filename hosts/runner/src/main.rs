@@ -834,13 +834,6 @@ fn stats(test: Stats, backend: &mut Backend) -> Result<(), Failure> {
 }
 
 fn main() -> ExitCode {
-    // Training (candle's CPU kernels) on one thread unless told otherwise: the models come out
-    // bit for bit the same either way, and on a shared 2-core machine one thread trained the
-    // campaign's actor 1.6× faster than two (46 s against 29 s for the same campaign).
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        // SAFETY: the first statement of `main`, before any thread exists.
-        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
-    }
     let cli = Cli::parse();
     // The command's words, e.g. `stats wilson` (global flags skipped, nothing after a flag).
     let command = std::env::args()
