@@ -434,7 +434,7 @@ widest! {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use candle_core::{Device, Tensor, Var};
 
     #[test]
@@ -455,16 +455,18 @@ mod tests {
     use crate::nn;
     use crate::rng::Gaussian;
 
-    fn randn(n: usize, seed: u64) -> Vec<f32> {
+    /// `n` standard normal values from `seed`.
+    pub(crate) fn randn(n: usize, seed: u64) -> Vec<f32> {
         let mut v = vec![0f32; n];
         Gaussian::new(seed).fill(&mut v);
         v
     }
 
-    fn close(got: &[f32], want: &[f32], what: &str) {
+    /// `got` equals candle's `want` to `tol` relative (plus `tol` absolute).
+    pub(crate) fn close(got: &[f32], want: &[f32], tol: f32, what: &str) {
         assert_eq!(got.len(), want.len(), "{what}");
         for (i, (g, w)) in got.iter().zip(want).enumerate() {
-            assert!((g - w).abs() <= 1e-5 * (1.0 + w.abs()), "{what}[{i}]: {g} vs candle {w}");
+            assert!((g - w).abs() <= tol * (1.0 + w.abs()), "{what}[{i}]: {g} vs candle {w}");
         }
     }
 
@@ -481,14 +483,14 @@ mod tests {
         let mut ours = Mlp::from_candle(&net, 16).unwrap();
         ours.input_mut(rows).copy_from_slice(&x);
         let out = ours.forward(rows).to_vec();
-        close(&out, &y.flatten_all().unwrap().to_vec1::<f32>().unwrap(), "output");
+        close(&out, &y.flatten_all().unwrap().to_vec1::<f32>().unwrap(), 1e-5, "output");
         let mut dx = vec![0f32; rows * 7];
         ours.backward(&dy, Some(&mut dx));
         for (k, (g, v)) in ours.gradients().zip(net.vars()).enumerate() {
             let want = grads.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
-            close(g, &want, &format!("parameter {k}"));
+            close(g, &want, 1e-5, &format!("parameter {k}"));
         }
-        close(&dx, &grads.get(xv.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap(), "dx");
+        close(&dx, &grads.get(xv.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap(), 1e-5, "dx");
     }
 
     #[test]

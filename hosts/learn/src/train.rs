@@ -57,6 +57,15 @@ use crate::fused::{self, Replica};
 use crate::nn::{ActorNet, ActorShape, CriticNet, CriticShape, Encoder, LOG_SCALE_MAX, Standardize};
 use crate::rng::Gaussian;
 
+/// What the seed is mixed with for each of the trainer's random streams (the networks'
+/// initialization takes the seed itself), so no two streams coincide.
+pub mod salt {
+    /// The actor's minibatches, timesteps and noise.
+    pub const ACTOR_BATCHES: u64 = 0x5eed_ac70;
+    /// The critic's minibatches.
+    pub const CRITIC_BATCHES: u64 = 0xc217_1c00;
+}
+
 /// Errors of training.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
@@ -361,7 +370,7 @@ pub fn train_actor(
     let mut opt = fused::AdamW::new(&[&halves.parts[0].mlp], cfg.lr, cfg.weight_decay);
     let ac = cfg.scheduler.alphas_cumprod();
     let tcount = cfg.scheduler.num_train_timesteps;
-    let mut rng = Gaussian::new(cfg.seed ^ 0x5eed_ac70);
+    let mut rng = Gaussian::new(cfg.seed ^ salt::ACTOR_BATCHES);
     let (mut bo, mut bx, mut be, mut b0) =
         (vec![0f32; b * o], vec![0f32; b * chunk], vec![0f32; b * chunk], vec![0f32; b * chunk]);
     let mut bt = vec![0usize; b];
@@ -547,7 +556,7 @@ pub fn train_critic(
     let mut halves = fused::Halves::new(b, |rows| CriticHeads::new(&net, rows))?;
     let heads = &halves.parts[0];
     let mut opt = fused::AdamW::new(&[&heads.rescale, &heads.q, &heads.v], cfg.lr, 0.0);
-    let mut rng = Gaussian::new(cfg.seed ^ 0xc217_1c00);
+    let mut rng = Gaussian::new(cfg.seed ^ salt::CRITIC_BATCHES);
     let (mut bo, mut ba, mut by) = (vec![0f32; b * o], vec![0f32; b * ha], vec![0f32; b]);
     let mut bf = vec![0usize; b];
     let mut targets = Vec::new();
@@ -945,25 +954,12 @@ mod tests {
 
     use super::{CriticBatch, CriticHeads, Divl};
     use crate::fused;
+    use crate::fused::tests::{close, randn};
     use crate::nn::{CriticNet, CriticShape, Standardize};
-    use crate::rng::Gaussian;
-
-    fn randn(n: usize, seed: u64) -> Vec<f32> {
-        let mut v = vec![0f32; n];
-        Gaussian::new(seed).fill(&mut v);
-        v
-    }
 
     fn norm(n: usize, seed: u64) -> Standardize {
         let r = randn(2 * n, seed);
         Standardize { mean: r[..n].to_vec(), inv_std: r[n..].iter().map(|v| 0.5 + v.abs()).collect() }
-    }
-
-    fn close(got: &[f32], want: &[f32], what: &str) {
-        assert_eq!(got.len(), want.len(), "{what}");
-        for (i, (g, w)) in got.iter().zip(want).enumerate() {
-            assert!((g - w).abs() <= 2e-5 * (1.0 + w.abs()), "{what}[{i}]: {g} vs candle {w}");
-        }
     }
 
     /// The fused critic step against candle's autograd of the same loss (the trainer's candle
@@ -1030,7 +1026,7 @@ mod tests {
             let vars = net.rescale.vars().into_iter().chain(net.q.vars()).chain(net.v.vars());
             for (k, (g, v)) in ours.zip(vars).enumerate() {
                 let want = grads.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
-                close(g, &want, &format!("features {feats}: parameter {k}"));
+                close(g, &want, 2e-5, &format!("features {feats}: parameter {k}"));
             }
             if feats > 0 {
                 let want = grads.get(on.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
@@ -1041,7 +1037,7 @@ mod tests {
                     .zip(&halves.rows)
                     .flat_map(|(p, r)| p.d_state[..r.len() * sd].to_vec())
                     .collect();
-                close(&got, &want, "the state");
+                close(&got, &want, 2e-5, "the state");
             }
         }
     }
