@@ -410,6 +410,48 @@ pub mod kinds {
     pub const SIM_STAGES: [&str; 2] = ["grasp", "insert"];
 }
 
+/// A task plugin as installed: `PLUGINS/ID/ID.wasm` beside its manifest `plugin.toml`, which
+/// names the WIT package the component implements and its sha256 (the host checks both before
+/// loading). `mulligan tasks install` and `cargo xtask build-components` write it with
+/// [`manifest::to_toml`]; the host reads it.
+pub mod manifest {
+    use alloc::format;
+    use alloc::string::String;
+
+    /// The WIT package new plugins implement (the SDK's), the newest of [`TASK_WITS`].
+    pub const TASK_WIT: &str = "mulligan:task@0.2.0";
+    /// Every WIT package a host loads, oldest first.
+    pub const TASK_WITS: &[&str] = &["mulligan:task@0.1.0", TASK_WIT];
+    /// The manifest's file name inside a plugin's folder.
+    pub const FILE: &str = "plugin.toml";
+
+    /// The manifest's text: `id`, `version`, `wit`, `component` and `sha256` as TOML basic
+    /// strings, after a comment naming the tool that wrote it.
+    pub fn to_toml(written_by: &str, id: &str, version: &str, wit: &str, component: &str, sha256: &str) -> String {
+        let q = |v: &str| {
+            let mut out = String::from("\"");
+            for c in v.chars() {
+                match c {
+                    '"' => out.push_str("\\\""),
+                    '\\' => out.push_str("\\\\"),
+                    c if c.is_control() => out.push_str(&format!("\\u{:04X}", c as u32)),
+                    c => out.push(c),
+                }
+            }
+            out.push('"');
+            out
+        };
+        format!(
+            "# Written by {written_by}; the host checks the sha256 before loading.\nid = {}\nversion = {}\nwit = {}\ncomponent = {}\nsha256 = {}\n",
+            q(id),
+            q(version),
+            q(wit),
+            q(component),
+            q(sha256)
+        )
+    }
+}
+
 /// Common footprints, in the object's own frame.
 pub mod shapes {
     use super::Point;

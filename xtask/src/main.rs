@@ -57,9 +57,6 @@ const TASK_PLUGINS: &[(&str, &str)] = &[
     ("mulligan-task-route-cable", "route-cable"),
 ];
 
-/// The WIT package task plugins implement (what their manifests declare): the SDK's, the newest.
-const TASK_WIT: &str = "mulligan:task@0.2.0";
-
 /// The Python test venv, the requirements installed into it, and the stamp of what was installed.
 const VENV: &str = ".venv";
 const REQUIREMENTS: &[&str] = &[
@@ -507,10 +504,17 @@ fn build_components() -> Result<PathBuf, String> {
         let bytes = copy(&built(package), &dir.join(format!("{id}.wasm")))?;
         let version = package_version(package)?;
         let sha = mulligan_core::hash::sha256_hex(&bytes);
-        let manifest = format!(
-            "# Installed by `cargo xtask build-components`; the host checks the sha256 before loading.\nid = \"{id}\"\nversion = \"{version}\"\nwit = \"{TASK_WIT}\"\ncomponent = \"{id}.wasm\"\nsha256 = \"{sha}\"\n"
+        // The plugins implement the SDK's WIT, the newest.
+        let (wit, component) = (mulligan_core::task::manifest::TASK_WIT, format!("{id}.wasm"));
+        let manifest = mulligan_core::task::manifest::to_toml(
+            "`cargo xtask build-components`",
+            id,
+            &version,
+            wit,
+            &component,
+            &sha,
         );
-        let path = dir.join("plugin.toml");
+        let path = dir.join(mulligan_core::task::manifest::FILE);
         std::fs::write(&path, manifest).map_err(|e| format!("writing {}: {e}", path.display()))?;
     }
     Ok(out)

@@ -115,9 +115,10 @@ macro_rules! adapter {
     };
 }
 
-/// `mulligan:task@0.1.0` (Mulligan 0.1), which borrows the planner's reset space and errors.
+/// `mulligan:task@0.1.0` (Mulligan 0.1), which borrows the planner's reset space and errors (frozen
+/// with it in `wit/task/0.1.0/deps/planner`).
 mod v0_1 {
-    wasmtime::component::bindgen!({ path: ["../../wit/planner", "../../wit/task/0.1.0"], world: "mulligan:task/task-plugin" });
+    wasmtime::component::bindgen!({ path: "../../wit/task/0.1.0", world: "mulligan:task/task-plugin" });
     use exports::mulligan::planner::types as wp;
     use exports::mulligan::task::types as wt;
     adapter!();
@@ -131,12 +132,11 @@ mod v0_2 {
     adapter!();
 }
 
-/// The WIT package new plugins implement (the SDK's), the newest of [`TASK_WITS`].
-pub const TASK_WIT: &str = "mulligan:task@0.2.0";
-/// Every WIT package this host loads, oldest first.
-pub const TASK_WITS: &[&str] = &["mulligan:task@0.1.0", TASK_WIT];
+/// The WIT package new plugins implement (the SDK's), and every one this host loads (oldest
+/// first), each with its adapter module above.
+pub use mulligan_core::task::manifest::{TASK_WIT, TASK_WITS};
 /// The manifest's file name inside a plugin's folder.
-pub const MANIFEST: &str = "plugin.toml";
+pub const MANIFEST: &str = mulligan_core::task::manifest::FILE;
 
 /// One version's pre-instantiated component.
 enum Pre {
@@ -206,8 +206,15 @@ pub use mulligan_core::task::valid_id;
 impl Manifest {
     /// The manifest's text, as `plugin.toml` holds it.
     pub fn to_toml(&self) -> String {
-        let fields = toml::to_string(self).unwrap_or_default();
-        format!("# Written by `mulligan tasks install`; the host checks the sha256 before loading.\n{fields}")
+        let m = self;
+        mulligan_core::task::manifest::to_toml(
+            "`mulligan tasks install`",
+            &m.id,
+            &m.version,
+            &m.wit,
+            &m.component,
+            &m.sha256,
+        )
     }
 }
 
@@ -433,5 +440,26 @@ impl TaskPlugin<'_> {
             .map_err(|e| self.rejected("outcome", e))?;
         t::validate_outcome(&self.host.info, &outcome).map_err(|e| self.invalid("outcome", e))?;
         Ok(outcome)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Manifest;
+
+    /// The manifest text (written by `mulligan_core::task::manifest::to_toml`, also for xtask)
+    /// reads back as TOML field for field, quotes, backslashes and control characters included.
+    #[test]
+    fn a_written_manifest_reads_back() {
+        let m = Manifest {
+            id: "peg-row".into(),
+            version: "0.1.0-\"rc\"\\1\t".into(),
+            wit: super::TASK_WIT.into(),
+            component: "peg-row.wasm".into(),
+            sha256: "ab".repeat(32),
+        };
+        let text = m.to_toml();
+        assert!(text.starts_with("# Written by `mulligan tasks install`"), "{text}");
+        assert_eq!(toml::from_str::<Manifest>(&text).unwrap(), m);
     }
 }

@@ -268,13 +268,19 @@ fn a_plugin_of_the_frozen_0_1_contract_loads_through_its_adapter() {
 }
 
 /// A released contract is never edited (a change is a new version folder and a new adapter):
-/// the frozen 0.1 WIT is pinned by its sha256.
+/// the frozen 0.1 WIT and the planner types it borrows are pinned by their sha256.
 #[test]
 fn the_released_contract_is_frozen() {
-    let wit = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../../wit/task/0.1.0/task.wit")).unwrap();
-    assert_eq!(
-        mulligan_core::hash::sha256_hex(&wit),
-        "6ebfe0dffda9c7b621e01a091cdb43bda095ecd21e365ee464dee061a75c5eb0",
-        "wit/task/0.1.0 is released: add wit/task/NEXT/ and an adapter in hosts/host/src/task.rs instead"
-    );
+    for (file, sha) in [
+        ("task.wit", "6ebfe0dffda9c7b621e01a091cdb43bda095ecd21e365ee464dee061a75c5eb0"),
+        ("deps/planner/types.wit", "6f6058bee1ba66a1c09ce3ce9f823bef38ad44a14317639588750a5b8fd449af"),
+    ] {
+        let path = format!("{}/../../wit/task/0.1.0/{file}", env!("CARGO_MANIFEST_DIR"));
+        let wit = std::fs::read(&path).unwrap();
+        assert_eq!(
+            mulligan_core::hash::sha256_hex(&wit),
+            sha,
+            "wit/task/0.1.0/{file} is released: add wit/task/NEXT/ and an adapter in hosts/host/src/task.rs instead"
+        );
+    }
 }

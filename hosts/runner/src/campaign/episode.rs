@@ -18,7 +18,7 @@ use super::robot::EpisodeRobot;
 use super::run::Campaign;
 use super::vision::Vision;
 use crate::console::{Console, EpisodeSetup, Frame};
-use crate::{Failure, other};
+use crate::{Context, Failure, other};
 
 /// Who may act in an episode besides the policy.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -155,7 +155,7 @@ impl Campaign<'_> {
                     let age = max_frame_age.unwrap_or(2.0 * robot.control_period());
                     let made = p
                         .on_robot(robot.observation_layout())
-                        .map_err(|e| Failure::input(format!("the policy cannot run on this robot: {e}")))
+                        .or_input(|| "the policy cannot run on this robot")
                         .and_then(|()| {
                             let names: Vec<&str> = p.cameras().iter().map(|c| c.name.as_str()).collect();
                             Vision::new(&names, &cameras, age)

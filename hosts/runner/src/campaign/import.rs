@@ -125,7 +125,7 @@ impl Campaign<'_> {
                     width.unwrap_or(0)
                 )));
             }
-            Action::from_slice(act).map_err(|err| Failure::input(format!("{}: action: {err}", at(k))))?;
+            Action::from_slice(act).or_input(|| format!("{}: action", at(k)))?;
         }
         if e.frames.is_empty() {
             return Err(Failure::input(format!("dataset episode {}: no frames", e.index)));

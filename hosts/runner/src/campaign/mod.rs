@@ -28,6 +28,9 @@ use crate::Failure;
 use crate::{Context, other};
 use config::Config;
 
+/// The pseudo-arm that owns round 0's demonstrations (every arm's data includes them).
+pub const BASE_ARM: &str = "base";
+
 /// What `mulligan campaign` was asked to do.
 pub enum Action {
     /// Create the campaign folder from a configuration.

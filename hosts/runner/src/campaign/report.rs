@@ -47,8 +47,7 @@ fn load(dir: &Path, stages: Vec<String>, dims: Vec<(String, f64, f64)>) -> Resul
         let arm = arms_all.iter().find(|a| a.id == e.arm).map_or_else(String::new, |a| a.name.clone());
         episodes.push((round, arm, e));
     }
-    let arms: Vec<String> =
-        arms_all.iter().filter(|a| a.name != super::run::BASE_ARM).map(|a| a.name.clone()).collect();
+    let arms: Vec<String> = arms_all.iter().filter(|a| a.name != super::BASE_ARM).map(|a| a.name.clone()).collect();
     Ok(Data {
         name: campaign.name,
         task: campaign.task,
@@ -82,7 +81,7 @@ pub fn status(dir: &Path) -> Result<String, Failure> {
     let d = load(dir, Vec::new(), Vec::new())?;
     let mut s = format!("campaign {:?} · task {} · rounds {} of {}\n", d.name, d.task, d.rounds, config.rounds);
     let count = |round: u32, arm: &str, purpose| d.finished(round, arm, purpose).count();
-    let base = count(0, super::run::BASE_ARM, EpisodePurpose::Demo);
+    let base = count(0, super::BASE_ARM, EpisodePurpose::Demo);
     s += &format!("round 0: {base}/{} demonstrations\n", config.budget);
     for round in 1..=d.rounds {
         for arm in &d.arms {

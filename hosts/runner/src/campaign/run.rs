@@ -28,9 +28,10 @@ use mulligan_core::sobol::Purpose;
 use mulligan_core::task::TaskInfo;
 use mulligan_host::{Planner, TaskHost};
 use mulligan_learn::{Policy, Runtime};
-use mulligan_store::store::{Activity, ArmId, Episode, EpisodeStatus, PickId, Plan, RoundId, Store, TimeSpent};
+use mulligan_store::store::{Activity, Arm, ArmId, Episode, EpisodeStatus, PickId, Plan, RoundId, Store, TimeSpent};
 use serde_json::json;
 
+use super::BASE_ARM;
 use super::config::{Config, Method};
 use super::episode::{EpisodeSpec, Supervision};
 use super::plan::AsRun;
@@ -40,8 +41,16 @@ use crate::Context;
 use crate::console::Console;
 use crate::{Failure, other};
 
-/// The pseudo-arm that owns round 0's demonstrations (every arm's data includes them).
-pub const BASE_ARM: &str = "base";
+/// The method a stored arm runs. One this version does not know is an error, not skipped: its
+/// episodes would silently leave the campaign.
+pub(super) fn method_of(arm: &Arm) -> Result<Method, Failure> {
+    Method::parse(&arm.method).ok_or_else(|| {
+        Failure::other(format!(
+            "the store's arm {:?} runs method {:?}, which this version of mulligan does not know",
+            arm.name, arm.method
+        ))
+    })
+}
 
 /// A campaign opened for running.
 pub struct Campaign<'h> {
@@ -154,15 +163,7 @@ impl<'h> Campaign<'h> {
             if arm.name == BASE_ARM {
                 base = Some(arm.id);
             } else {
-                // An arm this version does not know is an error, not skipped: its episodes would
-                // silently leave the campaign.
-                let m = Method::parse(&arm.method).ok_or_else(|| {
-                    Failure::other(format!(
-                        "the store's arm {:?} runs method {:?}, which this version of mulligan does not know",
-                        arm.name, arm.method
-                    ))
-                })?;
-                arms.push((arm.id, m));
+                arms.push((arm.id, method_of(&arm)?));
             }
         }
         let base = base.ok_or_else(|| Failure::other("the store has no base arm"))?;

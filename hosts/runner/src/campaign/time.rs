@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use mulligan_store::store::{Activity, Store, TimeSpent};
 use serde_json::{Value, json};
 
-use super::run::BASE_ARM;
+use super::BASE_ARM;
 use crate::{Failure, other};
 
 /// What a row of training time is labelled with when it belongs to no arm: round 1's checkpoint,

@@ -51,7 +51,7 @@ fn replay(
     let mut done = Vec::new();
     for e in episodes.iter().filter(ours).filter(|e| e.status == EpisodeStatus::Finished) {
         let state: Vec<f64> = serde_json::from_value(e.initial_state.clone())
-            .map_err(|err| Failure::other(format!("episode {}: initial_state: {err}", e.id.0)))?;
+            .or_other(|| format!("episode {}: initial_state", e.id.0))?;
         done.push((e.pick, e.purpose, state));
     }
     let mut run = AsRun::new(plan)?;
@@ -106,8 +106,13 @@ pub fn verify(dir: &Path, planner_host: &PlannerHost) -> Result<String, Failure>
                 }
             }
             if plan.purpose == EpisodePurpose::Collection {
-                let method =
-                    plan.arm.and_then(|a| arms.iter().find(|x| x.id == a)).and_then(|a| Method::parse(&a.method));
+                let method = match plan.arm.map(|a| arms.iter().find(|x| x.id == a)) {
+                    Some(Some(arm)) => Some(super::run::method_of(arm)?),
+                    Some(None) => {
+                        return Err(Failure::other(format!("plan {}: its arm is not in the store", plan.id.0)));
+                    }
+                    None => None,
+                };
                 let asked = super::plan::counterfactuals_asked(&store, &episodes, &plan)?;
                 for (how, planner) in [("component", Some(&mut planner)), ("native", None)] {
                     match replay(&plan, &episodes, &asked, method, planner)? {

@@ -1,5 +1,6 @@
 //! The example plugin is what the SDK's README shows, word for word, and it passes the SDK's
-//! conformance checks (its campaign round in the simulator is `hosts/runner/tests/cli.rs`).
+//! conformance checks (its campaign round in the simulator is `the_sdk_example_plugin_installs_and_runs_a_round_in_the_simulator` in
+//! `hosts/runner/tests/campaign.rs`).
 
 use mulligan_task_sdk::Task;
 use peg_row::PegRow;

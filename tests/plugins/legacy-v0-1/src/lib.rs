@@ -4,7 +4,7 @@
 //! state's `x`, a success once `pushed` is reached, and a rejection naming `state[0]` for a
 //! negative `x`.
 
-wit_bindgen::generate!({ path: ["../../../wit/planner", "../../../wit/task/0.1.0"], world: "mulligan:task/task-plugin" });
+wit_bindgen::generate!({ path: "../../../wit/task/0.1.0", world: "mulligan:task/task-plugin" });
 
 use exports::mulligan::planner::types::{Dimension, Error, Problem, ResetSpace};
 use exports::mulligan::task::types::{

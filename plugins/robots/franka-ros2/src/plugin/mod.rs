@@ -414,7 +414,6 @@ impl FrankaRos2 {
     }
 }
 
-/// The parts of the shared state an observation reads.
 /// The commands for `action` from the `measured` end-effector pose, stamped `stamp`: the target
 /// is the measured pose moved by the delta (as HIL-SERL does: no wind-up when the arm is
 /// blocked), clamped to the workspace box, in the base frame; the gripper command's width is the

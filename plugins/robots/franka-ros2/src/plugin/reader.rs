@@ -98,7 +98,6 @@ impl Inner {
         s.records.push_back((at, r));
     }
 
-    /// Commands a stop: the last measured pose as the target, `stop REASON` on the status topic.
     /// The one safety decision, taken by the read loop between messages and by every step: while
     /// an episode runs (the watchdog armed) and a robot-state stream has gone stale or the robot
     /// state says it cannot run, record the reason once, disarm, and command the stop (the last
