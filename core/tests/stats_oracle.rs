@@ -369,3 +369,137 @@ fn fixture_records_library_versions() {
         assert!(fx["versions"][lib].is_string(), "versions.{lib} missing from stats.json");
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// A seed study: the paired endpoint's tests and the t test's power
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn paired_t_matches_scipy() {
+    let fx = fixtures();
+    let mut t = Check::new("paired_t t vs scipy ttest_1samp");
+    let mut p = Check::new("paired_t p vs scipy ttest_1samp");
+    for c in cases(&fx, "paired_t") {
+        let d = nums(&c["differences"]);
+        let case = || short(&d);
+        match stats::paired_t(&d, 0.95) {
+            Ok(r) => {
+                t.close(r.t, num(&c["t"]), 1e-13, 0.0, case);
+                p.close(r.p, num(&c["p"]), 1e-11, 1e-16, case);
+                assert_eq!(r.df, num(&c["df"]));
+                assert_eq!(r.seeds, d.len());
+                let ci = stats::student_t_mean(&d, 0.95).unwrap();
+                assert_eq!((r.mean.low, r.mean.high), (ci.low, ci.high), "{}", case());
+            }
+            Err(e) => t.fail(format!("{}: unexpected error {e}", case())),
+        }
+    }
+    t.finish();
+    p.finish();
+}
+
+#[test]
+fn sign_flip_test_matches_scipy_permutation_test() {
+    let fx = fixtures();
+    let mut lib = Check::new("sign_flip_test vs scipy permutation_test (exact)");
+    for c in cases(&fx, "sign_flip") {
+        let d = nums(&c["differences"]);
+        let r = stats::sign_flip_test(&d, 1000, 7).unwrap();
+        assert!(r.exact && r.patterns == 1 << d.len(), "{}", short(&d));
+        lib.close(r.p, num(&c["p"]), 1e-14, 0.0, || short(&d));
+        if !c["p_exact_int"].is_null() {
+            // Multiples of 1/20: the exact-integer reference, ties and all.
+            assert_eq!(r.p, num(&c["p_exact_int"]), "{}", short(&d));
+        }
+    }
+    lib.finish();
+    // Above the enumeration limit: a seeded Monte Carlo estimate, within 5 standard errors of
+    // the exact p of integer-valued differences; the same seed gives the same bits.
+    for c in cases(&fx, "sign_flip_mc") {
+        let d = nums(&c["differences"]);
+        let (resamples, seed) = (int(&c["resamples"]) as u32, int(&c["seed"]));
+        let r = stats::sign_flip_test(&d, resamples, seed).unwrap();
+        assert!(!r.exact && r.patterns == u64::from(resamples));
+        let want = num(&c["p_exact_int"]);
+        // p = 2·min(tails): the SE of twice a tail share.
+        let se = 2.0 * (want / 2.0 * (1.0 - want / 2.0) / f64::from(resamples)).sqrt();
+        assert!((r.p - want).abs() <= 5.0 * se + 1e-12, "{}: got {} want {want} (se {se:.1e})", short(&d), r.p);
+        assert_eq!(r.p, stats::sign_flip_test(&d, resamples, seed).unwrap().p);
+    }
+}
+
+#[test]
+fn paired_t_power_matches_statsmodels() {
+    let fx = fixtures();
+    // statsmodels takes scipy's t.isf for the critical value (~1e-10 off), which moves its power
+    // by up to ~3e-11; the reference is the same definition with the accurate quantile.
+    let mut ck = Check::new("paired_t_power vs reference (accurate t quantile, scipy nct)");
+    let mut lib = Check::new("paired_t_power vs statsmodels TTestPower.power");
+    for c in cases(&fx, "power") {
+        let (d, n, alpha) = (num(&c["effect_size"]), int(&c["seeds"]), num(&c["alpha"]));
+        let got = stats::paired_t_power(d, n, alpha).unwrap();
+        let case = || format!("d={d} n={n} alpha={alpha}");
+        ck.close(got, num(&c["ref_power"]), 0.0, 1e-13, case);
+        lib.close(got, num(&c["power"]), 0.0, 1e-10, case);
+    }
+    ck.finish();
+    lib.finish();
+    let mut ck = Check::new("detectable_effect vs reference (brentq on the accurate power)");
+    let mut lib = Check::new("detectable_effect vs statsmodels TTestPower.solve_power");
+    let mut skipped = 0;
+    for c in cases(&fx, "detectable_effect") {
+        let (n, alpha, power) = (int(&c["seeds"]), num(&c["alpha"]), num(&c["power"]));
+        let got = stats::detectable_effect(n, alpha, power).unwrap();
+        let case = || format!("n={n} alpha={alpha} power={power}");
+        ck.close(got, num(&c["ref_effect_size"]), 1e-12, 0.0, case);
+        // statsmodels' brentq stops at ~1e-6, and where its answer's power is not the power asked
+        // for (n = 3, alpha = 0.01: 0.8 asked, far off) it did not find the root at all.
+        if (num(&c["power_at_statsmodels"]) - power).abs() < 1e-5 {
+            lib.close(got, num(&c["effect_size"]), 1e-5, 0.0, case);
+        } else {
+            skipped += 1;
+        }
+        let at = stats::paired_t_power(got, n, alpha).unwrap();
+        assert!((at - power).abs() < 1e-12, "power at the detectable effect: {at}");
+    }
+    ck.finish();
+    lib.finish();
+    assert!(skipped <= 2, "statsmodels failed to solve {skipped} cases");
+    for c in cases(&fx, "seeds_needed") {
+        let (d, alpha, power) = (num(&c["effect_size"]), num(&c["alpha"]), num(&c["power"]));
+        let got = stats::seeds_needed(d, alpha, power).unwrap();
+        assert_eq!(
+            got,
+            int(&c["seeds"]),
+            "d={d} alpha={alpha} power={power}: statsmodels nobs {}",
+            num(&c["statsmodels_nobs"])
+        );
+        assert_eq!(stats::seeds_needed(-d, alpha, power).unwrap(), got, "symmetric in the sign of the effect");
+    }
+}
+
+#[test]
+fn study_functions_name_bad_inputs() {
+    let field = |r: Result<f64, mulligan_core::Error>| r.map(|_| ()).unwrap_err().field().to_owned();
+    assert_eq!(stats::paired_t(&[0.1], 0.95).unwrap_err().field(), "differences");
+    assert_eq!(stats::paired_t(&[0.1, f64::NAN], 0.95).unwrap_err().field(), "differences[1]");
+    assert_eq!(stats::paired_t(&[0.1, 0.2], 1.0).unwrap_err().field(), "confidence");
+    assert_eq!(stats::sign_flip_test(&[], 10, 1).unwrap_err().field(), "differences");
+    assert_eq!(stats::sign_flip_test(&[0.1; 21], 0, 1).unwrap_err().field(), "resamples");
+    assert_eq!(field(stats::paired_t_power(f64::INFINITY, 10, 0.05)), "effect_size");
+    assert_eq!(field(stats::paired_t_power(0.5, 1, 0.05)), "seeds");
+    assert_eq!(field(stats::paired_t_power(0.5, 10, 0.0)), "alpha");
+    assert_eq!(field(stats::detectable_effect(10, 0.05, 0.04)), "power");
+    assert_eq!(field(stats::detectable_effect(10, 0.05, 1.0)), "power");
+    assert_eq!(stats::seeds_needed(0.0, 0.05, 0.8).unwrap_err().field(), "effect_size");
+    assert_eq!(stats::seeds_needed(1e-6, 0.05, 0.8).unwrap_err().field(), "effect_size");
+    // Degenerate but valid: one difference has p = 1 (its two patterns are ±d); constant
+    // differences are certain, all-zero ones are no evidence.
+    assert_eq!(stats::sign_flip_test(&[0.2], 10, 1).unwrap().p, 1.0);
+    let constant = stats::paired_t(&[0.1, 0.1, 0.1], 0.95).unwrap();
+    assert_eq!((constant.t, constant.p), (f64::INFINITY, 0.0));
+    let zero = stats::paired_t(&[0.0, 0.0], 0.95).unwrap();
+    assert_eq!((zero.t, zero.p), (0.0, 1.0));
+    // No effect: the power is the level.
+    assert!((stats::paired_t_power(0.0, 12, 0.05).unwrap() - 0.05).abs() < 1e-14);
+}

@@ -1,8 +1,10 @@
 //! Confidence intervals, exact tests and failure-concentration summaries for the evaluation
 //! protocol: binomial intervals for success rates (Wilson, Clopper–Pearson), Student-t and
 //! Welch intervals for means and differences of means, exact McNemar / sign / Fisher tests for
-//! paired and unpaired policy comparisons, a seeded bootstrap standard error, and the share of
-//! failures that falls in the hardest initial states.
+//! paired and unpaired policy comparisons, a seeded bootstrap standard error, the share of
+//! failures that falls in the hardest initial states, and a seed study's endpoint tests and
+//! power ([`paired_t`], [`sign_flip_test`], [`paired_t_power`], [`detectable_effect`],
+//! [`seeds_needed`]).
 //!
 //! Every function validates its inputs and returns [`Error::InvalidInput`] naming the offending
 //! field (`successes`, `samples[3]`, `confidence`, …) instead of panicking. Counts are `u64`
@@ -17,6 +19,12 @@
 //! docs are the measured worst cases over those fixtures.
 
 mod special;
+mod study;
+
+pub use study::{
+    MAX_SEEDS, PairedT, SIGN_FLIP_EXACT_MAX, SignFlip, detectable_effect, paired_t, paired_t_power, seeds_needed,
+    sign_flip_test,
+};
 
 use crate::error::{Error, Result};
 use crate::rng::SplitMix64;

@@ -679,3 +679,63 @@ pub(crate) fn binom_half_cdf(k: u64, n: u64) -> f64 {
     let r = inc_beta((n - k) as f64, (k + 1) as f64, 0.5, 0.5, ln_half, ln_half);
     r.i
 }
+
+/// Noncentral Student-t CDF `P(T ≤ t)`, `T = (Z + δ)/√(χ²_df/df)`, for real `df > 0` and finite
+/// `δ`: Lenth's AS 243 (Applied Statistics 38, 1989), the Poisson-weighted series of incomplete
+/// beta functions `I_x(j + ½, df/2)` and `I_x(j + 1, df/2)`, `x = t²/(t² + df)`, started from
+/// [`inc_beta`] and continued by its exact recurrences until the series' own error bound is below
+/// 1e-15. For `t < 0` it is `1 − F(−t; df, −δ)`. When `δ²/2` exceeds what `exp(−δ²/2)` can hold
+/// (`δ² > 1400`, where the series would start from 0) or `df > 4e5`, the normal approximation
+/// of Abramowitz & Stegun 26.7.10 is used instead (as R's `pnt` does). Against scipy 1.16's
+/// `nct.cdf` (Boost) over df ∈ [1, 1e3], δ ∈ [−8, 8], t ∈ [−10, 20]: see `tests.rs`.
+pub(crate) fn noncentral_t_cdf(t: f64, df: f64, nc: f64) -> f64 {
+    let (negative, tt, del) = if t >= 0.0 { (false, t, nc) } else { (true, -t, -nc) };
+    if df > 4e5 || del * del > 1400.0 {
+        let s = 1.0 / (4.0 * df);
+        let z = (tt * (1.0 - s) - del) / sqrt(1.0 + tt * tt * 2.0 * s);
+        let f = normal_cdf(z);
+        return if negative { 1.0 - f } else { f };
+    }
+    let mut tnc = 0.0;
+    if tt > 0.0 {
+        let t2 = tt * tt;
+        let sum = t2 + df;
+        let (x, y) = (t2 / sum, df / sum);
+        let (ln_x, ln_y) = (log(x), -log1p(t2 / df));
+        let lambda = del * del;
+        let mut p = 0.5 * exp(-0.5 * lambda);
+        let mut q = core::f64::consts::FRAC_2_SQRT_PI * core::f64::consts::FRAC_1_SQRT_2 * p * del;
+        let mut s = 0.5 - p;
+        let mut a = 0.5;
+        let b = 0.5 * df;
+        let rxb = exp(b * ln_y);
+        let odd = inc_beta(a, b, x, y, ln_x, ln_y);
+        let mut xodd = odd.i;
+        // d/dx-type increment I_x(a, b) − I_x(a + 1, b) = x^a y^b / (a B(a, b)); for a = ½,
+        // 2 · x^½ y^b / B(½, b) = 2 · exp(ln_d).
+        let mut godd = 2.0 * exp(odd.ln_d);
+        let mut xeven = -libm::expm1(b * ln_y);
+        let mut geven = b * x * rxb;
+        tnc = p * xodd + q * xeven;
+        let mut en = 1.0;
+        loop {
+            a += 1.0;
+            xodd -= godd;
+            xeven -= geven;
+            godd *= x * (a + b - 1.0) / a;
+            geven *= x * (a + b - 0.5) / (a + 0.5);
+            p *= lambda / (2.0 * en);
+            q *= lambda / (2.0 * en + 1.0);
+            s -= p;
+            en += 1.0;
+            tnc += p * xodd + q * xeven;
+            let bound = 2.0 * s * (xodd - godd);
+            if bound <= 1e-15 || en > 20_000.0 {
+                break;
+            }
+        }
+    }
+    tnc += normal_cdf(-del);
+    let f = tnc.clamp(0.0, 1.0);
+    if negative { 1.0 - f } else { f }
+}

@@ -172,6 +172,28 @@ fn stats_special_t_cdf_matches_scipy() {
 }
 
 #[test]
+fn stats_special_noncentral_t_matches_scipy() {
+    let fx = fixtures();
+    // Absolute on the CDF (the series sums to it); the power functions use both tails, each an
+    // absolute error of the power.
+    let mut cdf = Worst::new("noncentral t cdf (absolute)", 1e-13);
+    let mut sf = Worst::new("noncentral t sf = 1 − cdf (absolute)", 1e-13);
+    for c in fx["noncentral_t"].as_array().unwrap() {
+        let (t, df, nc) = (num(&c["t"]), num(&c["df"]), num(&c["nc"]));
+        let got = special::noncentral_t_cdf(t, df, nc);
+        let case = || format!("t={t} df={df} nc={nc} want {} got {got:e}", num(&c["cdf"]));
+        cdf.check((got - num(&c["cdf"])).abs(), case);
+        sf.check(((1.0 - got) - num(&c["sf"])).abs(), || format!("t={t} df={df} nc={nc}"));
+        // At δ = 0 it is the central t.
+        if nc == 0.0 {
+            assert!((got - special::student_t_cdf(t, df)).abs() < 1e-15, "t={t} df={df}");
+        }
+    }
+    cdf.finish();
+    sf.finish();
+}
+
+#[test]
 fn stats_special_binomial_and_hypergeometric_match_scipy() {
     let fx = fixtures();
     let mut w = Worst::new("binom ln pmf (absolute)", 1e-12);
