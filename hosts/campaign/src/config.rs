@@ -272,6 +272,18 @@ pub struct Config {
     pub budget: u32,
     /// K: evaluation states per round, shared by every arm.
     pub evaluation: u32,
+    /// Which K states each round evaluates: a fresh Sobol block per round (default), or the
+    /// same block every round (the paper's fixed grid).
+    #[serde(default, skip_serializing_if = "Grid::is_fresh")]
+    pub evaluation_grid: Grid,
+    /// Episodes per evaluation state and arm (default 1): each draw its own noise, the same for
+    /// every arm (common random numbers).
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub evaluation_draws: u32,
+    /// After round R's collection, train and evaluate once more (a round R + 1 without
+    /// collection), so that every collection is measured (default false).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub final_evaluation: bool,
     /// m_f: at most this many failures promoted per round.
     pub promotion_cap: u32,
     /// C: Sobol candidates for the coverage fill.
@@ -290,6 +302,72 @@ pub struct Config {
     /// The simulator (`robot = "mujoco-sim"` only; absent = no cameras).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sim: Option<SimTable>,
+    /// The seed study this campaign is one replicate of: its pre-registered primary endpoint
+    /// (absent = none; `campaign compare` then reports every comparison as exploratory).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub study: Option<StudyTable>,
+}
+
+/// The `[study]` table: a seed study's pre-registered primary endpoint, declared before any of
+/// its campaigns runs (the configuration is fixed when a campaign is created, and `campaign
+/// compare` only pools campaigns whose configurations agree but for seed and name).
+///
+/// The endpoint is one number per seed: the mean over rounds `from_round..=rounds` of arm A's
+/// evaluation success minus arm B's, tested across seeds (paired t, sign-flip permutation).
+/// Round 1 evaluates models trained on round 0's shared demonstrations, so it is never in it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudyTable {
+    /// `[A, B]`: the endpoint is A − B.
+    pub primary: [Method; 2],
+    /// The first round in the endpoint (2 or later).
+    #[serde(default = "default_from_round")]
+    pub from_round: u32,
+    /// The effect (in success-rate points, 0.05 = five points) the study is sized to detect.
+    pub effect: f64,
+    /// The two-sided level of the primary test.
+    #[serde(default = "default_alpha")]
+    pub alpha: f64,
+    /// The power the study is sized for at `effect`.
+    #[serde(default = "default_power")]
+    pub power: f64,
+}
+
+fn default_from_round() -> u32 {
+    2
+}
+
+fn default_alpha() -> f64 {
+    0.05
+}
+
+fn default_power() -> f64 {
+    0.8
+}
+
+/// Which states a round evaluates.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Grid {
+    /// A fresh block of the Sobol sequence per round, never reused.
+    #[default]
+    Fresh,
+    /// The same block every round: each round's models are measured on the same states.
+    Fixed,
+}
+
+impl Grid {
+    fn is_fresh(&self) -> bool {
+        *self == Grid::Fresh
+    }
+}
+
+fn one() -> u32 {
+    1
+}
+
+fn is_one(v: &u32) -> bool {
+    *v == 1
 }
 
 /// The `[sim]` table.
@@ -387,6 +465,64 @@ impl Config {
         Ok(config)
     }
 
+    /// Evaluation episodes per arm and round: K states × `evaluation_draws`.
+    pub fn evaluation_episodes(&self) -> u32 {
+        self.evaluation * self.evaluation_draws
+    }
+
+    /// The evaluation protocol in a few words, for reports.
+    pub fn evaluation_protocol(&self) -> String {
+        let grid = match self.evaluation_grid {
+            Grid::Fresh => "a fresh Sobol block each round",
+            Grid::Fixed => "the same Sobol block every round",
+        };
+        let draws = match self.evaluation_draws {
+            1 => String::new(),
+            d => format!(", {d} draws each"),
+        };
+        let last = if self.final_evaluation { ", and once more after the last collection" } else { "" };
+        format!(
+            "K = {} evaluation states per round ({grid}{draws}, shared by every arm with common random numbers, blinded and interleaved{last})",
+            self.evaluation
+        )
+    }
+
+    fn check_study(&self, study: &StudyTable) -> Result<(), ConfigError> {
+        let [a, b] = study.primary;
+        for (i, m) in [a, b].into_iter().enumerate() {
+            if !self.arms.contains(&m) {
+                return Err(bad(&format!("study.primary[{i}]"), format!("{:?} is not one of the arms", m.as_str())));
+            }
+        }
+        if a == b {
+            return Err(bad("study.primary[1]", "must differ from the first arm"));
+        }
+        if study.from_round < 2 || study.from_round > self.rounds {
+            return Err(bad(
+                "study.from_round",
+                format!(
+                    "must be in 2..={} (round 1 evaluates the shared round-0 checkpoint; rounds is {}), got {}",
+                    self.rounds.max(2),
+                    self.rounds,
+                    study.from_round
+                ),
+            ));
+        }
+        if !(study.effect > 0.0 && study.effect <= 1.0) {
+            return Err(bad("study.effect", format!("must be in (0, 1] (success-rate points), got {}", study.effect)));
+        }
+        if !(study.alpha > 0.0 && study.alpha < 1.0) {
+            return Err(bad("study.alpha", format!("must be strictly between 0 and 1, got {}", study.alpha)));
+        }
+        if !(study.power > study.alpha && study.power < 1.0) {
+            return Err(bad(
+                "study.power",
+                format!("must be above study.alpha ({}) and below 1, got {}", study.alpha, study.power),
+            ));
+        }
+        Ok(())
+    }
+
     /// Checks every field.
     pub fn check(&self) -> Result<(), ConfigError> {
         if self.name.trim().is_empty() {
@@ -424,6 +560,9 @@ impl Config {
         if self.arms.is_empty() {
             return Err(bad("arms", "needs at least one arm"));
         }
+        if let Some(study) = &self.study {
+            self.check_study(study)?;
+        }
         for (i, arm) in self.arms.iter().enumerate() {
             if self.arms[..i].contains(arm) {
                 return Err(bad(&format!("arms[{i}]"), format!("{:?} is listed twice", arm.as_str())));
@@ -435,6 +574,16 @@ impl Config {
         positive("rounds", u64::from(self.rounds), 100)?;
         positive("budget", u64::from(self.budget), 10_000)?;
         positive("evaluation", u64::from(self.evaluation), 10_000)?;
+        positive("evaluation_draws", u64::from(self.evaluation_draws), 100)?;
+        if u64::from(self.evaluation) * u64::from(self.evaluation_draws) > 10_000 {
+            return Err(bad(
+                "evaluation_draws",
+                format!(
+                    "evaluation × evaluation_draws must be at most 10000 episodes per arm and round, got {} × {}",
+                    self.evaluation, self.evaluation_draws
+                ),
+            ));
+        }
         positive("candidates", u64::from(self.candidates), 1 << 22)?;
         // Caught here, not after a round of episodes: the coverage fill picks up to `budget`
         // states among the candidates.
@@ -613,6 +762,39 @@ mod tests {
         assert_eq!(seeing("", &camera("").replace("width = 48", "width = 4")).unwrap_err(), "train.cameras[0].width");
         assert_eq!(seeing("", &format!("{}{}", camera(""), camera(""))).unwrap_err(), "train.cameras[1].name");
         assert_eq!(seeing("command = \"t\"\nobs = [\"ee.x\"]", "").unwrap_err(), "train.obs");
+    }
+
+    /// The commented `[study]` table of the default configuration, uncommented, is valid; its
+    /// errors name the field.
+    #[test]
+    fn a_study_table_declares_the_primary_endpoint() {
+        let start = DEFAULT.find("# [study]").expect("the documented table");
+        let end = start + DEFAULT[start..].find("\n\n").unwrap();
+        let table: String = DEFAULT[start..end]
+            .lines()
+            .map(|l| l.strip_prefix("# ").unwrap_or(l))
+            .filter(|l| !l.starts_with('#'))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let with = |t: &str| Config::parse(&format!("{DEFAULT}\n{t}\n"));
+        let study = with(&table).unwrap().study.unwrap();
+        assert_eq!(study.primary, [Method::HgDaggerMulligan, Method::HgDagger]);
+        assert_eq!((study.from_round, study.effect, study.alpha, study.power), (2, 0.05, 0.05, 0.8));
+        let short = with("[study]\nprimary = [\"hil-idql\", \"hg-dagger\"]\neffect = 0.1").unwrap().study.unwrap();
+        assert_eq!((short.from_round, short.alpha, short.power), (2, 0.05, 0.8), "defaults");
+        let field = |t: &str| with(t).unwrap_err().field;
+        let p = "[study]\nprimary = [\"hg-dagger+mulligan\", \"hg-dagger\"]\neffect = 0.05\n";
+        assert_eq!(field(&p.replace("hg-dagger\"]", "filtered-bc\"]")), "study.primary[1]", "not an arm");
+        assert_eq!(field(&p.replace("hg-dagger\"]", "hg-dagger+mulligan\"]")), "study.primary[1]");
+        assert_eq!(field(&p.replace("hg-dagger\"]", "dagger\"]")), "study.primary[1]");
+        assert_eq!(field(&format!("{p}from_round = 1")), "study.from_round");
+        assert_eq!(field(&format!("{p}from_round = 4")), "study.from_round", "rounds is 3");
+        assert_eq!(field(&p.replace("0.05", "0")), "study.effect");
+        assert_eq!(field(&format!("{p}alpha = 1.5")), "study.alpha");
+        assert_eq!(field(&format!("{p}power = 0.01")), "study.power");
+        assert_eq!(field(&format!("{p}sides = 1")), "study.sides");
+        // A campaign without the table stores no `study`.
+        assert!(serde_json::to_value(Config::parse(DEFAULT).unwrap()).unwrap().get("study").is_none());
     }
 
     /// The default configuration on the Franka over ROS 2, with `ros2` appended.

@@ -70,9 +70,13 @@ impl Campaign<'_> {
             // The operator's variation and the policy's noise: derived from the campaign seed and
             // what the episode is (round, arm's method, purpose, the pick's position in its plan), not
             // from how many episodes ran before (so a resumed campaign reruns an episode exactly) nor
-            // from store row ids (so an arm's episodes do not depend on the other arms).
+            // from store row ids (so an arm's episodes do not depend on the other arms). An
+            // evaluation episode's leaves the arm out: common random numbers, so at a given
+            // evaluation state and draw every arm meets the same noise and a paired difference
+            // comes from the arms, not the draws.
+            let arm_key = if purpose == EpisodePurpose::Evaluation { 0 } else { self.arm_key(arm) };
             let episode_seed =
-                super::run::salt::episode(self.config.seed, self.arm_key(arm), round, pick.position, purpose as u64);
+                super::run::salt::episode(self.config.seed, arm_key, round, pick.position, purpose as u64);
             let robot_purpose = match purpose {
                 EpisodePurpose::Collection if !supervised => EpisodePurpose::Evaluation,
                 p => p,

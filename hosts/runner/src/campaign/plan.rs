@@ -38,6 +38,9 @@ pub enum PlanInputs {
         skip: u32,
         /// Points drawn.
         count: u32,
+        /// Picks per point (consecutive; an evaluation's draws per state), 1 when absent.
+        #[serde(default = "one", skip_serializing_if = "is_one")]
+        draws: u32,
     },
     /// I.i.d. uniform states (the non-Mulligan arms' collection).
     Uniform {
@@ -74,11 +77,11 @@ impl PlanInputs {
     /// (`mulligan_core`). Either way the same picks, bit for bit.
     pub fn compute(&self, planner: Option<&mut Planner>) -> Result<Vec<NewPick>, Failure> {
         Ok(match (self, planner) {
-            (PlanInputs::Sobol { space, seed, skip, count }, Some(p)) => {
-                indexed(p.sobol(space, *seed, *skip, *count).map_err(other)?, "sobol")
+            (PlanInputs::Sobol { space, seed, skip, count, draws }, Some(p)) => {
+                indexed(p.sobol(space, *seed, *skip, *count).map_err(other)?, "sobol", *draws)
             }
-            (PlanInputs::Sobol { space, seed, skip, count }, None) => {
-                indexed(mulligan_core::sobol::sobol(space, *seed, *skip, *count).map_err(other)?, "sobol")
+            (PlanInputs::Sobol { space, seed, skip, count, draws }, None) => {
+                indexed(mulligan_core::sobol::sobol(space, *seed, *skip, *count).map_err(other)?, "sobol", *draws)
             }
             (PlanInputs::Uniform { space, seed, count }, _) => uniform_states(space, *seed, *count)
                 .into_iter()
@@ -199,15 +202,26 @@ pub(crate) fn counterfactuals_asked(
 }
 
 /// Sobol points as picks, each with its index in the block.
-fn indexed(states: Vec<Vec<f64>>, reason: &str) -> Vec<NewPick> {
+fn one() -> u32 {
+    1
+}
+
+fn is_one(v: &u32) -> bool {
+    *v == 1
+}
+
+/// Picks at `states`, each `draws` times in a row, with the state's index as candidate index.
+fn indexed(states: Vec<Vec<f64>>, reason: &str, draws: u32) -> Vec<NewPick> {
     states
         .into_iter()
         .enumerate()
-        .map(|(i, s)| NewPick {
-            reason: reason.into(),
-            candidate_index: Some(i as u64),
-            evaluation_index: None,
-            initial_state: json!(s),
+        .flat_map(|(i, s)| {
+            (0..draws).map(move |_| NewPick {
+                reason: reason.into(),
+                candidate_index: Some(i as u64),
+                evaluation_index: None,
+                initial_state: json!(s),
+            })
         })
         .collect()
 }
@@ -280,8 +294,11 @@ impl Campaign<'_> {
         purpose: EpisodePurpose,
         seed: u32,
         count: u32,
+        draws: u32,
     ) -> Result<Plan, Failure> {
-        self.plan(round, arm, purpose, |c| Ok(PlanInputs::Sobol { space: c.info.space.clone(), seed, skip: 0, count }))
+        self.plan(round, arm, purpose, |c| {
+            Ok(PlanInputs::Sobol { space: c.info.space.clone(), seed, skip: 0, count, draws })
+        })
     }
 
     /// Alg. 1's analyze step for one arm: its collection plan for `round`. A Mulligan arm's
@@ -333,7 +350,7 @@ mod tests {
             {"name": "x", "unit": "m", "low": 0.0, "high": 1.0, "periodic": false}
         ]}))
         .unwrap();
-        let sobol = PlanInputs::Sobol { space: space.clone(), seed: 7, skip: 0, count: 4 };
+        let sobol = PlanInputs::Sobol { space: space.clone(), seed: 7, skip: 0, count: 4, draws: 1 };
         let stored = json!({ "function": "sobol", "space": space, "seed": 7, "skip": 0, "count": 4 });
         assert_eq!(serde_json::to_value(&sobol).unwrap(), stored);
         assert_eq!(serde_json::from_value::<PlanInputs>(stored).unwrap(), sobol);

@@ -79,7 +79,8 @@ impl Data {
 pub fn status(dir: &Path) -> Result<String, Failure> {
     let config = super::stored_config(dir)?;
     let d = load(dir, Vec::new(), Vec::new())?;
-    let mut s = format!("campaign {:?} · task {} · rounds {} of {}\n", d.name, d.task, d.rounds, config.rounds);
+    let total = config.rounds + u32::from(config.final_evaluation);
+    let mut s = format!("campaign {:?} · task {} · rounds {} of {total}\n", d.name, d.task, d.rounds);
     let count = |round: u32, arm: &str, purpose| d.finished(round, arm, purpose).count();
     let base = count(0, super::BASE_ARM, EpisodePurpose::Demo);
     s += &format!("round 0: {base}/{} demonstrations\n", config.budget);
@@ -90,7 +91,7 @@ pub fn status(dir: &Path) -> Result<String, Failure> {
             s += &format!(
                 "round {round}: {arm:<20} evaluation {:>3}/{} (success {:>3}/{:<3})  collection {:>3}/{}  counterfactual {}\n",
                 evals.len(),
-                config.evaluation,
+                config.evaluation_episodes(),
                 ok,
                 evals.len(),
                 count(round, arm, EpisodePurpose::Collection),
@@ -207,7 +208,7 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
         "success",
         &plots::chart("Evaluation success per round (Wilson z = 1)", "success rate", d.rounds, &success, false, 0.0)?,
     )?;
-    let floor = 1.0 / (config.evaluation as f64 * 2.0);
+    let floor = 1.0 / (config.evaluation_episodes() as f64 * 2.0);
     save(
         "failure",
         &plots::chart("Evaluation failure rate (log scale)", "failure rate", d.rounds, &failure, true, floor.min(0.1))?,
@@ -305,8 +306,13 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
     // The page.
     let _ = write!(
         html,
-        "<!doctype html><meta charset=\"utf-8\"><title>{0} · Mulligan report</title><style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}img{{margin:4px}}</style><h1>{0}</h1><p>Task <b>{1}</b> · {2} rounds · M = {3} episodes per arm per round · K = {4} evaluation states per round (fresh Sobol block, shared by every arm, blinded and interleaved) · seed {5} (one seed: no seed-level intervals)</p>",
-        d.name, d.task, d.rounds, config.budget, config.evaluation, config.seed
+        "<!doctype html><meta charset=\"utf-8\"><title>{0} · Mulligan report</title><style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}img{{margin:4px}}</style><h1>{0}</h1><p>Task <b>{1}</b> · {2} rounds · M = {3} episodes per arm per round · {4} · seed {5} (one seed: no seed-level intervals)</p>",
+        d.name,
+        d.task,
+        d.rounds,
+        config.budget,
+        config.evaluation_protocol(),
+        config.seed
     );
     html += "<h2>Evaluation</h2><img src=\"success.svg\"><img src=\"failure.svg\"><table><tr><th>arm</th><th>round</th><th>success</th><th>Wilson z=1</th>";
     for s in &d.stages {

@@ -32,7 +32,7 @@ use mulligan_store::store::{Activity, Arm, ArmId, Episode, EpisodeStatus, PickId
 use serde_json::json;
 
 use super::BASE_ARM;
-use super::config::{Config, Method};
+use super::config::{Config, Grid, Method};
 use super::episode::{EpisodeSpec, Supervision};
 use super::plan::AsRun;
 use super::progress::Progress;
@@ -196,7 +196,11 @@ impl<'h> Campaign<'h> {
         if let Some(r) = self.store.rounds().map_err(other)?.into_iter().find(|r| r.index == index) {
             return Ok(r.id);
         }
-        let note = if index == 0 { "base demonstrations" } else { "train, evaluate, analyze, collect" };
+        let note = match index {
+            0 => "base demonstrations",
+            i if i > self.config.rounds => "final: train, evaluate",
+            _ => "train, evaluate, analyze, collect",
+        };
         self.store.add_round(index, note).map_err(other)
     }
 
@@ -233,6 +237,13 @@ impl<'h> Campaign<'h> {
             let plans = self.analyze(rid, round, progress)?;
             self.collect(rid, round, &plans, &mut policies, progress)?;
         }
+        if self.config.final_evaluation {
+            // Round R's collection measured: train and evaluate once more, nothing collected.
+            let round = self.config.rounds + 1;
+            let rid = self.round(round)?;
+            let mut policies = self.train(runtime, rid, round, progress)?;
+            self.evaluate(rid, round, &mut policies, progress)?;
+        }
         progress.finish(&super::time::Split::of(&self.store)?);
         self.ui(Console::complete);
         Ok(())
@@ -243,7 +254,7 @@ impl<'h> Campaign<'h> {
     pub(crate) fn demo_plan(&mut self) -> Result<(RoundId, Plan), Failure> {
         let r0 = self.round(0)?;
         let seed = self.seed(Purpose::BaseDemos, 0)?;
-        let plan = self.sobol_plan(r0, Some(self.base), EpisodePurpose::Demo, seed, self.config.budget)?;
+        let plan = self.sobol_plan(r0, Some(self.base), EpisodePurpose::Demo, seed, self.config.budget, 1)?;
         Ok((r0, plan))
     }
 
@@ -358,8 +369,10 @@ impl<'h> Campaign<'h> {
             .any(|e| e.pick == Some(pick) && e.purpose == purpose && e.status == EpisodeStatus::Finished))
     }
 
-    /// Evaluate: every arm on one fresh Sobol block of K states (shared, never reused), run as
-    /// one shuffled interleaved list under blinded labels, hands off.
+    /// Evaluate: every arm on one Sobol block of K states (a fresh one, never reused, or with
+    /// `evaluation_grid = "fixed"` round 1's every round), each state `evaluation_draws` times,
+    /// run as one shuffled interleaved list under blinded labels, hands off. The episodes' noise
+    /// depends on the round and the pick, not the arm (common random numbers).
     fn evaluate(
         &mut self,
         rid: RoundId,
@@ -369,7 +382,12 @@ impl<'h> Campaign<'h> {
     ) -> Result<(), Failure> {
         let started = std::time::Instant::now();
         let seed = self.seed(Purpose::Evaluation, round)?;
-        let plan = self.sobol_plan(rid, None, EpisodePurpose::Evaluation, seed, self.config.evaluation)?;
+        let grid = match self.config.evaluation_grid {
+            Grid::Fresh => seed,
+            Grid::Fixed => self.seed(Purpose::Evaluation, 1)?,
+        };
+        let (k, draws) = (self.config.evaluation, self.config.evaluation_draws);
+        let plan = self.sobol_plan(rid, None, EpisodePurpose::Evaluation, grid, k, draws)?;
         let states = Self::states_of(&plan)?;
         self.spent(progress, Some(rid), None, Activity::Planning, "evaluation", started)?;
         // The blinding keys: a seeded permutation of letters over the arms.
@@ -535,6 +553,7 @@ pub(crate) mod salt {
     /// An episode's seed (the operator's variation and the policy's noise): from the campaign
     /// seed and what the episode is (the arm's key, round, purpose, the pick's position in its
     /// plan), not from how many episodes ran before nor from store row ids.
+    /// Evaluation episodes pass `arm_key` 0 (common random numbers).
     pub fn episode(campaign_seed: u64, arm_key: u64, round: u32, position: u32, purpose: u64) -> u64 {
         use mulligan_core::rng::mix64;
         mix64(campaign_seed ^ arm_key ^ mix64((u64::from(round) << 40) ^ u64::from(position) ^ (purpose << 60)))

@@ -908,7 +908,7 @@ pub fn from_store(
         ("demonstrations", finished(&[EpisodePurpose::Demo]), config.budget as usize)
     } else {
         let evaluated = finished(&[EpisodePurpose::Evaluation]);
-        let evaluations = arms * config.evaluation as usize;
+        let evaluations = arms * config.evaluation_episodes() as usize;
         if evaluated < evaluations {
             ("evaluate", evaluated, evaluations)
         } else {
