@@ -109,6 +109,9 @@ enum Command {
     /// The robot a campaign runs on: `mulligan robot check` tells whether it is ready.
     #[command(subcommand)]
     Robot(RobotCommand),
+    /// Seed studies: `mulligan study plan` says how many seeds a question needs.
+    #[command(subcommand)]
+    Study(StudyCommand),
     /// Writes a campaign's episodes in another tool's format.
     #[command(subcommand)]
     Export(ExportCommand),
@@ -285,6 +288,34 @@ enum ImportCommand {
 }
 
 #[derive(Subcommand)]
+enum StudyCommand {
+    /// From pilot campaigns (one configuration at two or more seeds), the seeds a study needs
+    /// for its paired t test on the per-seed endpoint (A − B success over rounds 2..R) to detect
+    /// an effect with the given power.
+    #[command(after_help = "Example:
+  mulligan study plan --pilot runs/seed-1 runs/seed-2 runs/seed-3 --effect 0.05
+  mulligan study plan --pilot runs/seed-* --effect 0.1 --arms hil-idql+mulligan,hil-idql --power 0.9")]
+    Plan {
+        /// The pilot campaign folders (each with its report/summary.json).
+        #[arg(long, required = true, num_args = 1.., value_name = "DIR")]
+        pilot: Vec<PathBuf>,
+        /// The effect to detect, in success-rate points (0.05 = five points).
+        #[arg(long)]
+        effect: f64,
+        /// The endpoint's arms A,B [default: the pilots' [study] primary, else the first
+        /// comparison their arms allow].
+        #[arg(long, value_name = "A,B")]
+        arms: Option<String>,
+        /// Two-sided level [default: the pilots' [study] alpha, else 0.05].
+        #[arg(long)]
+        alpha: Option<f64>,
+        /// Power [default: the pilots' [study] power, else 0.8].
+        #[arg(long)]
+        power: Option<f64>,
+    },
+}
+
+#[derive(Subcommand)]
 enum RobotCommand {
     /// Connects as the campaign would and prints a readiness table: each topic seen or not, its
     /// type, rate and jitter, frames, stamp age, QoS compatibility, camera sizes, the robot's
@@ -362,6 +393,28 @@ enum CampaignCommand {
         /// The campaign folders (each with its report/summary.json).
         #[arg(required = true, num_args = 2.., value_name = "DIR")]
         dirs: Vec<PathBuf>,
+    },
+    /// One configuration at many seeds: each seed's campaign (OUT/seed-S) run or resumed by its
+    /// own process, up to --jobs at a time, then one compare report over them (OUT/report).
+    #[command(
+        after_help = "Example:\n  mulligan campaign sweep --config study.toml --seeds 1-20 --jobs 2 --out runs\n  mulligan campaign sweep --config study.toml --seeds 1-20 --out runs   # again: resumes"
+    )]
+    Sweep {
+        /// The configuration every seed runs (its seed replaced by each of --seeds).
+        #[arg(long, value_name = "FILE")]
+        config: PathBuf,
+        /// The seeds: 1-40, 3,5,9 or 1-4,10.
+        #[arg(long)]
+        seeds: String,
+        /// The sweep folder.
+        #[arg(long, value_name = "DIR", default_value = "sweep")]
+        out: PathBuf,
+        /// Campaigns run at once (each trains on every core it is given).
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
+        /// How progress is shown: a line over the whole sweep (bar), nothing (quiet) or JSON.
+        #[arg(long, value_enum, default_value = "bar")]
+        progress: campaign::progress::Mode,
     },
     /// Prints the embedded default configuration.
     Config,
@@ -687,8 +740,27 @@ fn run(cli: Cli) -> Result<(), Failure> {
             CampaignCommand::Report { at, out } => (Action::Report(out), at.dir, None, None),
             CampaignCommand::Verify { at } => (Action::Verify, at.dir, None, None),
             CampaignCommand::Config => return print_text(campaign::config::DEFAULT),
+            CampaignCommand::Sweep { config, seeds, out, jobs, progress } => {
+                let mut global_args = Vec::new();
+                for (flag, value) in [("--plugins", &cli.plugins), ("--component", &cli.component)] {
+                    if let Some(v) = value {
+                        global_args.extend([flag.to_owned(), v.display().to_string()]);
+                    }
+                }
+                let request = campaign::sweep::SweepRequest {
+                    config,
+                    seeds: campaign::sweep::parse_seeds(&seeds)?,
+                    out,
+                    jobs,
+                    progress,
+                    global_args,
+                };
+                let exe = std::env::current_exe().or_other(|| "the mulligan binary's path")?;
+                return campaign::sweep::sweep(&exe, &request);
+            }
             CampaignCommand::Compare { out, dirs } => {
-                campaign::seeds::compare(&dirs, &out)?;
+                let endpoints = campaign::seeds::compare(&dirs, &out)?;
+                print_text(&endpoints)?;
                 eprintln!("wrote {}", out.join("index.html").display());
                 return Ok(());
             }
@@ -718,6 +790,28 @@ fn run(cli: Cli) -> Result<(), Failure> {
         let plugins = tasks::plugins_dir(cli.plugins)?;
         let planner = component_path(cli.component)?;
         return campaign::import_lerobot(&dir, &dataset, map.as_deref(), &plugins, &planner, cache_dir().as_deref());
+    }
+    if let Command::Study(StudyCommand::Plan { pilot, effect, arms, alpha, power }) = &cli.command {
+        let arms = match arms {
+            None => None,
+            Some(text) => {
+                let names: Vec<&str> = text.split(',').map(str::trim).collect();
+                let parsed: Vec<campaign::config::Method> = names
+                    .iter()
+                    .map(|n| {
+                        campaign::config::Method::parse(n)
+                            .ok_or_else(|| Failure::input(format!("arms: {n:?} is not an arm")))
+                    })
+                    .collect::<Result<_, _>>()?;
+                match parsed[..] {
+                    [a, b] if a != b => Some([a, b]),
+                    _ => return Err(Failure::input(format!("arms: give two different arms as A,B, got {text:?}"))),
+                }
+            }
+        };
+        let request =
+            campaign::seeds::PlanRequest { pilots: pilot, effect: *effect, arms, alpha: *alpha, power: *power };
+        return print_text(&campaign::seeds::plan(&request)?);
     }
     if let Command::Robot(RobotCommand::Check { config, seconds, json }) = &cli.command {
         let plugins = tasks::plugins_dir(cli.plugins)?;
@@ -775,6 +869,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         | Command::Card { .. }
         | Command::Console { .. }
         | Command::Robot(_)
+        | Command::Study(_)
         | Command::Export(_)
         | Command::Import(_)
         | Command::Campaign(_) => Ok(()),

@@ -122,6 +122,7 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
         assert_eq!(c["human_frame_share"].as_f64(), Some(0.0), "{row}");
     }
     counterfactual_ablation(&straight);
+    common_random_numbers_give_one_model_one_outcome_per_state(&straight, 1, 5);
     stored_state_that_is_no_state_is_left_off_the_maps(tmp.path(), &straight);
     verify_finds_a_collection_not_run_as_planned(tmp.path(), &straight);
     exports_as_a_lerobot_dataset(tmp.path(), &straight);
@@ -248,6 +249,140 @@ fn a_tiny_campaign_runs_and_resumes_to_the_same_result() {
     assert!(kills >= 3, "only {kills} kills: the soak did not interrupt the campaign");
     eprintln!("soak: finished after {kills} kills");
     assert_eq!(fingerprint(&soak), want, "a campaign killed {kills} times must end where a straight one does");
+}
+
+/// Common random numbers: in `round` every arm deploys one model (round 1's shared
+/// checkpoint, the actor alone), so with the same noise at every evaluation pick the `arms`
+/// arms' episodes there are the same, step for step (every recorded observation and action, the
+/// outcome, the frames). Returns each pick's episode (the hash of its recorded observations and
+/// actions), by pick position.
+fn common_random_numbers_give_one_model_one_outcome_per_state(dir: &Path, round: u32, arms: usize) -> Vec<u64> {
+    use std::hash::{Hash, Hasher};
+    let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+    let rid = store.rounds().unwrap().into_iter().find(|r| r.index == round).unwrap().id;
+    // Per pick, each arm's episode: (hash of its observations and actions, success, stage, frames).
+    type Run = (u64, bool, Option<String>, u64);
+    let mut by_pick: std::collections::BTreeMap<i64, Vec<Run>> = Default::default();
+    for e in store.episodes().unwrap() {
+        if e.round == rid && e.purpose == mulligan_core::episode::EpisodePurpose::Evaluation {
+            let rec = mulligan_store::dataset::recording(&store, &e).unwrap().unwrap();
+            let mut h = std::collections::hash_map::DefaultHasher::new();
+            for m in rec.messages().unwrap() {
+                if m.topic == "/mulligan/observation" || m.topic == "/mulligan/action" {
+                    (m.topic.as_str(), &m.data[..]).hash(&mut h);
+                }
+            }
+            let o = e.finished.expect("finished").outcome;
+            by_pick.entry(e.pick.unwrap().0).or_default().push((h.finish(), o.success, o.failed_stage, o.frames));
+        }
+    }
+    assert!(!by_pick.is_empty());
+    for (pick, runs) in &by_pick {
+        assert_eq!(runs.len(), arms, "pick {pick}: {runs:?}");
+        assert!(runs.iter().all(|r| r == &runs[0]), "pick {pick}: one model, one noise, different episodes: {runs:?}");
+    }
+    by_pick.values().map(|runs| runs[0].0).collect()
+}
+
+#[test]
+fn a_fixed_grid_with_draws_and_a_final_evaluation() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = with_arms(r#"["hg-dagger", "hg-dagger+mulligan"]"#).replacen("rounds = 2", "rounds = 1", 1).replacen(
+        "evaluation = 4",
+        "evaluation = 3\nevaluation_grid = \"fixed\"\nevaluation_draws = 2\nfinal_evaluation = true",
+        1,
+    );
+    let cfg = tmp.path().join("fixed.toml");
+    std::fs::write(&cfg, &text).unwrap();
+    let dir = tmp.path().join("fixed");
+    let d = dir.to_str().unwrap();
+    ok(command(&["campaign", "run", "--dir", d, "--config", cfg.to_str().unwrap(), "--progress", "quiet"])
+        .output()
+        .unwrap());
+    let status = ok(command(&["campaign", "status", "--dir", d]).output().unwrap());
+    assert!(status.contains("rounds 2 of 2"), "{status}");
+    // Round 2 is the final evaluation: 3 states × 2 draws per arm, nothing collected.
+    assert!(status.contains("round 2: hg-dagger+mulligan   evaluation   6/6"), "{status}");
+    assert!(status.contains("collection   0/3"), "{status}");
+    let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+    let rounds = store.rounds().unwrap();
+    let states = |round: u32| -> Vec<String> {
+        let rid = rounds.iter().find(|x| x.index == round).unwrap().id;
+        let mut plans = store.plans(rid).unwrap();
+        plans.retain(|p| p.purpose == mulligan_core::episode::EpisodePurpose::Evaluation);
+        assert_eq!(plans.len(), 1, "round {round}");
+        plans[0].picks.iter().map(|p| p.pick.initial_state.to_string()).collect()
+    };
+    let (first, last) = (states(1), states(2));
+    assert_eq!(first, last, "a fixed grid evaluates the same states every round");
+    assert_eq!(first.len(), 6);
+    assert!(first[0] == first[1] && first[2] == first[3] && first[0] != first[2], "two draws per state: {first:?}");
+    // The arms share the noise (round 1's shared model: the same episodes); the draws of one
+    // state meet different noise (different episodes).
+    let episodes = common_random_numbers_give_one_model_one_outcome_per_state(&dir, 1, 2);
+    assert!(episodes.chunks(2).all(|d| d[0] != d[1]), "two draws, one episode: {episodes:?}");
+    let verify = ok(command(&["campaign", "verify", "--dir", d]).output().unwrap());
+    assert!(verify.contains("plans recomputed bit for bit") && !verify.contains("DIFFERENT"), "{verify}");
+    let html = std::fs::read_to_string(dir.join("report/index.html")).unwrap();
+    assert!(html.contains("the same Sobol block every round, 2 draws each"), "the report says the protocol");
+}
+
+#[test]
+fn a_sweep_runs_seeds_as_processes_resumes_and_names_a_failed_seed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("sweep.toml");
+    std::fs::write(&cfg, with_arms(r#"["hg-dagger", "hg-dagger+mulligan"]"#)).unwrap();
+    let out = tmp.path().join("runs");
+    // Seed 4's folder holds another configuration: its campaign cannot start.
+    std::fs::create_dir_all(out.join("seed-4")).unwrap();
+    std::fs::write(out.join("seed-4/campaign.toml"), "name = \"other\"\n").unwrap();
+    let sweep = |seeds: &str| {
+        command(&["campaign", "sweep", "--config", cfg.to_str().unwrap(), "--seeds", seeds, "--jobs", "2"])
+            .args(["--out", out.to_str().unwrap()])
+            .output()
+            .unwrap()
+    };
+    let failed = sweep("1-4");
+    let err = String::from_utf8_lossy(&failed.stderr);
+    assert_eq!(failed.status.code(), Some(1), "{err}");
+    assert!(err.contains("1 of 4 seeds failed: seed 4") && err.contains("logs/seed-4.log"), "{err}");
+    assert!(err.contains("sweep: 3 of 4 seeds finished"), "{err}");
+    let log = std::fs::read_to_string(out.join("logs/seed-4.log")).unwrap();
+    assert!(log.contains("already has a campaign.toml"), "{log}");
+    // The three finished seeds are compared, and the endpoints printed.
+    let stdout = String::from_utf8_lossy(&failed.stdout);
+    assert!(stdout.contains("hg-dagger+mulligan − hg-dagger, rounds 2..2, 3 seeds"), "{stdout}");
+    let compare = std::fs::read(out.join("report/compare.json")).unwrap();
+    let c: serde_json::Value = serde_json::from_slice(&compare).unwrap();
+    assert_eq!(c["seeds"], serde_json::json!(["1", "2", "3"]), "{c}");
+    // Each seed is the campaign `campaign run --seed S` makes.
+    let seed2 = tmp.path().join("seed2");
+    ok(command(&["campaign", "run", "--dir", seed2.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+        .args(["--seed", "2", "--progress", "quiet"])
+        .output()
+        .unwrap());
+    let results = |d: &Path| {
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join("report/summary.json")).unwrap()).unwrap();
+        v["results"].clone()
+    };
+    assert_eq!(results(&out.join("seed-2")), results(&seed2));
+    // Again, seed 4 fixed: the three finished seeds resume with nothing to do, seed 4 runs, and
+    // the report over four seeds has the same three first seeds' endpoints.
+    std::fs::remove_dir_all(out.join("seed-4")).unwrap();
+    let again = sweep("1-4");
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    let c4: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report/compare.json")).unwrap()).unwrap();
+    let per_seed = |c: &serde_json::Value| c["endpoints"][0]["per_seed"].as_array().unwrap().clone();
+    assert_eq!(per_seed(&c4)[..3], per_seed(&c)[..], "resumed seeds changed");
+    assert_eq!(per_seed(&c4).len(), 4);
+    // The configuration edited: the seeds already run are not resumed under it.
+    std::fs::write(&cfg, with_arms(r#"["hg-dagger", "hil-idql"]"#)).unwrap();
+    let edited = sweep("1-4");
+    let err = String::from_utf8_lossy(&edited.stderr);
+    assert_eq!(edited.status.code(), Some(2), "{err}");
+    assert!(err.contains("seed-1: holds a campaign of another configuration"), "{err}");
 }
 
 /// The trainer's process group while one runs in `dir` (any job's `train.pid` whose process is

@@ -1,7 +1,7 @@
-//! `mulligan campaign new|run|status|report|verify|compare`: Alg. 1 on a campaign folder
+//! `mulligan campaign new|run|status|report|verify|compare|sweep`: Alg. 1 on a campaign folder
 //! (`campaign.toml`, `campaign.sqlite`, `episodes/*.mcap`, `models/*.onnx`, `report/`), in
-//! simulation or on the Franka over ROS 2 ([`robot`]), and one report over several seeds'
-//! campaigns ([`seeds`]).
+//! simulation or on the Franka over ROS 2 ([`robot`]), one report over several seeds'
+//! campaigns ([`seeds`]), and many seeds run as one sweep ([`sweep`]).
 
 pub use mulligan_campaign::config;
 pub mod episode;
@@ -15,6 +15,7 @@ pub mod report;
 pub mod robot;
 pub mod run;
 pub mod seeds;
+pub mod sweep;
 pub mod time;
 pub mod train;
 pub mod verify;
@@ -68,7 +69,7 @@ impl Default for ConsoleOptions {
 
 /// The configuration at `path` (default: the embedded one) and the text to store with the
 /// campaign; `seed` replaces its seed (the stored text is then the configuration re-written).
-fn read_config(path: Option<&Path>, seed: Option<u64>) -> Result<(Config, String), Failure> {
+pub(crate) fn read_config(path: Option<&Path>, seed: Option<u64>) -> Result<(Config, String), Failure> {
     let text = match path {
         None => config::DEFAULT.to_owned(),
         Some(p) => std::fs::read_to_string(p).or_input(|| format!("cannot read {}", p.display()))?,
