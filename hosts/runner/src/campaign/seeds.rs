@@ -318,18 +318,22 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<String, Failure> {
     let f = |v: &Value| v.as_f64().map_or("–".to_string(), |x| if x.is_nan() { "–".into() } else { format!("{x:.3}") });
     let seed_list: Vec<String> = seeds.iter().map(|s| s.summary["seed"].to_string()).collect();
     let mut html = format!(
-        "<!doctype html><meta charset=\"utf-8\"><title>Mulligan: {n} seeds</title><style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}</style><h1>{task}: {n} seeds</h1><p>Seeds {seeds} · {rounds} rounds · M = {m} · K = {k}. Intervals are seed-level Student-t 95% (each seed's success rate is one sample).</p><img src=\"success.svg\"><h2>Success per round</h2><table><tr><th>arm</th><th>round</th><th>mean</th><th>t 95%</th><th>per seed</th></tr>",
+        "<!doctype html><meta charset=\"utf-8\"><title>Mulligan: {n} seeds</title><style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}</style><h1>{task}: {n} seeds</h1><p>Seeds {seeds} · {rounds} rounds · M = {m} · K = {k}. Intervals are seed-level Student-t 95% (each seed's success rate is one sample).</p>",
         n = seeds.len(),
         task = first["task"].as_str().unwrap_or(""),
         seeds = seed_list.join(", "),
         m = first["budget"],
         k = first["evaluation"],
     );
+    // After the endpoints: success per arm and round.
+    let mut per_round = String::from(
+        "<img src=\"success.svg\"><h2>Success per round</h2><table><tr><th>arm</th><th>round</th><th>mean</th><th>t 95%</th><th>per seed</th></tr>",
+    );
     for (arm, rows) in &per_arm {
         for r in rows.as_array().into_iter().flatten() {
             let per_seed: Vec<String> = r["per_seed"].as_array().into_iter().flatten().map(&f).collect();
             let _ = write!(
-                html,
+                per_round,
                 "<tr><td>{arm}</td><td>{}</td><td>{}</td><td>[{}, {}]</td><td>{}</td></tr>",
                 r["round"],
                 f(&r["success"]["mean"]),
@@ -339,7 +343,7 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<String, Failure> {
             );
         }
     }
-    html += "</table>";
+    per_round += "</table>";
     let _ = write!(
         html,
         "<h2>Endpoints</h2><p>Each seed is one replicate of the whole experiment, so an endpoint is one number per seed: the mean over rounds {from}..{rounds} of (A − B) evaluation success (round 1 evaluates models trained on round 0's shared demonstrations and is left out). Tested across seeds: paired Student-t (95% interval, two-sided p) and a sign-flip permutation test (exact up to {exact} seeds). Detectable: the smallest true difference the paired t test at level {alpha} finds with {power:.0}% probability with this many seeds and the observed per-seed SD. {declared}</p><table><tr><th></th><th>A</th><th>B</th><th>seeds</th><th>A − B</th><th>t 95%</th><th>SD</th><th>t p</th><th>sign-flip p</th><th>detectable</th></tr>",
@@ -383,6 +387,7 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<String, Failure> {
             e["seeds_needed"].as_u64().map_or("–".into(), |n| n.to_string()),
         );
     }
+    html += &per_round;
     html += "<h2>Secondary: per round, and McNemar</h2><p>Mulligan against uniform initial states with the same learner; the critic's reranking against the actor alone with the same initial states; and the ablation hg-dagger+mulligan-no-cf (Alg. 2 states, no counterfactual demos) against full Mulligan and against uniform. Difference = mean over seeds of (A − B) success in that round, Student-t 95%; McNemar exact on the discordant evaluation states pooled over seeds, per round and over the endpoint's rounds. The McNemar test is conditional on each seed's trained models (it takes them as fixed, so it leaves out the variance of training on noisy collections and can give very different p-values for two runs of one configuration); the endpoint's seed-level tests count it.</p><table><tr><th>round</th><th>A</th><th>B</th><th>A − B</th><th>t 95%</th><th>A only</th><th>B only</th><th>McNemar p</th></tr>";
     for p in &paired {
         let _ = write!(
