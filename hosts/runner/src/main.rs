@@ -397,7 +397,7 @@ enum CampaignCommand {
     /// One configuration at many seeds: each seed's campaign (OUT/seed-S) run or resumed by its
     /// own process, up to --jobs at a time, then one compare report over them (OUT/report).
     #[command(
-        after_help = "Example:\n  mulligan campaign sweep --config study.toml --seeds 1-20 --jobs 2 --out runs\n  mulligan campaign sweep --config study.toml --seeds 1-20 --out runs   # again: resumes"
+        after_help = "Example:\n  mulligan campaign sweep --config study.toml --seeds 1-20 --jobs 2 --out runs\n  mulligan campaign sweep --config study.toml --seeds 1-20 --out runs   # again: resumes\n  mulligan campaign sweep --config study.toml --seeds 1-40 --out /shared/runs --ray 10.0.0.5:6379"
     )]
     Sweep {
         /// The configuration every seed runs (its seed replaced by each of --seeds).
@@ -409,9 +409,20 @@ enum CampaignCommand {
         /// The sweep folder.
         #[arg(long, value_name = "DIR", default_value = "sweep")]
         out: PathBuf,
-        /// Campaigns run at once (each trains on every core it is given).
-        #[arg(long, default_value_t = 1)]
-        jobs: usize,
+        /// Campaigns run at once (each trains on every core it is given) [default: 1; with
+        /// --ray, every seed at once, as the cluster schedules them].
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Run each seed as a task on the Ray cluster at this address (HOST:PORT); the sweep
+        /// folder, the configuration and this binary must be on a filesystem the cluster shares.
+        #[arg(long, value_name = "ADDRESS")]
+        ray: Option<String>,
+        /// The Python with `ray` that submits the tasks [default: $MULLIGAN_PYTHON, else python3].
+        #[arg(long, value_name = "PATH", requires = "ray")]
+        ray_python: Option<PathBuf>,
+        /// CPUs each seed's Ray task asks for.
+        #[arg(long, value_name = "N", default_value_t = 1.0, requires = "ray")]
+        ray_cpus: f64,
         /// How progress is shown: a line over the whole sweep (bar), nothing (quiet) or JSON.
         #[arg(long, value_enum, default_value = "bar")]
         progress: campaign::progress::Mode,
@@ -740,18 +751,35 @@ fn run(cli: Cli) -> Result<(), Failure> {
             CampaignCommand::Report { at, out } => (Action::Report(out), at.dir, None, None),
             CampaignCommand::Verify { at } => (Action::Verify, at.dir, None, None),
             CampaignCommand::Config => return print_text(campaign::config::DEFAULT),
-            CampaignCommand::Sweep { config, seeds, out, jobs, progress } => {
+            CampaignCommand::Sweep { config, seeds, out, jobs, progress, ray, ray_python, ray_cpus } => {
+                // Absolute: a Ray worker runs in another folder.
+                let absolute = |p: &Path| std::path::absolute(p).or_input(|| format!("cannot resolve {}", p.display()));
                 let mut global_args = Vec::new();
                 for (flag, value) in [("--plugins", &cli.plugins), ("--component", &cli.component)] {
                     if let Some(v) = value {
-                        global_args.extend([flag.to_owned(), v.display().to_string()]);
+                        global_args.extend([flag.to_owned(), absolute(v)?.display().to_string()]);
                     }
                 }
+                let seeds = campaign::sweep::parse_seeds(&seeds)?;
+                let ray = match ray {
+                    None => None,
+                    Some(address) => {
+                        if !(ray_cpus.is_finite() && ray_cpus > 0.0) {
+                            return Err(Failure::input(format!("ray-cpus: must be above 0, got {ray_cpus}")));
+                        }
+                        let python = ray_python
+                            .or_else(|| std::env::var_os("MULLIGAN_PYTHON").map(PathBuf::from))
+                            .unwrap_or_else(|| PathBuf::from("python3"));
+                        Some(campaign::sweep::Ray { address, python, cpus: ray_cpus })
+                    }
+                };
+                let jobs = jobs.unwrap_or(if ray.is_some() { seeds.len().min(64) } else { 1 });
                 let request = campaign::sweep::SweepRequest {
-                    config,
-                    seeds: campaign::sweep::parse_seeds(&seeds)?,
-                    out,
+                    config: absolute(&config)?,
+                    seeds,
+                    out: absolute(&out)?,
                     jobs,
+                    ray,
                     progress,
                     global_args,
                 };

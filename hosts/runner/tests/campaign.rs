@@ -328,7 +328,7 @@ fn a_fixed_grid_with_draws_and_a_final_evaluation() {
 }
 
 #[test]
-fn a_sweep_runs_seeds_as_processes_resumes_and_names_a_failed_seed() {
+fn a_sweep_runs_seeds_here_and_on_ray_resumes_and_names_a_failed_seed() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = tmp.path().join("sweep.toml");
     std::fs::write(&cfg, with_arms(r#"["hg-dagger", "hg-dagger+mulligan"]"#)).unwrap();
@@ -355,6 +355,32 @@ fn a_sweep_runs_seeds_as_processes_resumes_and_names_a_failed_seed() {
     let compare = std::fs::read(out.join("report/compare.json")).unwrap();
     let c: serde_json::Value = serde_json::from_slice(&compare).unwrap();
     assert_eq!(c["seeds"], serde_json::json!(["1", "2", "3"]), "{c}");
+    // Through a local Ray head (on loopback, started and stopped here): the same report.
+    let ray_out = tmp.path().join("ray-runs");
+    {
+        let head = RayHead::start(tmp.path());
+        let through_ray = command(&["campaign", "sweep", "--config", cfg.to_str().unwrap(), "--seeds", "1-3"])
+            .args(["--out", ray_out.to_str().unwrap(), "--ray", &head.address, "--progress", "quiet"])
+            .env("MULLIGAN_PYTHON", python())
+            .output()
+            .unwrap();
+        assert!(through_ray.status.success(), "{}", String::from_utf8_lossy(&through_ray.stderr));
+        let bad = command(&["campaign", "sweep", "--config", cfg.to_str().unwrap(), "--seeds", "1"])
+            .args(["--out", tmp.path().join("nowhere").to_str().unwrap(), "--ray", "127.0.0.1:1"])
+            .args(["--progress", "quiet"])
+            .env("MULLIGAN_PYTHON", python())
+            .output()
+            .unwrap();
+        let log = std::fs::read_to_string(tmp.path().join("nowhere/logs/seed-1.log")).unwrap_or_default();
+        assert!(!bad.status.success() && log.contains("cannot connect to the Ray cluster at 127.0.0.1:1"), "{log}");
+    }
+    let mut via_ray: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ray_out.join("report/compare.json")).unwrap()).unwrap();
+    let mut local = c.clone();
+    for v in [&mut via_ray, &mut local] {
+        v.as_object_mut().unwrap().remove("campaigns");
+    }
+    assert_eq!(via_ray, local, "a sweep through Ray and one here give different reports");
     // Each seed is the campaign `campaign run --seed S` makes.
     let seed2 = tmp.path().join("seed2");
     ok(command(&["campaign", "run", "--dir", seed2.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
@@ -383,6 +409,42 @@ fn a_sweep_runs_seeds_as_processes_resumes_and_names_a_failed_seed() {
     let err = String::from_utf8_lossy(&edited.stderr);
     assert_eq!(edited.status.code(), Some(2), "{err}");
     assert!(err.contains("seed-1: holds a campaign of another configuration"), "{err}");
+}
+
+/// A Ray head on loopback for one test (the venv's `ray`, 2 CPUs, its own temp folder), stopped
+/// when dropped.
+struct RayHead {
+    address: String,
+    ray: PathBuf,
+}
+
+impl RayHead {
+    fn start(tmp: &Path) -> RayHead {
+        let ray = python().parent().unwrap().join("ray");
+        // A free port outside Ray's default worker ports (10002-19999).
+        let port = loop {
+            let p = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+            if !(10_000..20_000).contains(&p) {
+                break p;
+            }
+        };
+        let temp = tmp.join("ray");
+        let out = Command::new(&ray)
+            .args(["start", "--head", "--port", &port.to_string(), "--node-ip-address", "127.0.0.1"])
+            .args(["--num-cpus", "2", "--include-dashboard=false", "--disable-usage-stats"])
+            .arg(format!("--temp-dir={}", temp.display()))
+            .output()
+            .unwrap();
+        let head = RayHead { address: format!("127.0.0.1:{port}"), ray };
+        assert!(out.status.success(), "ray start: {}", String::from_utf8_lossy(&out.stderr));
+        head
+    }
+}
+
+impl Drop for RayHead {
+    fn drop(&mut self) {
+        let _ = Command::new(&self.ray).args(["stop", "--force"]).output();
+    }
 }
 
 /// The trainer's process group while one runs in `dir` (any job's `train.pid` whose process is

@@ -1,14 +1,17 @@
 //! `mulligan campaign sweep`: one configuration at many seeds, each seed a campaign folder
 //! `OUT/seed-S` run (or resumed) by its own `mulligan campaign run` process, up to `--jobs` at a
-//! time, with one progress line over the whole sweep; then one `campaign compare` report over
-//! every finished seed in `OUT/report`. A seed that fails is named with its log
-//! (`OUT/logs/seed-S.log`, the child's JSON progress and errors); the others go on, and running the
-//! sweep again resumes every seed where it stopped.
+//! time, here or, with `--ray ADDRESS`, as one task each on an existing Ray cluster (through the
+//! embedded `sweep_ray.py`; OUT must be on a filesystem the cluster shares), with one progress
+//! line over the whole sweep; then one `campaign compare` report over every finished seed in
+//! `OUT/report`. A seed that fails is named with its log (`OUT/logs/seed-S.log`, the child's JSON
+//! progress and errors, which is also where the progress is read); the others go on, and running
+//! the sweep again resumes every seed where it stopped.
 
 use std::collections::BTreeSet;
-use std::io::{BufRead, BufReader, Write};
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -30,11 +33,26 @@ pub struct SweepRequest {
     pub out: PathBuf,
     /// Campaigns run at once.
     pub jobs: usize,
+    /// Where the seeds run: here (`None`) or as tasks on a Ray cluster.
+    pub ray: Option<Ray>,
     /// How progress is shown.
     pub progress: Mode,
     /// Arguments every child gets before `campaign` (`--plugins`, `--component`).
     pub global_args: Vec<String>,
 }
+
+/// A Ray cluster to run the seeds on.
+pub struct Ray {
+    /// The cluster's address (`HOST:PORT`, as `ray.init(address=...)` takes it).
+    pub address: String,
+    /// The Python with `ray` that submits the tasks.
+    pub python: PathBuf,
+    /// CPUs each seed's task asks for.
+    pub cpus: f64,
+}
+
+/// The Ray task runner (`python -c` this).
+const SWEEP_RAY: &str = include_str!("sweep_ray.py");
 
 /// Parses a seed list: `1-40`, `3,5,9`, `1-4,10` (inclusive ranges), each seed once.
 pub fn parse_seeds(text: &str) -> Result<Vec<u64>, Failure> {
@@ -73,12 +91,51 @@ struct SeedState {
     total: u64,
 }
 
-/// A running seed: its child process and the thread copying its progress to the log.
+/// A running seed: its child process and the thread following its log.
 struct Running {
     seed: u64,
     child: Child,
     reader: std::thread::JoinHandle<()>,
+    stop: Arc<AtomicBool>,
     state: Arc<Mutex<SeedState>>,
+}
+
+/// Follows the JSON progress lines appended to `path` into `state`, until `stop` is set and the
+/// file has been read to its end.
+fn follow(path: PathBuf, state: Arc<Mutex<SeedState>>, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        let Ok(file) = std::fs::File::open(&path) else { return };
+        let mut reader = BufReader::new(file);
+        let mut pending = String::new();
+        loop {
+            let stopping = stop.load(Ordering::Acquire);
+            let mut line = String::new();
+            match reader.read_line(&mut line) {
+                Ok(0) | Err(_) if stopping => return,
+                Ok(0) | Err(_) => std::thread::sleep(Duration::from_millis(100)),
+                Ok(_) => {
+                    pending.push_str(&line);
+                    // A line still being written: wait for the rest of it.
+                    if !pending.ends_with('\n') {
+                        continue;
+                    }
+                    let whole = std::mem::take(&mut pending);
+                    let Ok(v) = serde_json::from_str::<serde_json::Value>(&whole) else { continue };
+                    let Ok(mut s) = state.lock() else { return };
+                    match v["event"].as_str() {
+                        Some("phase") => {
+                            s.round = v["round"].as_u64().unwrap_or(0);
+                            s.phase = v["phase"].as_str().unwrap_or("").to_owned();
+                            s.done = 0;
+                            s.total = v["episodes"].as_u64().unwrap_or(0);
+                        }
+                        Some("episode") => s.done += 1,
+                        _ => {}
+                    }
+                }
+            }
+        }
+    })
 }
 
 /// The folder of `seed`'s campaign in a sweep.
@@ -91,41 +148,33 @@ fn start(exe: &Path, req: &SweepRequest, seed: u64) -> Result<Running, Failure> 
     let logs = req.out.join("logs");
     std::fs::create_dir_all(&logs).or_other(|| format!("cannot create {}", logs.display()))?;
     let log_path = logs.join(format!("seed-{seed}.log"));
-    let mut log = std::fs::File::create(&log_path).or_other(|| format!("cannot create {}", log_path.display()))?;
-    let mut command = Command::new(exe);
-    command.args(&req.global_args).args(["campaign", "run", "--dir"]).arg(&dir);
+    let log = std::fs::File::create(&log_path).or_other(|| format!("cannot create {}", log_path.display()))?;
+    let mut run: Vec<std::ffi::OsString> = vec![exe.into()];
+    run.extend(req.global_args.iter().map(Into::into));
+    run.extend(["campaign".into(), "run".into(), "--dir".into(), dir.clone().into()]);
     // A campaign already there resumes with its stored configuration (checked by `sweep`).
     if !super::run::database(&dir).exists() {
-        command.arg("--config").arg(&req.config).arg("--seed").arg(seed.to_string());
+        run.extend(["--config".into(), req.config.clone().into(), "--seed".into(), seed.to_string().into()]);
     }
-    let mut child = command
-        .args(["--progress", "json"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .or_other(|| format!("cannot start {}", exe.display()))?;
-    let stderr = child.stderr.take().ok_or_else(|| Failure::other("the child's standard error"))?;
-    let state = Arc::new(Mutex::new(SeedState::default()));
-    let shared = state.clone();
-    let reader = std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            let _ = writeln!(log, "{line}");
-            let Ok(v) = serde_json::from_str::<serde_json::Value>(&line) else { continue };
-            let Ok(mut s) = shared.lock() else { return };
-            match v["event"].as_str() {
-                Some("phase") => {
-                    s.round = v["round"].as_u64().unwrap_or(0);
-                    s.phase = v["phase"].as_str().unwrap_or("").to_owned();
-                    s.done = 0;
-                    s.total = v["episodes"].as_u64().unwrap_or(0);
-                }
-                Some("episode") => s.done += 1,
-                _ => {}
-            }
+    run.extend(["--progress".into(), "json".into()]);
+    let mut command = match &req.ray {
+        None => Command::new(&run[0]),
+        Some(ray) => {
+            let mut c = Command::new(&ray.python);
+            c.args(["-c", SWEEP_RAY, "--address", &ray.address, "--num-cpus", &ray.cpus.to_string(), "--log"])
+                .arg(&log_path)
+                .arg("--");
+            c
         }
-    });
-    Ok(Running { seed, child, reader, state })
+    };
+    let args = if req.ray.is_some() { &run[..] } else { &run[1..] };
+    let spawned = command.args(args).stdin(Stdio::null()).stdout(Stdio::null()).stderr(log).spawn();
+    let program = req.ray.as_ref().map_or(exe, |r| r.python.as_path());
+    let child = spawned.or_other(|| format!("cannot start {}", program.display()))?;
+    let state = Arc::new(Mutex::new(SeedState::default()));
+    let stop = Arc::new(AtomicBool::new(false));
+    let reader = follow(log_path, state.clone(), stop.clone());
+    Ok(Running { seed, child, reader, stop, state })
 }
 
 /// Runs the sweep with the `mulligan` binary at `exe`, then prints the compare report's
@@ -173,6 +222,7 @@ pub fn sweep(exe: &Path, req: &SweepRequest) -> Result<(), Failure> {
             match running[i].child.try_wait().or_other(|| "waiting for a seed's campaign")? {
                 Some(status) => {
                     let r = running.swap_remove(i);
+                    r.stop.store(true, Ordering::Release);
                     let _ = r.reader.join();
                     if status.success() { finished.push(r.seed) } else { failed.push((r.seed, status)) }
                 }
