@@ -270,6 +270,10 @@ pub struct Config {
     pub rounds: u32,
     /// M: episodes per round per arm (and round 0's demonstrations).
     pub budget: u32,
+    /// What the arms' collection rounds are matched on: M episodes each (default), or the
+    /// operator's effort, with M as the most episodes a round may take.
+    #[serde(default, skip_serializing_if = "BudgetMatch::is_episodes")]
+    pub budget_match: BudgetMatch,
     /// K: evaluation states per round, shared by every arm.
     pub evaluation: u32,
     /// Which K states each round evaluates: a fresh Sobol block per round (default), or the
@@ -343,6 +347,27 @@ fn default_alpha() -> f64 {
 
 fn default_power() -> f64 {
     0.8
+}
+
+/// What an arm's collection round is matched on (`budget_match`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BudgetMatch {
+    /// `"episodes"`: every arm runs its M collection episodes.
+    #[default]
+    Episodes,
+    /// `{ human_frames = H }`: an arm's round stops before an episode once its collection and
+    /// counterfactual episodes hold H frames under the operator's control (or at M episodes).
+    HumanFrames(u64),
+    /// `{ operator_seconds = S }`: the same in the operator's seconds: robot time under their
+    /// control plus the time the robot waited for them (resets, labels).
+    OperatorSeconds(f64),
+}
+
+impl BudgetMatch {
+    fn is_episodes(&self) -> bool {
+        *self == BudgetMatch::Episodes
+    }
 }
 
 /// Which states a round evaluates.
@@ -575,6 +600,14 @@ impl Config {
         positive("budget", u64::from(self.budget), 10_000)?;
         positive("evaluation", u64::from(self.evaluation), 10_000)?;
         positive("evaluation_draws", u64::from(self.evaluation_draws), 100)?;
+        match self.budget_match {
+            BudgetMatch::Episodes => {}
+            BudgetMatch::HumanFrames(h) => positive("budget_match.human_frames", h, 1 << 40)?,
+            BudgetMatch::OperatorSeconds(s) if !(s.is_finite() && s > 0.0) => {
+                return Err(bad("budget_match.operator_seconds", format!("must be finite and above 0, got {s}")));
+            }
+            BudgetMatch::OperatorSeconds(_) => {}
+        }
         if u64::from(self.evaluation) * u64::from(self.evaluation_draws) > 10_000 {
             return Err(bad(
                 "evaluation_draws",
@@ -793,6 +826,23 @@ mod tests {
         assert_eq!(field(&format!("{p}alpha = 1.5")), "study.alpha");
         assert_eq!(field(&format!("{p}power = 0.01")), "study.power");
         assert_eq!(field(&format!("{p}sides = 1")), "study.sides");
+        // The operator-time budgets.
+        let budget = |line: &str| Config::parse(&DEFAULT.replacen("budget = 40", &format!("budget = 40\n{line}"), 1));
+        assert_eq!(
+            budget("budget_match = { human_frames = 500 }").unwrap().budget_match,
+            BudgetMatch::HumanFrames(500)
+        );
+        assert_eq!(
+            budget("budget_match = { operator_seconds = 90.5 }").unwrap().budget_match,
+            BudgetMatch::OperatorSeconds(90.5)
+        );
+        assert_eq!(budget("budget_match = \"episodes\"").unwrap().budget_match, BudgetMatch::Episodes);
+        assert_eq!(budget("budget_match = { human_frames = 0 }").unwrap_err().field, "budget_match.human_frames");
+        assert_eq!(
+            budget("budget_match = { operator_seconds = -1.0 }").unwrap_err().field,
+            "budget_match.operator_seconds"
+        );
+        assert_eq!(budget("budget_match = \"minutes\"").unwrap_err().field, "budget_match");
         // A campaign without the table stores no `study`.
         assert!(serde_json::to_value(Config::parse(DEFAULT).unwrap()).unwrap().get("study").is_none());
     }

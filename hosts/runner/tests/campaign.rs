@@ -289,7 +289,7 @@ fn a_fixed_grid_with_draws_and_a_final_evaluation() {
     let tmp = tempfile::tempdir().unwrap();
     let text = with_arms(r#"["hg-dagger", "hg-dagger+mulligan"]"#).replacen("rounds = 2", "rounds = 1", 1).replacen(
         "evaluation = 4",
-        "evaluation = 3\nevaluation_grid = \"fixed\"\nevaluation_draws = 2\nfinal_evaluation = true",
+        "evaluation = 3\nevaluation_grid = \"fixed\"\nevaluation_draws = 2\nfinal_evaluation = true\nbudget_match = { human_frames = 100 }",
         1,
     );
     let cfg = tmp.path().join("fixed.toml");
@@ -325,6 +325,35 @@ fn a_fixed_grid_with_draws_and_a_final_evaluation() {
     assert!(verify.contains("plans recomputed bit for bit") && !verify.contains("DIFFERENT"), "{verify}");
     let html = std::fs::read_to_string(dir.join("report/index.html")).unwrap();
     assert!(html.contains("the same Sobol block every round, 2 draws each"), "the report says the protocol");
+    // Matched on the operator's frames: each arm's round-1 collection stops before an episode
+    // once 100 human frames are spent (or at M = 3), and the report says how many it took.
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report/summary.json")).unwrap()).unwrap();
+    let r1 = rounds.iter().find(|x| x.index == 1).unwrap().id;
+    let mut stopped = 0;
+    for arm in store.arms().unwrap().into_iter().filter(|a| a.name != "base") {
+        let mut human: Vec<u64> = store
+            .episodes()
+            .unwrap()
+            .into_iter()
+            .filter(|e| {
+                e.round == r1 && e.arm == arm.id && e.purpose != mulligan_core::episode::EpisodePurpose::Evaluation
+            })
+            .map(|e| e.finished.unwrap().outcome.human_frames)
+            .collect();
+        assert!(!human.is_empty() && human.len() <= 3, "{}: {human:?}", arm.name);
+        let last = human.pop().unwrap();
+        let before: u64 = human.iter().sum();
+        assert!(before < 100, "{}: ran on after the budget: {human:?} then {last}", arm.name);
+        if human.len() + 1 < 3 {
+            assert!(before + last >= 100, "{}: stopped short of the budget", arm.name);
+            stopped += 1;
+        }
+        let c = &summary["results"]["arms"][&arm.name][0]["collection"];
+        assert_eq!(c["human_frames"].as_u64(), Some(before + last), "{c}");
+        assert!(c["operator_s"].as_f64().unwrap() > 0.0, "{c}");
+    }
+    assert!(stopped > 0, "no arm's round was cut by the budget: the test does not test it");
 }
 
 #[test]

@@ -34,6 +34,8 @@ struct Data {
     dims: Vec<(String, f64, f64)>,
     episodes: Vec<(u32, String, Episode)>,
     time: super::time::Split,
+    /// The operator's frames and seconds per (round, arm)'s collection.
+    effort: BTreeMap<(u32, String), (u64, f64)>,
 }
 
 fn load(dir: &Path, stages: Vec<String>, dims: Vec<(String, f64, f64)>) -> Result<Data, Failure> {
@@ -48,6 +50,12 @@ fn load(dir: &Path, stages: Vec<String>, dims: Vec<(String, f64, f64)>) -> Resul
         episodes.push((round, arm, e));
     }
     let arms: Vec<String> = arms_all.iter().filter(|a| a.name != super::BASE_ARM).map(|a| a.name.clone()).collect();
+    let mut effort = BTreeMap::new();
+    for r in &rounds {
+        for a in arms_all.iter().filter(|a| a.name != super::BASE_ARM) {
+            effort.insert((r.index, a.name.clone()), super::run::operator_effort(&store, r.id, a.id)?);
+        }
+    }
     Ok(Data {
         name: campaign.name,
         task: campaign.task,
@@ -57,6 +65,7 @@ fn load(dir: &Path, stages: Vec<String>, dims: Vec<(String, f64, f64)>) -> Resul
         dims,
         episodes,
         time: super::time::Split::of(&store)?,
+        effort,
     })
 }
 
@@ -189,12 +198,13 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
                 coll.iter().filter_map(|e| e.finished.as_ref()).map(|f| f.outcome.interventions).sum();
             let fail_rate = 1.0 - p;
             let human_share = if frames > 0 { human as f64 / frames as f64 } else { f64::NAN };
+            let (_, operator_s) = d.effort.get(&(round, arm.clone())).copied().unwrap_or((human, 0.0));
             rows.push(json!({
                 "round": round,
                 "evaluation": { "episodes": evals.len(), "successes": k, "rate": p, "wilson_z1": [lo, hi], "past_stage": past, "time_to_completion_s": time_to_completion },
                 "collection": {
                     "episodes": coll.len(), "completed": completed, "completion_rate": if coll.is_empty() { f64::NAN } else { completed as f64 / coll.len() as f64 },
-                    "counterfactual_demos": cf, "interventions": interventions, "human_frame_share": human_share,
+                    "counterfactual_demos": cf, "interventions": interventions, "human_frames": human, "operator_s": operator_s, "human_frame_share": human_share,
                     "human_frame_share_per_failure_rate": if fail_rate > 0.0 { human_share / fail_rate } else { f64::NAN },
                     "tasks_per_robot_minute": if robot_s > 0.0 { completed as f64 / (robot_s / 60.0) } else { f64::NAN },
                 },
@@ -318,7 +328,7 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
     for s in &d.stages {
         let _ = write!(html, "<th>past {s}</th>");
     }
-    html += "<th>time to completion (s)</th><th>collected</th><th>completed</th><th>CF demos</th><th>interventions</th><th>human-frame share</th><th>÷ failure rate</th><th>tasks / robot-min</th></tr>";
+    html += "<th>time to completion (s)</th><th>collected</th><th>completed</th><th>CF demos</th><th>interventions</th><th>human frames</th><th>operator s</th><th>human-frame share</th><th>÷ failure rate</th><th>tasks / robot-min</th></tr>";
     let f = |v: &Value| v.as_f64().map_or("–".to_string(), |x| if x.is_nan() { "–".into() } else { format!("{x:.2}") });
     for (arm, rows) in &per_arm {
         for row in rows.as_array().into_iter().flatten() {
@@ -339,12 +349,14 @@ pub fn write(dir: &Path, out: &Path, plugins: &Path, cache: Option<&Path>) -> Re
             }
             let _ = write!(
                 html,
-                "<td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                "<td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
                 f(&e["time_to_completion_s"]),
                 c["episodes"],
                 c["completed"],
                 c["counterfactual_demos"],
                 c["interventions"],
+                c["human_frames"],
+                f(&c["operator_s"]),
                 f(&c["human_frame_share"]),
                 f(&c["human_frame_share_per_failure_rate"]),
                 f(&c["tasks_per_robot_minute"])

@@ -32,7 +32,7 @@ use mulligan_store::store::{Activity, Arm, ArmId, Episode, EpisodeStatus, PickId
 use serde_json::json;
 
 use super::BASE_ARM;
-use super::config::{Config, Grid, Method};
+use super::config::{BudgetMatch, Config, Grid, Method};
 use super::episode::{EpisodeSpec, Supervision};
 use super::plan::AsRun;
 use super::progress::Progress;
@@ -508,6 +508,14 @@ impl<'h> Campaign<'h> {
                 self.ui(Console::skip);
                 purpose == EpisodePurpose::Collection && asked.contains(&pick)
             } else {
+                if !method.autonomous() && self.budget_spent(rid, arm)? {
+                    progress.note(&format!(
+                        "{}: round {round}'s operator budget is spent after {i} of {} episodes",
+                        method.as_str(),
+                        picks.len()
+                    ));
+                    break;
+                }
                 // The autonomous baselines' rollouts run without the operator.
                 let supervision = if method.autonomous() { Supervision::HandsOff } else { Supervision::Operator };
                 let stored = plan
@@ -530,6 +538,47 @@ impl<'h> Campaign<'h> {
             i += 1;
         }
         Ok(())
+    }
+}
+
+/// What the operator has given `arm`'s collection in round `rid` so far: the frames under their
+/// control, and their seconds (robot time under their control plus the robot's waits for them,
+/// resets and labels), over its finished collection and counterfactual episodes. What
+/// `budget_match` matches and the report shows.
+pub(crate) fn operator_effort(store: &Store, rid: RoundId, arm: ArmId) -> Result<(u64, f64), Failure> {
+    let (mut frames, mut seconds) = (0u64, 0.0f64);
+    let collected = [EpisodePurpose::Collection, EpisodePurpose::Counterfactual];
+    for e in store.episodes().map_err(other)? {
+        if e.round == rid && e.arm == arm && collected.contains(&e.purpose) && e.status == EpisodeStatus::Finished {
+            let Some(f) = &e.finished else { continue };
+            let o = &f.outcome;
+            frames += o.human_frames;
+            if o.frames > 0 {
+                seconds += o.duration_s * o.human_frames as f64 / o.frames as f64;
+            }
+        }
+    }
+    let names = [EpisodePurpose::Collection.as_str(), EpisodePurpose::Counterfactual.as_str()];
+    for t in store.time_spent().map_err(other)? {
+        if t.round == Some(rid)
+            && t.arm == Some(arm)
+            && t.activity == Activity::Operator
+            && names.contains(&t.what.as_str())
+        {
+            seconds += t.seconds;
+        }
+    }
+    Ok((frames, seconds))
+}
+
+impl Campaign<'_> {
+    /// Whether `arm`'s round `rid` has spent its `budget_match` budget (never, matched on episodes).
+    fn budget_spent(&self, rid: RoundId, arm: ArmId) -> Result<bool, Failure> {
+        Ok(match self.config.budget_match {
+            BudgetMatch::Episodes => false,
+            BudgetMatch::HumanFrames(h) => operator_effort(&self.store, rid, arm)?.0 >= h,
+            BudgetMatch::OperatorSeconds(s) => operator_effort(&self.store, rid, arm)?.1 >= s,
+        })
     }
 }
 

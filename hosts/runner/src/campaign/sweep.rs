@@ -235,7 +235,10 @@ pub fn sweep(exe: &Path, req: &SweepRequest) -> Result<(), Failure> {
                 Mode::Json => eprintln!(
                     "{}",
                     serde_json::json!({ "event": "sweep", "seeds": req.seeds.len(), "finished": finished.len(),
-                        "failed": failed.len(), "running": running.iter().map(|r| r.seed).collect::<Vec<_>>(),
+                        "failed": failed.len(), "running": running.iter().map(|r| {
+                            let s = r.state.lock().map(|s| s.clone()).unwrap_or_default();
+                            serde_json::json!({ "seed": r.seed, "round": s.round, "phase": s.phase, "episodes": s.done, "of": s.total })
+                        }).collect::<Vec<_>>(),
                         "elapsed_s": started.elapsed().as_secs_f64() })
                 ),
                 _ => eprintln!("{line}"),
