@@ -359,8 +359,10 @@ pub enum BudgetMatch {
     /// `{ human_frames = H }`: an arm's round stops before an episode once its collection and
     /// counterfactual episodes hold H frames under the operator's control (or at M episodes).
     HumanFrames(u64),
-    /// `{ operator_seconds = S }`: the same in the operator's seconds: robot time under their
-    /// control plus the time the robot waited for them (resets, labels).
+    /// `{ operator_seconds = S }`: the same in seconds of robot time under the operator's
+    /// control (the robot's waits for them, resets and labels, are wall clock: they are in the
+    /// time split, not here, so that a resumed campaign ends its rounds where a straight one
+    /// does).
     OperatorSeconds(f64),
 }
 

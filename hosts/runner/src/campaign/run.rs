@@ -542,9 +542,10 @@ impl<'h> Campaign<'h> {
 }
 
 /// What the operator has given `arm`'s collection in round `rid` so far: the frames under their
-/// control, and their seconds (robot time under their control plus the robot's waits for them,
-/// resets and labels), over its finished collection and counterfactual episodes. What
-/// `budget_match` matches and the report shows.
+/// control and the seconds of robot time under their control, over its finished collection and
+/// counterfactual episodes. What `budget_match` matches and the report shows. The robot's waits
+/// for the operator (resets, labels) are wall clock, so they are not in it (they are in the time
+/// split): a budget must end a round at the same episode when the campaign is resumed.
 pub(crate) fn operator_effort(store: &Store, rid: RoundId, arm: ArmId) -> Result<(u64, f64), Failure> {
     let (mut frames, mut seconds) = (0u64, 0.0f64);
     let collected = [EpisodePurpose::Collection, EpisodePurpose::Counterfactual];
@@ -556,16 +557,6 @@ pub(crate) fn operator_effort(store: &Store, rid: RoundId, arm: ArmId) -> Result
             if o.frames > 0 {
                 seconds += o.duration_s * o.human_frames as f64 / o.frames as f64;
             }
-        }
-    }
-    let names = [EpisodePurpose::Collection.as_str(), EpisodePurpose::Counterfactual.as_str()];
-    for t in store.time_spent().map_err(other)? {
-        if t.round == Some(rid)
-            && t.arm == Some(arm)
-            && t.activity == Activity::Operator
-            && names.contains(&t.what.as_str())
-        {
-            seconds += t.seconds;
         }
     }
     Ok((frames, seconds))

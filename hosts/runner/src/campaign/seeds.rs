@@ -344,6 +344,37 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<String, Failure> {
         }
     }
     per_round += "</table>";
+    // The operator's effort per arm and round, mean over seeds: what a budget matched on
+    // episodes leaves free, side by side.
+    per_round += "<h2>Operator effort per round</h2><p>Collection and counterfactual episodes, frames under the operator's control and seconds of robot time under their control, mean over seeds (their waits, resets and labels, are in each campaign's time split).</p><table><tr><th>arm</th><th>round</th><th>episodes</th><th>human frames</th><th>operator s</th></tr>";
+    let mean_of = |arm: &str, round: u64, key: &str| -> Option<f64> {
+        let xs: Vec<f64> = seeds
+            .iter()
+            .filter_map(|s| {
+                let rows = s.summary["results"]["arms"][arm].as_array()?;
+                let row = rows.iter().find(|r| r["round"].as_u64() == Some(round))?;
+                let c = &row["collection"];
+                match key {
+                    "episodes" => Some(c["episodes"].as_f64()? + c["counterfactual_demos"].as_f64().unwrap_or(0.0)),
+                    k => c[k].as_f64(),
+                }
+            })
+            .collect();
+        (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
+    };
+    for arm in &arms {
+        for round in 1..=rounds {
+            let cells: Vec<String> = ["episodes", "human_frames", "operator_s"]
+                .iter()
+                .map(|k| mean_of(arm, round, k).map_or("–".into(), |v| format!("{v:.1}")))
+                .collect();
+            if cells.iter().all(|c| c == "–") {
+                continue;
+            }
+            let _ = write!(per_round, "<tr><td>{arm}</td><td>{round}</td><td>{}</td></tr>", cells.join("</td><td>"));
+        }
+    }
+    per_round += "</table>";
     let _ = write!(
         html,
         "<h2>Endpoints</h2><p>Each seed is one replicate of the whole experiment, so an endpoint is one number per seed: the mean over rounds {from}..{rounds} of (A − B) evaluation success (round 1 evaluates models trained on round 0's shared demonstrations and is left out). Tested across seeds: paired Student-t (95% interval, two-sided p) and a sign-flip permutation test (exact up to {exact} seeds). Detectable: the smallest true difference the paired t test at level {alpha} finds with {power:.0}% probability with this many seeds and the observed per-seed SD. {declared}</p><table><tr><th></th><th>A</th><th>B</th><th>seeds</th><th>A − B</th><th>t 95%</th><th>SD</th><th>t p</th><th>sign-flip p</th><th>detectable</th></tr>",
@@ -604,7 +635,12 @@ mod tests {
                 std::fs::create_dir_all(dir.join("report")).unwrap();
                 let arm = |k: usize| {
                     Value::Array(
-                        (0..4).map(|r| json!({ "round": r + 1, "evaluation": { "rate": rates[i][r][k] } })).collect(),
+                        (0..4)
+                            .map(|r| {
+                                json!({ "round": r + 1, "evaluation": { "rate": rates[i][r][k] },
+                                    "collection": { "episodes": 9, "counterfactual_demos": 1, "human_frames": 100 * (i + 1), "operator_s": 5.0 } })
+                            })
+                            .collect(),
                     )
                 };
                 let summary = json!({ "task": "square-broad", "rounds": 4, "budget": 10, "evaluation": 20, "seed": i,
@@ -636,6 +672,11 @@ mod tests {
         assert!(text.contains("too small for its question"), "{text}");
         let html = std::fs::read_to_string(out.join("index.html")).unwrap();
         assert!(html.contains("This study is too small for its question") && html.contains("<b>primary</b>"));
+        // The operator's effort, mean over the seeds: 10 episodes, (100 + 200 + 300) / 3 frames.
+        assert!(
+            html.contains("<tr><td>hg-dagger</td><td>2</td><td>10.0</td><td>200.0</td><td>5.0</td></tr>"),
+            "{html}"
+        );
 
         // The plan from the same campaigns as pilots agrees, and names what it was asked.
         let ask = |effect: f64, arms: Option<[Method; 2]>, power: Option<f64>| {
