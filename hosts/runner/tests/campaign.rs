@@ -440,15 +440,17 @@ fn a_sweep_runs_seeds_here_and_on_ray_resumes_and_names_a_failed_seed() {
     assert!(err.contains("seed-1: holds a campaign of another configuration"), "{err}");
 }
 
-/// A Ray head on loopback for one test (the venv's `ray`, 2 CPUs, its own temp folder), stopped
-/// when dropped.
+/// A Ray head on loopback for one test (the venv's `ray`, 2 CPUs, its own temp folder), in its
+/// own process group, which is killed when this is dropped: only this head stops (`ray stop`
+/// would stop every Ray cluster on the machine, another test run's too).
 struct RayHead {
     address: String,
-    ray: PathBuf,
+    head: std::process::Child,
 }
 
 impl RayHead {
     fn start(tmp: &Path) -> RayHead {
+        use std::os::unix::process::CommandExt;
         let ray = python().parent().unwrap().join("ray");
         // A free port outside Ray's default worker ports (10002-19999).
         let port = loop {
@@ -457,22 +459,30 @@ impl RayHead {
                 break p;
             }
         };
-        let temp = tmp.join("ray");
-        let out = Command::new(&ray)
-            .args(["start", "--head", "--port", &port.to_string(), "--node-ip-address", "127.0.0.1"])
+        let head = Command::new(&ray)
+            .args(["start", "--head", "--block", "--port", &port.to_string(), "--node-ip-address", "127.0.0.1"])
             .args(["--num-cpus", "2", "--include-dashboard=false", "--disable-usage-stats"])
-            .arg(format!("--temp-dir={}", temp.display()))
-            .output()
+            .arg(format!("--temp-dir={}", tmp.join("ray").display()))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .process_group(0)
+            .spawn()
             .unwrap();
-        let head = RayHead { address: format!("127.0.0.1:{port}"), ray };
-        assert!(out.status.success(), "ray start: {}", String::from_utf8_lossy(&out.stderr));
+        let head = RayHead { address: format!("127.0.0.1:{port}"), head };
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(std::time::Instant::now() < deadline, "the Ray head did not listen on {port} within 60 s");
+            std::thread::sleep(std::time::Duration::from_millis(200));
+        }
         head
     }
 }
 
 impl Drop for RayHead {
     fn drop(&mut self) {
-        let _ = Command::new(&self.ray).args(["stop", "--force"]).output();
+        let group = format!("-{}", self.head.id());
+        let _ = Command::new("kill").args(["-KILL", "--", &group]).status();
+        let _ = self.head.wait();
     }
 }
 

@@ -265,8 +265,9 @@ impl<'h> Campaign<'h> {
         self.spent(progress, Some(r0), None, Activity::Planning, "demonstrations", started)?;
         progress.phase(0, "demonstrations", plan.picks.len());
         self.ui(|c| c.phase(0, "demonstrations", plan.picks.len()));
+        let finished = self.finished()?;
         for (pick, state) in plan.picks.iter().zip(Self::states_of(&plan)?) {
-            if self.done(pick.id, EpisodePurpose::Demo)? {
+            if finished.contains(&(pick.id, self.base, EpisodePurpose::Demo)) {
                 progress.skip();
                 self.ui(Console::skip);
                 continue;
@@ -359,6 +360,19 @@ impl<'h> Campaign<'h> {
         }
     }
 
+    /// Every (pick, arm, purpose) with a finished episode: read once per phase, so that resuming
+    /// a long campaign skips its finished work in one pass over the store (not one per pick).
+    pub(crate) fn finished(&self) -> Result<std::collections::HashSet<(PickId, ArmId, EpisodePurpose)>, Failure> {
+        Ok(self
+            .store
+            .episodes()
+            .map_err(other)?
+            .into_iter()
+            .filter(|e| e.status == EpisodeStatus::Finished)
+            .filter_map(|e| Some((e.pick?, e.arm, e.purpose)))
+            .collect())
+    }
+
     /// Whether `pick` has a finished episode run for `purpose`.
     pub(crate) fn done(&self, pick: PickId, purpose: EpisodePurpose) -> Result<bool, Failure> {
         Ok(self
@@ -409,16 +423,11 @@ impl<'h> Campaign<'h> {
         shuffle(&mut order, &mut SplitMix64::new(u64::from(seed) ^ salt::ORDER));
         progress.phase(round, "evaluate", order.len());
         self.ui(|c| c.phase(round, "evaluate", order.len()));
+        let finished = self.finished()?;
         for (a, k) in order {
             let (arm, _) = self.arms[a];
             let pick = &plan.picks[k];
-            let finished = self
-                .store
-                .episodes()
-                .map_err(other)?
-                .iter()
-                .any(|e| e.pick == Some(pick.id) && e.arm == arm && e.status == EpisodeStatus::Finished);
-            if finished {
+            if finished.contains(&(pick.id, arm, EpisodePurpose::Evaluation)) {
                 progress.skip();
                 self.ui(Console::skip);
                 continue;
@@ -497,13 +506,14 @@ impl<'h> Campaign<'h> {
         } else {
             Default::default()
         };
+        // Each (pick, purpose) of the plan as run comes once, so what had finished when the
+        // phase began is all the skipping needs.
+        let finished = self.finished()?;
         let mut i = 0;
         while i < picks.len() {
             let (pick, purpose, state) = picks.get(i);
             let state = state.to_vec();
-            let episodes = self.store.episodes().map_err(other)?;
-            let mine = |purpose| episodes.iter().filter(move |e| e.pick == Some(pick) && e.purpose == purpose);
-            let wants_cf = if mine(purpose).any(|e| e.status == EpisodeStatus::Finished) {
+            let wants_cf = if finished.contains(&(pick, arm, purpose)) {
                 progress.skip();
                 self.ui(Console::skip);
                 purpose == EpisodePurpose::Collection && asked.contains(&pick)
