@@ -503,3 +503,87 @@ fn study_functions_name_bad_inputs() {
     // No effect: the power is the level.
     assert!((stats::paired_t_power(0.0, 12, 0.05).unwrap() - 0.05).abs() < 1e-14);
 }
+
+// ---------------------------------------------------------------------------------------------
+// Whether failures cluster: ANOVA by state, AUC, neighbour means, held-out concentration
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn state_variance_matches_scipy_f_oneway() {
+    let fx = fixtures();
+    let (mut f, mut p, mut icc) = (
+        Check::new("state_variance F vs scipy f_oneway"),
+        Check::new("state_variance p vs scipy f_oneway"),
+        Check::new("state_variance ICC(1) vs (F − 1)/(F + n − 1) from scipy's F"),
+    );
+    for c in cases(&fx, "state_variance") {
+        let x = nums(&c["outcomes"]);
+        let draws = int(&c["draws"]) as usize;
+        let case = || format!("draws {draws}, {}", short(&x));
+        match stats::state_variance(&x, draws) {
+            Ok(r) => {
+                f.close(r.f, num(&c["f"]), 1e-12, 0.0, case);
+                p.close(r.p, num(&c["p"]), 1e-11, 1e-16, case);
+                icc.close(r.icc, num(&c["icc"]), 1e-12, 1e-15, case);
+                assert_eq!(r.df_between, (x.len() / draws - 1) as f64);
+            }
+            Err(e) => f.fail(format!("{}: unexpected error {e}", case())),
+        }
+    }
+    f.finish();
+    p.finish();
+    icc.finish();
+}
+
+#[test]
+fn auc_matches_scipy_mannwhitneyu() {
+    let fx = fixtures();
+    let mut a = Check::new("auc vs scipy mannwhitneyu U / (n+ n-)");
+    for c in cases(&fx, "auc") {
+        let scores = nums(&c["scores"]);
+        let positive: Vec<bool> = c["positive"].as_array().unwrap().iter().map(|v| v.as_bool().unwrap()).collect();
+        let case = || short(&scores);
+        match stats::auc(&scores, &positive) {
+            Ok(r) => a.close(r, num(&c["auc"]), 1e-15, 0.0, case),
+            Err(e) => a.fail(format!("{}: unexpected error {e}", case())),
+        }
+    }
+    a.finish();
+}
+
+#[test]
+fn neighbour_means_match_scipy_ckdtree() {
+    let fx = fixtures();
+    let mut m = Check::new("neighbour_means vs scipy cKDTree.query");
+    for c in cases(&fx, "neighbour_means") {
+        let (points, values) = (nums(&c["points"]), nums(&c["values"]));
+        let (dim, k) = (int(&c["dim"]) as usize, int(&c["k"]) as usize);
+        let want = nums(&c["means"]);
+        match stats::neighbour_means(&points, dim, &values, k) {
+            Ok(got) => {
+                assert_eq!(got.len(), want.len());
+                for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+                    m.close(*g, *w, 1e-15, 1e-16, || format!("n {}, dim {dim}, k {k}, point {i}", values.len()));
+                }
+            }
+            Err(e) => m.fail(format!("n {}: unexpected error {e}", values.len())),
+        }
+    }
+    m.finish();
+}
+
+#[test]
+fn held_out_concentration_matches_numpy() {
+    let fx = fixtures();
+    let mut h = Check::new("held_out_concentration vs numpy");
+    for c in cases(&fx, "held_out_concentration") {
+        let x = nums(&c["outcomes"]);
+        let (draws, share) = (int(&c["draws"]) as usize, num(&c["share"]));
+        let case = || format!("draws {draws}, share {share}, {}", short(&x));
+        match stats::held_out_concentration(&x, draws, share) {
+            Ok(r) => h.close(r.share, num(&c["held_out"]), 1e-15, 0.0, case),
+            Err(e) => h.fail(format!("{}: unexpected error {e}", case())),
+        }
+    }
+    h.finish();
+}

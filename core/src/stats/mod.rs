@@ -2,9 +2,10 @@
 //! protocol: binomial intervals for success rates (Wilson, Clopper–Pearson), Student-t and
 //! Welch intervals for means and differences of means, exact McNemar / sign / Fisher tests for
 //! paired and unpaired policy comparisons, a seeded bootstrap standard error, the share of
-//! failures that falls in the hardest initial states, and a seed study's endpoint tests and
+//! failures that falls in the hardest initial states, a seed study's endpoint tests and
 //! power ([`paired_t`], [`sign_flip_test`], [`paired_t_power`], [`detectable_effect`],
-//! [`seeds_needed`]).
+//! [`seeds_needed`]), and whether failures cluster by state, out of sample
+//! ([`held_out_concentration`], [`state_variance`], [`neighbour_means`], [`auc`]).
 //!
 //! Every function validates its inputs and returns [`Error::InvalidInput`] naming the offending
 //! field (`successes`, `samples[3]`, `confidence`, …) instead of panicking. Counts are `u64`
@@ -18,8 +19,11 @@
 //! same definitions (fixtures from `core/fixtures/gen_stats.py`). The figures in the function
 //! docs are the measured worst cases over those fixtures.
 
+mod cluster;
 mod special;
 mod study;
+
+pub use cluster::{HeldOut, StateVariance, auc, held_out_concentration, neighbour_means, state_variance};
 
 pub use study::{
     MAX_SEEDS, PairedT, SIGN_FLIP_EXACT_MAX, SignFlip, detectable_effect, paired_t, paired_t_power, seeds_needed,
@@ -574,14 +578,7 @@ pub fn failure_concentration(hardness: &[f64], failures: &[f64], share: f64) -> 
         }
     }
     let n = hardness.len();
-    let nf = n as f64;
-    let mut m = (ceil(share * nf) as usize).clamp(1, n);
-    while m > 1 && ((m - 1) as f64 / nf) >= share {
-        m -= 1;
-    }
-    while m < n && (m as f64 / nf) < share {
-        m += 1;
-    }
+    let m = top_count(n, share);
     let max_f = failures.iter().fold(0.0f64, |a, &f| a.max(f));
     let s = if max_f > 1e300 { safe_scale(max_f) } else { 1.0 };
     let total = sum_compensated(failures.iter().map(|&f| f * s));
@@ -592,6 +589,20 @@ pub fn failure_concentration(hardness: &[f64], failures: &[f64], share: f64) -> 
     order.sort_by(|&i, &j| hardness[j].partial_cmp(&hardness[i]).unwrap_or(core::cmp::Ordering::Equal).then(i.cmp(&j)));
     let top = sum_compensated(order[..m].iter().map(|&i| failures[i] * s));
     Ok((top / total).min(1.0))
+}
+
+/// How many of `n` states the hardest `share` is: the smallest `m` with `m / n ≥ share` in
+/// `f64` (⌈share·n⌉ without `0.1 · 10` rounding up to an extra state), at least 1.
+fn top_count(n: usize, share: f64) -> usize {
+    let nf = n as f64;
+    let mut m = (ceil(share * nf) as usize).clamp(1, n);
+    while m > 1 && ((m - 1) as f64 / nf) >= share {
+        m -= 1;
+    }
+    while m < n && (m as f64 / nf) < share {
+        m += 1;
+    }
+    m
 }
 
 #[cfg(test)]

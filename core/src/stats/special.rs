@@ -407,7 +407,6 @@ fn beta_cf_dd(a: f64, b: f64, x: f64, y: f64) -> f64 {
 }
 
 /// `I_x(a, b)` for plain `x` (convenience over [`inc_beta`]); returns `(I, 1 − I)`.
-#[cfg_attr(not(test), allow(dead_code))]
 pub(crate) fn beta_inc(a: f64, b: f64, x: f64) -> (f64, f64) {
     let y = 1.0 - x;
     let (ln_x, ln_y) = if x <= 0.5 { (log(x), log1p(-x)) } else { (log1p(-y), log(y)) };

@@ -553,3 +553,78 @@ proptest! {
         prop_assert!(a + 1e-12 >= m as f64 / w.len() as f64, "a={} share={}", a, lo);
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Whether failures cluster (cluster.rs)
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn clustering_functions_name_bad_inputs() {
+    let ok = [1.0, 0.0, 0.0, 0.0];
+    assert_eq!(field_of(held_out_concentration(&ok, 1, 0.25)), "draws");
+    assert_eq!(field_of(held_out_concentration(&ok[..3], 2, 0.25)), "outcomes");
+    assert_eq!(field_of(held_out_concentration(&ok[..2], 2, 0.25)), "outcomes");
+    assert_eq!(field_of(held_out_concentration(&[1.0, f64::NAN, 0.0, 0.0], 2, 0.25)), "outcomes[1]");
+    assert_eq!(field_of(held_out_concentration(&[1.0, -1.0, 0.0, 0.0], 2, 0.25)), "outcomes[1]");
+    assert_eq!(field_of(held_out_concentration(&ok, 2, 0.0)), "share");
+    assert_eq!(field_of(held_out_concentration(&[0.0; 4], 2, 0.25)), "outcomes");
+    assert_eq!(field_of(state_variance(&ok, 1)), "draws");
+    assert_eq!(field_of(state_variance(&[1.0; 6], 3)), "outcomes");
+    assert_eq!(field_of(state_variance(&[1.0, f64::INFINITY, 0.0, 0.0], 2)), "outcomes[1]");
+    assert_eq!(field_of(neighbour_means(&[0.0, 1.0], 0, &[1.0, 0.0], 1)), "dim");
+    assert_eq!(field_of(neighbour_means(&[0.0, 1.0, 2.0], 1, &[1.0, 0.0], 1)), "points");
+    assert_eq!(field_of(neighbour_means(&[0.0, f64::NAN], 1, &[1.0, 0.0], 1)), "points[1]");
+    assert_eq!(field_of(neighbour_means(&[0.0, 1.0], 1, &[1.0, f64::NAN], 1)), "values[1]");
+    assert_eq!(field_of(neighbour_means(&[0.0, 1.0], 1, &[1.0, 0.0], 2)), "k");
+    assert_eq!(field_of(neighbour_means(&[0.0, 1.0], 1, &[1.0, 0.0], 0)), "k");
+    assert_eq!(field_of(auc(&[0.5, 0.2], &[true])), "positive");
+    assert_eq!(field_of(auc(&[0.5, f64::NAN], &[true, false])), "scores[1]");
+    assert_eq!(field_of(auc(&[0.5, 0.2], &[true, true])), "positive");
+}
+
+#[test]
+fn failures_that_follow_the_state_cluster_and_noise_does_not() {
+    // 8 states × 4 draws: states 0 and 1 always fail, the rest never.
+    let mut clustered = vec![0.0; 32];
+    clustered[..8].fill(1.0);
+    let h = held_out_concentration(&clustered, 4, 0.25).unwrap();
+    assert_eq!((h.share, h.expected, h.first_ranks, h.second_ranks), (1.0, 0.25, Some(1.0), Some(1.0)));
+    let v = state_variance(&clustered, 4).unwrap();
+    assert_eq!((v.f, v.p, v.icc), (f64::INFINITY, 0.0, 1.0));
+    // A failure in each state's first draw only: the state does not matter.
+    let noise: Vec<f64> = (0..32).map(|i| if i % 4 == 0 { 1.0 } else { 0.0 }).collect();
+    let v = state_variance(&noise, 4).unwrap();
+    assert_eq!((v.f, v.p), (0.0, 1.0));
+    assert!((v.icc + 1.0 / 3.0).abs() < 1e-15, "{}", v.icc);
+    // The second half holds no failures: only one direction scores.
+    let h = held_out_concentration(&noise, 4, 0.25).unwrap();
+    assert_eq!((h.first_ranks, h.second_ranks), (None, Some(0.25)));
+    // Neighbours on a line: each predicts from the two nearest others.
+    let points = [0.0, 1.0, 2.0, 10.0, 11.0, 12.0];
+    let values = [1.0, 1.0, 1.0, 0.0, 0.0, 0.0];
+    let m = neighbour_means(&points, 1, &values, 2).unwrap();
+    assert_eq!(m, vec![1.0, 1.0, 1.0, 0.0, 0.0, 0.0]);
+    // Equal distances: the lower index first (point 1's nearest are 0 and 2, both at 1).
+    assert_eq!(neighbour_means(&[0.0, 1.0, 2.0], 1, &[3.0, 5.0, 7.0], 1).unwrap(), vec![5.0, 3.0, 5.0]);
+    assert_eq!(auc(&m, &[true, true, true, false, false, false]).unwrap(), 1.0);
+    assert_eq!(auc(&[0.5; 4], &[true, false, true, false]).unwrap(), 0.5);
+    assert_eq!(auc(&[0.1, 0.9], &[true, false]).unwrap(), 0.0);
+}
+
+#[test]
+fn held_out_concentration_is_the_share_of_states_when_the_state_does_not_matter() {
+    // Outcomes independent of the state: over many seeded replicates the held-out share's mean
+    // is the fraction of states taken, while the in-sample share is well above it.
+    let (states, draws, reps) = (64usize, 4usize, 400);
+    let mut rng = SplitMix64::new(0x0c1a_57e2);
+    let (mut held, mut in_sample) = (0.0, 0.0);
+    for _ in 0..reps {
+        let outcomes: Vec<f64> = (0..states * draws).map(|_| if rng.below(10) < 3 { 1.0 } else { 0.0 }).collect();
+        held += held_out_concentration(&outcomes, draws, 0.25).unwrap().share;
+        let totals: Vec<f64> = outcomes.chunks_exact(draws).map(|c| c.iter().sum()).collect();
+        in_sample += failure_concentration(&totals, &totals, 0.25).unwrap();
+    }
+    let (held, in_sample) = (held / reps as f64, in_sample / reps as f64);
+    assert!((held - 0.25).abs() < 0.01, "held-out share {held}");
+    assert!(in_sample > 0.40, "in-sample share {in_sample}");
+}
