@@ -42,6 +42,12 @@ pub enum Method {
     /// critic on every rollout, best-of-N reranking; uniform initial states.
     #[serde(rename = "batch-online-idql")]
     BatchOnlineIdql,
+    /// The upper bound no selection strategy can beat: HG-DAgger collecting at states drawn
+    /// from its own model's diagnosed failure map (each round, before collecting, the model runs
+    /// hands off on `[oracle]`'s Sobol states and draws; states are drawn in proportion to their
+    /// failures). Knowledge no real campaign has: simulation only.
+    #[serde(rename = "oracle-failures")]
+    OracleFailures,
 }
 
 /// Which frames an arm's actor imitates.
@@ -57,7 +63,7 @@ pub enum Imitate {
 
 impl Method {
     /// Every method, in report order.
-    pub const ALL: [Method; 8] = [
+    pub const ALL: [Method; 9] = [
         Method::HgDagger,
         Method::HgDaggerMulligan,
         Method::HilIdql,
@@ -66,19 +72,23 @@ impl Method {
         Method::SelfImitation,
         Method::FilteredBc,
         Method::BatchOnlineIdql,
+        Method::OracleFailures,
     ];
 
     /// The paired comparisons (A, B) the reports make on shared evaluation states: Mulligan
     /// against uniform initial states with the same learner; the critic's reranking against
     /// the actor alone with the same initial states; and the counterfactual demos' ablation
-    /// (full Mulligan against Alg. 2 states without them, and those states against uniform).
-    pub const COMPARISONS: [(Method, Method); 6] = [
+    /// (full Mulligan against Alg. 2 states without them, and those states against uniform); and
+    /// the oracle's upper bound against uniform and against Mulligan.
+    pub const COMPARISONS: [(Method, Method); 8] = [
         (Method::HgDaggerMulligan, Method::HgDagger),
         (Method::HilIdqlMulligan, Method::HilIdql),
         (Method::HilIdql, Method::HgDagger),
         (Method::HilIdqlMulligan, Method::HgDaggerMulligan),
         (Method::HgDaggerMulligan, Method::HgDaggerMulliganNoCf),
         (Method::HgDaggerMulliganNoCf, Method::HgDagger),
+        (Method::OracleFailures, Method::HgDagger),
+        (Method::OracleFailures, Method::HgDaggerMulligan),
     ];
 
     /// The stable name, as in the configuration.
@@ -92,6 +102,7 @@ impl Method {
             Method::SelfImitation => "self-imitation",
             Method::FilteredBc => "filtered-bc",
             Method::BatchOnlineIdql => "batch-online-idql",
+            Method::OracleFailures => "oracle-failures",
         }
     }
 
@@ -113,6 +124,11 @@ impl Method {
     /// Whether it trains a critic and reranks the actor's samples with it.
     pub fn critic(self) -> bool {
         matches!(self, Method::HilIdql | Method::HilIdqlMulligan | Method::BatchOnlineIdql)
+    }
+
+    /// Whether it collects at states drawn from its model's diagnosed failure map (the oracle).
+    pub fn oracle(self) -> bool {
+        self == Method::OracleFailures
     }
 
     /// Whether its rollouts run without an operator (the autonomous baselines).
@@ -310,6 +326,37 @@ pub struct Config {
     /// (absent = none; `campaign compare` then reports every comparison as exploratory).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub study: Option<StudyTable>,
+    /// The `oracle-failures` arm's diagnosis each round (absent = its defaults).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub oracle: Option<OracleTable>,
+}
+
+/// The `[oracle]` table: how the `oracle-failures` arm diagnoses its model each round before it
+/// collects (Sobol states of its own, each run `draws` times hands off in the simulator).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OracleTable {
+    /// States diagnosed.
+    #[serde(default = "default_oracle_states")]
+    pub states: u32,
+    /// Episodes per state.
+    #[serde(default = "default_oracle_draws")]
+    pub draws: u32,
+}
+
+impl Default for OracleTable {
+    /// 256 states, 2 draws each.
+    fn default() -> Self {
+        OracleTable { states: default_oracle_states(), draws: default_oracle_draws() }
+    }
+}
+
+fn default_oracle_states() -> u32 {
+    256
+}
+
+fn default_oracle_draws() -> u32 {
+    2
 }
 
 /// The `[study]` table: a seed study's pre-registered primary endpoint, declared before any of
@@ -590,6 +637,26 @@ impl Config {
         if let Some(study) = &self.study {
             self.check_study(study)?;
         }
+        if self.arms.contains(&Method::OracleFailures) && self.robot != Robot::MujocoSim {
+            return Err(bad(
+                "arms",
+                format!(
+                    "\"oracle-failures\" diagnoses its model in the simulator: robot = {MUJOCO_SIM:?} only (this campaign's is {:?})",
+                    self.robot.as_str()
+                ),
+            ));
+        }
+        if let Some(oracle) = &self.oracle {
+            if !self.arms.contains(&Method::OracleFailures) {
+                return Err(bad("oracle", "is for the \"oracle-failures\" arm, which this campaign does not run"));
+            }
+            if !(2..=20_000).contains(&oracle.states) {
+                return Err(bad("oracle.states", format!("must be in 2..=20000, got {}", oracle.states)));
+            }
+            if !(1..=64).contains(&oracle.draws) {
+                return Err(bad("oracle.draws", format!("must be in 1..=64, got {}", oracle.draws)));
+            }
+        }
         for (i, arm) in self.arms.iter().enumerate() {
             if self.arms[..i].contains(arm) {
                 return Err(bad(&format!("arms[{i}]"), format!("{:?} is listed twice", arm.as_str())));
@@ -726,8 +793,9 @@ mod tests {
         let methods = c.arms.clone();
         assert_eq!(methods.len(), 5, "{:?}", c.arms);
         assert!(methods.iter().all(|m| !m.autonomous()), "{:?}", c.arms);
-        // Every comparison the report makes has both of its arms.
-        for (a, b) in Method::COMPARISONS {
+        // Every comparison the report makes has both of its arms (but the oracle's bound, which
+        // that study predates).
+        for (a, b) in Method::COMPARISONS.into_iter().filter(|(a, _)| !a.oracle()) {
             assert!(methods.contains(&a) && methods.contains(&b), "{a:?} against {b:?}");
         }
     }
@@ -797,6 +865,46 @@ mod tests {
         assert_eq!(seeing("", &camera("").replace("width = 48", "width = 4")).unwrap_err(), "train.cameras[0].width");
         assert_eq!(seeing("", &format!("{}{}", camera(""), camera(""))).unwrap_err(), "train.cameras[1].name");
         assert_eq!(seeing("command = \"t\"\nobs = [\"ee.x\"]", "").unwrap_err(), "train.obs");
+    }
+
+    /// The committed oracle study: the pre-registered study's protocol with the oracle against
+    /// HG-DAgger.
+    #[test]
+    fn the_committed_oracle_study_is_the_studys_protocol() {
+        let oracle = Config::parse(include_str!("../../runner/campaigns/square-broad-oracle/campaign.toml")).unwrap();
+        let study = Config::parse(include_str!("../../runner/campaigns/square-broad-study/campaign.toml")).unwrap();
+        assert_eq!(oracle.arms, [Method::HgDagger, Method::OracleFailures]);
+        assert_eq!(oracle.study.as_ref().unwrap().primary, [Method::OracleFailures, Method::HgDagger]);
+        let same =
+            |c: &Config| (c.rounds, c.budget, c.evaluation, c.evaluation_grid, c.final_evaluation, c.horizon_steps);
+        assert_eq!(same(&oracle), same(&study));
+        assert_eq!((oracle.policy.clone(), oracle.train.clone()), (study.policy.clone(), study.train.clone()));
+    }
+
+    /// The oracle arm: its `[oracle]` table's defaults, and its errors naming the field.
+    #[test]
+    fn the_oracle_arm_and_its_table() {
+        let arms = DEFAULT.lines().find(|l| l.starts_with("arms = ")).unwrap();
+        let with = |extra: &str| {
+            Config::parse(&format!(
+                "{}\n{extra}\n",
+                DEFAULT.replace(arms, "arms = [\"hg-dagger\", \"oracle-failures\"]")
+            ))
+        };
+        let c = with("").unwrap();
+        assert!(c.arms[1].oracle() && !c.arms[1].mulligan_states() && !c.arms[1].autonomous());
+        assert_eq!(c.oracle.unwrap_or_default(), OracleTable { states: 256, draws: 2 });
+        assert_eq!(with("[oracle]\nstates = 64").unwrap().oracle, Some(OracleTable { states: 64, draws: 2 }));
+        let field = |t: &str| with(t).unwrap_err().field;
+        assert_eq!(field("[oracle]\nstates = 1"), "oracle.states");
+        assert_eq!(field("[oracle]\ndraws = 0"), "oracle.draws");
+        assert_eq!(field("[oracle]\nrounds = 3"), "oracle.rounds");
+        let without = Config::parse(&format!("{DEFAULT}\n[oracle]\nstates = 64\n")).unwrap_err();
+        assert_eq!(without.field, "oracle", "no oracle arm");
+        let ros = with("").unwrap();
+        let mut ros = ros;
+        ros.robot = Robot::FrankaRos2;
+        assert_eq!(ros.check().unwrap_err().field, "arms", "the oracle needs the simulator");
     }
 
     /// The commented `[study]` table of the default configuration, uncommented, is valid; its

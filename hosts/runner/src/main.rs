@@ -427,6 +427,31 @@ enum CampaignCommand {
         #[arg(long, value_enum, default_value = "bar")]
         progress: campaign::progress::Mode,
     },
+    /// Whether a round's model fails in clusters of the reset space: it runs hands off in the
+    /// simulator on many Sobol states of its own, several times each (nothing is recorded into
+    /// the campaign), and the failures are measured out of sample (DIR/diagnoses/rR-ARM/).
+    #[command(
+        after_help = "Example:\n  mulligan campaign diagnose --dir demo                       # the first arm's last model, 512 states x 4 draws\n  mulligan campaign diagnose --dir demo --arm hg-dagger --round 2 --states 256 --draws 6"
+    )]
+    Diagnose {
+        #[command(flatten)]
+        at: CampaignArgs,
+        /// The round whose model runs [default: the arm's last trained round].
+        #[arg(long)]
+        round: Option<u32>,
+        /// The arm whose model runs [default: the configuration's first].
+        #[arg(long)]
+        arm: Option<String>,
+        /// Sobol states.
+        #[arg(long, default_value_t = 512)]
+        states: u32,
+        /// Episodes per state (at least 2: half rank the states, half score them).
+        #[arg(long, default_value_t = 4)]
+        draws: u32,
+        /// Nearest states whose failure rate predicts a state's.
+        #[arg(long, default_value_t = 8)]
+        neighbours: u32,
+    },
     /// Prints the embedded default configuration.
     Config,
 }
@@ -785,6 +810,19 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 };
                 let exe = std::env::current_exe().or_other(|| "the mulligan binary's path")?;
                 return campaign::sweep::sweep(&exe, &request);
+            }
+            CampaignCommand::Diagnose { at, round, arm, states, draws, neighbours } => {
+                let plugins = tasks::plugins_dir(cli.plugins)?;
+                let options = campaign::diagnose::Options { round, arm, states, draws, neighbours };
+                let dir =
+                    std::path::absolute(&at.dir).or_input(|| format!("dir: cannot resolve {}", at.dir.display()))?;
+                if !campaign::run::database(&dir).exists() {
+                    return Err(Failure::input(format!("dir: no campaign in {}", dir.display())));
+                }
+                let (d, out) = campaign::diagnose::diagnose(&dir, &options, &plugins, cache_dir().as_deref())?;
+                print_text(&d.text())?;
+                eprintln!("wrote {}", out.join("index.html").display());
+                return Ok(());
             }
             CampaignCommand::Compare { out, dirs } => {
                 let endpoints = campaign::seeds::compare(&dirs, &out)?;

@@ -287,11 +287,14 @@ fn common_random_numbers_give_one_model_one_outcome_per_state(dir: &Path, round:
 #[test]
 fn a_fixed_grid_with_draws_and_a_final_evaluation() {
     let tmp = tempfile::tempdir().unwrap();
-    let text = with_arms(r#"["hg-dagger", "hg-dagger+mulligan"]"#).replacen("rounds = 2", "rounds = 1", 1).replacen(
-        "evaluation = 4",
-        "evaluation = 3\nevaluation_grid = \"fixed\"\nevaluation_draws = 2\nfinal_evaluation = true\nbudget_match = { human_frames = 100 }",
-        1,
-    );
+    let text = with_arms(r#"["hg-dagger", "hg-dagger+mulligan", "oracle-failures"]"#)
+        .replacen("rounds = 2", "rounds = 1", 1)
+        .replacen(
+            "evaluation = 4",
+            "evaluation = 3\nevaluation_grid = \"fixed\"\nevaluation_draws = 2\nfinal_evaluation = true\nbudget_match = { human_frames = 100 }",
+            1,
+        )
+        + "\n[oracle]\nstates = 8\ndraws = 2\n";
     let cfg = tmp.path().join("fixed.toml");
     std::fs::write(&cfg, &text).unwrap();
     let dir = tmp.path().join("fixed");
@@ -319,7 +322,7 @@ fn a_fixed_grid_with_draws_and_a_final_evaluation() {
     assert!(first[0] == first[1] && first[2] == first[3] && first[0] != first[2], "two draws per state: {first:?}");
     // The arms share the noise (round 1's shared model: the same episodes); the draws of one
     // state meet different noise (different episodes).
-    let episodes = common_random_numbers_give_one_model_one_outcome_per_state(&dir, 1, 2);
+    let episodes = common_random_numbers_give_one_model_one_outcome_per_state(&dir, 1, 3);
     assert!(episodes.chunks(2).all(|d| d[0] != d[1]), "two draws, one episode: {episodes:?}");
     let verify = ok(command(&["campaign", "verify", "--dir", d]).output().unwrap());
     assert!(verify.contains("plans recomputed bit for bit") && !verify.contains("DIFFERENT"), "{verify}");
@@ -354,6 +357,100 @@ fn a_fixed_grid_with_draws_and_a_final_evaluation() {
         assert!(c["operator_s"].as_f64().unwrap() > 0.0, "{c}");
     }
     assert!(stopped > 0, "no arm's round was cut by the budget: the test does not test it");
+    the_oracle_collects_where_its_model_failed(&store);
+    diagnoses_a_rounds_model(&dir);
+}
+
+/// The oracle arm's round-1 plan: its diagnosis (8 states × 2 draws) stored with it, and every
+/// pick one of the diagnosed states that failed (any state, if none did).
+fn the_oracle_collects_where_its_model_failed(store: &mulligan_store::Store) {
+    let r1 = store.rounds().unwrap().into_iter().find(|x| x.index == 1).unwrap().id;
+    let oracle = store.arms().unwrap().into_iter().find(|a| a.name == "oracle-failures").unwrap().id;
+    let plan = store
+        .plans(r1)
+        .unwrap()
+        .into_iter()
+        .find(|p| p.arm == Some(oracle) && p.purpose == mulligan_core::episode::EpisodePurpose::Collection)
+        .expect("the oracle's collection plan");
+    let inputs = &plan.inputs;
+    assert_eq!(inputs["function"], "oracle", "{inputs}");
+    let states = inputs["states"].as_array().unwrap();
+    let failures: Vec<u64> = inputs["failures"].as_array().unwrap().iter().map(|f| f.as_u64().unwrap()).collect();
+    assert_eq!((states.len(), failures.len(), inputs["draws"].as_u64()), (8, 8, Some(2)), "{inputs}");
+    assert!(failures.iter().all(|&f| f <= 2));
+    assert_eq!(plan.picks.len(), 3);
+    let any_failed = failures.iter().any(|&f| f > 0);
+    for p in &plan.picks {
+        assert_eq!(p.pick.reason, "oracle");
+        let i = states.iter().position(|s| *s == p.pick.initial_state).expect("a pick is a diagnosed state");
+        assert!(!any_failed || failures[i] > 0, "the oracle picked state {i}, which never failed: {failures:?}");
+    }
+}
+
+/// `campaign diagnose` on a finished campaign: the last model of the first arm by default, its
+/// numbers the ones its outcomes give, the same diagnosis twice, bad requests named.
+fn diagnoses_a_rounds_model(dir: &Path) {
+    let d = dir.to_str().unwrap();
+    let args = ["campaign", "diagnose", "--dir", d, "--states", "12", "--draws", "2", "--neighbours", "3"];
+    let text = ok(command(&args).output().unwrap());
+    assert!(text.starts_with("diagnosis of hg-dagger, round 2"), "{text}");
+    assert!(text.contains("12 states × 2 draws = 24 episodes"), "{text}");
+    let out = dir.join("diagnoses/r2-hg-dagger");
+    let json = std::fs::read_to_string(out.join("diagnosis.json")).unwrap();
+    for f in ["index.html", "map-0.svg", "map-0.png"] {
+        assert!(out.join(f).exists(), "diagnoses/r2-hg-dagger/{f} missing");
+    }
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let outcomes = v["outcomes"].as_array().unwrap();
+    assert_eq!(outcomes.len(), 12);
+    let stages = ["grasp", "insert"];
+    let mut fails = Vec::new();
+    for o in outcomes {
+        let failed = o["failed"].as_array().unwrap();
+        assert_eq!(failed.len(), 2, "{o}");
+        for f in failed {
+            assert!(f.is_null() || stages.contains(&f.as_str().unwrap()), "{f}");
+            fails.push(if f.is_null() { 0.0 } else { 1.0 });
+        }
+    }
+    // The numbers are the ones the outcomes give.
+    let failures: f64 = fails.iter().sum();
+    assert_eq!(v["success_rate"].as_f64().unwrap(), 1.0 - failures / 24.0);
+    if failures > 0.0 {
+        let h = mulligan_core::stats::held_out_concentration(&fails, 2, 0.25).unwrap();
+        assert_eq!(v["held_out"]["share"].as_f64(), Some(h.share));
+    } else {
+        assert!(v["held_out"].is_null() && text.contains("no failures"), "{text}");
+    }
+    // States of their own (not the evaluation grid's), and the same diagnosis again.
+    let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+    let evaluated: Vec<serde_json::Value> = store.episodes().unwrap().into_iter().map(|e| e.initial_state).collect();
+    assert!(outcomes.iter().all(|o| !evaluated.contains(&o["state"])), "a diagnosis state is a campaign state");
+    let episodes = store.episodes().unwrap().len();
+    ok(command(&args).output().unwrap());
+    assert_eq!(std::fs::read_to_string(out.join("diagnosis.json")).unwrap(), json, "the same diagnosis twice");
+    assert_eq!(store.episodes().unwrap().len(), episodes, "a diagnosis records nothing into the campaign");
+    // A named arm and round.
+    let text = ok(command(&[&args[..], &["--arm", "hg-dagger+mulligan", "--round", "1"]].concat()).output().unwrap());
+    assert!(text.starts_with("diagnosis of hg-dagger+mulligan, round 1"), "{text}");
+    assert!(dir.join("diagnoses/r1-hg-dagger-mulligan/diagnosis.json").exists());
+    for (extra, field) in [
+        (&["--arm", "hil-idql"][..], "--arm"),
+        (&["--round", "7"][..], "--round"),
+        (&["--draws", "1"][..], "--draws"),
+        (&["--neighbours", "12"][..], "--neighbours"),
+    ] {
+        let out = command(&[&args[..], extra].concat()).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {err}");
+        assert!(err.contains(field), "{extra:?}: {err}");
+    }
+    // A model file that is not the one recorded is not diagnosed.
+    std::fs::write(dir.join("models/r2-hg-dagger-actor.onnx"), b"not a model").unwrap();
+    let out = command(&args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("r2-hg-dagger-actor.onnx") && err.contains("not the ones the campaign recorded"), "{err}");
 }
 
 #[test]

@@ -155,26 +155,16 @@ impl Campaign<'_> {
             // What the policy sees: the observation values its models name (by the robot's
             // layout) and the latest frames of their cameras; checked before anything is recorded.
             let mut seeing = match policy.as_deref_mut() {
-                Some(p) if runner_acts => {
-                    let age = max_frame_age.unwrap_or(2.0 * robot.control_period());
-                    let made = p
-                        .on_robot(robot.observation_layout())
-                        .or_input(|| "the policy cannot run on this robot")
-                        .and_then(|()| {
-                            let names: Vec<&str> = p.cameras().iter().map(|c| c.name.as_str()).collect();
-                            Vision::new(&names, &cameras, age)
-                        });
-                    match made {
-                        Ok(v) => Some(v),
-                        Err(e) => {
-                            let _ = robot.stop();
-                            if let Some(c) = &console {
-                                c.message(&format!("the episode cannot start: {}", e.message()));
-                            }
-                            return Err(e);
+                Some(p) if runner_acts => match seeing(p, &*robot, &cameras, max_frame_age) {
+                    Ok(v) => Some(v),
+                    Err(e) => {
+                        let _ = robot.stop();
+                        if let Some(c) = &console {
+                            c.message(&format!("the episode cannot start: {}", e.message()));
                         }
+                        return Err(e);
                     }
-                }
+                },
                 _ => None,
             };
             if let Some(c) = &console {
@@ -237,18 +227,10 @@ impl Campaign<'_> {
                             };
                             let views: Vec<mulligan_learn::Frame> =
                                 frames.iter().map(|(n, f)| (n.as_str(), f)).collect();
-                            let decision =
-                                policy.act_on_robot(&obs.values, &views, episode_seed ^ step_index).map_err(other)?;
-                            let dim = Action::DIM;
-                            let actions: Vec<Action> = decision
-                                .executed
-                                .chunks_exact(dim)
-                                .map(|a| Action::clamped(&a.iter().map(|&v| f64::from(v)).collect::<Vec<_>>()))
-                                .collect::<Result<_, _>>()
-                                .map_err(other)?;
+                            let (decision, actions) = decide(policy, &obs.values, &views, episode_seed ^ step_index)?;
                             let chunk: Vec<Vec<f64>> = decision
                                 .chunk
-                                .chunks_exact(dim)
+                                .chunks_exact(Action::DIM)
                                 .map(|a| a.iter().map(|&v| f64::from(v)).collect())
                                 .collect();
                             let bon_scores = decision.q.iter().map(|&q| f64::from(q)).collect();
@@ -464,6 +446,39 @@ impl Campaign<'_> {
             });
         }
     }
+}
+
+/// Readies `policy` for `robot` (its observation values found in the robot's layout) and what it
+/// will see: the latest frame of each camera it takes among the robot's `cameras`, none older
+/// than `max_frame_age` (default: two control periods).
+pub(crate) fn seeing(
+    policy: &mut Policy,
+    robot: &(dyn EpisodeRobot + '_),
+    cameras: &[mulligan_store::recorder::Camera],
+    max_frame_age: Option<f64>,
+) -> Result<Vision, Failure> {
+    let age = max_frame_age.unwrap_or(2.0 * robot.control_period());
+    policy.on_robot(robot.observation_layout()).or_input(|| "the policy cannot run on this robot")?;
+    let names: Vec<&str> = policy.cameras().iter().map(|c| c.name.as_str()).collect();
+    Vision::new(&names, cameras, age)
+}
+
+/// The policy's decision at the robot's observation `obs` (and camera `views`) with `seed`, and
+/// the actions it executes, clamped to the robot's range.
+pub(crate) fn decide(
+    policy: &mut Policy,
+    obs: &[f64],
+    views: &[mulligan_learn::Frame],
+    seed: u64,
+) -> Result<(mulligan_learn::Decision, Vec<Action>), Failure> {
+    let decision = policy.act_on_robot(obs, views, seed).map_err(other)?;
+    let actions = decision
+        .executed
+        .chunks_exact(Action::DIM)
+        .map(|a| Action::clamped(&a.iter().map(|&v| f64::from(v)).collect::<Vec<_>>()))
+        .collect::<Result<_, _>>()
+        .map_err(other)?;
+    Ok((decision, actions))
 }
 
 /// Records an episode's time in the store's ledger: `wall_s` running it (as `what`, its purpose),

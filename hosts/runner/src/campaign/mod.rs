@@ -1,9 +1,11 @@
-//! `mulligan campaign new|run|status|report|verify|compare|sweep`: Alg. 1 on a campaign folder
+//! `mulligan campaign new|run|status|report|verify|compare|sweep|diagnose`: Alg. 1 on a campaign folder
 //! (`campaign.toml`, `campaign.sqlite`, `episodes/*.mcap`, `models/*.onnx`, `report/`), in
 //! simulation or on the Franka over ROS 2 ([`robot`]), one report over several seeds'
-//! campaigns ([`seeds`]), and many seeds run as one sweep ([`sweep`]).
+//! campaigns ([`seeds`]), many seeds run as one sweep ([`sweep`]), and whether a round's model
+//! fails in clusters of the reset space ([`diagnose`]).
 
 pub use mulligan_campaign::config;
+pub mod diagnose;
 pub mod episode;
 pub mod external;
 pub mod import;

@@ -65,10 +65,7 @@ impl Campaign<'_> {
 
     /// Where the models of `method`'s arm for `round` are: their stem, the actor and the critic.
     pub(crate) fn model_files(&self, round: u32, method: Method) -> (String, PathBuf, PathBuf) {
-        let dir = self.dir.join("models");
-        let stem = format!("r{round}-{}", method.as_str().replace('+', "-"));
-        let (actor, critic) = (dir.join(format!("{stem}-actor.onnx")), dir.join(format!("{stem}-critic.onnx")));
-        (stem, actor, critic)
+        model_files(&self.dir, round, method)
     }
 
     /// The policy of `arm` for `round`: its models trained unless the stored model version's
@@ -88,13 +85,6 @@ impl Campaign<'_> {
         // One model version per arm and round: the actor, and the critic for critic arms; its
         // sha256 covers both files.
         let files: Vec<&PathBuf> = if need_critic { vec![&actor_path, &critic_path] } else { vec![&actor_path] };
-        let fingerprint = |files: &[&PathBuf]| -> Option<String> {
-            let mut hashes = String::new();
-            for f in files {
-                hashes += &mulligan_store::store::sha256_hex(&std::fs::read(f).ok()?);
-            }
-            Some(mulligan_store::store::sha256_hex(hashes.as_bytes()))
-        };
         let stored = self.store.model_versions(rid).map_err(other)?.into_iter().find(|v| v.arm == arm);
         let current = stored.as_ref().is_some_and(|v| fingerprint(&files).is_some_and(|f| f == v.sha256));
         if !current {
@@ -177,14 +167,44 @@ impl Campaign<'_> {
                 }
             }
         }
-        let options = SessionOptions::default();
-        let actor = Actor::load(runtime, &actor_path, &options).map_err(other)?;
-        let rerank = need_critic && round >= self.config.policy.rerank_from_round;
-        let critic = if rerank { Some(Critic::load(runtime, &critic_path, &options).map_err(other)?) } else { None };
-        let samples = if rerank { self.config.policy.best_of_n } else { 1 };
-        Policy::new(actor, critic, &PolicyConfig { samples, inference_steps: self.config.policy.ddim_steps })
-            .map_err(other)
+        load_policy(runtime, &self.config, round, method, &actor_path, &critic_path)
     }
+}
+
+/// Where the models of `method`'s arm for `round` are in the campaign folder `dir`: their stem,
+/// the actor and the critic.
+pub(crate) fn model_files(dir: &Path, round: u32, method: Method) -> (String, PathBuf, PathBuf) {
+    let dir = dir.join("models");
+    let stem = format!("r{round}-{}", method.as_str().replace('+', "-"));
+    let (actor, critic) = (dir.join(format!("{stem}-actor.onnx")), dir.join(format!("{stem}-critic.onnx")));
+    (stem, actor, critic)
+}
+
+/// A model version's sha256: over its files' sha256s in order (`None` if one cannot be read).
+pub(crate) fn fingerprint(files: &[&PathBuf]) -> Option<String> {
+    let mut hashes = String::new();
+    for f in files {
+        hashes += &mulligan_store::store::sha256_hex(&std::fs::read(f).ok()?);
+    }
+    Some(mulligan_store::store::sha256_hex(hashes.as_bytes()))
+}
+
+/// The policy of `method`'s arm for `round` from its model files: the actor, reranked best-of-N
+/// by the critic from `policy.rerank_from_round` for the critic arms.
+pub(crate) fn load_policy(
+    runtime: &Runtime,
+    config: &super::config::Config,
+    round: u32,
+    method: Method,
+    actor: &Path,
+    critic: &Path,
+) -> Result<Policy, Failure> {
+    let options = SessionOptions::default();
+    let actor = Actor::load(runtime, actor, &options).map_err(other)?;
+    let rerank = method.critic() && round >= config.policy.rerank_from_round;
+    let critic = if rerank { Some(Critic::load(runtime, critic, &options).map_err(other)?) } else { None };
+    let samples = if rerank { config.policy.best_of_n } else { 1 };
+    Policy::new(actor, critic, &PolicyConfig { samples, inference_steps: config.policy.ddim_steps }).map_err(other)
 }
 
 /// Loads the models just written and makes one decision with them on a zero observation and

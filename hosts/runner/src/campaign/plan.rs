@@ -4,7 +4,8 @@
 //! function, through the planner component and natively, to recompute every stored plan.
 //!
 //! The campaign's own plans (round 0's and each evaluation's Sobol blocks, each arm's
-//! collection plan: Alg. 2 for the Mulligan arms, i.i.d. uniform states for the others) are made
+//! collection plan: Alg. 2 for the Mulligan arms, states drawn from its model's diagnosed
+//! failure map for the oracle, i.i.d. uniform states for the others) are made
 //! here too, once each: a plan already stored for its round, arm and purpose is used as it is.
 
 use std::collections::BTreeSet;
@@ -51,6 +52,21 @@ pub enum PlanInputs {
         /// States drawn.
         count: u32,
     },
+    /// States drawn from a diagnosed failure map (the `oracle-failures` arm's collection):
+    /// `count` draws with replacement, each state with probability in proportion to its failures
+    /// (uniform over the states when none failed).
+    Oracle {
+        /// The diagnosed states.
+        states: Vec<Vec<f64>>,
+        /// Each state's failures over the diagnosis's draws.
+        failures: Vec<u32>,
+        /// The diagnosis's draws per state.
+        draws: u32,
+        /// The generator's seed.
+        seed: u64,
+        /// States drawn.
+        count: u32,
+    },
     /// Alg. 2 (a Mulligan arm's collection).
     SelectInitialStates {
         /// The task's reset space.
@@ -70,7 +86,7 @@ impl PlanInputs {
     /// Whether the planner component computes this plan (Sobol, Alg. 2); uniform states are
     /// drawn by the runner itself.
     pub fn hosted(&self) -> bool {
-        !matches!(self, PlanInputs::Uniform { .. })
+        !matches!(self, PlanInputs::Uniform { .. } | PlanInputs::Oracle { .. })
     }
 
     /// The plan's picks: through the planner component when `planner` is given, else natively
@@ -92,6 +108,17 @@ impl PlanInputs {
                     initial_state: json!(s),
                 })
                 .collect(),
+            (PlanInputs::Oracle { states, failures, seed, count, .. }, _) => {
+                oracle_states(states, failures, *seed, *count)?
+                    .into_iter()
+                    .map(|s| NewPick {
+                        reason: "oracle".into(),
+                        candidate_index: None,
+                        evaluation_index: None,
+                        initial_state: json!(s),
+                    })
+                    .collect()
+            }
             (PlanInputs::SelectInitialStates { space, collected, evaluation, history, config }, planner) => {
                 let picks = match planner {
                     Some(p) => p.select_initial_states(space, collected, evaluation, history, config).map_err(other)?,
@@ -102,6 +129,38 @@ impl PlanInputs {
             }
         })
     }
+}
+
+/// `count` of `states` drawn with replacement in proportion to `failures` (uniformly when every
+/// count is 0), from `seed`: integer weights, so the same draws on every machine.
+fn oracle_states(states: &[Vec<f64>], failures: &[u32], seed: u64, count: u32) -> Result<Vec<Vec<f64>>, Failure> {
+    if states.is_empty() || failures.len() != states.len() {
+        return Err(Failure::other(format!(
+            "an oracle plan needs one failure count per diagnosed state ({} states, {} counts)",
+            states.len(),
+            failures.len()
+        )));
+    }
+    let total: u64 = failures.iter().map(|&f| u64::from(f)).sum();
+    let mut rng = SplitMix64::new(seed);
+    Ok((0..count)
+        .map(|_| {
+            let i = if total == 0 {
+                rng.below(states.len() as u64) as usize
+            } else {
+                let mut r = rng.below(total);
+                failures
+                    .iter()
+                    .position(|&f| {
+                        let hit = r < u64::from(f);
+                        r = r.saturating_sub(u64::from(f));
+                        hit
+                    })
+                    .unwrap_or(states.len() - 1)
+            };
+            states[i].clone()
+        })
+        .collect())
 }
 
 /// A collection plan as it runs: its picks in order, each with the stored pick it runs under,
@@ -310,10 +369,14 @@ impl Campaign<'_> {
         round: u32,
         arm: ArmId,
         method: Method,
+        policy: &mut mulligan_learn::Policy,
     ) -> Result<Plan, Failure> {
         self.plan(rid, Some(arm), EpisodePurpose::Collection, |c| {
             let m = c.config.budget;
             let space = c.info.space.clone();
+            if method.oracle() {
+                return c.oracle_inputs(round, arm, policy);
+            }
             if !method.mulligan_states() {
                 let seed = u64::from(c.seed(Purpose::Uniform, round)?) ^ c.arm_key(arm);
                 return Ok(PlanInputs::Uniform { space, seed, count: m });
@@ -335,6 +398,39 @@ impl Campaign<'_> {
             };
             Ok(PlanInputs::SelectInitialStates { space, collected, evaluation, history, config })
         })
+    }
+}
+
+impl Campaign<'_> {
+    /// The oracle's plan inputs for `round`: its model (`policy`) diagnosed hands off on
+    /// `[oracle]`'s Sobol states and draws (a block of its own; nothing recorded), and the
+    /// failures found.
+    fn oracle_inputs(
+        &mut self,
+        round: u32,
+        arm: ArmId,
+        policy: &mut mulligan_learn::Policy,
+    ) -> Result<PlanInputs, Failure> {
+        let oracle = self.config.oracle.unwrap_or_default();
+        // Natively: the planner component derives the WIT's purposes only (the same function).
+        let sobol =
+            mulligan_core::sobol::derive_seed(self.config.seed, Purpose::Other(super::run::salt::ORACLE), round)
+                .map_err(other)?;
+        let states = mulligan_core::sobol::sobol(&self.info.space, sobol, 0, oracle.states).map_err(other)?;
+        let (campaign_seed, arm_key) = (self.config.seed, self.arm_key(arm));
+        let episode_seed = |position| {
+            super::run::salt::episode(campaign_seed, arm_key, round, position, super::run::salt::DIAGNOSIS_EPISODES)
+        };
+        let sim = super::diagnose::Sim {
+            robots: &mut self.robots,
+            task: &mut self.task,
+            config: &self.config,
+            info: &self.info,
+        };
+        let outcomes = sim.run_states(policy, &states, oracle.draws, episode_seed, |_, _| {})?;
+        let failures = outcomes.iter().map(|o| o.failed.iter().filter(|f| f.is_some()).count() as u32).collect();
+        let seed = u64::from(self.seed(Purpose::Uniform, round)?) ^ arm_key;
+        Ok(PlanInputs::Oracle { states, failures, draws: oracle.draws, seed, count: self.config.budget })
     }
 }
 
@@ -361,5 +457,35 @@ mod tests {
         assert_eq!(read.compute(None).unwrap().len(), 2);
         let unknown = json!({ "function": "sobel", "space": space, "seed": 7, "skip": 0, "count": 4 });
         assert!(serde_json::from_value::<PlanInputs>(unknown).is_err());
+    }
+
+    /// The oracle's draws: only states that failed, in proportion to their failures, the same
+    /// for a seed; uniform when none failed; one count per state.
+    #[test]
+    fn the_oracle_draws_states_in_proportion_to_their_failures() {
+        let states: Vec<Vec<f64>> = (0..4).map(|i| vec![f64::from(i)]).collect();
+        let inputs = |failures: Vec<u32>, count| PlanInputs::Oracle {
+            states: states.clone(),
+            failures,
+            draws: 4,
+            seed: 11,
+            count,
+        };
+        let drawn = |p: &PlanInputs| -> Vec<usize> {
+            p.compute(None).unwrap().iter().map(|n| n.initial_state[0].as_f64().unwrap() as usize).collect()
+        };
+        let oracle = inputs(vec![0, 3, 0, 1], 4000);
+        assert!(!oracle.hosted());
+        let picks = drawn(&oracle);
+        assert_eq!(picks, drawn(&oracle), "the same draws for a seed");
+        let count = |i| picks.iter().filter(|&&p| p == i).count();
+        assert_eq!((count(0), count(2)), (0, 0), "a state that never failed is never drawn");
+        assert!((2850..3150).contains(&count(1)), "3 of every 4 draws: {}", count(1));
+        let uniform = drawn(&inputs(vec![0; 4], 4000));
+        assert!((0..4).all(|i| uniform.iter().filter(|&&p| p == i).count() > 850), "none failed: uniform");
+        assert!(inputs(vec![1, 2], 3).compute(None).is_err(), "one count per state");
+        let stored = serde_json::to_value(&oracle).unwrap();
+        assert_eq!(stored["function"], "oracle");
+        assert_eq!(serde_json::from_value::<PlanInputs>(stored).unwrap(), oracle);
     }
 }

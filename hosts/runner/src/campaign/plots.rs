@@ -4,7 +4,8 @@
 //!
 //! - [`chart`]: a value per round per arm with whiskers (success with Wilson or t intervals,
 //!   failure rate on a log scale);
-//! - [`scatter`]: initial states over two reset dimensions, coloured by outcome.
+//! - [`scatter`]: initial states over two reset dimensions, coloured by outcome;
+//! - [`rates`]: the same, coloured by a failure rate (`campaign diagnose`'s maps).
 
 use plotters::prelude::*;
 
@@ -123,6 +124,50 @@ pub fn scatter(
     dy: &(String, f64, f64),
     points: &[(f64, f64, Option<bool>)],
 ) -> Result<String, Failure> {
+    let dots: Vec<(f64, f64, RGBColor, i32)> = points
+        .iter()
+        .map(|&(a, b, ok)| match ok {
+            Some(true) => (a, b, SUCCESS, 4),
+            Some(false) => (a, b, FAILURE, 4),
+            None => (a, b, RGBColor(0x3b, 0x6f, 0xb6), 3),
+        })
+        .collect();
+    dots_over(title, dx, dy, &dots)
+}
+
+const SUCCESS: RGBColor = RGBColor(0x1b, 0x9e, 0x77);
+const FAILURE: RGBColor = RGBColor(0xd7, 0x30, 0x1f);
+
+/// A scatter of states over two dimensions coloured by a failure rate in [0, 1], from the
+/// success colour (0) to the failure colour (1).
+pub fn rates(
+    title: &str,
+    dx: &(String, f64, f64),
+    dy: &(String, f64, f64),
+    points: &[(f64, f64, f64)],
+) -> Result<String, Failure> {
+    let mix = |a: u8, b: u8, t: f64| (f64::from(a) + (f64::from(b) - f64::from(a)) * t.clamp(0.0, 1.0)).round() as u8;
+    let dots: Vec<(f64, f64, RGBColor, i32)> = points
+        .iter()
+        .map(|&(a, b, r)| {
+            (
+                a,
+                b,
+                RGBColor(mix(SUCCESS.0, FAILURE.0, r), mix(SUCCESS.1, FAILURE.1, r), mix(SUCCESS.2, FAILURE.2, r)),
+                4,
+            )
+        })
+        .collect();
+    dots_over(title, dx, dy, &dots)
+}
+
+/// Dots `(x, y, colour, radius)` over two dimensions `(name, low, high)`.
+fn dots_over(
+    title: &str,
+    dx: &(String, f64, f64),
+    dy: &(String, f64, f64),
+    dots: &[(f64, f64, RGBColor, i32)],
+) -> Result<String, Failure> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (380, 400)).into_drawing_area();
@@ -146,15 +191,8 @@ pub fn scatter(
             .light_line_style(WHITE)
             .draw()
             .map_err(failed)?;
-        c.draw_series(points.iter().map(|&(a, b, ok)| {
-            let (colour, r) = match ok {
-                Some(true) => (RGBColor(0x1b, 0x9e, 0x77), 4),
-                Some(false) => (RGBColor(0xd7, 0x30, 0x1f), 4),
-                None => (RGBColor(0x3b, 0x6f, 0xb6), 3),
-            };
-            Circle::new((a, b), r, colour.mix(0.8).filled())
-        }))
-        .map_err(failed)?;
+        c.draw_series(dots.iter().map(|&(a, b, colour, r)| Circle::new((a, b), r, colour.mix(0.8).filled())))
+            .map_err(failed)?;
         root.present().map_err(failed)?;
     }
     Ok(svg)

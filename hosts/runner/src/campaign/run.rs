@@ -2,7 +2,8 @@
 //! every arm, then per round: train each arm (actor by BC on its D_h, critic by IQL on its
 //! D_all), evaluate every arm on one fresh Sobol block (shared, never reused, run as one
 //! shuffled interleaved list under blinded labels, no interventions), analyze (Alg. 2 for the
-//! Mulligan arms, i.i.d. uniform states for the others) and collect (the simulated operator
+//! Mulligan arms, its diagnosed failure map for the oracle, i.i.d. uniform states for the
+//! others) and collect (the simulated operator
 //! supervises; Mulligan arms record counterfactual demonstrations when asked, keeping the
 //! budget). Round 1's models are one checkpoint trained on the base demonstrations and shared
 //! by every arm; the autonomous baselines (self-imitation, filtered BC, batch-online IDQL)
@@ -234,7 +235,7 @@ impl<'h> Campaign<'h> {
             let rid = self.round(round)?;
             let mut policies = self.train(runtime, rid, round, progress)?;
             self.evaluate(rid, round, &mut policies, progress)?;
-            let plans = self.analyze(rid, round, progress)?;
+            let plans = self.analyze(rid, round, &mut policies, progress)?;
             self.collect(rid, round, &plans, &mut policies, progress)?;
         }
         if self.config.final_evaluation {
@@ -305,12 +306,22 @@ impl<'h> Campaign<'h> {
         Ok(policies)
     }
 
-    /// Analyze: every arm's collection plan for `round`, in the arms' order.
-    fn analyze(&mut self, rid: RoundId, round: u32, progress: &mut Progress) -> Result<Vec<Plan>, Failure> {
+    /// Analyze: every arm's collection plan for `round`, in the arms' order (the oracle's from its
+    /// model, `policies[i]`, diagnosed).
+    fn analyze(
+        &mut self,
+        rid: RoundId,
+        round: u32,
+        policies: &mut [Policy],
+        progress: &mut Progress,
+    ) -> Result<Vec<Plan>, Failure> {
         let mut plans = Vec::with_capacity(self.arms.len());
-        for (arm, method) in self.arms.clone() {
+        for (i, (arm, method)) in self.arms.clone().into_iter().enumerate() {
             let started = std::time::Instant::now();
-            plans.push(self.collection_plan(rid, round, arm, method)?);
+            if method.oracle() {
+                progress.phase(round, "oracle diagnosis", 0);
+            }
+            plans.push(self.collection_plan(rid, round, arm, method, &mut policies[i])?);
             self.spent(progress, Some(rid), Some(arm), Activity::Planning, "collection", started)?;
         }
         Ok(plans)
@@ -591,6 +602,14 @@ pub(crate) mod salt {
     pub const BLINDING: u64 = 0xb11d;
     /// XORed into a round's evaluation seed: the interleaved order of the evaluation episodes.
     pub const ORDER: u64 = 0x0de7;
+    /// The Sobol block of `campaign diagnose` (`Purpose::Other(DIAGNOSIS)`): states of its own,
+    /// never an evaluation's.
+    pub const DIAGNOSIS: u8 = 1;
+    /// The `oracle-failures` arm's diagnosis each round (`Purpose::Other(ORACLE)`).
+    pub const ORACLE: u8 = 2;
+    /// In place of an episode purpose in [`episode`]: a diagnosis episode's seed (the purposes
+    /// are 0..=3; the field has 4 bits).
+    pub const DIAGNOSIS_EPISODES: u64 = 15;
 
     /// The training seed of `round`'s models from the campaign seed: round 1's shared
     /// checkpoint takes no arm part (`arm_key` 0), later rounds the arm's [`Campaign::arm_key`].
