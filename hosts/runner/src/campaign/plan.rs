@@ -370,12 +370,13 @@ impl Campaign<'_> {
         arm: ArmId,
         method: Method,
         policy: &mut mulligan_learn::Policy,
+        progress: &mut super::progress::Progress,
     ) -> Result<Plan, Failure> {
         self.plan(rid, Some(arm), EpisodePurpose::Collection, |c| {
             let m = c.config.budget;
             let space = c.info.space.clone();
             if method.oracle() {
-                return c.oracle_inputs(round, arm, policy);
+                return c.oracle_inputs(round, arm, policy, progress);
             }
             if !method.mulligan_states() {
                 let seed = u64::from(c.seed(Purpose::Uniform, round)?) ^ c.arm_key(arm);
@@ -410,8 +411,10 @@ impl Campaign<'_> {
         round: u32,
         arm: ArmId,
         policy: &mut mulligan_learn::Policy,
+        progress: &mut super::progress::Progress,
     ) -> Result<PlanInputs, Failure> {
         let oracle = self.config.oracle.unwrap_or_default();
+        progress.phase(round, "oracle diagnosis", (oracle.states * oracle.draws) as usize);
         // Natively: the planner component derives the WIT's purposes only (the same function).
         let sobol =
             mulligan_core::sobol::derive_seed(self.config.seed, Purpose::Other(super::run::salt::ORACLE), round)
@@ -427,7 +430,11 @@ impl Campaign<'_> {
             config: &self.config,
             info: &self.info,
         };
-        let outcomes = sim.run_states(policy, &states, oracle.draws, episode_seed, |_, _| {})?;
+        let mut successes = 0;
+        let outcomes = sim.run_states(policy, &states, oracle.draws, episode_seed, |_, now| {
+            progress.unrecorded(now > successes);
+            successes = now;
+        })?;
         let failures = outcomes.iter().map(|o| o.failed.iter().filter(|f| f.is_some()).count() as u32).collect();
         let seed = u64::from(self.seed(Purpose::Uniform, round)?) ^ arm_key;
         Ok(PlanInputs::Oracle { states, failures, draws: oracle.draws, seed, count: self.config.budget })

@@ -111,6 +111,17 @@ impl Progress {
         }
     }
 
+    /// An episode of the phase that is not recorded finished (the oracle's diagnosis): counted
+    /// on the bar; the JSON log has the phase's count, not each one.
+    pub fn unrecorded(&mut self, success: bool) {
+        self.done += 1;
+        self.run += 1;
+        self.successes += usize::from(success);
+        if self.mode == Mode::Bar {
+            self.line();
+        }
+    }
+
     /// An episode of the phase was already done (a resumed campaign).
     pub fn skip(&mut self) {
         self.done += 1;

@@ -318,10 +318,7 @@ impl<'h> Campaign<'h> {
         let mut plans = Vec::with_capacity(self.arms.len());
         for (i, (arm, method)) in self.arms.clone().into_iter().enumerate() {
             let started = std::time::Instant::now();
-            if method.oracle() {
-                progress.phase(round, "oracle diagnosis", 0);
-            }
-            plans.push(self.collection_plan(rid, round, arm, method, &mut policies[i])?);
+            plans.push(self.collection_plan(rid, round, arm, method, &mut policies[i], progress)?);
             self.spent(progress, Some(rid), Some(arm), Activity::Planning, "collection", started)?;
         }
         Ok(plans)
