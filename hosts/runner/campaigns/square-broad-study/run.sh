@@ -1,14 +1,14 @@
 #!/bin/sh
 # The study pre-registered in campaign.toml here, on the current simulator: seeds SEEDS (default
-# 1-5, the pilot; its power analysis asks for 15 at the 5-point effect) into RUNS (default
-# target/square-broad-study), the report over them in RUNS/report, then `mulligan study plan` on
-# what ran. About 5 minutes per seed on a 2-core machine with nothing else running; rerun it to
-# resume. Needs a built `mulligan` (cargo xtask campaign builds it) and the set-up of
+# 1-15, the size its pilot's power analysis asked for; 1-5 was the pilot) into RUNS (default
+# target/square-broad-study), two at a time, the report over them in RUNS/report, then `mulligan
+# study plan` on what ran. About 31 minutes on a 2-core machine with nothing else running; rerun
+# it to resume. Needs a built `mulligan` (cargo xtask campaign builds it) and the set-up of
 # `cargo xtask setup`.
 set -eu
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(cd "$here/../../../.." && pwd)
 runs=${RUNS:-$root/target/square-broad-study}
 mulligan=${MULLIGAN:-$root/target/debug/mulligan}
-"$mulligan" campaign sweep --config "$here/campaign.toml" --seeds "${SEEDS:-1-5}" --out "$runs"
+"$mulligan" campaign sweep --config "$here/campaign.toml" --seeds "${SEEDS:-1-15}" --jobs 2 --out "$runs"
 "$mulligan" study plan --pilot "$runs"/seed-* --effect 0.05
