@@ -68,6 +68,13 @@ pub struct StateOutcomes {
     pub failed: Vec<Option<String>>,
 }
 
+impl StateOutcomes {
+    /// The draws that failed.
+    pub fn failures(&self) -> u32 {
+        self.failed.iter().filter(|f| f.is_some()).count() as u32
+    }
+}
+
 /// A diagnosis, as `diagnosis.json` holds it.
 #[derive(Clone, Debug, Serialize)]
 pub struct Diagnosis {
@@ -454,9 +461,7 @@ fn write(d: &Diagnosis, info: &mulligan_core::task::TaskInfo, out: &Path) -> Res
         let points: Vec<(f64, f64, f64)> = d
             .outcomes
             .iter()
-            .map(|s| {
-                (s.state[a], s.state[b], s.failed.iter().filter(|f| f.is_some()).count() as f64 / s.failed.len() as f64)
-            })
+            .map(|s| (s.state[a], s.state[b], f64::from(s.failures()) / s.failed.len() as f64))
             .collect();
         let title = format!("failure rate over {} draws", d.draws);
         super::plots::save(

@@ -435,7 +435,7 @@ impl Campaign<'_> {
             progress.unrecorded(now > successes);
             successes = now;
         })?;
-        let failures = outcomes.iter().map(|o| o.failed.iter().filter(|f| f.is_some()).count() as u32).collect();
+        let failures = outcomes.iter().map(super::diagnose::StateOutcomes::failures).collect();
         let seed = u64::from(self.seed(Purpose::Uniform, round)?) ^ arm_key;
         Ok(PlanInputs::Oracle { states, failures, draws: oracle.draws, seed, count: self.config.budget })
     }
