@@ -4,7 +4,8 @@
 //! - `cargo xtask setup` — installs the Rust targets the build and the tests need, and the
 //!   Python test venv: `.venv` at the repository root (`python3 -m venv`, or `$PYTHON -m venv`)
 //!   with `tests/python/requirements.txt` and `hosts/python/requirements.txt` installed and the
-//!   Python host (`hosts/python`) installed editable, and the `libmujoco.so` link the MuJoCo
+//!   Python host (`hosts/python`) installed editable, robosuite 1.5.2's wheel without its
+//!   dependencies (the Panda's model files), and the `libmujoco.so` link the MuJoCo
 //!   sim plugin builds against (`.venv/mujoco-lib`). A stamp file in the venv records the hash
 //!   of the requirements, so the install reruns only when they change.
 //!   `cargo xtask setup` also installs the browser the console's end-to-end test drives
@@ -66,6 +67,8 @@ const REQUIREMENTS: &[&str] = &[
     "hosts/learn/requirements.txt",
     "plugins/robots/franka-ros2/requirements.txt",
 ];
+/// Installed with `--no-deps` (only the package's files are used): robosuite's model files.
+const NO_DEPS: &[&str] = &["plugins/robots/mujoco-sim/robosuite-assets.txt"];
 const PYTHON_HOST: &str = "hosts/python";
 const STAMP: &str = "mulligan-requirements.stamp";
 
@@ -298,7 +301,7 @@ fn setup_rust() -> Result<(), String> {
 /// Creates `.venv` if it has no interpreter, and installs the requirements and the Python host
 /// if the stamp does not match the requirements' (and the host's pyproject's) hash.
 fn setup_venv() -> Result<(), String> {
-    ensure_venv(&root().join(VENV), REQUIREMENTS, Some(PYTHON_HOST))
+    ensure_venv(&root().join(VENV), REQUIREMENTS, NO_DEPS, Some(PYTHON_HOST))
 }
 
 /// The interpreter of the venv at `venv`.
@@ -306,13 +309,14 @@ fn python_in(venv: &Path) -> PathBuf {
     if cfg!(windows) { venv.join("Scripts").join("python.exe") } else { venv.join("bin").join("python") }
 }
 
-/// Creates the venv `venv` if it has no interpreter, and installs `requirements` (and the
-/// package at `editable`, editable) when its stamp does not match their hash.
-fn ensure_venv(venv: &Path, requirements: &[&str], editable: Option<&str>) -> Result<(), String> {
+/// Creates the venv `venv` if it has no interpreter, and installs `requirements`, then
+/// `no_deps` without their dependencies (and the package at `editable`, editable) when its stamp
+/// does not match their hash.
+fn ensure_venv(venv: &Path, requirements: &[&str], no_deps: &[&str], editable: Option<&str>) -> Result<(), String> {
     let root = root();
     let mut hashed = Vec::new();
     let project = editable.map(|p| format!("{p}/pyproject.toml"));
-    for file in requirements.iter().copied().chain(project.as_deref()) {
+    for file in requirements.iter().chain(no_deps).copied().chain(project.as_deref()) {
         let path = root.join(file);
         hashed.extend(std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?);
     }
@@ -338,6 +342,14 @@ fn ensure_venv(venv: &Path, requirements: &[&str], editable: Option<&str>) -> Re
         pip.arg("-e").arg(root.join(p));
     }
     run(&mut pip)?;
+    if !no_deps.is_empty() {
+        let mut pip = Command::new(&python);
+        pip.current_dir(&root).args(["-m", "pip", "install", "--disable-pip-version-check", "--quiet", "--no-deps"]);
+        for file in no_deps {
+            pip.arg("-r").arg(root.join(file));
+        }
+        run(&mut pip)?;
+    }
     std::fs::write(&stamp, format!("{want}\n")).map_err(|e| format!("cannot write {}: {e}", stamp.display()))
 }
 
@@ -375,7 +387,7 @@ fn bench_interop() -> Result<(), String> {
 fn test_interop() -> Result<(), String> {
     let components = build_components()?;
     let venv = target_dir().join("interop-venv");
-    ensure_venv(&venv, &["tests/interop/requirements.txt"], None)?;
+    ensure_venv(&venv, &["tests/interop/requirements.txt"], &[], None)?;
     run(cargo().args(["build", "--locked", "-p", "mulligan-runner"]))?;
     let work = target_dir().join("interop");
     if work.exists() {

@@ -451,6 +451,27 @@ pub struct SimTable {
     /// The cameras the simulator renders and every episode records (`[[sim.cameras]]`).
     #[serde(default)]
     pub cameras: Vec<SimCamera>,
+    /// What holds the gripper (`sim.arm`).
+    #[serde(default, skip_serializing_if = "SimArm::is_floating")]
+    pub arm: SimArm,
+}
+
+/// What holds the simulator's gripper.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SimArm {
+    /// `"floating"`: a floating hand (fast; nearly translation-invariant).
+    #[default]
+    Floating,
+    /// `"panda"`: the Franka Panda on robosuite's mount under robosuite's `OSC_POSE` (needs
+    /// robosuite 1.5.2's model files, which `cargo xtask setup` installs).
+    Panda,
+}
+
+impl SimArm {
+    fn is_floating(&self) -> bool {
+        *self == SimArm::Floating
+    }
 }
 
 /// One of the simulator's cameras to render: `agentview` (in front of the table) or

@@ -957,6 +957,51 @@ fn the_sdk_example_plugin_installs_and_runs_a_round_in_the_simulator() {
     assert!(err.contains("task: unsupported task") && err.contains("[\"grasp\", \"insert\"]"), "{err}");
 }
 
+/// `[sim] arm = "panda"` (#18): a round of SQUARE-NARROW on the Panda under `OSC_POSE`, the
+/// expert's demonstrations all complete; a missing robosuite or an unknown arm is refused
+/// before any episode, exit 2, naming `sim.arm`.
+#[test]
+fn a_short_campaign_runs_on_the_panda() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = with_arms(r#"["hg-dagger+mulligan"]"#)
+        .replace("task = \"square-broad\"", "task = \"square-narrow\"")
+        .replace("rounds = 2", "rounds = 1")
+        .replace("horizon_steps = 120", "horizon_steps = 250");
+    let cfg = tmp.path().join("panda.toml");
+    std::fs::write(&cfg, format!("{text}\n[sim]\narm = \"panda\"\n")).unwrap();
+    let dir = tmp.path().join("c");
+    let run = |dir: &Path, cfg: &Path| {
+        let mut c = command(&["campaign", "run", "--dir", dir.to_str().unwrap(), "--config", cfg.to_str().unwrap()]);
+        c.args(["--progress", "quiet"]);
+        c
+    };
+    ok(run(&dir, &cfg).output().unwrap());
+    let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+    let episodes = store.episodes().unwrap();
+    let demos: Vec<_> =
+        episodes.iter().filter(|e| e.purpose == mulligan_core::episode::EpisodePurpose::Demo).collect::<Vec<_>>();
+    assert_eq!(demos.len(), 3, "the budget's demonstrations");
+    assert!(demos.iter().all(|e| e.finished.as_ref().is_some_and(|f| f.outcome.success)), "{demos:?}");
+    assert_eq!(episodes.len(), 3 + 4 + 3, "{episodes:?}");
+    assert!(episodes.iter().all(|e| e.finished.is_some()));
+    assert!(dir.join("report/summary.json").is_file());
+
+    let out = run(&tmp.path().join("none"), &cfg).env("MULLIGAN_ROBOSUITE_ASSETS", tmp.path()).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("sim.arm") && err.contains("robots/panda/robot.xml"), "{err}");
+    // The configuration was valid, so the campaign exists (a run with the files resumes it), but
+    // no episode ran.
+    let none = mulligan_store::Store::open_read_only(tmp.path().join("none/campaign.sqlite")).unwrap();
+    assert!(none.episodes().unwrap().is_empty());
+    let bad = tmp.path().join("bad.toml");
+    std::fs::write(&bad, format!("{text}\n[sim]\narm = \"ur5\"\n")).unwrap();
+    let out = run(&tmp.path().join("bad"), &bad).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("sim.arm"), "{err}");
+}
+
 /// `robot = "external"` through the Python client (`mulligan_planner.campaign`): the lab's code
 /// (`support/external_client.py`) answers every episode the campaign offers with the recording
 /// and outcome the same campaign gave that episode on the native simulator. The plans, the

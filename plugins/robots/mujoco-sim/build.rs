@@ -42,6 +42,19 @@ fn main() {
     println!("cargo::rerun-if-changed={}", link.display());
     println!("cargo::rustc-link-arg=-Wl,-rpath,{}", lib_dir.display());
     println!("cargo::rustc-link-search=native={}", dir.display());
+    // robosuite's model files for the Panda (`cargo xtask setup` installs the wheel into .venv
+    // without its dependencies): their folder is the default when MULLIGAN_ROBOSUITE_ASSETS is
+    // not set at run time.
+    let assets = std::fs::read_dir(root.join(".venv/lib")).ok().and_then(|dir| {
+        dir.filter_map(|e| e.ok())
+            .map(|e| e.path().join("site-packages/robosuite/models/assets"))
+            .find(|p| p.join("robots/panda/robot.xml").is_file())
+    });
+    println!("cargo::rerun-if-changed={}", root.join(".venv/lib").display());
+    if let Some(a) = assets {
+        println!("cargo::rerun-if-changed={}", a.display());
+        println!("cargo::rustc-env=MULLIGAN_ROBOSUITE_ASSETS_BUILT={}", a.display());
+    }
     // For the build scripts of crates that depend on this one (their binaries need the rpath
     // too): `DEP_MULLIGAN_MUJOCO_LIB_DIR`.
     println!("cargo::metadata=lib_dir={}", lib_dir.display());

@@ -18,6 +18,7 @@ use std::time::Duration;
 use mulligan_core::task::{Placement, TaskInfo, TaskOutcome};
 use mulligan_franka_ros2::FrankaRos2;
 use mulligan_mujoco_sim::camera::CameraSpec;
+use mulligan_mujoco_sim::scene::Arm;
 use mulligan_mujoco_sim::{SimConfig, SimRobot};
 use mulligan_robot::{Action, EpisodePurpose, FrameSource, Observation, OperatorEvent, Robot, RobotError, Step};
 use mulligan_store::cdr::{Header, Image, Time};
@@ -123,8 +124,8 @@ pub struct Robots {
 }
 
 enum Kind {
-    /// The simulator, rendering these cameras (`[sim]`).
-    Sim { cameras: Vec<CameraSpec> },
+    /// The simulator with this arm, rendering these cameras (`[sim]`).
+    Sim { arm: Arm, cameras: Vec<CameraSpec> },
     /// The lab's own code, through the API.
     External(External),
     /// The plugin (boxed: it is large) with the objects it tracks, once created.
@@ -143,7 +144,14 @@ impl Robots {
                     spec.check().map_err(|e| Failure::input(format!("sim.cameras[{i}]: {e}")))?;
                     cameras.push(spec);
                 }
-                Kind::Sim { cameras }
+                let arm = match config.sim.as_ref().map(|s| s.arm).unwrap_or_default() {
+                    config::SimArm::Floating => Arm::Floating,
+                    config::SimArm::Panda => {
+                        mulligan_mujoco_sim::panda::assets_dir().or_input(|| "sim.arm")?;
+                        Arm::Panda
+                    }
+                };
+                Kind::Sim { arm, cameras }
             }
             config::Robot::FrankaRos2 => {
                 Kind::Ros2 { config: Box::new(config.ros2.clone().unwrap_or_default()), plugin: None }
@@ -166,8 +174,8 @@ impl Robots {
     pub fn episode(&mut self, seed: u64, placement: &Placement) -> Result<Box<dyn EpisodeRobot + '_>, Failure> {
         let horizon = self.horizon;
         match &mut self.kind {
-            Kind::Sim { cameras } => Ok(Box::new(
-                SimRobot::new(SimConfig { seed, horizon, ..SimConfig::default() })
+            Kind::Sim { arm, cameras } => Ok(Box::new(
+                SimRobot::new(SimConfig { seed, horizon, arm: *arm, ..SimConfig::default() })
                     .with_cameras(cameras.clone())
                     .or_other(|| "sim.cameras")?,
             )),

@@ -2,7 +2,8 @@
 //!
 //! `cargo run --release -p mulligan-mujoco-sim --example expert_sweep -- --states 500`
 //! (options: `--states N` (default 500), `--seed S` (Sobol scrambling and operator seed, default
-//! 1), `--task square-narrow|square-broad|thread-nut` (default all three), `--verbose`).
+//! 1), `--task square-narrow|square-broad|thread-nut` (default all three), `--arm floating|panda`
+//! (default floating), `--verbose`).
 
 use mulligan_core::sobol::sobol;
 use mulligan_mujoco_sim::{SimConfig, SimRobot};
@@ -16,6 +17,8 @@ fn main() {
         value("--states").map_or(Ok(500), |v| v.parse()).unwrap_or_else(|e| fail(&format!("--states: {e}")));
     let seed: u32 = value("--seed").map_or(Ok(1), |v| v.parse()).unwrap_or_else(|e| fail(&format!("--seed: {e}")));
     let only = value("--task");
+    let arm = mulligan_mujoco_sim::scene::Arm::parse(value("--arm").as_deref().unwrap_or("floating"))
+        .unwrap_or_else(|e| fail(&format!("--arm: {e}")));
     let verbose = args.iter().any(|a| a == "--verbose");
     let tasks: [(&str, &dyn Task); 3] = [
         ("square-narrow", &mulligan_task_square::SquareNarrow),
@@ -29,7 +32,7 @@ fn main() {
             continue;
         }
         let points = sobol(&info.space, seed, 0, states).unwrap_or_else(|e| fail(&format!("sobol: {e}")));
-        let mut robot = SimRobot::new(SimConfig { seed: u64::from(seed), ..SimConfig::default() });
+        let mut robot = SimRobot::new(SimConfig { seed: u64::from(seed), arm, ..SimConfig::default() });
         let (mut ok, mut steps) = (0u32, 0u64);
         let started = std::time::Instant::now();
         for (i, state) in points.iter().enumerate() {

@@ -70,8 +70,10 @@ impl Cameras {
         let mut renderers = Vec::with_capacity(specs.len());
         for spec in specs {
             spec.check().map_err(RobotError::Backend)?;
+            // The Panda's hand camera is robosuite's, prefixed with the robot's name.
             let id = model
                 .name_to_id(MjtObjBase::mjOBJ_CAMERA, &spec.name)
+                .or_else(|| model.name_to_id(MjtObjBase::mjOBJ_CAMERA, &format!("robot0_{}", spec.name)))
                 .ok_or_else(|| RobotError::Backend(format!("the scene has no camera {:?}", spec.name)))?;
             let r = MjRenderer::builder()
                 .width(spec.width)

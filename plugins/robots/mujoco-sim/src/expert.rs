@@ -16,7 +16,7 @@ use core::f64::consts::PI;
 use mulligan_core::rng::SplitMix64;
 use mulligan_robot::Action;
 
-use crate::scene::PAD_BELOW_SITE;
+use crate::scene::{Arm, PAD_BELOW_SITE};
 use crate::sim::WorldState;
 
 /// What varies between the expert's episodes.
@@ -56,11 +56,21 @@ impl Style {
     }
 }
 
+/// How much larger the expert's steps are on the Panda: `OSC_POSE` sets its goal from the
+/// achieved pose, so the hand covers about a quarter of each commanded delta per step (the
+/// floating hand's mocap target covers all of it).
+pub const PANDA_GAIN: f64 = 3.0;
+/// How strongly the expert keeps the Panda's fingers pointing down (fraction of the tilt
+/// corrected per step; the floating hand's weld keeps it level by itself).
+pub const PANDA_LEVEL: f64 = 0.8;
+
 /// The scripted expert.
 #[derive(Clone, Debug)]
 pub struct Expert {
     /// This episode's style.
     pub style: Style,
+    /// The arm it drives.
+    pub arm: Arm,
     /// Extra offset of the grasp point along the handle (m); 0 for the expert. Fixtures use it
     /// to miss the handle.
     pub grasp_shift: f64,
@@ -83,7 +93,27 @@ pub(crate) fn wrap(a: f64, period: f64) -> f64 {
 impl Expert {
     /// An expert with a style.
     pub fn new(style: Style) -> Self {
-        Expert { style, grasp_shift: 0.0, peg_shift: [0.0, 0.0], closing: 0 }
+        Expert { style, arm: Arm::Floating, grasp_shift: 0.0, peg_shift: [0.0, 0.0], closing: 0 }
+    }
+
+    /// The same expert driving `arm`.
+    pub fn with_arm(mut self, arm: Arm) -> Self {
+        self.arm = arm;
+        self
+    }
+
+    /// The action for the state `w`: the plan's step, and on the Panda scaled by [`PANDA_GAIN`]
+    /// with the tilt of the fingers corrected ([`PANDA_LEVEL`]).
+    pub fn act(&mut self, w: &WorldState) -> Action {
+        let mut a = self.plan(w);
+        if self.arm == Arm::Panda {
+            a.delta_pos = a.delta_pos.map(|v| v * PANDA_GAIN);
+            let [dx, dy, _] = w.ee_down;
+            // down × (0, 0, −1): the axis that turns the fingers towards straight down.
+            a.delta_rot =
+                [a.delta_rot[0] - PANDA_LEVEL * dy, a.delta_rot[1] + PANDA_LEVEL * dx, a.delta_rot[2] * PANDA_GAIN];
+        }
+        a
     }
 
     fn toward(&self, from: [f64; 3], to: [f64; 3]) -> [f64; 3] {
@@ -92,8 +122,25 @@ impl Expert {
         if n > self.style.vmax { d.map(|v| v * self.style.vmax / n) } else { d }
     }
 
-    /// The action for the state `w`.
-    pub fn act(&mut self, w: &WorldState) -> Action {
+    /// How far to turn the held nut so its hole lines up with the peg (rad): to the nearest
+    /// aligned yaw, except that on the Panda the handle must not end up pointing away from the
+    /// robot (the hand would have to reach past the peg, beyond the arm's reach at SQUARE's
+    /// peg), so it turns to the nearest aligned yaw with the handle sideways or towards the base.
+    fn carry_yaw_error(&self, w: &WorldState) -> f64 {
+        let period = w.nut.yaw_period;
+        let near = wrap(-w.nut_yaw, period);
+        if self.arm != Arm::Panda || period <= 0.0 {
+            return near;
+        }
+        (-2..=2)
+            .map(|k| near + f64::from(k) * period)
+            .filter(|e| (w.nut_yaw + e).cos() < 0.5)
+            .min_by(|a, b| a.abs().total_cmp(&b.abs()))
+            .unwrap_or(near)
+    }
+
+    /// The plan's action for the state `w`, in the floating hand's terms.
+    fn plan(&mut self, w: &WorldState) -> Action {
         let shape = w.nut;
         let ee = w.ee_pos;
         let nut = w.nut_pos;
@@ -113,7 +160,7 @@ impl Expert {
             let dx = w.peg_xy[0] + self.peg_shift[0] - nut[0];
             let dy = w.peg_xy[1] + self.peg_shift[1] - nut[1];
             let dxy = dx.hypot(dy);
-            let yaw_err = wrap(-w.nut_yaw, shape.yaw_period);
+            let yaw_err = self.carry_yaw_error(w);
             let mut gripper = 1.0;
             let descending = dxy < 0.003 && yaw_err.abs() < 0.03;
             let around = nut[2] < peg_top + 0.005 && dxy < 0.006;

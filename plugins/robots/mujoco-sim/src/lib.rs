@@ -1,8 +1,9 @@
 //! Mulligan's MuJoCo robot plugin: the SQUARE-NARROW, SQUARE-BROAD and THREAD NUT scenes built
-//! from a task plugin's placement ([`scene`]), a floating parallel-jaw gripper driven by
-//! end-effector delta poses at 20 Hz over 500 Hz physics ([`sim`]; the fingers close with their
-//! full force on a gripper command above 0 and open otherwise, as a Franka Hand grasps or opens
-//! with nothing in between), and a simulated operator: a
+//! from a task plugin's placement ([`scene`]), a gripper driven by end-effector delta poses at
+//! 20 Hz over 500 Hz physics ([`sim`]; the fingers close with their full force on a gripper
+//! command above 0 and open otherwise, as a Franka Hand grasps or opens with nothing in
+//! between) held by [`scene::Arm`]: a floating hand, or the Franka Panda as robosuite 1.5.2
+//! builds it, under robosuite's `OSC_POSE` ([`panda`]), and a simulated operator: a
 //! seeded scripted expert ([`expert`]) with HG-DAgger gating and the counterfactual rule
 //! ([`operator`]). [`SimRobot`] puts them behind the runner's [`mulligan_robot::Robot`] trait.
 //!
@@ -29,6 +30,7 @@
 pub mod camera;
 pub mod expert;
 pub mod operator;
+pub mod panda;
 pub mod scene;
 pub mod sim;
 
@@ -39,7 +41,7 @@ use mulligan_robot::{Action, EpisodePurpose, FrameSource, Observation, OperatorE
 use crate::camera::{CameraSpec, Cameras};
 use crate::expert::{Expert, Style};
 use crate::operator::{Decision, Gate, GateConfig};
-use crate::scene::{ObjectRole, SUBSTEPS, SceneSpec, TIMESTEP};
+use crate::scene::{Arm, ObjectRole, SUBSTEPS, SceneSpec, TIMESTEP};
 use crate::sim::{Sim, WorldState};
 
 /// Stage index of `grasp`.
@@ -71,11 +73,13 @@ pub struct SimConfig {
     pub horizon: u64,
     /// The operator's thresholds.
     pub gate: GateConfig,
+    /// What holds the gripper.
+    pub arm: Arm,
 }
 
 impl Default for SimConfig {
     fn default() -> Self {
-        SimConfig { seed: 0, horizon: 400, gate: GateConfig::default() }
+        SimConfig { seed: 0, horizon: 400, gate: GateConfig::default(), arm: Arm::Floating }
     }
 }
 
@@ -274,7 +278,7 @@ impl Robot for SimRobot {
     }
 
     fn reset(&mut self, placement: &Placement, purpose: EpisodePurpose) -> Result<Observation, RobotError> {
-        let spec = SceneSpec::from_placement(placement)?;
+        let spec = SceneSpec::from_placement(placement)?.with_arm(self.config.arm);
         match (&mut self.sim, &self.spec) {
             (Some(sim), Some(old)) if *old == spec => sim.reset(),
             _ => {
@@ -288,7 +292,8 @@ impl Robot for SimRobot {
         self.gate = Gate::new(self.config.gate, [spec.nut.x, spec.nut.y]);
         self.spec = Some(spec);
         self.purpose = purpose;
-        self.expert = Expert::new(Style::sample(mix64(self.config.seed ^ mix64(self.episodes))));
+        self.expert =
+            Expert::new(Style::sample(mix64(self.config.seed ^ mix64(self.episodes)))).with_arm(self.config.arm);
         self.episodes += 1;
         self.step = 0;
         self.stages = Stages::default();

@@ -47,6 +47,36 @@ pub const HAND_START: [f64; 3] = [-0.10, 0.0, 0.20];
 /// The pads' lowest point below the grip site (m).
 pub const PAD_BELOW_SITE: f64 = 0.008;
 
+/// What holds the gripper.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Arm {
+    /// A floating hand dragged by a mocap target (no arm): fast, nearly translation-invariant.
+    #[default]
+    Floating,
+    /// The Franka Emika Panda with its hand on robosuite's mount, under robosuite's `OSC_POSE`
+    /// ([`crate::panda`]; needs robosuite 1.5.2's model files).
+    Panda,
+}
+
+impl Arm {
+    /// The arm a config names: `"floating"` or `"panda"`.
+    pub fn parse(name: &str) -> Result<Self, RobotError> {
+        match name {
+            "floating" => Ok(Arm::Floating),
+            "panda" => Ok(Arm::Panda),
+            other => Err(RobotError::Backend(format!("arm {other:?}: expected \"floating\" or \"panda\""))),
+        }
+    }
+
+    /// Its name in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Arm::Floating => "floating",
+            Arm::Panda => "panda",
+        }
+    }
+}
+
 /// Which task family a scene belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SceneKind {
@@ -158,6 +188,8 @@ pub struct SceneSpec {
     /// Names of the nut and the peg in the placement, in the placement's order, for the
     /// observation layout.
     pub names: Vec<(String, ObjectRole)>,
+    /// What holds the gripper.
+    pub arm: Arm,
 }
 
 /// What an object of the placement is in the scene.
@@ -216,10 +248,19 @@ impl SceneSpec {
         if peg_shape.half >= nut_shape.hole_half {
             return Err(bad_shape(peg_object, "the peg is too wide for the nut's hole"));
         }
-        Ok(SceneSpec { kind: nk, nut, peg, nut_shape, peg_shape, names })
+        Ok(SceneSpec { kind: nk, nut, peg, nut_shape, peg_shape, names, arm: Arm::Floating })
     }
 
-    /// The scene as MJCF.
+    /// The same scene with `arm` holding the gripper.
+    pub fn with_arm(mut self, arm: Arm) -> Self {
+        self.arm = arm;
+        self
+    }
+
+    /// The scene as MJCF: complete for the floating gripper; for the Panda, the world options
+    /// as robosuite sets them (its default Euler integrator, `impratio` 20, air density and
+    /// viscosity), a floor, and the empty frames [`crate::panda::compose`] attaches the robot
+    /// and its mount into.
     pub fn mjcf(&self) -> String {
         let mut s = String::with_capacity(8192);
         let n = self.nut;
@@ -230,8 +271,8 @@ impl SceneSpec {
             s,
             r#"<mujoco model="mulligan-{model}">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{TIMESTEP}" integrator="implicitfast" cone="elliptic" impratio="10"/>
-  <size memory="8M"/>
+  {option}
+  <size memory="{memory}"/>
   <visual>
     <global offwidth="512" offheight="512"/>
     <quality shadowsize="0" offsamples="0"/>
@@ -247,7 +288,19 @@ impl SceneSpec {
             model = match self.kind {
                 SceneKind::Square => "square",
                 SceneKind::ThreadNut => "thread-nut",
-            }
+            },
+            option = match self.arm {
+                Arm::Floating => format!(
+                    r#"<option timestep="{TIMESTEP}" integrator="implicitfast" cone="elliptic" impratio="10"/>"#
+                ),
+                Arm::Panda => format!(
+                    r#"<option timestep="{TIMESTEP}" cone="elliptic" impratio="20" density="1.2" viscosity="0.00002"/>"#
+                ),
+            },
+            memory = match self.arm {
+                Arm::Floating => "8M",
+                Arm::Panda => "32M",
+            },
         );
         let (hp, ph) = (self.peg_shape.height / 2.0, self.peg_shape.half);
         match self.kind {
@@ -312,6 +365,23 @@ impl SceneSpec {
             shape.handle_half_width
         );
         let _ = writeln!(s, "    </body>");
+        if self.arm == Arm::Panda {
+            let [bx, by, bz] = crate::panda::BASE;
+            let _ = write!(
+                s,
+                r#"    <geom name="floor" type="plane" pos="0 0 -{table_top}" size="3 3 0.1" rgba="0.3 0.3 0.32 1"/>
+    <frame name="{robot}" pos="{bx} {by} {bz}"/>
+    <frame name="{mount}" pos="{bx} {by} {mz}"/>
+  </worldbody>
+</mujoco>
+"#,
+                table_top = crate::panda::TABLE_TOP,
+                robot = crate::panda::names::ROBOT_FRAME,
+                mount = crate::panda::names::MOUNT_FRAME,
+                mz = bz + crate::panda::MOUNT_ABOVE_BASE,
+            );
+            return s;
+        }
         // The gripper: mocap target, hand welded to it, two fingers.
         let pad_c = 0.03 - PAD_BELOW_SITE;
         let _ = write!(

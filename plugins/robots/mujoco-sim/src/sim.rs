@@ -1,5 +1,6 @@
-//! One MuJoCo model and its data for a scene: applying an action (mocap target moved, fingers
-//! commanded, [`SUBSTEPS`] physics steps), reading the state, and the physics-based stage checks
+//! One MuJoCo model and its data for a scene: applying an action (the floating hand's mocap
+//! target moved, or the Panda's `OSC_POSE` goal set; fingers commanded; [`SUBSTEPS`] physics
+//! steps), reading the state, and the physics-based stage checks
 //! (grasped = lifted between both fingers; inserted = nut around the peg, low, released).
 
 use mujoco_rs::wrappers::mj_data::MjData;
@@ -7,8 +8,10 @@ use mujoco_rs::wrappers::mj_model::MjModel;
 use mujoco_rs::wrappers::mj_model::MjtObjBase as mjtObj;
 
 use mulligan_robot::{Action, RobotError};
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
 
-use crate::scene::{FINGER_TRAVEL, HAND_START, NutShape, SUBSTEPS, SceneSpec, TABLE_HALF};
+use crate::panda::{Osc, Parts};
+use crate::scene::{Arm, FINGER_TRAVEL, HAND_START, NutShape, SUBSTEPS, SceneSpec, TABLE_HALF};
 
 /// How far the mocap target may lead the hand (m): a blocked hand does not wind the target up.
 pub const MAX_LEAD: f64 = 0.03;
@@ -45,8 +48,10 @@ pub struct WorldState {
     pub peg_height: f64,
     /// Grip site position (m).
     pub ee_pos: [f64; 3],
-    /// Grip site yaw (rad).
+    /// Grip site yaw (rad): the direction across the fingers' closing line, from above.
     pub ee_yaw: f64,
+    /// The direction the fingers point (unit, world frame; straight down is `(0, 0, −1)`).
+    pub ee_down: [f64; 3],
     /// Distance between the pads (m).
     pub width: f64,
     /// Nut centre (m).
@@ -86,16 +91,32 @@ pub struct Sim {
     nut: NutShape,
     peg_height: f64,
     nut_body: usize,
-    pad_l: usize,
-    pad_r: usize,
-    hand_body: usize,
     grip_site: usize,
     nut_qpos: usize,
-    finger_qpos: [usize; 2],
     peg_xy: [f64; 2],
-    target_pos: [f64; 3],
-    target_quat: [f64; 4],
     gripper: f64,
+    drive: Drive,
+}
+
+/// What moves the gripper, with its parts' indices and its state.
+enum Drive {
+    /// The floating hand: its body, its pads, its finger joints and the mocap target.
+    Floating {
+        hand_body: usize,
+        pads: [usize; 2],
+        finger_qpos: [usize; 2],
+        target_pos: [f64; 3],
+        target_quat: [f64; 4],
+    },
+    /// The Panda under `OSC_POSE` (boxed: the controller's state is large).
+    Panda(Box<PandaDrive>),
+}
+
+struct PandaDrive {
+    parts: Parts,
+    osc: Osc,
+    /// The dense mass matrix's buffer (nv²).
+    full_m: Vec<f64>,
 }
 
 fn id(model: &MjModel, kind: mjtObj, name: &str) -> Result<usize, RobotError> {
@@ -105,51 +126,82 @@ fn id(model: &MjModel, kind: mjtObj, name: &str) -> Result<usize, RobotError> {
 impl Sim {
     /// Compiles the scene and puts it in its initial state.
     pub fn new(spec: &SceneSpec) -> Result<Self, RobotError> {
-        let model = MjModel::from_xml_string(&spec.mjcf()).map_err(|e| RobotError::Backend(format!("MJCF: {e}")))?;
+        let model = match spec.arm {
+            Arm::Floating => {
+                MjModel::from_xml_string(&spec.mjcf()).map_err(|e| RobotError::Backend(format!("MJCF: {e}")))?
+            }
+            Arm::Panda => crate::panda::compose(&spec.mjcf(), &crate::panda::assets_dir()?)?,
+        };
         let nut_body = id(&model, mjtObj::mjOBJ_BODY, "nut")?;
-        let hand_body = id(&model, mjtObj::mjOBJ_BODY, "hand")?;
-        let pad_l = id(&model, mjtObj::mjOBJ_GEOM, "pad_l")?;
-        let pad_r = id(&model, mjtObj::mjOBJ_GEOM, "pad_r")?;
-        let grip_site = id(&model, mjtObj::mjOBJ_SITE, "grip")?;
         let qadr = |name: &str| -> Result<usize, RobotError> {
             let j = id(&model, mjtObj::mjOBJ_JOINT, name)?;
             Ok(model.jnt_qposadr()[j] as usize)
         };
         let nut_qpos = qadr("nut")?;
-        let finger_qpos = [qadr("finger_l")?, qadr("finger_r")?];
+        let (drive, grip_site) = match spec.arm {
+            Arm::Floating => (
+                Drive::Floating {
+                    hand_body: id(&model, mjtObj::mjOBJ_BODY, "hand")?,
+                    pads: [id(&model, mjtObj::mjOBJ_GEOM, "pad_l")?, id(&model, mjtObj::mjOBJ_GEOM, "pad_r")?],
+                    finger_qpos: [qadr("finger_l")?, qadr("finger_r")?],
+                    target_pos: HAND_START,
+                    target_quat: [1.0, 0.0, 0.0, 0.0],
+                },
+                id(&model, mjtObj::mjOBJ_SITE, "grip")?,
+            ),
+            Arm::Panda => {
+                let parts = Parts::find(&model)?;
+                let nv = model.ffi().nv as usize;
+                let grip = parts.grip_site;
+                // `reset` below sets the controller up at the start pose.
+                (Drive::Panda(Box::new(PandaDrive { parts, osc: Osc::idle(), full_m: vec![0.0; nv * nv] })), grip)
+            }
+        };
         let data = MjData::new(Box::new(model));
         let mut sim = Sim {
             data,
             nut: spec.nut_shape,
             peg_height: spec.peg_shape.height,
             nut_body,
-            pad_l,
-            pad_r,
-            hand_body,
             grip_site,
             nut_qpos,
-            finger_qpos,
             peg_xy: [spec.peg.x, spec.peg.y],
-            target_pos: HAND_START,
-            target_quat: [1.0, 0.0, 0.0, 0.0],
             gripper: -1.0,
+            drive,
         };
         sim.reset();
         Ok(sim)
     }
 
-    /// Back to the initial state: the model's reference pose (objects as placed, hand at
-    /// [`HAND_START`], fingers open), zero velocities, fresh solver warm-start.
+    /// Back to the initial state: the model's reference pose (objects as placed), the hand at
+    /// [`HAND_START`] (floating) or the Panda at robosuite's `init_qpos`, fingers open, zero
+    /// velocities, fresh solver warm-start.
     pub fn reset(&mut self) {
         self.data.reset();
-        self.target_pos = HAND_START;
-        self.target_quat = [1.0, 0.0, 0.0, 0.0];
         self.gripper = -1.0;
-        for q in self.finger_qpos {
-            self.data.qpos_mut()[q] = FINGER_TRAVEL;
+        match &mut self.drive {
+            Drive::Floating { finger_qpos, target_pos, target_quat, .. } => {
+                *target_pos = HAND_START;
+                *target_quat = [1.0, 0.0, 0.0, 0.0];
+                for q in *finger_qpos {
+                    self.data.qpos_mut()[q] = FINGER_TRAVEL;
+                }
+            }
+            Drive::Panda(p) => {
+                let qpos = self.data.qpos_mut();
+                for (i, &a) in p.parts.qpos.iter().enumerate() {
+                    qpos[a] = crate::panda::INIT_QPOS[i];
+                }
+                for (i, &a) in p.parts.finger_qpos.iter().enumerate() {
+                    qpos[a] = crate::panda::FINGER_OPEN[i];
+                }
+            }
         }
-        self.write_controls(self.target_pos, self.target_quat);
+        self.write_controls();
         self.data.forward();
+        if let Drive::Panda(p) = &mut self.drive {
+            p.osc = Osc::new(&self.data, &p.parts);
+        }
     }
 
     /// The underlying data (for benchmarks and checks).
@@ -167,43 +219,80 @@ impl Sim {
         self.data.step();
     }
 
-    fn write_controls(&mut self, pos: [f64; 3], quat: [f64; 4]) {
-        self.data.mocap_pos_mut()[0] = pos;
-        self.data.mocap_quat_mut()[0] = quat;
-        // Like the Franka Hand (grasp or open, no width in between): a command above 0 closes
-        // the fingers with their full force, anything else opens them.
-        let f = if self.gripper > 0.0 { 0.0 } else { FINGER_TRAVEL };
-        let ctrl = self.data.ctrl_mut();
-        ctrl[0] = f;
-        ctrl[1] = f;
+    /// The fingers' targets: like the Franka Hand (grasp or open, no width in between), a
+    /// command above 0 closes the fingers with their full force, anything else opens them.
+    fn write_controls(&mut self) {
+        let close = self.gripper > 0.0;
+        match &self.drive {
+            Drive::Floating { target_pos, target_quat, .. } => {
+                self.data.mocap_pos_mut()[0] = *target_pos;
+                self.data.mocap_quat_mut()[0] = *target_quat;
+                let f = if close { 0.0 } else { FINGER_TRAVEL };
+                let ctrl = self.data.ctrl_mut();
+                ctrl[0] = f;
+                ctrl[1] = f;
+            }
+            Drive::Panda(p) => {
+                let ctrl = self.data.ctrl_mut();
+                for (i, &a) in p.parts.finger_actuators.iter().enumerate() {
+                    ctrl[a] = if close { 0.0 } else { crate::panda::FINGER_OPEN[i] };
+                }
+            }
+        }
     }
 
-    /// Applies one (checked) action: moves the mocap target by the clamped delta (linearly over
-    /// the substeps), sets the finger targets, and steps the physics [`SUBSTEPS`] times.
+    /// Applies one (checked) action and steps the physics [`SUBSTEPS`] times. Floating: the
+    /// mocap target moves by the clamped delta, linearly over the substeps. Panda: robosuite's
+    /// `OSC_POSE` goal from the achieved pose plus the delta (each component clipped to
+    /// [`crate::panda::MAX_DELTA_POS`] / [`crate::panda::MAX_DELTA_ROT`]), the torques
+    /// recomputed at every substep.
     pub fn apply(&mut self, action: &Action) -> Result<(), RobotError> {
         action.validate()?;
-        let ee = self.ee_pos();
-        let mut pos = self.target_pos;
-        for (i, p) in pos.iter_mut().enumerate() {
-            let d = action.delta_pos[i].clamp(-STEP_POS, STEP_POS);
-            *p = (*p + d).clamp(ee[i] - MAX_LEAD, ee[i] + MAX_LEAD);
-        }
-        pos[0] = pos[0].clamp(-TABLE_HALF, TABLE_HALF);
-        pos[1] = pos[1].clamp(-TABLE_HALF, TABLE_HALF);
-        pos[2] = pos[2].clamp(TARGET_Z.0, TARGET_Z.1);
-        let r = action.delta_rot.map(|v| v.clamp(-STEP_ROT, STEP_ROT));
-        let quat = normalize(quat_mul(axis_angle(r), self.target_quat));
         self.gripper = action.gripper;
-        let (p0, q0) = (self.target_pos, self.target_quat);
-        for k in 1..=SUBSTEPS {
-            let a = k as f64 / SUBSTEPS as f64;
-            let p = [0, 1, 2].map(|i| p0[i] + a * (pos[i] - p0[i]));
-            let q = normalize([0, 1, 2, 3].map(|i| q0[i] + a * (hemi(quat, q0)[i] - q0[i])));
-            self.write_controls(p, q);
-            self.data.step();
+        self.write_controls();
+        match &mut self.drive {
+            Drive::Floating { target_pos, target_quat, .. } => {
+                let ee = self.data.site_xpos()[self.grip_site];
+                let mut pos = *target_pos;
+                for (i, p) in pos.iter_mut().enumerate() {
+                    let d = action.delta_pos[i].clamp(-STEP_POS, STEP_POS);
+                    *p = (*p + d).clamp(ee[i] - MAX_LEAD, ee[i] + MAX_LEAD);
+                }
+                pos[0] = pos[0].clamp(-TABLE_HALF, TABLE_HALF);
+                pos[1] = pos[1].clamp(-TABLE_HALF, TABLE_HALF);
+                pos[2] = pos[2].clamp(TARGET_Z.0, TARGET_Z.1);
+                let r = action.delta_rot.map(|v| v.clamp(-STEP_ROT, STEP_ROT));
+                let quat = normalize(quat_mul(axis_angle(r), *target_quat));
+                let (p0, q0) = (*target_pos, *target_quat);
+                for k in 1..=SUBSTEPS {
+                    let a = k as f64 / SUBSTEPS as f64;
+                    let p = [0, 1, 2].map(|i| p0[i] + a * (pos[i] - p0[i]));
+                    let q = normalize([0, 1, 2, 3].map(|i| q0[i] + a * (hemi(quat, q0)[i] - q0[i])));
+                    self.data.mocap_pos_mut()[0] = p;
+                    self.data.mocap_quat_mut()[0] = q;
+                    self.data.step();
+                }
+                *target_pos = pos;
+                *target_quat = quat;
+            }
+            Drive::Panda(p) => {
+                use crate::panda::{MAX_DELTA_POS, MAX_DELTA_ROT};
+                let d_pos = action.delta_pos.map(|v| v.clamp(-MAX_DELTA_POS, MAX_DELTA_POS));
+                let d_rot = action.delta_rot.map(|v| v.clamp(-MAX_DELTA_ROT, MAX_DELTA_ROT));
+                for k in 0..SUBSTEPS {
+                    self.data.step1();
+                    if k == 0 {
+                        p.osc.set_goal(&self.data, &p.parts, d_pos, d_rot);
+                    }
+                    let tau = p.osc.torques(&self.data, &p.parts, &mut p.full_m);
+                    let ctrl = self.data.ctrl_mut();
+                    for (i, &a) in p.parts.motors.iter().enumerate() {
+                        ctrl[a] = tau[i];
+                    }
+                    self.data.step2();
+                }
+            }
         }
-        self.target_pos = pos;
-        self.target_quat = quat;
         // mj_step leaves positions-dependent quantities at the start of the last step; bring
         // them to the current state so observations and contacts match `qpos`.
         self.data.forward();
@@ -213,9 +302,25 @@ impl Sim {
         Ok(())
     }
 
-    /// The mocap target: grip-site position (m) and hand orientation (w, x, y, z).
+    /// What holds the gripper.
+    pub fn arm(&self) -> Arm {
+        match self.drive {
+            Drive::Floating { .. } => Arm::Floating,
+            Drive::Panda(_) => Arm::Panda,
+        }
+    }
+
+    /// Where the gripper is being driven: the mocap target (floating: grip-site position and
+    /// hand orientation, w x y z), or the controller's goal (Panda: grip-site position and
+    /// orientation).
     pub fn target(&self) -> ([f64; 3], [f64; 4]) {
-        (self.target_pos, self.target_quat)
+        match &self.drive {
+            Drive::Floating { target_pos, target_quat, .. } => (*target_pos, *target_quat),
+            Drive::Panda(p) => {
+                let (pos, ori) = p.osc.goal();
+                ([pos.x, pos.y, pos.z], quat_of(&ori))
+            }
+        }
     }
 
     /// Grip site position (m).
@@ -223,15 +328,61 @@ impl Sim {
         self.data.site_xpos()[self.grip_site]
     }
 
-    /// The hand's orientation (w, x, y, z).
+    /// The gripper's orientation (w, x, y, z): the floating hand's body, or the Panda's grip
+    /// site (robosuite's `eef_quat`).
     pub fn ee_quat(&self) -> [f64; 4] {
-        self.data.xquat()[self.hand_body]
+        match &self.drive {
+            Drive::Floating { hand_body, .. } => self.data.xquat()[*hand_body],
+            Drive::Panda(_) => quat_of(&Matrix3::from_row_slice(&self.data.site_xmat()[self.grip_site])),
+        }
     }
 
-    /// Distance between the pads (m).
+    /// The yaw of the gripper seen from above (rad): the direction across its closing line
+    /// (the floating hand's local `x`; the Panda grip site's local `y`).
+    pub fn ee_yaw(&self) -> f64 {
+        match &self.drive {
+            Drive::Floating { .. } => yaw_of(self.ee_quat()),
+            Drive::Panda(_) => {
+                let r = self.data.site_xmat()[self.grip_site];
+                r[4].atan2(r[1])
+            }
+        }
+    }
+
+    /// The direction the fingers point (unit, world frame): the floating hand's `−z`, the Panda
+    /// grip site's `z`.
+    pub fn ee_down(&self) -> [f64; 3] {
+        match &self.drive {
+            Drive::Floating { hand_body, .. } => {
+                let r = self.data.xmat()[*hand_body];
+                [-r[2], -r[5], -r[8]]
+            }
+            Drive::Panda(_) => {
+                let r = self.data.site_xmat()[self.grip_site];
+                [r[2], r[5], r[8]]
+            }
+        }
+    }
+
+    /// Distance between the fingers (m): the two slides' travel (floating: 0 closed, 80 mm
+    /// open; Panda: robosuite's `gripper_qpos[0] − gripper_qpos[1]`, 0 … 80 mm).
     pub fn width(&self) -> f64 {
         let q = self.data.qpos();
-        q[self.finger_qpos[0]] + q[self.finger_qpos[1]]
+        match &self.drive {
+            Drive::Floating { finger_qpos, .. } => q[finger_qpos[0]] + q[finger_qpos[1]],
+            Drive::Panda(p) => q[p.parts.finger_qpos[0]] - q[p.parts.finger_qpos[1]],
+        }
+    }
+
+    /// Which finger (0, 1) a geom belongs to, if any.
+    fn finger_of(&self, geom: usize) -> Option<usize> {
+        match &self.drive {
+            Drive::Floating { pads, .. } => pads.iter().position(|&p| p == geom),
+            Drive::Panda(p) => {
+                let body = *self.data.model().geom_bodyid().get(geom)? as usize;
+                p.parts.finger_bodies.iter().position(|f| f.contains(&body))
+            }
+        }
     }
 
     /// Nut centre and orientation (w, x, y, z).
@@ -249,17 +400,18 @@ impl Sim {
     pub fn pinched(&self) -> bool {
         let m = self.data.model();
         let body = m.geom_bodyid();
-        let (mut l, mut r) = (false, false);
+        let mut touching = [false; 2];
         for c in self.data.contact() {
             let (g1, g2) = (c.geom[0] as usize, c.geom[1] as usize);
             for (a, b) in [(g1, g2), (g2, g1)] {
-                if body.get(b).is_some_and(|&bb| bb as usize == self.nut_body) {
-                    l |= a == self.pad_l;
-                    r |= a == self.pad_r;
+                if body.get(b).is_some_and(|&bb| bb as usize == self.nut_body)
+                    && let Some(f) = self.finger_of(a)
+                {
+                    touching[f] = true;
                 }
             }
         }
-        l && r
+        touching == [true, true]
     }
 
     /// The state snapshot.
@@ -269,7 +421,8 @@ impl Sim {
             nut: self.nut,
             peg_height: self.peg_height,
             ee_pos: self.ee_pos(),
-            ee_yaw: yaw_of(self.ee_quat()),
+            ee_yaw: self.ee_yaw(),
+            ee_down: self.ee_down(),
             width: self.width(),
             nut_pos,
             nut_yaw: yaw_of(nq),
@@ -324,6 +477,13 @@ impl Sim {
 pub fn yaw_of(q: [f64; 4]) -> f64 {
     let [w, x, y, z] = q;
     (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+}
+
+/// The unit quaternion (w, x, y, z; `w ≥ 0`) of a rotation matrix.
+fn quat_of(r: &Matrix3<f64>) -> [f64; 4] {
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*r));
+    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
+    if w < 0.0 { [-w, -x, -y, -z] } else { [w, x, y, z] }
 }
 
 fn axis_angle(r: [f64; 3]) -> [f64; 4] {

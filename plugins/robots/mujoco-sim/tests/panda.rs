@@ -1,0 +1,156 @@
+//! The Panda (#18 parts 1, 2, 5): composed from robosuite 1.5.2's own files with the joint and
+//! actuator limits they declare, mounted and posed where robosuite puts it for
+//! `NutAssemblySquare`, driven by `OSC_POSE`, and the scripted expert completing both SQUARE
+//! scenes through it.
+
+mod common;
+
+use common::states;
+use mujoco_rs::wrappers::mj_model::MjtObjBase;
+use mulligan_mujoco_sim::panda::{self, names};
+use mulligan_mujoco_sim::scene::{Arm, SceneSpec};
+use mulligan_mujoco_sim::sim::Sim;
+use mulligan_mujoco_sim::{SimConfig, SimRobot};
+use mulligan_robot::{Action, EpisodePurpose, Robot};
+use mulligan_task_sdk::Task;
+use mulligan_task_square::{SquareBroad, SquareNarrow};
+
+fn panda_sim() -> Sim {
+    let (_, placement) = states(&SquareNarrow, 1, 1).remove(0);
+    Sim::new(&SceneSpec::from_placement(&placement).unwrap().with_arm(Arm::Panda)).expect("the Panda scene")
+}
+
+/// `name="NAME" … ATTR="a b"` of an element in an MJCF file, read as text.
+fn attr_pair(xml: &str, name: &str, attr: &str) -> [f64; 2] {
+    let line = xml.lines().find(|l| l.contains(&format!("name=\"{name}\""))).unwrap_or_else(|| panic!("{name}"));
+    let at = line.find(&format!(" {attr}=\"")).unwrap_or_else(|| panic!("{name} has no {attr}")) + attr.len() + 3;
+    let v: Vec<f64> = line[at..].split('"').next().unwrap().split_whitespace().map(|x| x.parse().unwrap()).collect();
+    [v[0], v[1]]
+}
+
+#[test]
+fn the_panda_is_robosuites_model_mounted_where_robosuite_mounts_it() {
+    let sim = panda_sim();
+    let data = sim.data();
+    let model = data.model();
+    let assets = panda::assets_dir().unwrap();
+    let robot = std::fs::read_to_string(assets.join(panda::FILES[0])).unwrap();
+    let gripper = std::fs::read_to_string(assets.join(panda::FILES[2])).unwrap();
+    let find = |kind, name: &str| model.name_to_id(kind, name).unwrap_or_else(|| panic!("no {name}"));
+    // Joint and actuator limits as the files declare them.
+    for (k, joint) in names::JOINTS.iter().enumerate() {
+        let j = find(MjtObjBase::mjOBJ_JOINT, joint);
+        assert_eq!(model.jnt_range()[j], attr_pair(&robot, &format!("joint{}", k + 1), "range"), "{joint}");
+        let a = find(MjtObjBase::mjOBJ_ACTUATOR, names::MOTORS[k]);
+        assert_eq!(model.actuator_ctrlrange()[a], attr_pair(&robot, &format!("torq_j{}", k + 1), "ctrlrange"));
+    }
+    for k in 0..2 {
+        let j = find(MjtObjBase::mjOBJ_JOINT, names::FINGERS[k]);
+        assert_eq!(model.jnt_range()[j], attr_pair(&gripper, &format!("finger_joint{}", k + 1), "range"));
+        let a = find(MjtObjBase::mjOBJ_ACTUATOR, names::FINGER_ACTUATORS[k]);
+        assert_eq!(
+            model.actuator_ctrlrange()[a],
+            attr_pair(&gripper, &format!("gripper_finger_joint{}", k + 1), "ctrlrange")
+        );
+    }
+    // robosuite's base: (−0.56, 0, 0.912) in its world, the table top at 0.82.
+    let base = data.xpos()[find(MjtObjBase::mjOBJ_BODY, "robot0_base")];
+    for (a, b) in base.iter().zip([-0.56, 0.0, 0.912 - panda::TABLE_TOP]) {
+        assert!((a - b).abs() < 1e-12, "base at {base:?}");
+    }
+    // The mount's pedestal reaches the floor, 0.82 m below the table top.
+    let mount = data.xpos()[find(MjtObjBase::mjOBJ_BODY, "fixed_mount0_base")];
+    assert!((mount[2] - (0.912 + 0.01 - panda::TABLE_TOP)).abs() < 1e-12, "mount at {mount:?}");
+    // At init_qpos the grip site is where robosuite's Panda starts (MuJoCo 3.17 on robosuite's
+    // files: (−0.1028, 0, 1.0110) in robosuite's world), fingers pointing down 7.3° off vertical,
+    // closing along the world's y.
+    let ee = sim.ee_pos();
+    for (a, b) in ee.iter().zip([-0.1028, 0.0, 1.0110 - panda::TABLE_TOP]) {
+        assert!((a - b).abs() < 1e-4, "grip site at {ee:?}");
+    }
+    assert!((sim.ee_down()[2] + 0.9919).abs() < 1e-4 && sim.ee_yaw().abs() < 1e-3, "{:?}", sim.ee_down());
+    assert!((sim.width() - 0.08).abs() < 1e-12);
+    let j = find(MjtObjBase::mjOBJ_JOINT, names::FINGERS[0]);
+    assert!((data.xaxis()[j][1].abs() - 1.0).abs() < 1e-3, "finger axis {:?}", data.xaxis()[j]);
+}
+
+fn step(sim: &mut Sim, pos: [f64; 3], rot: [f64; 3], gripper: f64) {
+    sim.apply(&Action { delta_pos: pos, delta_rot: rot, gripper }).expect("step");
+}
+
+#[test]
+fn osc_pose_holds_the_pose_moves_along_the_delta_and_turns_about_it() {
+    let mut sim = panda_sim();
+    let start = sim.ee_pos();
+    for _ in 0..40 {
+        step(&mut sim, [0.0; 3], [0.0; 3], -1.0);
+    }
+    let held = sim.ee_pos();
+    let drift = (0..3).map(|i| (held[i] - start[i]).powi(2)).sum::<f64>().sqrt();
+    assert!(drift < 2e-3, "zero deltas for 2 s moved the grip site {drift} m");
+    // +x for 20 steps: the hand moves along +x, a quarter of each delta per step (the goal is
+    // set from the achieved pose), and hardly sideways.
+    for _ in 0..20 {
+        step(&mut sim, [0.02, 0.0, 0.0], [0.0; 3], -1.0);
+    }
+    let moved = sim.ee_pos();
+    let dx = moved[0] - held[0];
+    assert!((0.05..0.2).contains(&dx), "moved {dx} m along x for 20 × 2 cm");
+    assert!((moved[1] - held[1]).abs() < 0.01 * dx.max(0.01) && (moved[2] - held[2]).abs() < 0.1 * dx, "{moved:?}");
+    // A yaw delta turns the fingers about the world's z, the way the delta says.
+    let yaw = sim.ee_yaw();
+    for _ in 0..10 {
+        step(&mut sim, [0.0; 3], [0.0, 0.0, 0.2], -1.0);
+    }
+    let turned = sim.ee_yaw() - yaw;
+    assert!((0.2..2.0).contains(&turned), "turned {turned} rad for 10 × 0.2");
+    // The controller's goal is the achieved pose plus the last delta.
+    let (goal, _) = sim.target();
+    assert!((goal[0] - sim.ee_pos()[0]).abs() < 0.01, "{goal:?}");
+    // Closing with nothing between the fingers closes them.
+    for _ in 0..10 {
+        step(&mut sim, [0.0; 3], [0.0; 3], 1.0);
+    }
+    assert!(sim.width() < 0.005, "width {}", sim.width());
+}
+
+#[test]
+fn the_same_actions_give_the_same_trajectory_bit_for_bit() {
+    let run = || {
+        let mut sim = panda_sim();
+        for k in 0..15 {
+            let s = f64::from(k);
+            step(&mut sim, [0.01 * s.sin(), 0.01 * s.cos(), -0.005], [0.0, 0.0, 0.05], if k > 10 { 1.0 } else { -1.0 });
+        }
+        sim.qpos().to_vec()
+    };
+    assert_eq!(run(), run());
+}
+
+/// The expert alone from `count` Sobol states of `task`: the indices it failed.
+fn expert_failures(task: &impl Task, count: u32) -> Vec<usize> {
+    let mut robot = SimRobot::new(SimConfig { seed: 1, arm: Arm::Panda, ..SimConfig::default() });
+    let mut failed = Vec::new();
+    for (i, (_, placement)) in states(task, 1, count).into_iter().enumerate() {
+        robot.reset(&placement, EpisodePurpose::Demo).unwrap();
+        while !robot.step(None).unwrap().done {}
+        if !robot.outcome().success {
+            failed.push(i);
+        }
+    }
+    failed
+}
+
+#[test]
+fn the_expert_completes_square_narrow_through_the_panda() {
+    // The full sweep (500 states of each scene) is `cargo run --release --example expert_sweep
+    // -- --arm panda`; docs/results.md has its numbers.
+    let failed = expert_failures(&SquareNarrow, 16);
+    assert!(failed.is_empty(), "the expert failed SQUARE-NARROW on the Panda from states {failed:?}");
+}
+
+#[test]
+fn the_expert_completes_most_of_square_broad_through_the_panda() {
+    let failed = expert_failures(&SquareBroad, 16);
+    assert!(failed.len() <= 4, "the expert failed SQUARE-BROAD on the Panda from states {failed:?}");
+}
