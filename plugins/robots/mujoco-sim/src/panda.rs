@@ -5,7 +5,8 @@
 //! this repository): `robots/panda/robot.xml` (prefix `robot0_`), `bases/rethink_mount.xml`
 //! (`fixed_mount0_`) and `grippers/panda_gripper.xml` (`gripper0_right_`, attached to
 //! `robot0_right_hand`), each loaded as a specification from its file so its meshes resolve, and
-//! attached into the scene's frames with MuJoCo's `mjs_attach`. The base sits where robosuite
+//! attached into the scene's frames with MuJoCo's `mjs_attach`; the arm's joints get the
+//! armature and friction loss robosuite's Python adds to the file's joints. The base sits where robosuite
 //! mounts it for a 0.8 m table: robosuite's `(−0.56, 0, 0.912)`, which is `(−0.56, 0, 0.092)` in
 //! the table frame of [`crate::scene`]. Joint and actuator limits are the model's.
 //!
@@ -54,6 +55,9 @@ pub const INIT_QPOS: [f64; 7] = [
     std::f64::consts::PI - 0.2,
     std::f64::consts::FRAC_PI_4,
 ];
+
+/// The friction loss robosuite gives each arm joint (N·m).
+pub const ARM_FRICTIONLOSS: f64 = 0.1;
 
 /// robosuite's `OSC_POSE` output limits: a full action moves the goal 5 cm and 0.5 rad.
 pub const MAX_DELTA_POS: f64 = 0.05;
@@ -149,6 +153,14 @@ pub fn compose(scene_xml: &str, assets: &Path) -> Result<MjModel, RobotError> {
     let mut mount = load(assets, FILES[1])?;
     let mut gripper = load(assets, FILES[2])?;
     let missing = |n: &str| RobotError::Backend(format!("the Panda scene has no {n:?}"));
+    // What robosuite's `RobotModel` adds to robot.xml's joints in Python (robot_model.py:75-80):
+    // friction loss 0.1 and armature 5/(i+1) on the arm's joints (their damping is the file's).
+    for i in 0..7 {
+        let name = format!("joint{}", i + 1);
+        let joint = robot.joint_mut(&name).ok_or_else(|| missing(&name))?;
+        joint.set_frictionloss(ARM_FRICTIONLOSS);
+        joint.set_armature(5.0 / (i as f64 + 1.0));
+    }
     spec.frame_mut(names::ROBOT_FRAME)
         .ok_or_else(|| missing(names::ROBOT_FRAME))?
         .attach_by_deep_copy(&mut robot, "robot0_", "")

@@ -302,6 +302,19 @@ impl Sim {
         Ok(())
     }
 
+    /// The grip site's orientation matrix (row-major, world frame).
+    pub fn grip_matrix(&self) -> [f64; 9] {
+        self.data.site_xmat()[self.grip_site]
+    }
+
+    /// The Panda's seven arm joints (rad); `None` for the floating hand.
+    pub fn arm_joints(&self) -> Option<[f64; 7]> {
+        match &self.drive {
+            Drive::Floating { .. } => None,
+            Drive::Panda(p) => Some(p.parts.qpos.map(|a| self.data.qpos()[a])),
+        }
+    }
+
     /// What holds the gripper.
     pub fn arm(&self) -> Arm {
         match self.drive {

@@ -154,3 +154,50 @@ fn the_expert_completes_most_of_square_broad_through_the_panda() {
     let failed = expert_failures(&SquareBroad, 16);
     assert!(failed.len() <= 4, "the expert failed SQUARE-BROAD on the Panda from states {failed:?}");
 }
+
+/// robosuite 1.5.2 itself (`fixtures/gen_robosuite_osc.py`: its NutAssemblySquare Panda under its
+/// OSC_POSE, on MuJoCo 3.17 as here) driven by 60 actions through free space, and the same
+/// actions on the composed Panda: the grip site's paths agree to within [`PATH_TOLERANCE`], its
+/// orientation and the joints to within 1e-5.
+#[test]
+fn osc_pose_follows_robosuites_own_controller() {
+    let fixture: serde_json::Value =
+        serde_json::from_str(include_str!("../fixtures/robosuite_osc.json")).expect("the robosuite fixture");
+    let v = |x: &serde_json::Value| -> Vec<f64> { x.as_array().unwrap().iter().map(|a| a.as_f64().unwrap()).collect() };
+    let mut sim = panda_sim();
+    let start = v(&fixture["start"]["ee_pos"]);
+    let up = fixture["table_top"].as_f64().unwrap();
+    let ours = sim.ee_pos();
+    for i in 0..3 {
+        assert!((ours[i] + if i == 2 { up } else { 0.0 } - start[i]).abs() < 1e-12, "start {ours:?} vs {start:?}");
+    }
+    let (mut worst_pos, mut worst_q, mut worst_r) = (0.0f64, 0.0f64, 0.0f64);
+    for (a, want) in fixture["actions"].as_array().unwrap().iter().zip(fixture["steps"].as_array().unwrap()) {
+        let a = v(a);
+        let action = Action {
+            delta_pos: [a[0], a[1], a[2]].map(|x| x * panda::MAX_DELTA_POS),
+            delta_rot: [a[3], a[4], a[5]].map(|x| x * panda::MAX_DELTA_ROT),
+            gripper: a[6],
+        };
+        sim.apply(&action).unwrap();
+        let (pos, q) = (v(&want["ee_pos"]), v(&want["qpos"]));
+        let ee = sim.ee_pos();
+        let e = (0..3).map(|i| (ee[i] + if i == 2 { up } else { 0.0 } - pos[i]).powi(2)).sum::<f64>().sqrt();
+        worst_pos = worst_pos.max(e);
+        let joints = sim.arm_joints().unwrap();
+        worst_q = worst_q.max((0..7).map(|i| (joints[i] - q[i]).abs()).fold(0.0, f64::max));
+        let mat = v(&want["ee_mat"]);
+        let ours = sim.grip_matrix();
+        worst_r = worst_r.max((0..9).map(|i| (ours[i] - mat[i]).abs()).fold(0.0, f64::max));
+    }
+    println!(
+        "robosuite vs ours over 60 steps: grip site {worst_pos:.3e} m, its orientation {worst_r:.3e}, joints {worst_q:.3e} rad"
+    );
+    assert!(worst_pos < PATH_TOLERANCE, "grip site {worst_pos} m from robosuite's");
+    assert!(worst_r < 1e-5 && worst_q < 1e-5, "orientation {worst_r}, joints {worst_q} rad from robosuite's");
+}
+
+/// How far the composed Panda's grip site may be from robosuite's over the fixture's path (m):
+/// both run MuJoCo 3.17 on the same files, so only the order of floating-point sums differs
+/// (measured: 1.7e-8 m, joints 1.6e-7 rad over the 60 steps).
+const PATH_TOLERANCE: f64 = 1e-6;
