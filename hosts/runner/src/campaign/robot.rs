@@ -175,7 +175,7 @@ impl Robots {
         let horizon = self.horizon;
         match &mut self.kind {
             Kind::Sim { arm, cameras } => Ok(Box::new(
-                SimRobot::new(SimConfig { seed, horizon, arm: *arm, ..SimConfig::default() })
+                SimRobot::new(SimConfig { seed, horizon, ..SimConfig::for_arm(*arm) })
                     .with_cameras(cameras.clone())
                     .or_other(|| "sim.cameras")?,
             )),

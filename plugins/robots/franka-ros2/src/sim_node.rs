@@ -229,7 +229,7 @@ impl Scene {
             step: 0,
             stages: Stages::default(),
             expert: Expert::new(Style::sample(seed)),
-            gate: Gate::new(config.sim.gate, [spec.nut.x, spec.nut.y]),
+            gate: Gate::new(config.sim.gate, [spec.nut.x, spec.nut.y], seed),
             done: false,
             operator_was_active: false,
             last_target: None,

@@ -32,7 +32,7 @@ fn main() {
             continue;
         }
         let points = sobol(&info.space, seed, 0, states).unwrap_or_else(|e| fail(&format!("sobol: {e}")));
-        let mut robot = SimRobot::new(SimConfig { seed: u64::from(seed), arm, ..SimConfig::default() });
+        let mut robot = SimRobot::new(SimConfig { seed: u64::from(seed), ..SimConfig::for_arm(arm) });
         let (mut ok, mut steps) = (0u32, 0u64);
         let started = std::time::Instant::now();
         for (i, state) in points.iter().enumerate() {

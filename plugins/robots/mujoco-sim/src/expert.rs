@@ -112,6 +112,9 @@ impl Expert {
             // down × (0, 0, −1): the axis that turns the fingers towards straight down.
             a.delta_rot =
                 [a.delta_rot[0] - PANDA_LEVEL * dy, a.delta_rot[1] + PANDA_LEVEL * dx, a.delta_rot[2] * PANDA_GAIN];
+            // Within what robosuite's OSC_POSE maps a full action to.
+            a.delta_pos = a.delta_pos.map(|v| v.clamp(-crate::panda::MAX_DELTA_POS, crate::panda::MAX_DELTA_POS));
+            a.delta_rot = a.delta_rot.map(|v| v.clamp(-crate::panda::MAX_DELTA_ROT, crate::panda::MAX_DELTA_ROT));
         }
         a
     }

@@ -13,7 +13,12 @@
 //! neither held nor around the peg (a drop); `insert` is lost when the nut leaves the peg's base.
 //! An episode ends when `insert` is reached, or after [`SimConfig::horizon`] steps.
 //!
-//! **Observation layout** ([`SimRobot::observation_layout`]): `ee.{x,y,z}` (grip site, m),
+//! **Observation layout** ([`SimRobot::observation_layout`]). The Panda's is robomimic's
+//! low-dimensional Square: `ee.{x,y,z}` (grip site), `ee.{qw,qx,qy,qz}` (the hand body,
+//! robosuite's `eef_quat`), `gripper.{q0,q1}` (the finger joints), then for each object of the
+//! placement `NAME.{x,y,z,qw,qx,qy,qz}`, and for the nut also its pose in the end effector's frame
+//! `NAME.to_ee.{x,y,z,qw,qx,qy,qz}` (robomimic's `object` key); nothing else. The floating
+//! hand's: `ee.{x,y,z}` (grip site, m),
 //! `ee.{qw,qx,qy,qz}` (hand orientation), `gripper.width` (m between the pads),
 //! `gripper.command` (last command, −1 open … 1 closed), then for each object of the placement,
 //! in its order, `NAME.{x,y,z,qw,qx,qy,qz}` (the nut's centre; the peg's axis at the table),
@@ -44,6 +49,9 @@ use crate::operator::{Decision, Gate, GateConfig};
 use crate::scene::{Arm, ObjectRole, SUBSTEPS, SceneSpec, TIMESTEP};
 use crate::sim::{Sim, WorldState};
 
+/// Salt of the operator's random stream (reaction times, imperfect corrections).
+const OPERATOR_SALT: u64 = 0x6f70_6572_6174_6f72;
+
 /// Stage index of `grasp`.
 pub const STAGE_GRASP: u32 = 0;
 /// Stage index of `insert`.
@@ -71,10 +79,17 @@ pub struct SimConfig {
     pub seed: u64,
     /// Control steps before an episode is cut off (400 = 20 s).
     pub horizon: u64,
-    /// The operator's thresholds.
+    /// The operator's thresholds ([`GateConfig::for_arm`] is each arm's operator).
     pub gate: GateConfig,
     /// What holds the gripper.
     pub arm: Arm,
+}
+
+impl SimConfig {
+    /// The defaults for `arm`: its operator ([`GateConfig::for_arm`]).
+    pub fn for_arm(arm: Arm) -> Self {
+        SimConfig { arm, gate: GateConfig::for_arm(arm), ..SimConfig::default() }
+    }
 }
 
 impl Default for SimConfig {
@@ -152,19 +167,26 @@ pub struct CameraFrame {
     pub rgb: Vec<u8>,
 }
 
-/// The observation layout for a scene's object names.
-pub fn observation_layout(objects: &[(String, ObjectRole)]) -> Vec<String> {
-    let mut names: Vec<String> =
-        ["ee.x", "ee.y", "ee.z", "ee.qw", "ee.qx", "ee.qy", "ee.qz", "gripper.width", "gripper.command"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
-    for (name, _) in objects {
-        for f in ["x", "y", "z", "qw", "qx", "qy", "qz"] {
-            names.push(format!("{name}.{f}"));
+/// The observation layout for a scene's object names and its arm: the floating hand's (its
+/// features included), or robomimic's low-dimensional Square for the Panda.
+pub fn observation_layout(objects: &[(String, ObjectRole)], arm: Arm) -> Vec<String> {
+    let robot: &[&str] = match arm {
+        Arm::Floating => {
+            &["ee.x", "ee.y", "ee.z", "ee.qw", "ee.qx", "ee.qy", "ee.qz", "gripper.width", "gripper.command"]
+        }
+        Arm::Panda => &["ee.x", "ee.y", "ee.z", "ee.qw", "ee.qx", "ee.qy", "ee.qz", "gripper.q0", "gripper.q1"],
+    };
+    let mut names: Vec<String> = robot.iter().map(|s| s.to_string()).collect();
+    let pose = ["x", "y", "z", "qw", "qx", "qy", "qz"];
+    for (name, role) in objects {
+        names.extend(pose.iter().map(|f| format!("{name}.{f}")));
+        if arm == Arm::Panda && *role == ObjectRole::Nut {
+            names.extend(pose.iter().map(|f| format!("{name}.to_ee.{f}")));
         }
     }
-    names.extend(sim::FEATURES.iter().map(|s| s.to_string()));
+    if arm == Arm::Floating {
+        names.extend(sim::FEATURES.iter().map(|s| s.to_string()));
+    }
     names
 }
 
@@ -183,7 +205,7 @@ impl SimRobot {
             stages: Stages::default(),
             events: Vec::new(),
             expert: Expert::new(Style::NOMINAL),
-            gate: Gate::new(config.gate, [0.0, 0.0]),
+            gate: Gate::new(config.gate, [0.0, 0.0], 0),
             operator_events: Vec::new(),
             done: true,
             camera_specs: Vec::new(),
@@ -288,8 +310,11 @@ impl Robot for SimRobot {
             }
         }
         self.roles = spec.names.iter().map(|(_, r)| *r).collect();
-        self.layout = observation_layout(&spec.names);
-        self.gate = Gate::new(self.config.gate, [spec.nut.x, spec.nut.y]);
+        self.layout = observation_layout(&spec.names, spec.arm);
+        // The operator's own stream (reaction times, imperfect corrections), apart from the
+        // expert's style.
+        let operator_seed = mix64(self.config.seed ^ mix64(self.episodes) ^ OPERATOR_SALT);
+        self.gate = Gate::new(self.config.gate, [spec.nut.x, spec.nut.y], operator_seed);
         self.spec = Some(spec);
         self.purpose = purpose;
         self.expert =
@@ -306,10 +331,12 @@ impl Robot for SimRobot {
     }
 
     fn observe(&self) -> Result<Observation, RobotError> {
-        let mut values = Vec::with_capacity(9 + 7 * self.roles.len() + sim::FEATURES.len());
+        let mut values = Vec::with_capacity(self.layout.len());
         let sim = self.sim()?;
         sim.observe_into(&mut values, &self.roles);
-        sim.features_into(&mut values);
+        if sim.arm() == Arm::Floating {
+            sim.features_into(&mut values);
+        }
         Ok(Observation { time: self.time(), values })
     }
 
@@ -328,6 +355,12 @@ impl Robot for SimRobot {
         let w = self.sim()?.world();
         let source = self.controller();
         let action = match source {
+            // Corrections (the operator taking over a collection episode) are imperfect as the
+            // gate says; demonstrations are the expert's.
+            FrameSource::Human if self.purpose == EpisodePurpose::Collection => {
+                let a = self.expert.act(&w);
+                self.gate.imperfect(a)
+            }
             FrameSource::Human => self.expert.act(&w),
             FrameSource::Policy => match policy {
                 Some(a) => {

@@ -9,14 +9,31 @@
 //! - **Hand back** once on track: a stage beyond the one held at the takeover is reached and
 //!   held (or, for a deviation while holding the nut, the end effector is back in the safe region
 //!   with the nut held), after at least [`GateConfig::min_operator_steps`].
-//! - **Counterfactual** after a big mistake — failure at the earliest stage (a takeover before
-//!   stage 0 was ever reached) or a drop: the operator keeps control and completes the task (the
-//!   correction), then asks for a counterfactual demonstration from the same initial state. A
-//!   small mistake (stalled or off course while holding the nut) gets a correction only.
+//! - **Counterfactual** after a big mistake: the operator keeps control and completes the task
+//!   (the correction), then asks for a counterfactual demonstration from the same initial state.
+//!   What counts as big is [`GateConfig::counterfactual`]: [`CounterfactualRule::EarliestStage`]
+//!   (the floating hand's operator: a takeover before the first grasp, or a drop) or
+//!   [`CounterfactualRule::BigMistake`] (the paper's, Sec. 3.1, the Panda's operator: only the
+//!   nut dropped or lost after the grasp; a stall or a misalignment gets a correction only).
+//! - **Reaction** ([`GateConfig::reaction_steps`]): the operator takes over a seeded number of
+//!   control steps after the trouble began, the policy acting meanwhile (none for the floating
+//!   hand's operator).
 
+use mulligan_core::rng::SplitMix64;
 use mulligan_robot::FrameSource;
 
+use crate::scene::Arm;
 use crate::sim::WorldState;
+
+/// What makes a takeover's mistake big enough for a counterfactual demonstration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CounterfactualRule {
+    /// A takeover before the first grasp (of any kind), or a drop.
+    EarliestStage,
+    /// The nut dropped, or lost (pushed off its place) after the grasp; never a stall or a
+    /// deviation before the grasp.
+    BigMistake,
+}
 
 /// The operator's thresholds.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -29,6 +46,14 @@ pub struct GateConfig {
     pub push_limit: f64,
     /// Fewest operator steps in an intervention.
     pub min_operator_steps: u64,
+    /// When a counterfactual demonstration is due.
+    pub counterfactual: CounterfactualRule,
+    /// The operator's reaction time: control steps between the trouble and the takeover, drawn
+    /// uniformly from `[lo, hi]` for each takeover (`[0, 0]`: at once).
+    pub reaction_steps: [u64; 2],
+    /// How far off the operator's corrections are: each step's translation gets seeded Gaussian
+    /// noise of this standard deviation (m; 0: the expert's exact actions).
+    pub correction_noise: f64,
 }
 
 impl Default for GateConfig {
@@ -38,6 +63,26 @@ impl Default for GateConfig {
             safe_box: [-0.35, 0.38, -0.38, 0.38, 0.32],
             push_limit: 0.04,
             min_operator_steps: 6,
+            counterfactual: CounterfactualRule::EarliestStage,
+            reaction_steps: [0, 0],
+            correction_noise: 0.0,
+        }
+    }
+}
+
+impl GateConfig {
+    /// The operator of `arm`'s scenes: the floating hand keeps the one its committed studies ran
+    /// with ([`GateConfig::default`]); the Panda's is the paper's: counterfactuals only after a
+    /// big mistake, a reaction time of 0.15–0.5 s (3–10 steps) and corrections 2 mm off per step.
+    pub fn for_arm(arm: Arm) -> Self {
+        match arm {
+            Arm::Floating => GateConfig::default(),
+            Arm::Panda => GateConfig {
+                counterfactual: CounterfactualRule::BigMistake,
+                reaction_steps: [3, 10],
+                correction_noise: 0.002,
+                ..GateConfig::default()
+            },
         }
     }
 }
@@ -78,11 +123,15 @@ pub struct Gate {
     ever_grasped: bool,
     counterfactual: bool,
     nut_start: [f64; 2],
+    rng: SplitMix64,
+    /// The trouble seen, and the steps left before the operator reacts to it.
+    pending: Option<(Takeover, u64)>,
 }
 
 impl Gate {
-    /// A gate for an episode whose nut starts at `nut_start`; the policy starts in control.
-    pub fn new(config: GateConfig, nut_start: [f64; 2]) -> Self {
+    /// A gate for an episode whose nut starts at `nut_start`; the policy starts in control;
+    /// reaction times are drawn from `seed`.
+    pub fn new(config: GateConfig, nut_start: [f64; 2], seed: u64) -> Self {
         Gate {
             config,
             controller: FrameSource::Policy,
@@ -94,7 +143,27 @@ impl Gate {
             ever_grasped: false,
             counterfactual: false,
             nut_start,
+            rng: SplitMix64::new(seed),
+            pending: None,
         }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &GateConfig {
+        &self.config
+    }
+
+    /// `action` as the operator's hands give it in a correction: the translation off by
+    /// [`GateConfig::correction_noise`] (seeded Gaussian per axis; unchanged when it is 0).
+    pub fn imperfect(&mut self, mut action: mulligan_robot::Action) -> mulligan_robot::Action {
+        let sigma = self.config.correction_noise;
+        if sigma > 0.0 {
+            for d in &mut action.delta_pos {
+                let limit = mulligan_robot::MAX_DELTA_POS;
+                *d = (*d + sigma * gaussian(&mut self.rng)).clamp(-limit, limit);
+            }
+        }
+        action
     }
 
     /// Who is in control.
@@ -128,7 +197,11 @@ impl Gate {
                 let pushed = !self.ever_grasped
                     && (w.nut_pos[0] - self.nut_start[0]).hypot(w.nut_pos[1] - self.nut_start[1])
                         > self.config.push_limit;
-                let reason = if dropped {
+                let lost = self.ever_grasped
+                    && !w.pinched
+                    && !w.on_peg()
+                    && (w.nut_pos[0] - w.peg_xy[0]).hypot(w.nut_pos[1] - w.peg_xy[1]) > self.config.push_limit;
+                let seen = if dropped {
                     Some(Takeover::Dropped)
                 } else if !(x0..=x1).contains(&x) || !(y0..=y1).contains(&y) || z > z1 || pushed {
                     Some(Takeover::Deviated)
@@ -137,15 +210,37 @@ impl Gate {
                 } else {
                     None
                 };
+                // The operator reacts a while after the trouble began (the policy still acting).
+                let reason = match (self.pending, seen) {
+                    (Some((reason, 0)), _) => Some(reason),
+                    (Some((reason, left)), _) => {
+                        self.pending = Some((reason, left - 1));
+                        None
+                    }
+                    (None, Some(reason)) => {
+                        let [lo, hi] = self.config.reaction_steps;
+                        let delay = if hi > lo { lo + self.rng.below(hi - lo + 1) } else { lo };
+                        if delay == 0 {
+                            Some(reason)
+                        } else {
+                            self.pending = Some((reason, delay - 1));
+                            None
+                        }
+                    }
+                    (None, None) => None,
+                };
                 let Some(reason) = reason else { return Decision::Keep };
+                self.pending = None;
                 self.controller = FrameSource::Human;
                 self.takeover = Some(reason);
                 self.takeover_progress = progress;
                 self.operator_steps = 0;
-                // Sec. 3.1: failure at the earliest stage, or a drop, is a big mistake.
-                if reason == Takeover::Dropped || !self.ever_grasped {
-                    self.counterfactual = true;
-                }
+                self.counterfactual |= match self.config.counterfactual {
+                    // Failure at the earliest stage, or a drop.
+                    CounterfactualRule::EarliestStage => reason == Takeover::Dropped || !self.ever_grasped,
+                    // Sec. 3.1: only a big mistake, the nut dropped or lost after the grasp.
+                    CounterfactualRule::BigMistake => reason == Takeover::Dropped || lost,
+                };
                 Decision::TakeOver(reason)
             }
             FrameSource::Human => {
@@ -171,4 +266,11 @@ impl Gate {
             }
         }
     }
+}
+
+/// A standard normal draw (Box–Muller).
+fn gaussian(rng: &mut SplitMix64) -> f64 {
+    let u = 1.0 - rng.next_f64();
+    let v = rng.next_f64();
+    (-2.0 * u.ln()).sqrt() * (2.0 * core::f64::consts::PI * v).cos()
 }

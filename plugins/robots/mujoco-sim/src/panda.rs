@@ -183,6 +183,8 @@ pub struct Parts {
     pub grip_site: usize,
     /// The controller's origin site.
     pub origin_site: usize,
+    /// The hand body (robosuite's `eef_name`).
+    pub hand_body: usize,
     /// The arm joints' `qpos` addresses.
     pub qpos: [usize; 7],
     /// The arm joints' dof addresses.
@@ -233,6 +235,7 @@ impl Parts {
         Ok(Parts {
             grip_site: id(model, mjtObj::mjOBJ_SITE, names::GRIP_SITE)?,
             origin_site: id(model, mjtObj::mjOBJ_SITE, names::ORIGIN_SITE)?,
+            hand_body: id(model, mjtObj::mjOBJ_BODY, names::HAND)?,
             qpos,
             dofs,
             motors,

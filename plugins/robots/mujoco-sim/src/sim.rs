@@ -8,7 +8,7 @@ use mujoco_rs::wrappers::mj_model::MjModel;
 use mujoco_rs::wrappers::mj_model::MjtObjBase as mjtObj;
 
 use mulligan_robot::{Action, RobotError};
-use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
+use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
 
 use crate::panda::{Osc, Parts};
 use crate::scene::{Arm, FINGER_TRAVEL, HAND_START, NutShape, SUBSTEPS, SceneSpec, TABLE_HALF};
@@ -341,12 +341,12 @@ impl Sim {
         self.data.site_xpos()[self.grip_site]
     }
 
-    /// The gripper's orientation (w, x, y, z): the floating hand's body, or the Panda's grip
-    /// site (robosuite's `eef_quat`).
+    /// The gripper's orientation (w, x, y, z): the floating hand's body, or the Panda's hand
+    /// body `robot0_right_hand` (robosuite's `eef_quat`, which robomimic's datasets hold).
     pub fn ee_quat(&self) -> [f64; 4] {
         match &self.drive {
             Drive::Floating { hand_body, .. } => self.data.xquat()[*hand_body],
-            Drive::Panda(_) => quat_of(&Matrix3::from_row_slice(&self.data.site_xmat()[self.grip_site])),
+            Drive::Panda(p) => self.data.xquat()[p.parts.hand_body],
         }
     }
 
@@ -467,6 +467,9 @@ impl Sim {
     /// Appends the low-dimensional observation without the task features (the robot and the
     /// objects, the first part of [`crate::observation_layout`]) to `out`.
     pub fn observe_into(&self, out: &mut Vec<f64>, objects: &[crate::scene::ObjectRole]) {
+        if let Drive::Panda(p) = &self.drive {
+            return self.observe_panda(out, objects, &p.parts);
+        }
         out.extend(self.ee_pos());
         out.extend(self.ee_quat());
         out.push(self.width());
@@ -477,6 +480,36 @@ impl Sim {
                     let (p, q) = self.nut_pose();
                     out.extend(p);
                     out.extend(q);
+                }
+                crate::scene::ObjectRole::Peg => {
+                    out.extend([self.peg_xy[0], self.peg_xy[1], 0.0, 1.0, 0.0, 0.0, 0.0]);
+                }
+            }
+        }
+    }
+}
+
+impl Sim {
+    /// robomimic's low-dimensional Square for the Panda: grip site, hand quaternion, finger
+    /// joints, and each object's pose (the nut's also in the end effector's frame, as robosuite's
+    /// `world_pose_in_gripper` gives it: grip-site position, hand orientation).
+    fn observe_panda(&self, out: &mut Vec<f64>, objects: &[crate::scene::ObjectRole], parts: &Parts) {
+        let ee = self.ee_pos();
+        let hand = self.data.xquat()[parts.hand_body];
+        out.extend(ee);
+        out.extend(hand);
+        out.extend(parts.finger_qpos.map(|a| self.data.qpos()[a]));
+        let q_ee = UnitQuaternion::from_quaternion(Quaternion::new(hand[0], hand[1], hand[2], hand[3]));
+        for role in objects {
+            match role {
+                crate::scene::ObjectRole::Nut => {
+                    let (p, q) = self.nut_pose();
+                    out.extend(p);
+                    out.extend(q);
+                    let rel = q_ee.inverse() * (Vector3::from(p) - Vector3::from(ee));
+                    let q_nut = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+                    let r = q_ee.inverse() * q_nut;
+                    out.extend([rel.x, rel.y, rel.z, r.w, r.i, r.j, r.k]);
                 }
                 crate::scene::ObjectRole::Peg => {
                     out.extend([self.peg_xy[0], self.peg_xy[1], 0.0, 1.0, 0.0, 0.0, 0.0]);

@@ -151,3 +151,61 @@ fn tight_clearance_fails_the_insertion_on_small_pose_errors() {
         assert!(!inserted, "the insert stage is never reached");
     }
 }
+
+/// The Panda's operator is the paper's (Sec. 3.1): a stall before the grasp gets a correction
+/// only (the floating hand's operator asks for a counterfactual there), a drop gets a
+/// counterfactual; each takeover comes a seeded 3–10 steps after the trouble, and corrections
+/// are imperfect, the same way for the same seed.
+#[test]
+fn the_panda_operator_asks_for_counterfactuals_only_after_big_mistakes_and_reacts_late() {
+    use mulligan_mujoco_sim::operator::CounterfactualRule;
+    use mulligan_mujoco_sim::scene::Arm;
+    let config = SimConfig::for_arm(Arm::Panda);
+    assert_eq!(config.gate.counterfactual, CounterfactualRule::BigMistake);
+    let [lo, hi] = config.gate.reaction_steps;
+    let (_, placement) = states(&SquareNarrow, 4, 1).remove(0);
+    let panda = |miss: bool| {
+        let mut e = Expert::new(Style::NOMINAL).with_arm(Arm::Panda);
+        if miss {
+            e.grasp_shift = 0.06;
+        }
+        move |robot: &SimRobot| e.act(&robot.world().expect("world"))
+    };
+    // A stall before the grasp: taken over late, completed, no counterfactual.
+    let mut robot = SimRobot::new(SimConfig { horizon: 400, ..config });
+    let stalled = run(&mut robot, &placement, EpisodePurpose::Collection, panda(true));
+    let first_human = stalled.sources().iter().position(|&s| s == FrameSource::Human).expect("a takeover") as u64;
+    let stall = config.gate.stall_steps + 1;
+    assert!((stall + lo..=stall + hi).contains(&first_human), "took over at step {first_human}");
+    assert!(stalled.success(), "the operator completes the episode");
+    assert!(!stalled.counterfactual_requested(), "a stall is not a big mistake");
+    // The same episode again (a fresh robot, same seed): the same reaction and the same path.
+    let mut again = SimRobot::new(SimConfig { horizon: 400, ..config });
+    let twice = run(&mut again, &placement, EpisodePurpose::Collection, panda(true));
+    assert_eq!(twice.qpos, stalled.qpos);
+    // The corrections are not the expert's exact actions: without the noise the path differs
+    // from the takeover on, and not before.
+    let exact = SimConfig { horizon: 400, gate: GateConfig { correction_noise: 0.0, ..config.gate }, ..config };
+    let clean = run(&mut SimRobot::new(exact), &placement, EpisodePurpose::Collection, panda(true));
+    let k = first_human as usize;
+    assert_eq!(clean.qpos[..k], stalled.qpos[..k]);
+    assert_ne!(clean.qpos[k + 1], stalled.qpos[k + 1]);
+    // A drop: a counterfactual.
+    let mut robot = SimRobot::new(SimConfig { horizon: 400, ..config });
+    let mut e = Expert::new(Style::NOMINAL).with_arm(Arm::Panda);
+    let dropped = run(&mut robot, &placement, EpisodePurpose::Collection, move |robot| {
+        let w = robot.world().expect("world");
+        let mut a = e.act(&w);
+        let far = (w.nut_pos[0] - w.peg_xy[0]).hypot(w.nut_pos[1] - w.peg_xy[1]) > 0.1;
+        if w.pinched && w.nut_pos[2] > 0.12 && far {
+            a.gripper = -1.0;
+        }
+        a
+    });
+    let lost =
+        dropped.steps.iter().position(|s| s.events.iter().any(|e| e.kind == mulligan_core::task::EventKind::Lost));
+    let lost = lost.expect("the nut was dropped") as u64;
+    let first_human = dropped.sources().iter().position(|&s| s == FrameSource::Human).expect("a takeover") as u64;
+    assert!((lost + 1 + lo..=lost + 1 + hi).contains(&first_human), "drop at {lost}, takeover at {first_human}");
+    assert!(dropped.counterfactual_requested(), "a drop is a big mistake");
+}

@@ -129,7 +129,7 @@ fn the_same_actions_give_the_same_trajectory_bit_for_bit() {
 
 /// The expert alone from `count` Sobol states of `task`: the indices it failed.
 fn expert_failures(task: &impl Task, count: u32) -> Vec<usize> {
-    let mut robot = SimRobot::new(SimConfig { seed: 1, arm: Arm::Panda, ..SimConfig::default() });
+    let mut robot = SimRobot::new(SimConfig { seed: 1, ..SimConfig::for_arm(Arm::Panda) });
     let mut failed = Vec::new();
     for (i, (_, placement)) in states(task, 1, count).into_iter().enumerate() {
         robot.reset(&placement, EpisodePurpose::Demo).unwrap();
@@ -201,3 +201,39 @@ fn osc_pose_follows_robosuites_own_controller() {
 /// both run MuJoCo 3.17 on the same files, so only the order of floating-point sums differs
 /// (measured: 1.7e-8 m, joints 1.6e-7 rad over the 60 steps).
 const PATH_TOLERANCE: f64 = 1e-6;
+
+/// robomimic's low-dimensional Square on the Panda: end effector, gripper joints, the objects,
+/// the nut in the end effector's frame; none of the floating hand's task features.
+#[test]
+fn the_panda_observes_what_robomimic_gives() {
+    let (_, placement) = states(&SquareNarrow, 1, 1).remove(0);
+    let mut robot = SimRobot::new(SimConfig::for_arm(Arm::Panda));
+    let obs = robot.reset(&placement, EpisodePurpose::Evaluation).unwrap();
+    let layout = robot.observation_layout().to_vec();
+    assert_eq!(obs.values.len(), layout.len());
+    let names: Vec<&str> = layout.iter().map(String::as_str).collect();
+    assert_eq!(&names[..9], ["ee.x", "ee.y", "ee.z", "ee.qw", "ee.qx", "ee.qy", "ee.qz", "gripper.q0", "gripper.q1"]);
+    assert!(!names.iter().any(|n| n.starts_with("grasp.") || n.starts_with("peg.d") || *n == "gripper.command"));
+    let at = |n: &str| obs.values[names.iter().position(|m| *m == n).unwrap_or_else(|| panic!("no {n}"))];
+    let nut = placement.objects.iter().find(|o| o.kind == "square-nut").unwrap().name.clone();
+    // The nut's pose in the end effector's frame: its length is the distance, and turned back
+    // by the hand's orientation it is the world-frame offset.
+    let rel = [at(&format!("{nut}.to_ee.x")), at(&format!("{nut}.to_ee.y")), at(&format!("{nut}.to_ee.z"))];
+    let world = [
+        at(&format!("{nut}.x")) - at("ee.x"),
+        at(&format!("{nut}.y")) - at("ee.y"),
+        at(&format!("{nut}.z")) - at("ee.z"),
+    ];
+    let [w, x, y, z] = [at("ee.qw"), at("ee.qx"), at("ee.qy"), at("ee.qz")];
+    // R(q) · rel
+    let r = [
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ];
+    for i in 0..3 {
+        let back: f64 = (0..3).map(|j| r[i][j] * rel[j]).sum();
+        assert!((back - world[i]).abs() < 1e-12, "axis {i}: {back} vs {}", world[i]);
+    }
+    assert!((at("gripper.q0") - 0.04).abs() < 1e-12 && (at("gripper.q1") + 0.04).abs() < 1e-12);
+}
