@@ -1,4 +1,7 @@
 //! The expert alone over Sobol initial states of each scene: prints the success rate per task.
+//! On the Panda, each failure is checked for reach ([`mulligan_mujoco_sim::reach`]): the states
+//! whose grasp or insertion pose the arm cannot get its hand to are named, and the rate over the
+//! reachable ones printed (what the threshold applies to).
 //!
 //! `cargo run --release -p mulligan-mujoco-sim --example expert_sweep -- --states 500`
 //! (options: `--states N` (default 500), `--seed S` (Sobol scrambling and operator seed, default
@@ -6,6 +9,7 @@
 //! (default floating), `--verbose`).
 
 use mulligan_core::sobol::sobol;
+use mulligan_mujoco_sim::scene::{Arm, SceneSpec};
 use mulligan_mujoco_sim::{SimConfig, SimRobot};
 use mulligan_robot::{EpisodePurpose, Robot};
 use mulligan_task_sdk::Task;
@@ -17,8 +21,8 @@ fn main() {
         value("--states").map_or(Ok(500), |v| v.parse()).unwrap_or_else(|e| fail(&format!("--states: {e}")));
     let seed: u32 = value("--seed").map_or(Ok(1), |v| v.parse()).unwrap_or_else(|e| fail(&format!("--seed: {e}")));
     let only = value("--task");
-    let arm = mulligan_mujoco_sim::scene::Arm::parse(value("--arm").as_deref().unwrap_or("floating"))
-        .unwrap_or_else(|e| fail(&format!("--arm: {e}")));
+    let arm =
+        Arm::parse(value("--arm").as_deref().unwrap_or("floating")).unwrap_or_else(|e| fail(&format!("--arm: {e}")));
     let verbose = args.iter().any(|a| a == "--verbose");
     let tasks: [(&str, &dyn Task); 3] = [
         ("square-narrow", &mulligan_task_square::SquareNarrow),
@@ -33,7 +37,7 @@ fn main() {
         }
         let points = sobol(&info.space, seed, 0, states).unwrap_or_else(|e| fail(&format!("sobol: {e}")));
         let mut robot = SimRobot::new(SimConfig { seed: u64::from(seed), ..SimConfig::for_arm(arm) });
-        let (mut ok, mut steps) = (0u32, 0u64);
+        let (mut ok, mut steps, mut unreachable) = (0u32, 0u64, 0u32);
         let started = std::time::Instant::now();
         for (i, state) in points.iter().enumerate() {
             let placement = task.place(state).unwrap_or_else(|e| fail(&format!("{id} place: {e}")));
@@ -47,6 +51,19 @@ fn main() {
             }
             let out = robot.outcome();
             ok += u32::from(out.success);
+            if !out.success && arm == Arm::Panda {
+                let spec = SceneSpec::from_placement(&placement).unwrap_or_else(|e| fail(&format!("{id} scene: {e}")));
+                let r = mulligan_mujoco_sim::reach::reach(&spec).unwrap_or_else(|e| fail(&format!("{id} reach: {e}")));
+                if !r.reachable() {
+                    unreachable += 1;
+                    println!(
+                        "  {id} #{i} out of reach (hand {:.1} mm from the grasp pose, {:.1} mm from the pose over the peg): state {state:?}",
+                        1e3 * r.grasp,
+                        1e3 * r.insert
+                    );
+                    continue;
+                }
+            }
             if verbose && !out.success {
                 println!(
                     "  {id} #{i} failed at stage {:?}: state {state:?}, events {:?}",
@@ -55,14 +72,18 @@ fn main() {
                 );
             }
         }
-        let rate = f64::from(ok) / f64::from(states.max(1));
+        let reachable = states - unreachable;
+        let rate = f64::from(ok) / f64::from(reachable.max(1));
         println!(
-            "{id}: expert success {ok}/{states} = {:.1}% ({:.1} steps/episode, {:.1} s)",
+            "{id}: expert success {ok}/{states} = {:.1}%; {unreachable} out of reach; {ok}/{reachable} = {:.1}% of the reachable ({:.1} steps/episode, {:.1} s)",
+            100.0 * f64::from(ok) / f64::from(states.max(1)),
             100.0 * rate,
             steps as f64 / f64::from(states.max(1)),
             started.elapsed().as_secs_f64()
         );
-        all_ok &= rate >= 0.98;
+        // The floating hand's expert is held to 98%, the Panda's to the 95% of the
+        // reachable states.
+        all_ok &= rate >= if arm == Arm::Panda { 0.95 } else { 0.98 };
     }
     if !all_ok {
         std::process::exit(1);

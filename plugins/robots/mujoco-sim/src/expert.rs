@@ -60,9 +60,24 @@ impl Style {
 /// achieved pose, so the hand covers about a quarter of each commanded delta per step (the
 /// floating hand's mocap target covers all of it).
 pub const PANDA_GAIN: f64 = 3.0;
+/// How much larger the expert's turns are on the Panda (less than its steps: a fast turn
+/// saturates the wrist's 12 N·m motors, and the hand then drifts off its position).
+pub const PANDA_YAW_GAIN: f64 = 1.5;
 /// How strongly the expert keeps the Panda's fingers pointing down (fraction of the tilt
 /// corrected per step; the floating hand's weld keeps it level by itself).
 pub const PANDA_LEVEL: f64 = 0.8;
+
+/// The largest turn of the hand the expert plans (rad): short of a half turn.
+pub const PANDA_MAX_TURN: f64 = 2.8;
+/// The range the expert keeps the Panda's last wrist joint in (rad; the joint's is ±2.8973).
+pub const PANDA_WRIST_LIMIT: f64 = 2.7;
+/// How far from the base (horizontally, m) the expert plans the Panda's hand over the peg at
+/// most before it pays for it (the hand reaches about 0.78 m with the fingers down at the
+/// carry height).
+pub const PANDA_REACH: f64 = 0.74;
+
+/// How far above the peg's top the expert flies the Panda's hand to the handle (m).
+pub const PANDA_PEG_CLEARANCE: f64 = 0.05;
 
 /// The scripted expert.
 #[derive(Clone, Debug)]
@@ -78,6 +93,10 @@ pub struct Expert {
     /// expert. Fixtures use it to show that small pose errors fail the insertion.
     pub peg_shift: [f64; 2],
     closing: u32,
+    /// Descending onto the handle (the Panda's hysteresis).
+    descending: bool,
+    /// The Panda's planned hand yaw at the grasp and nut yaw for the carry.
+    plan_yaws: Option<(f64, f64)>,
 }
 
 /// Wraps an angle into (−period/2, period/2]; a period of 0 means no wrapping is wanted and
@@ -93,7 +112,15 @@ pub(crate) fn wrap(a: f64, period: f64) -> f64 {
 impl Expert {
     /// An expert with a style.
     pub fn new(style: Style) -> Self {
-        Expert { style, arm: Arm::Floating, grasp_shift: 0.0, peg_shift: [0.0, 0.0], closing: 0 }
+        Expert {
+            style,
+            arm: Arm::Floating,
+            grasp_shift: 0.0,
+            peg_shift: [0.0, 0.0],
+            closing: 0,
+            descending: false,
+            plan_yaws: None,
+        }
     }
 
     /// The same expert driving `arm`.
@@ -111,7 +138,7 @@ impl Expert {
             let [dx, dy, _] = w.ee_down;
             // down × (0, 0, −1): the axis that turns the fingers towards straight down.
             a.delta_rot =
-                [a.delta_rot[0] - PANDA_LEVEL * dy, a.delta_rot[1] + PANDA_LEVEL * dx, a.delta_rot[2] * PANDA_GAIN];
+                [a.delta_rot[0] - PANDA_LEVEL * dy, a.delta_rot[1] + PANDA_LEVEL * dx, a.delta_rot[2] * PANDA_YAW_GAIN];
             // Within what robosuite's OSC_POSE maps a full action to.
             a.delta_pos = a.delta_pos.map(|v| v.clamp(-crate::panda::MAX_DELTA_POS, crate::panda::MAX_DELTA_POS));
             a.delta_rot = a.delta_rot.map(|v| v.clamp(-crate::panda::MAX_DELTA_ROT, crate::panda::MAX_DELTA_ROT));
@@ -126,20 +153,59 @@ impl Expert {
     }
 
     /// How far to turn the held nut so its hole lines up with the peg (rad): to the nearest
-    /// aligned yaw, except that on the Panda the handle must not end up pointing away from the
-    /// robot (the hand would have to reach past the peg, beyond the arm's reach at SQUARE's
-    /// peg), so it turns to the nearest aligned yaw with the handle sideways or towards the base.
-    fn carry_yaw_error(&self, w: &WorldState) -> f64 {
-        let period = w.nut.yaw_period;
-        let near = wrap(-w.nut_yaw, period);
-        if self.arm != Arm::Panda || period <= 0.0 {
-            return near;
+    /// aligned yaw; on the Panda, to the yaw its grasp was planned for ([`Expert::panda_plan`]).
+    fn carry_yaw_error(&mut self, w: &WorldState) -> f64 {
+        let near = wrap(-w.nut_yaw, w.nut.yaw_period);
+        match self.plan_yaws {
+            Some((_, carry)) if self.arm == Arm::Panda && w.nut.yaw_period > 0.0 => wrap(carry - w.nut_yaw, 2.0 * PI),
+            _ => near,
         }
-        (-2..=2)
-            .map(|k| near + f64::from(k) * period)
-            .filter(|e| (w.nut_yaw + e).cos() < 0.5)
-            .min_by(|a, b| a.abs().total_cmp(&b.abs()))
-            .unwrap_or(near)
+    }
+
+    /// The Panda's grasp, planned before the approach like an operator who thinks ahead: which
+    /// side of the handle to grasp from (the hand's yaw, the nut's or the opposite) and which
+    /// aligned yaw to carry the nut at, so that the wrist's last joint stays inside its range
+    /// through the grasp and the carry, and the hand over the peg stays inside the arm's reach
+    /// (preferring the handle towards the base when the peg is far, then the smaller turns).
+    /// The wrist is predicted from the hand's yaw and the base joint's bearing to the hand:
+    /// `q7 ≈ q7_now + Δbearing − Δyaw` with the fingers down. `None` for a round nut.
+    fn panda_plan(&self, w: &WorldState, grasp: [f64; 2]) -> Option<(f64, f64)> {
+        let period = w.nut.yaw_period;
+        if period <= 0.0 {
+            return None;
+        }
+        let bearing = |p: [f64; 2]| (p[1] - crate::panda::BASE[1]).atan2(p[0] - crate::panda::BASE[0]);
+        let radius = |p: [f64; 2]| (p[0] - crate::panda::BASE[0]).hypot(p[1] - crate::panda::BASE[1]);
+        let shape = w.nut;
+        let along = shape.handle_start + self.style.grasp_along * (shape.handle_end - shape.handle_start);
+        let near = wrap(-w.nut_yaw, period);
+        let mut best: Option<(f64, (f64, f64))> = None;
+        for side in [0.0, PI] {
+            let turn = wrap(w.nut_yaw + side - w.ee_yaw, 2.0 * PI);
+            // A half turn either way is ambiguous (the hand would turn the shorter way, whichever
+            // that is by then): not planned.
+            if turn.abs() > PANDA_MAX_TURN {
+                continue;
+            }
+            let q7_grasp = w.wrist + bearing(grasp) - bearing([w.ee_pos[0], w.ee_pos[1]]) - turn;
+            for k in -3..=3 {
+                let e = wrap(near + f64::from(k) * period, 2.0 * PI);
+                if e.abs() > PANDA_MAX_TURN {
+                    continue;
+                }
+                let carry = w.nut_yaw + e;
+                let hand = [w.peg_xy[0] + along * carry.cos(), w.peg_xy[1] + along * carry.sin()];
+                let q7_insert = q7_grasp + bearing(hand) - bearing(grasp) - e;
+                if q7_grasp.abs() > PANDA_WRIST_LIMIT || q7_insert.abs() > PANDA_WRIST_LIMIT {
+                    continue;
+                }
+                let cost = 10.0 * (radius(hand) - PANDA_REACH).max(0.0) + 0.1 * e.abs() + 0.05 * turn.abs();
+                if best.is_none_or(|(c, _)| cost < c) {
+                    best = Some((cost, (w.nut_yaw + side, carry)));
+                }
+            }
+        }
+        best.map(|(_, plan)| plan)
     }
 
     /// The plan's action for the state `w`, in the floating hand's terms.
@@ -192,8 +258,19 @@ impl Expert {
         let g = [nut[0] + c * r, nut[1] + s * r];
         // The handle's mid-height, but the pads' tips no lower than 3 mm above the table.
         let grasp_z = nut[2].max(PAD_BELOW_SITE + 0.003);
-        let yaw_err = wrap(w.nut_yaw - w.ee_yaw, PI);
         let exy = (ee[0] - g[0]).hypot(ee[1] - g[1]);
+        if self.arm == Arm::Panda && self.closing == 0 && !self.descending {
+            // Re-planned while approaching (the nut may have moved), fixed once descending.
+            self.plan_yaws = self.panda_plan(w, g);
+        }
+        let yaw_err = match self.plan_yaws {
+            Some((grasp_yaw, _)) if self.arm == Arm::Panda => {
+                // The planned side, with the hand's symmetry once the offset is small.
+                let e = wrap(grasp_yaw - w.ee_yaw, 2.0 * PI);
+                if e.abs() < PI / 2.0 { wrap(w.nut_yaw - w.ee_yaw, PI) } else { e }
+            }
+            _ => wrap(w.nut_yaw - w.ee_yaw, PI),
+        };
         if self.closing > 0 {
             // Closing on the handle: wait for the pads, then lift (phase 2 takes over once pinched).
             self.closing += 1;
@@ -209,13 +286,23 @@ impl Expert {
             let d = self.toward(ee, [ee[0], ee[1], self.style.hover_z]);
             return Action { delta_pos: d, delta_rot: [0.0, 0.0, yaw_step(yaw_err)], gripper: -1.0 };
         }
-        let hover = self.style.hover_z.max(nut[2] + 0.04);
-        let goal = if exy > 0.004 || yaw_err.abs() > 0.04 {
+        // The Panda's forearm trails behind its hand, low: it flies above the peg's top.
+        let clear = if self.arm == Arm::Panda { peg_top + PANDA_PEG_CLEARANCE } else { 0.0 };
+        let hover = self.style.hover_z.max(nut[2] + 0.04).max(clear);
+        // Over the grasp point: descend. The Panda's hand drifts a few millimetres while it moves
+        // fast, so once it descends it keeps on within a looser band (or it would go back up
+        // and down for ever).
+        let (band, yaw_band) = if self.arm == Arm::Panda && self.descending { (0.012, 0.08) } else { (0.004, 0.04) };
+        let over = exy <= band && yaw_err.abs() <= yaw_band;
+        self.descending = over;
+        let goal = if !over {
             if ee[2] < hover - 0.02 && exy > 0.015 { [ee[0], ee[1], hover] } else { [g[0], g[1], hover] }
         } else {
             [g[0], g[1], grasp_z]
         };
-        if exy <= 0.004 && yaw_err.abs() <= 0.04 && ee[2] < grasp_z + 0.004 {
+        let close = if self.arm == Arm::Panda { 0.008 } else { 0.004 };
+        if exy <= close && yaw_err.abs() <= yaw_band && ee[2] < grasp_z + 0.004 {
+            self.descending = false;
             self.closing = 1;
             return Action { delta_pos: [0.0; 3], delta_rot: [0.0; 3], gripper: 1.0 };
         }

@@ -36,6 +36,7 @@ pub mod camera;
 pub mod expert;
 pub mod operator;
 pub mod panda;
+pub mod reach;
 pub mod scene;
 pub mod sim;
 

@@ -52,6 +52,9 @@ pub struct WorldState {
     pub ee_yaw: f64,
     /// The direction the fingers point (unit, world frame; straight down is `(0, 0, −1)`).
     pub ee_down: [f64; 3],
+    /// The Panda's last wrist joint (rad; 0 for the floating hand): how far the hand can still
+    /// turn.
+    pub wrist: f64,
     /// Distance between the pads (m).
     pub width: f64,
     /// Nut centre (m).
@@ -436,6 +439,7 @@ impl Sim {
             ee_pos: self.ee_pos(),
             ee_yaw: self.ee_yaw(),
             ee_down: self.ee_down(),
+            wrist: self.arm_joints().map_or(0.0, |q| q[6]),
             width: self.width(),
             nut_pos,
             nut_yaw: yaw_of(nq),

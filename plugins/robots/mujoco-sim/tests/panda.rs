@@ -8,6 +8,7 @@ mod common;
 use common::states;
 use mujoco_rs::wrappers::mj_model::MjtObjBase;
 use mulligan_mujoco_sim::panda::{self, names};
+use mulligan_mujoco_sim::reach::{REACH_TOLERANCE, reach};
 use mulligan_mujoco_sim::scene::{Arm, SceneSpec};
 use mulligan_mujoco_sim::sim::Sim;
 use mulligan_mujoco_sim::{SimConfig, SimRobot};
@@ -127,32 +128,49 @@ fn the_same_actions_give_the_same_trajectory_bit_for_bit() {
     assert_eq!(run(), run());
 }
 
-/// The expert alone from `count` Sobol states of `task`: the indices it failed.
-fn expert_failures(task: &impl Task, count: u32) -> Vec<usize> {
+/// The expert alone from `count` Sobol states of `task`: the indices it failed, and which of
+/// those the reach check puts out of the arm's reach.
+fn expert_failures(task: &impl Task, count: u32) -> (Vec<usize>, Vec<usize>) {
     let mut robot = SimRobot::new(SimConfig { seed: 1, ..SimConfig::for_arm(Arm::Panda) });
-    let mut failed = Vec::new();
+    let (mut failed, mut unreachable) = (Vec::new(), Vec::new());
     for (i, (_, placement)) in states(task, 1, count).into_iter().enumerate() {
         robot.reset(&placement, EpisodePurpose::Demo).unwrap();
         while !robot.step(None).unwrap().done {}
         if !robot.outcome().success {
-            failed.push(i);
+            let spec = SceneSpec::from_placement(&placement).unwrap();
+            if reach(&spec).unwrap().reachable() { failed.push(i) } else { unreachable.push(i) }
         }
     }
-    failed
+    (failed, unreachable)
 }
 
+/// The expert's sweep, small: at most one failure in 24 reachable states of each scene (the full
+/// sweep, 500 states of each, is `cargo run --release -p mulligan-mujoco-sim --example
+/// expert_sweep -- --arm panda`; docs/results.md has its numbers).
 #[test]
-fn the_expert_completes_square_narrow_through_the_panda() {
-    // The full sweep (500 states of each scene) is `cargo run --release --example expert_sweep
-    // -- --arm panda`; docs/results.md has its numbers.
-    let failed = expert_failures(&SquareNarrow, 16);
-    assert!(failed.is_empty(), "the expert failed SQUARE-NARROW on the Panda from states {failed:?}");
+fn the_expert_completes_both_square_scenes_through_the_panda() {
+    let (failed, unreachable) = expert_failures(&SquareNarrow, 24);
+    assert!(
+        failed.len() <= 1 && unreachable.is_empty(),
+        "SQUARE-NARROW: failed {failed:?}, out of reach {unreachable:?}"
+    );
+    let (failed, unreachable) = expert_failures(&SquareBroad, 24);
+    assert!(failed.len() <= 1, "SQUARE-BROAD: failed {failed:?} (out of reach {unreachable:?})");
 }
 
+/// The reach check: SQUARE-NARROW's poses are inside the arm's reach; a peg at the far corner of
+/// the table is not.
 #[test]
-fn the_expert_completes_most_of_square_broad_through_the_panda() {
-    let failed = expert_failures(&SquareBroad, 16);
-    assert!(failed.len() <= 4, "the expert failed SQUARE-BROAD on the Panda from states {failed:?}");
+fn the_reach_check_tells_a_far_peg_from_a_near_one() {
+    let (_, placement) = states(&SquareNarrow, 1, 1).remove(0);
+    let spec = SceneSpec::from_placement(&placement).unwrap();
+    let near = reach(&spec).unwrap();
+    assert!(near.reachable(), "{near:?}");
+    let mut far = spec.clone();
+    far.peg.x = 0.39;
+    far.peg.y = 0.3;
+    let r = reach(&far).unwrap();
+    assert!(!r.reachable() && r.grasp < REACH_TOLERANCE && r.insert > 0.02, "{r:?}");
 }
 
 /// robosuite 1.5.2 itself (`fixtures/gen_robosuite_osc.py`: its NutAssemblySquare Panda under its

@@ -1,0 +1,57 @@
+"""robosuite's own env.step on NutAssemblySquare with the Panda, for benches/sim_loop.rs.
+
+The bench starts this once and writes a line per round: `go SECONDS` runs robosuite's
+NutAssemblySquare (Panda, OSC_POSE, no renderer, no cameras) with a constant action for about
+SECONDS, resetting every 400 control steps (episodes of the bench's horizon, resets counted),
+and answers `control_steps seconds episodes`; `quit` ends it. Interpreter: the venv of
+../fixtures/requirements.txt (robosuite with its dependencies), named by MULLIGAN_ROBOSUITE_PYTHON.
+"""
+
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "fixtures"))
+import gen_robosuite_osc  # noqa: E402  (MuJoCo 3.17 shims)
+import numpy as np  # noqa: E402
+import robosuite  # noqa: E402
+
+HORIZON = 400
+
+
+def main():
+    gen_robosuite_osc.mujoco_317_shim()
+    env = robosuite.make(
+        "NutAssemblySquare",
+        robots="Panda",
+        has_renderer=False,
+        has_offscreen_renderer=False,
+        use_camera_obs=False,
+        control_freq=20,
+        horizon=HORIZON,
+        ignore_done=True,
+    )
+    env.reset()
+    action = np.zeros(7)
+    action[6] = -1.0
+    k = 0
+    print("ready", flush=True)
+    for line in sys.stdin:
+        words = line.split()
+        if not words or words[0] == "quit":
+            break
+        seconds = float(words[1])
+        start = time.perf_counter()
+        steps = episodes = 0
+        while time.perf_counter() - start < seconds:
+            env.step(action)
+            steps += 1
+            k += 1
+            if k % HORIZON == 0:
+                env.reset()
+                episodes += 1
+        print(steps, time.perf_counter() - start, episodes, flush=True)
+
+
+if __name__ == "__main__":
+    main()
