@@ -2,8 +2,8 @@
 
 The bench starts this once and writes a line per round: `go SECONDS` runs robosuite's
 NutAssemblySquare (Panda, OSC_POSE, no renderer, no cameras) with a constant action for about
-SECONDS, resetting every 400 control steps (episodes of the bench's horizon, resets counted),
-and answers `control_steps seconds episodes`; `quit` ends it. Interpreter: the venv of
+SECONDS, then resets once, and answers `control_steps step_seconds reset_seconds`; `quit` ends
+it. Interpreter: the venv of
 ../fixtures/requirements.txt (robosuite with its dependencies), named by MULLIGAN_ROBOSUITE_PYTHON.
 """
 
@@ -34,7 +34,6 @@ def main():
     env.reset()
     action = np.zeros(7)
     action[6] = -1.0
-    k = 0
     print("ready", flush=True)
     for line in sys.stdin:
         words = line.split()
@@ -42,16 +41,16 @@ def main():
             break
         seconds = float(words[1])
         start = time.perf_counter()
-        steps = episodes = 0
+        steps = 0
         while time.perf_counter() - start < seconds:
             env.step(action)
             steps += 1
-            k += 1
-            if k % HORIZON == 0:
-                env.reset()
-                episodes += 1
-        print(steps, time.perf_counter() - start, episodes, flush=True)
-
+        stepping = time.perf_counter() - start
+        # One reset per round, timed on its own (an episode of 400 steps takes longer than a
+        # round here).
+        start = time.perf_counter()
+        env.reset()
+        print(steps, stepping, time.perf_counter() - start, flush=True)
 
 if __name__ == "__main__":
     main()

@@ -3,13 +3,16 @@
 //! the machine hit every side alike).
 //!
 //! - **loop**: `SimRobot::step` with the policy stubbed as a constant action (evaluation
-//!   episodes of 400 control steps, the reset counted);
-//! - **raw**: `mj_step` alone on the same scene's model from the same initial state;
+//!   episodes of 400 control steps; episodes per second from the stepping rate and the reset's
+//!   time, each measured);
+//! - **raw**: `mj_step` alone on the same scene's model from the same initial state (the
+//!   Panda held against gravity by its bias forces, no controller: `Sim::raw_step`);
 //! - **robosuite** (Panda, when `MULLIGAN_ROBOSUITE_PYTHON` names the interpreter of the venv
 //!   of `fixtures/requirements.txt`): NutAssemblySquare's `env.step` with the same constant
-//!   action, episodes of 400 steps, its reset counted (`benches/robosuite_steps.py`).
+//!   action, each round's stepping and one reset timed (`benches/robosuite_steps.py`).
 //!
-//! Prints physics steps per second, episodes per second and the ratios. The floating hand's
+//! Prints physics steps per second (stepping alone), episodes per second (stepping and resets)
+//! and the ratios. The floating hand's
 //! loop/raw ratio is issue #6's (≥ 0.9); the Panda's loop runs its operational-space controller
 //! at every physics step, which raw `mj_step` does not. `cargo bench -p mulligan-mujoco-sim
 //! --bench sim_loop` (harness = false).
@@ -34,41 +37,56 @@ fn placement() -> Placement {
     mulligan_task_square::placement(Pose { x: -0.112, y: 0.17, z: 0.0, yaw: 0.7 }, Point { x: 0.23, y: 0.10 })
 }
 
-/// Physics steps per second of `mj_step` alone.
+/// Physics steps per second of `mj_step` alone (resets at the horizon, not timed).
 fn raw_rate(sim: &mut Sim) -> f64 {
     sim.reset();
-    let start = Instant::now();
+    let mut stepping = Duration::ZERO;
     let mut n = 0u64;
+    let start = Instant::now();
     while start.elapsed() < ROUND {
+        let t = Instant::now();
         for _ in 0..SUBSTEPS {
             sim.raw_step();
         }
+        stepping += t.elapsed();
         n += SUBSTEPS as u64;
         if n.is_multiple_of(HORIZON * SUBSTEPS as u64) {
             sim.reset();
         }
     }
-    n as f64 / start.elapsed().as_secs_f64()
+    n as f64 / stepping.as_secs_f64()
 }
 
-/// Physics steps per second and episodes per second of the sim loop.
+/// Physics steps per second and episodes per second of the sim loop: episodes of [`HORIZON`]
+/// steps at the measured stepping rate plus the measured reset time.
 fn loop_rate(robot: &mut SimRobot, placement: &Placement) -> Result<(f64, f64), Error> {
     let action = Action { gripper: -1.0, ..Action::default() };
     robot.reset(placement, EpisodePurpose::Evaluation)?;
+    let (mut stepping, mut resetting) = (Duration::ZERO, Duration::ZERO);
+    let (mut n, mut resets) = (0u64, 0u64);
     let start = Instant::now();
-    let (mut n, mut episodes) = (0u64, 0u64);
     while start.elapsed() < ROUND {
+        let t = Instant::now();
         let step = robot.step(Some(&action))?;
         std::hint::black_box(&step);
-        n += SUBSTEPS as u64;
+        stepping += t.elapsed();
+        n += 1;
         if step.done {
+            let t = Instant::now();
             robot.take_operator_events();
             robot.reset(placement, EpisodePurpose::Evaluation)?;
-            episodes += 1;
+            resetting += t.elapsed();
+            resets += 1;
         }
     }
-    let s = start.elapsed().as_secs_f64();
-    Ok((n as f64 / s, episodes as f64 / s))
+    Ok(rates(n, stepping.as_secs_f64(), resetting.as_secs_f64() / resets.max(1) as f64))
+}
+
+/// Physics steps per second, and episodes per second of [`HORIZON`] control steps with one
+/// reset each, from `steps` control steps in `seconds` and a reset of `reset` seconds.
+fn rates(steps: u64, seconds: f64, reset: f64) -> (f64, f64) {
+    let per_step = seconds / steps.max(1) as f64;
+    (SUBSTEPS as f64 / per_step, 1.0 / (HORIZON as f64 * per_step + reset))
 }
 
 /// robosuite's `env.step` in a Python process of its own, driven round by round.
@@ -81,8 +99,12 @@ struct Robosuite {
 impl Robosuite {
     fn start(python: &str) -> Result<Self, Error> {
         let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/robosuite_steps.py");
-        let mut child =
-            Command::new(python).arg(script).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::null()).spawn()?;
+        let mut child = Command::new(python)
+            .arg(script)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()?;
         let stdin = child.stdin.take().ok_or("no stdin")?;
         let mut stdout = BufReader::new(child.stdout.take().ok_or("no stdout")?);
         let mut line = String::new();
@@ -99,8 +121,8 @@ impl Robosuite {
         let mut line = String::new();
         self.stdout.read_line(&mut line)?;
         let v: Vec<f64> = line.split_whitespace().map(str::parse).collect::<Result<_, _>>()?;
-        let [steps, seconds, episodes] = v[..] else { return Err(format!("robosuite_steps.py said {line:?}").into()) };
-        Ok((steps * SUBSTEPS as f64 / seconds, episodes / seconds))
+        let [steps, seconds, reset] = v[..] else { return Err(format!("robosuite_steps.py said {line:?}").into()) };
+        Ok(rates(steps as u64, seconds, reset))
     }
 }
 

@@ -217,9 +217,21 @@ impl Sim {
         &mut self.data
     }
 
-    /// One raw physics step, nothing else (the benchmark's baseline).
+    /// One raw physics step, nothing else (the benchmark's baseline); the Panda's motors hold
+    /// it against gravity with its bias forces (or it would fall onto the table and the step
+    /// would time its contacts), and no controller runs.
     pub fn raw_step(&mut self) {
-        self.data.step();
+        match &self.drive {
+            Drive::Floating { .. } => self.data.step(),
+            Drive::Panda(p) => {
+                self.data.step1();
+                for (i, &a) in p.parts.motors.iter().enumerate() {
+                    let bias = self.data.qfrc_bias()[p.parts.dofs[i]];
+                    self.data.ctrl_mut()[a] = bias;
+                }
+                self.data.step2();
+            }
+        }
     }
 
     /// The fingers' targets: like the Franka Hand (grasp or open, no width in between), a
