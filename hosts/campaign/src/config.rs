@@ -48,6 +48,11 @@ pub enum Method {
     /// failures). Knowledge no real campaign has: simulation only.
     #[serde(rename = "oracle-failures")]
     OracleFailures,
+    /// HG-DAgger+Mulligan with the coverage fill biased towards hard regions: Alg. 2 with
+    /// `hardness_bias` = [`Method::HARD_BIAS`] whatever the campaign's `hardness_bias` (the
+    /// study's secondary arm, against HG-DAgger+Mulligan at the campaign's).
+    #[serde(rename = "hg-dagger+mulligan-hard")]
+    HgDaggerMulliganHard,
 }
 
 /// Which frames an arm's actor imitates.
@@ -63,7 +68,7 @@ pub enum Imitate {
 
 impl Method {
     /// Every method, in report order.
-    pub const ALL: [Method; 9] = [
+    pub const ALL: [Method; 10] = [
         Method::HgDagger,
         Method::HgDaggerMulligan,
         Method::HilIdql,
@@ -73,14 +78,19 @@ impl Method {
         Method::FilteredBc,
         Method::BatchOnlineIdql,
         Method::OracleFailures,
+        Method::HgDaggerMulliganHard,
     ];
+
+    /// The coverage fill's `hardness_bias` of [`Method::HgDaggerMulliganHard`].
+    pub const HARD_BIAS: f64 = 1.0;
 
     /// The paired comparisons (A, B) the reports make on shared evaluation states: Mulligan
     /// against uniform initial states with the same learner; the critic's reranking against
     /// the actor alone with the same initial states; and the counterfactual demos' ablation
     /// (full Mulligan against Alg. 2 states without them, and those states against uniform); and
-    /// the oracle's upper bound against uniform and against Mulligan.
-    pub const COMPARISONS: [(Method, Method); 8] = [
+    /// the oracle's upper bound against uniform and against Mulligan; the hardness-biased fill
+    /// against the plain one.
+    pub const COMPARISONS: [(Method, Method); 9] = [
         (Method::HgDaggerMulligan, Method::HgDagger),
         (Method::HilIdqlMulligan, Method::HilIdql),
         (Method::HilIdql, Method::HgDagger),
@@ -89,6 +99,7 @@ impl Method {
         (Method::HgDaggerMulliganNoCf, Method::HgDagger),
         (Method::OracleFailures, Method::HgDagger),
         (Method::OracleFailures, Method::HgDaggerMulligan),
+        (Method::HgDaggerMulliganHard, Method::HgDaggerMulligan),
     ];
 
     /// The stable name, as in the configuration.
@@ -103,6 +114,7 @@ impl Method {
             Method::FilteredBc => "filtered-bc",
             Method::BatchOnlineIdql => "batch-online-idql",
             Method::OracleFailures => "oracle-failures",
+            Method::HgDaggerMulliganHard => "hg-dagger+mulligan-hard",
         }
     }
 
@@ -113,12 +125,24 @@ impl Method {
 
     /// Whether it chooses its collection's initial states with Alg. 2 (else i.i.d. uniform).
     pub fn mulligan_states(self) -> bool {
-        matches!(self, Method::HgDaggerMulligan | Method::HilIdqlMulligan | Method::HgDaggerMulliganNoCf)
+        matches!(
+            self,
+            Method::HgDaggerMulligan
+                | Method::HilIdqlMulligan
+                | Method::HgDaggerMulliganNoCf
+                | Method::HgDaggerMulliganHard
+        )
+    }
+
+    /// The coverage fill's `hardness_bias` for this arm in a campaign whose `hardness_bias` is
+    /// `campaign`.
+    pub fn hardness_bias(self, campaign: f64) -> f64 {
+        if self == Method::HgDaggerMulliganHard { Method::HARD_BIAS } else { campaign }
     }
 
     /// Whether it records the counterfactual demonstrations the operator asks for.
     pub fn counterfactual_demos(self) -> bool {
-        matches!(self, Method::HgDaggerMulligan | Method::HilIdqlMulligan)
+        matches!(self, Method::HgDaggerMulligan | Method::HilIdqlMulligan | Method::HgDaggerMulliganHard)
     }
 
     /// Whether it trains a critic and reranks the actor's samples with it.
@@ -814,9 +838,10 @@ mod tests {
         let methods = c.arms.clone();
         assert_eq!(methods.len(), 5, "{:?}", c.arms);
         assert!(methods.iter().all(|m| !m.autonomous()), "{:?}", c.arms);
-        // Every comparison the report makes has both of its arms (but the oracle's bound, which
-        // that study predates).
-        for (a, b) in Method::COMPARISONS.into_iter().filter(|(a, _)| !a.oracle()) {
+        // Every comparison the report makes has both of its arms (but the oracle's bound and the
+        // hardness-biased fill, which that study predates).
+        let later = |m: Method| m.oracle() || m == Method::HgDaggerMulliganHard;
+        for (a, b) in Method::COMPARISONS.into_iter().filter(|(a, _)| !later(*a)) {
             assert!(methods.contains(&a) && methods.contains(&b), "{a:?} against {b:?}");
         }
     }
@@ -836,6 +861,12 @@ mod tests {
             (ablation.critic(), ablation.autonomous(), ablation.imitates())
         );
         assert!(!Method::HgDagger.mulligan_states() && !Method::HgDagger.counterfactual_demos());
+        // The hardness-biased arm is Mulligan with its own bias; every other arm keeps the
+        // campaign's.
+        let hard = Method::HgDaggerMulliganHard;
+        assert!(hard.mulligan_states() && hard.counterfactual_demos() && !hard.critic());
+        assert_eq!((hard.hardness_bias(0.0), hard.hardness_bias(0.3)), (1.0, 1.0));
+        assert_eq!((full.hardness_bias(0.0), full.hardness_bias(0.3)), (0.0, 0.3));
     }
 
     #[test]

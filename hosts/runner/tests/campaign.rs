@@ -287,7 +287,7 @@ fn common_random_numbers_give_one_model_one_outcome_per_state(dir: &Path, round:
 #[test]
 fn a_fixed_grid_with_draws_and_a_final_evaluation() {
     let tmp = tempfile::tempdir().unwrap();
-    let text = with_arms(r#"["hg-dagger", "hg-dagger+mulligan", "oracle-failures"]"#)
+    let text = with_arms(r#"["hg-dagger", "hg-dagger+mulligan", "oracle-failures", "hg-dagger+mulligan-hard"]"#)
         .replacen("rounds = 2", "rounds = 1", 1)
         .replacen(
             "evaluation = 4",
@@ -322,7 +322,7 @@ fn a_fixed_grid_with_draws_and_a_final_evaluation() {
     assert!(first[0] == first[1] && first[2] == first[3] && first[0] != first[2], "two draws per state: {first:?}");
     // The arms share the noise (round 1's shared model: the same episodes); the draws of one
     // state meet different noise (different episodes).
-    let episodes = common_random_numbers_give_one_model_one_outcome_per_state(&dir, 1, 3);
+    let episodes = common_random_numbers_give_one_model_one_outcome_per_state(&dir, 1, 4);
     assert!(episodes.chunks(2).all(|d| d[0] != d[1]), "two draws, one episode: {episodes:?}");
     let verify = ok(command(&["campaign", "verify", "--dir", d]).output().unwrap());
     assert!(verify.contains("plans recomputed bit for bit") && !verify.contains("DIFFERENT"), "{verify}");
@@ -358,7 +358,30 @@ fn a_fixed_grid_with_draws_and_a_final_evaluation() {
     }
     assert!(stopped > 0, "no arm's round was cut by the budget: the test does not test it");
     the_oracle_collects_where_its_model_failed(&store);
+    the_hard_arm_biases_its_coverage_fill(&store);
     diagnoses_a_rounds_model(&dir);
+}
+
+/// `hg-dagger+mulligan-hard`'s round-1 plan is Alg. 2 with `hardness_bias` 1 (the campaign's is
+/// 0, which HG-DAgger+Mulligan's plan keeps), and its picks differ from Mulligan's only where the
+/// bias moves the coverage fill.
+fn the_hard_arm_biases_its_coverage_fill(store: &mulligan_store::Store) {
+    let r1 = store.rounds().unwrap().into_iter().find(|x| x.index == 1).unwrap().id;
+    let arms = store.arms().unwrap();
+    let plan_of = |name: &str| {
+        let arm = arms.iter().find(|a| a.name == name).unwrap().id;
+        store
+            .plans(r1)
+            .unwrap()
+            .into_iter()
+            .find(|p| p.arm == Some(arm) && p.purpose == mulligan_core::episode::EpisodePurpose::Collection)
+            .unwrap_or_else(|| panic!("{name}'s collection plan"))
+    };
+    let (hard, plain) = (plan_of("hg-dagger+mulligan-hard"), plan_of("hg-dagger+mulligan"));
+    assert_eq!(hard.inputs["config"]["hardness_bias"].as_f64(), Some(1.0), "{}", hard.inputs);
+    assert_eq!(plain.inputs["config"]["hardness_bias"].as_f64(), Some(0.0), "{}", plain.inputs);
+    let reasons = |p: &mulligan_store::store::Plan| p.picks.iter().map(|x| x.pick.reason.clone()).collect::<Vec<_>>();
+    assert_eq!(reasons(&hard), reasons(&plain), "the same promotions and fills, placed differently");
 }
 
 /// The oracle arm's round-1 plan: its diagnosis (8 states × 2 draws) stored with it, and every

@@ -394,7 +394,7 @@ impl Campaign<'_> {
                 promotion_cap: c.config.promotion_cap,
                 candidates: c.config.candidates,
                 seed: c.seed(Purpose::Candidates, round)?,
-                hardness_bias: c.config.hardness_bias,
+                hardness_bias: method.hardness_bias(c.config.hardness_bias),
                 ..SelectConfig::default()
             };
             Ok(PlanInputs::SelectInitialStates { space, collected, evaluation, history, config })
