@@ -939,6 +939,20 @@ fn an_external_trainer_trains_every_arm_and_round_on_its_own_data() {
 /// simulator, which builds its objects from the placement: the operator's demonstrations
 /// succeed, and the round trains, evaluates and collects. A task whose stages the simulator
 /// does not report is refused before anything runs.
+/// One round of the tiny configuration with one arm ran in `dir`: the budget's 3 demonstrations
+/// all succeeded, then the evaluation and the collection; every episode finished, a report.
+fn one_tiny_round_ran(dir: &Path) {
+    let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
+    let episodes = store.episodes().unwrap();
+    let demos: Vec<_> =
+        episodes.iter().filter(|e| e.purpose == mulligan_core::episode::EpisodePurpose::Demo).collect::<Vec<_>>();
+    assert_eq!(demos.len(), 3, "the budget's demonstrations");
+    assert!(demos.iter().all(|e| e.finished.as_ref().is_some_and(|f| f.outcome.success)), "{demos:?}");
+    assert_eq!(episodes.len(), 3 + 4 + 3, "{episodes:?}");
+    assert!(episodes.iter().all(|e| e.finished.is_some()));
+    assert!(dir.join("report/summary.json").is_file());
+}
+
 #[test]
 fn the_sdk_example_plugin_installs_and_runs_a_round_in_the_simulator() {
     let tmp = tempfile::tempdir().unwrap();
@@ -958,16 +972,7 @@ fn the_sdk_example_plugin_installs_and_runs_a_round_in_the_simulator() {
             .unwrap()
     };
     ok(run(&dir, &cfg));
-    let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
-    let episodes = store.episodes().unwrap();
-    let demos: Vec<_> =
-        episodes.iter().filter(|e| e.purpose == mulligan_core::episode::EpisodePurpose::Demo).collect::<Vec<_>>();
-    assert_eq!(demos.len(), 3, "the budget's demonstrations");
-    assert!(demos.iter().all(|e| e.finished.as_ref().is_some_and(|f| f.outcome.success)), "{demos:?}");
-    // Demonstrations, the evaluation and the collection of one round: every episode finished.
-    assert_eq!(episodes.len(), 3 + 4 + 3, "{episodes:?}");
-    assert!(episodes.iter().all(|e| e.finished.is_some()));
-    assert!(dir.join("report/summary.json").is_file());
+    one_tiny_round_ran(&dir);
 
     // The legacy test plugin's one stage is not what the simulator reports: refused, exit 2.
     let legacy = built("MULLIGAN_COMPONENTS", "components").join("test-legacy-task.wasm");
@@ -999,15 +1004,7 @@ fn a_short_campaign_runs_on_the_panda() {
         c
     };
     ok(run(&dir, &cfg).output().unwrap());
-    let store = mulligan_store::Store::open_read_only(dir.join("campaign.sqlite")).unwrap();
-    let episodes = store.episodes().unwrap();
-    let demos: Vec<_> =
-        episodes.iter().filter(|e| e.purpose == mulligan_core::episode::EpisodePurpose::Demo).collect::<Vec<_>>();
-    assert_eq!(demos.len(), 3, "the budget's demonstrations");
-    assert!(demos.iter().all(|e| e.finished.as_ref().is_some_and(|f| f.outcome.success)), "{demos:?}");
-    assert_eq!(episodes.len(), 3 + 4 + 3, "{episodes:?}");
-    assert!(episodes.iter().all(|e| e.finished.is_some()));
-    assert!(dir.join("report/summary.json").is_file());
+    one_tiny_round_ran(&dir);
 
     let out = run(&tmp.path().join("none"), &cfg).env("MULLIGAN_ROBOSUITE_ASSETS", tmp.path()).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);

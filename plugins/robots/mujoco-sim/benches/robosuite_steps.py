@@ -12,25 +12,14 @@ import sys
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "fixtures"))
-import gen_robosuite_osc  # noqa: E402  (MuJoCo 3.17 shims)
+import gen_robosuite_osc  # noqa: E402  (the environment, with MuJoCo 3.17's shims)
 import numpy as np  # noqa: E402
-import robosuite  # noqa: E402
 
 HORIZON = 400
 
 
 def main():
-    gen_robosuite_osc.mujoco_317_shim()
-    env = robosuite.make(
-        "NutAssemblySquare",
-        robots="Panda",
-        has_renderer=False,
-        has_offscreen_renderer=False,
-        use_camera_obs=False,
-        control_freq=20,
-        horizon=HORIZON,
-        ignore_done=True,
-    )
+    env = gen_robosuite_osc.square_env(horizon=HORIZON)
     env.reset()
     action = np.zeros(7)
     action[6] = -1.0

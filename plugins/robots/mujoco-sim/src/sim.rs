@@ -481,51 +481,38 @@ impl Sim {
     }
 
     /// Appends the low-dimensional observation without the task features (the robot and the
-    /// objects, the first part of [`crate::observation_layout`]) to `out`.
-    pub fn observe_into(&self, out: &mut Vec<f64>, objects: &[crate::scene::ObjectRole]) {
-        if let Drive::Panda(p) = &self.drive {
-            return self.observe_panda(out, objects, &p.parts);
-        }
-        out.extend(self.ee_pos());
-        out.extend(self.ee_quat());
-        out.push(self.width());
-        out.push(self.gripper);
-        for role in objects {
-            match role {
-                crate::scene::ObjectRole::Nut => {
-                    let (p, q) = self.nut_pose();
-                    out.extend(p);
-                    out.extend(q);
-                }
-                crate::scene::ObjectRole::Peg => {
-                    out.extend([self.peg_xy[0], self.peg_xy[1], 0.0, 1.0, 0.0, 0.0, 0.0]);
-                }
-            }
-        }
-    }
-}
-
-impl Sim {
-    /// robomimic's low-dimensional Square for the Panda: grip site, hand quaternion, finger
-    /// joints, and each object's pose (the nut's also in the end effector's frame, as robosuite's
+    /// objects, the first part of [`crate::observation_layout`]) to `out`. The Panda's is
+    /// robomimic's low-dimensional Square: grip site, hand quaternion, finger joints, and each
+    /// object's pose, the nut's also in the end effector's frame (as robosuite's
     /// `world_pose_in_gripper` gives it: grip-site position, hand orientation).
-    fn observe_panda(&self, out: &mut Vec<f64>, objects: &[crate::scene::ObjectRole], parts: &Parts) {
-        let ee = self.ee_pos();
-        let hand = self.data.xquat()[parts.hand_body];
+    pub fn observe_into(&self, out: &mut Vec<f64>, objects: &[crate::scene::ObjectRole]) {
+        let (ee, ee_quat) = (self.ee_pos(), self.ee_quat());
         out.extend(ee);
-        out.extend(hand);
-        out.extend(parts.finger_qpos.map(|a| self.data.qpos()[a]));
-        let q_ee = UnitQuaternion::from_quaternion(Quaternion::new(hand[0], hand[1], hand[2], hand[3]));
+        out.extend(ee_quat);
+        let in_hand = match &self.drive {
+            Drive::Floating { .. } => {
+                out.push(self.width());
+                out.push(self.gripper);
+                None
+            }
+            Drive::Panda(p) => {
+                out.extend(p.parts.finger_qpos.map(|a| self.data.qpos()[a]));
+                let [w, x, y, z] = ee_quat;
+                Some(UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)))
+            }
+        };
         for role in objects {
             match role {
                 crate::scene::ObjectRole::Nut => {
                     let (p, q) = self.nut_pose();
                     out.extend(p);
                     out.extend(q);
-                    let rel = q_ee.inverse() * (Vector3::from(p) - Vector3::from(ee));
-                    let q_nut = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
-                    let r = q_ee.inverse() * q_nut;
-                    out.extend([rel.x, rel.y, rel.z, r.w, r.i, r.j, r.k]);
+                    if let Some(q_ee) = in_hand {
+                        let rel = q_ee.inverse() * (Vector3::from(p) - Vector3::from(ee));
+                        let r =
+                            q_ee.inverse() * UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+                        out.extend([rel.x, rel.y, rel.z, r.w, r.i, r.j, r.k]);
+                    }
                 }
                 crate::scene::ObjectRole::Peg => {
                     out.extend([self.peg_xy[0], self.peg_xy[1], 0.0, 1.0, 0.0, 0.0, 0.0]);
