@@ -184,8 +184,8 @@ fn dots_over(
             .y_desc(dy.0.as_str())
             .x_labels(5)
             .y_labels(5)
-            .x_label_formatter(&|v| tick(*v))
-            .y_label_formatter(&|v| tick(*v))
+            .x_label_formatter(&|v| tick(*v, decimals(dx.2 - dx.1)))
+            .y_label_formatter(&|v| tick(*v, decimals(dy.2 - dy.1)))
             .label_style((FONT, 11))
             .axis_desc_style((FONT, 12))
             .light_line_style(WHITE)
@@ -198,10 +198,18 @@ fn dots_over(
     Ok(svg)
 }
 
-/// A reset-space axis tick: two decimals, with no `-0.00` for a tick that rounds to zero.
-fn tick(v: f64) -> String {
-    let s = format!("{v:.2}");
+/// A reset-space axis tick with `decimals` decimals, with no `-0.00` for a tick that rounds to
+/// zero.
+fn tick(v: f64, decimals: usize) -> String {
+    let s = format!("{v:.decimals$}");
     if s.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') { "0".into() } else { s }
+}
+
+/// Decimals that tell an axis's five ticks apart: two, or more on a narrow range (SQUARE-NARROW's
+/// nut `x` spans 5 mm), at most six.
+fn decimals(span: f64) -> usize {
+    let step = span.abs() / 5.0;
+    if step.is_finite() && step > 0.0 { ((-step.log10()).ceil() as i64).clamp(2, 6) as usize } else { 2 }
 }
 
 #[cfg(test)]
@@ -238,6 +246,13 @@ mod tests {
         let ticks = texts(&p);
         assert!(ticks.iter().any(|x| x == "0") && ticks.iter().any(|x| x == "-0.05"), "{ticks:?}");
         assert!(!ticks.iter().any(|x| x.starts_with("-0") && x.parse::<f64>() == Ok(0.0)), "{ticks:?}");
+        // A 5 mm range gets the decimals to tell its ticks apart.
+        let narrow = ("nut_x".to_owned(), -0.115, -0.11);
+        let n = texts(&scatter("map", &narrow, &d, &[(-0.112, 0.0, Some(true))]).unwrap());
+        let xs: Vec<&String> = n.iter().filter(|t| t.starts_with("-0.11")).collect();
+        assert!(xs.len() >= 3 && xs.iter().all(|t| t.len() == "-0.112".len()), "{n:?}");
+        let distinct: std::collections::BTreeSet<&&String> = xs.iter().collect();
+        assert_eq!(distinct.len(), xs.len(), "{xs:?}");
         // Every text names a font family resvg finds (a bare `sans-serif` renders as nothing).
         for svg in [&s, &p] {
             assert!(!svg.contains("font-family=\"sans-serif\""), "{svg}");

@@ -128,6 +128,17 @@ fn endpoint_json(a: &str, b: &str, primary: bool, per_seed: &[f64], design: &Des
         "too_small": if primary { json!(matches!((mde, design.effect), (Some(m), Some(e)) if m > e)) } else { Value::Null } })
 }
 
+/// A p-value for people: three decimals, or two significant digits below 0.001 (`4.8e-5`, not
+/// `0.000`); `–` when there is none.
+fn p_text(v: &Value) -> String {
+    match v.as_f64() {
+        Some(x) if x.is_nan() => "–".into(),
+        Some(x) if x > 0.0 && x < 0.001 => format!("{x:.1e}"),
+        Some(x) => format!("{x:.3}"),
+        None => "–".into(),
+    }
+}
+
 /// One line of text for an endpoint (what `compare` prints).
 fn endpoint_line(e: &Value) -> String {
     let f = |v: &Value| v.as_f64().map_or("–".to_string(), |x| format!("{x:+.3}"));
@@ -143,8 +154,8 @@ fn endpoint_line(e: &Value) -> String {
         f(&e["mean"]),
         f(&e["t95"][0]),
         f(&e["t95"][1]),
-        g(&e["paired_t_p"]),
-        g(&e["sign_flip_p"]),
+        p_text(&e["paired_t_p"]),
+        p_text(&e["sign_flip_p"]),
         e["power"].as_f64().unwrap_or(0.0) * 100.0,
         g(&e["detectable_effect"]),
     );
@@ -401,8 +412,8 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<String, Failure> {
             f(&e["t95"][0]),
             f(&e["t95"][1]),
             f(&e["sd"]),
-            f(&e["paired_t_p"]),
-            f(&e["sign_flip_p"]),
+            p_text(&e["paired_t_p"]),
+            p_text(&e["sign_flip_p"]),
             f(&e["detectable_effect"]),
         );
     }
@@ -435,7 +446,7 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<String, Failure> {
             f(&p["difference"]["t95"][1]),
             p["a_only"],
             p["b_only"],
-            f(&p["mcnemar_p"])
+            p_text(&p["mcnemar_p"])
         );
     }
     html += "</table>";
@@ -610,6 +621,10 @@ mod tests {
         assert!(per_seed.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12), "{per_seed:?}");
         let t = stats::paired_t(&per_seed, 0.95).unwrap();
         assert_eq!(e["paired_t_p"].as_f64().unwrap(), t.p);
+        assert_eq!(
+            (p_text(&json!(4.8e-5)), p_text(&json!(0.0472)), p_text(&json!(f64::NAN))),
+            ("4.8e-5".into(), "0.047".into(), "–".into())
+        );
         assert_eq!(e["sign_flip_p"].as_f64().unwrap(), stats::sign_flip_test(&per_seed, 1, 0).unwrap().p);
         let mde = stats::detectable_effect(3, 0.05, 0.8).unwrap() * t.sd;
         assert_eq!(e["detectable_effect"].as_f64().unwrap(), mde);
