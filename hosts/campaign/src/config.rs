@@ -933,6 +933,21 @@ mod tests {
         assert_eq!((oracle.policy.clone(), oracle.train.clone()), (study.policy.clone(), study.train.clone()));
     }
 
+    /// The committed hardness study: the pre-registered study's protocol with the biased fill
+    /// against the plain one.
+    #[test]
+    fn the_committed_hardness_study_is_the_studys_protocol() {
+        let hard = Config::parse(include_str!("../../runner/campaigns/square-broad-hardness/campaign.toml")).unwrap();
+        let study = Config::parse(include_str!("../../runner/campaigns/square-broad-study/campaign.toml")).unwrap();
+        assert_eq!(hard.arms, [Method::HgDaggerMulligan, Method::HgDaggerMulliganHard]);
+        assert_eq!(hard.study.as_ref().unwrap().primary, [Method::HgDaggerMulliganHard, Method::HgDaggerMulligan]);
+        let same = |c: &Config| {
+            (c.rounds, c.budget, c.evaluation, c.evaluation_grid, c.final_evaluation, c.horizon_steps, c.hardness_bias)
+        };
+        assert_eq!(same(&hard), same(&study));
+        assert_eq!((hard.policy.clone(), hard.train.clone()), (study.policy.clone(), study.train.clone()));
+    }
+
     /// The oracle arm: its `[oracle]` table's defaults, and its errors naming the field.
     #[test]
     fn the_oracle_arm_and_its_table() {
