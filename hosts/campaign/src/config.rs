@@ -919,33 +919,41 @@ mod tests {
         assert_eq!(seeing("command = \"t\"\nobs = [\"ee.x\"]", "").unwrap_err(), "train.obs");
     }
 
+    /// A committed study beside the pre-registered one: its arms and primary endpoint, and the
+    /// study's protocol, policy and training. Returns both configurations.
+    fn beside_the_study(text: &str, arms: [Method; 2], primary: [Method; 2]) -> (Config, Config) {
+        let other = Config::parse(text).unwrap();
+        let study = Config::parse(include_str!("../../runner/campaigns/square-broad-study/campaign.toml")).unwrap();
+        assert_eq!(other.arms, arms);
+        assert_eq!(other.study.as_ref().unwrap().primary, primary);
+        let same =
+            |c: &Config| (c.rounds, c.budget, c.evaluation, c.evaluation_grid, c.final_evaluation, c.horizon_steps);
+        assert_eq!(same(&other), same(&study));
+        assert_eq!((other.policy.clone(), other.train.clone()), (study.policy.clone(), study.train.clone()));
+        (other, study)
+    }
+
     /// The committed oracle study: the pre-registered study's protocol with the oracle against
     /// HG-DAgger.
     #[test]
     fn the_committed_oracle_study_is_the_studys_protocol() {
-        let oracle = Config::parse(include_str!("../../runner/campaigns/square-broad-oracle/campaign.toml")).unwrap();
-        let study = Config::parse(include_str!("../../runner/campaigns/square-broad-study/campaign.toml")).unwrap();
-        assert_eq!(oracle.arms, [Method::HgDagger, Method::OracleFailures]);
-        assert_eq!(oracle.study.as_ref().unwrap().primary, [Method::OracleFailures, Method::HgDagger]);
-        let same =
-            |c: &Config| (c.rounds, c.budget, c.evaluation, c.evaluation_grid, c.final_evaluation, c.horizon_steps);
-        assert_eq!(same(&oracle), same(&study));
-        assert_eq!((oracle.policy.clone(), oracle.train.clone()), (study.policy.clone(), study.train.clone()));
+        beside_the_study(
+            include_str!("../../runner/campaigns/square-broad-oracle/campaign.toml"),
+            [Method::HgDagger, Method::OracleFailures],
+            [Method::OracleFailures, Method::HgDagger],
+        );
     }
 
     /// The committed hardness study: the pre-registered study's protocol with the biased fill
     /// against the plain one.
     #[test]
     fn the_committed_hardness_study_is_the_studys_protocol() {
-        let hard = Config::parse(include_str!("../../runner/campaigns/square-broad-hardness/campaign.toml")).unwrap();
-        let study = Config::parse(include_str!("../../runner/campaigns/square-broad-study/campaign.toml")).unwrap();
-        assert_eq!(hard.arms, [Method::HgDaggerMulligan, Method::HgDaggerMulliganHard]);
-        assert_eq!(hard.study.as_ref().unwrap().primary, [Method::HgDaggerMulliganHard, Method::HgDaggerMulligan]);
-        let same = |c: &Config| {
-            (c.rounds, c.budget, c.evaluation, c.evaluation_grid, c.final_evaluation, c.horizon_steps, c.hardness_bias)
-        };
-        assert_eq!(same(&hard), same(&study));
-        assert_eq!((hard.policy.clone(), hard.train.clone()), (study.policy.clone(), study.train.clone()));
+        let (hard, study) = beside_the_study(
+            include_str!("../../runner/campaigns/square-broad-hardness/campaign.toml"),
+            [Method::HgDaggerMulligan, Method::HgDaggerMulliganHard],
+            [Method::HgDaggerMulliganHard, Method::HgDaggerMulligan],
+        );
+        assert_eq!(hard.hardness_bias, study.hardness_bias);
     }
 
     /// The oracle arm: its `[oracle]` table's defaults, and its errors naming the field.

@@ -79,6 +79,13 @@ pub const PANDA_REACH: f64 = 0.74;
 /// How far above the peg's top the expert flies the Panda's hand to the handle (m).
 pub const PANDA_PEG_CLEARANCE: f64 = 0.05;
 
+/// The rotation (about the world's `x` and `y`, rad) that turns the Panda's fingers, pointing
+/// along `down`, [`PANDA_LEVEL`] of the way towards straight down: `down × (0, 0, −1)` scaled.
+pub fn level(down: [f64; 3]) -> [f64; 2] {
+    let [dx, dy, _] = down;
+    [-PANDA_LEVEL * dy, PANDA_LEVEL * dx]
+}
+
 /// The scripted expert.
 #[derive(Clone, Debug)]
 pub struct Expert {
@@ -135,10 +142,8 @@ impl Expert {
         let mut a = self.plan(w);
         if self.arm == Arm::Panda {
             a.delta_pos = a.delta_pos.map(|v| v * PANDA_GAIN);
-            let [dx, dy, _] = w.ee_down;
-            // down × (0, 0, −1): the axis that turns the fingers towards straight down.
-            a.delta_rot =
-                [a.delta_rot[0] - PANDA_LEVEL * dy, a.delta_rot[1] + PANDA_LEVEL * dx, a.delta_rot[2] * PANDA_YAW_GAIN];
+            let [rx, ry] = level(w.ee_down);
+            a.delta_rot = [a.delta_rot[0] + rx, a.delta_rot[1] + ry, a.delta_rot[2] * PANDA_YAW_GAIN];
             // Within what robosuite's OSC_POSE maps a full action to.
             a.delta_pos = a.delta_pos.map(|v| v.clamp(-crate::panda::MAX_DELTA_POS, crate::panda::MAX_DELTA_POS));
             a.delta_rot = a.delta_rot.map(|v| v.clamp(-crate::panda::MAX_DELTA_ROT, crate::panda::MAX_DELTA_ROT));

@@ -42,10 +42,10 @@ fn drive(sim: &mut Sim, target: [f64; 3], yaw: f64) -> Result<f64, RobotError> {
     for leg in [[target[0], target[1], high], target] {
         for _ in 0..LEG_STEPS {
             let ee = sim.ee_pos();
-            let [dx, dy, _] = sim.ee_down();
+            let [rx, ry] = crate::expert::level(sim.ee_down());
             let yaw_err = crate::expert::wrap(yaw - sim.ee_yaw(), PI);
             let d = [0, 1, 2].map(|i| (1.5 * (leg[i] - ee[i])).clamp(-0.05, 0.05));
-            let r = [-0.8 * dy, 0.8 * dx, (1.5 * yaw_err).clamp(-0.5, 0.5)].map(|v: f64| v.clamp(-0.5, 0.5));
+            let r = [rx, ry, (1.5 * yaw_err).clamp(-0.5, 0.5)].map(|v: f64| v.clamp(-0.5, 0.5));
             sim.apply(&Action { delta_pos: d, delta_rot: r, gripper: -1.0 })?;
         }
     }
