@@ -10,6 +10,10 @@
 //!    nut's centre over the peg with the hole aligned (square: yaw to a multiple of π/2), descend
 //!    until the nut is around the peg, open;
 //! 3. nut around the peg and released: wait with the gripper open, then back off upwards.
+//!
+//! On the Panda a nut tilted more than [`PANDA_MAX_TILT`] (a policy's fumble leaves it askew on
+//! the peg's top, or in the hand) is grasped where its tilted handle is, put down on the table
+//! away from the peg ([`PANDA_SET_DOWN_AWAY`]), and grasped again flat.
 
 use core::f64::consts::PI;
 
@@ -79,11 +83,23 @@ pub const PANDA_REACH: f64 = 0.74;
 /// How far above the peg's top the expert flies the Panda's hand to the handle (m).
 pub const PANDA_PEG_CLEARANCE: f64 = 0.05;
 
+/// How far the nut may tilt in the Panda's hand before the expert puts it down to grasp it again
+/// (rad): held askew it cannot go over the peg (a policy's fumble leaves it so, or the hand
+/// picks it up askew off the peg's top).
+pub const PANDA_MAX_TILT: f64 = 0.25;
+/// How far from the peg's axis the expert puts an askew nut down (m).
+pub const PANDA_SET_DOWN_AWAY: f64 = 0.18;
+
 /// The rotation (about the world's `x` and `y`, rad) that turns the Panda's fingers, pointing
 /// along `down`, [`PANDA_LEVEL`] of the way towards straight down: `down × (0, 0, −1)` scaled.
 pub fn level(down: [f64; 3]) -> [f64; 2] {
     let [dx, dy, _] = down;
     [-PANDA_LEVEL * dy, PANDA_LEVEL * dx]
+}
+
+/// The nut is tilted more than [`PANDA_MAX_TILT`].
+fn tilted(w: &WorldState) -> bool {
+    w.nut_up[2] < PANDA_MAX_TILT.cos()
 }
 
 /// The scripted expert.
@@ -104,6 +120,8 @@ pub struct Expert {
     descending: bool,
     /// The Panda's planned hand yaw at the grasp and nut yaw for the carry.
     plan_yaws: Option<(f64, f64)>,
+    /// Steps spent putting an askew nut down (the Panda; 0 when not).
+    setting_down: u32,
 }
 
 /// Wraps an angle into (−period/2, period/2]; a period of 0 means no wrapping is wanted and
@@ -127,6 +145,7 @@ impl Expert {
             closing: 0,
             descending: false,
             plan_yaws: None,
+            setting_down: 0,
         }
     }
 
@@ -213,6 +232,36 @@ impl Expert {
         best.map(|(_, plan)| plan)
     }
 
+    /// Puts a nut held askew down on the table: carried above the peg's top to
+    /// [`PANDA_SET_DOWN_AWAY`] from the peg towards the arm's base (in reach, and far enough
+    /// that the hand's 20 cm palm clears the peg when it grasps the nut again), lowered until it
+    /// rests, let go; it falls flat and is grasped again.
+    fn set_down(&mut self, w: &WorldState) -> Action {
+        self.setting_down += 1;
+        let (ee, nut) = (w.ee_pos, w.nut_pos);
+        let to_base = [crate::panda::BASE[0] - w.peg_xy[0], crate::panda::BASE[1] - w.peg_xy[1]];
+        let n = to_base[0].hypot(to_base[1]);
+        let spot = [0, 1].map(|i| (w.peg_xy[i] + to_base[i] / n * PANDA_SET_DOWN_AWAY).clamp(-0.3, 0.3));
+        let off = (nut[0] - spot[0]).hypot(nut[1] - spot[1]);
+        let hand_low = (w.nut.thickness / 2.0).max(PAD_BELOW_SITE + 0.003);
+        if off < 0.01 || self.setting_down > 400 {
+            // There: lower it; let go once the hand is low or stopped (the nut rests).
+            let done = ee[2] < hand_low + 0.006 || self.setting_down > 400;
+            let d = self.toward(ee, [ee[0], ee[1], hand_low]);
+            return Action { delta_pos: d, delta_rot: [0.0; 3], gripper: if done { -1.0 } else { 1.0 } };
+        }
+        // Clear of the peg's top before moving sideways.
+        let high = w.peg_height + PANDA_PEG_CLEARANCE + (ee[2] - nut[2]).max(0.0);
+        let near_peg = (nut[0] - w.peg_xy[0]).hypot(nut[1] - w.peg_xy[1]) < 0.1;
+        let goal = if ee[2] < high - 0.02 && near_peg {
+            [ee[0], ee[1], high]
+        } else {
+            [ee[0] + spot[0] - nut[0], ee[1] + spot[1] - nut[1], high]
+        };
+        let d = self.toward(ee, goal);
+        Action { delta_pos: d, delta_rot: [0.0; 3], gripper: 1.0 }
+    }
+
     /// The plan's action for the state `w`, in the floating hand's terms.
     fn plan(&mut self, w: &WorldState) -> Action {
         let shape = w.nut;
@@ -221,13 +270,20 @@ impl Expert {
         let peg_top = w.peg_height;
         let rest_z = shape.thickness / 2.0;
         let yaw_step = |e: f64| (0.7 * e).clamp(-0.15, 0.15);
-        // 3. Around the peg and released: open and back off.
-        if w.on_peg() && (!w.pinched || w.gripper < 0.0) {
+        // 3. Around the peg and released: open and back off (on the Panda, not while it sits
+        // askew on the peg's top: that is grasped again, phase 1).
+        let jammed = self.arm == Arm::Panda && tilted(w);
+        if w.on_peg() && (!w.pinched || w.gripper < 0.0) && !jammed {
             self.closing = 0;
             let up = if nut[2] < rest_z + 0.01 { 0.01 } else { 0.0 };
             return Action { delta_pos: [0.0, 0.0, up], delta_rot: [0.0; 3], gripper: -1.0 };
         }
-        // 2. Holding the nut.
+        // 2. Holding the nut (on the Panda, put down first if it is held askew).
+        if w.pinched && w.gripper > 0.0 && self.arm == Arm::Panda && (self.setting_down > 0 || tilted(w)) {
+            self.closing = 0;
+            return self.set_down(w);
+        }
+        self.setting_down = 0;
         if w.pinched && w.gripper > 0.0 {
             self.closing = 0;
             let carry = peg_top + rest_z + self.style.carry_margin;
@@ -260,9 +316,15 @@ impl Expert {
         let along = shape.handle_start + self.style.grasp_along * (shape.handle_end - shape.handle_start);
         let r = along + self.grasp_shift;
         let (c, s) = (w.nut_yaw.cos(), w.nut_yaw.sin());
-        let g = [nut[0] + c * r, nut[1] + s * r];
+        let mut g = [nut[0] + c * r, nut[1] + s * r];
         // The handle's mid-height, but the pads' tips no lower than 3 mm above the table.
-        let grasp_z = nut[2].max(PAD_BELOW_SITE + 0.003);
+        let mut grasp_z = nut[2].max(PAD_BELOW_SITE + 0.003);
+        if self.arm == Arm::Panda && tilted(w) {
+            // Askew (left on the peg's top, say): the grasp point where the tilted handle is.
+            let h = w.nut_handle;
+            g = [nut[0] + h[0] * r, nut[1] + h[1] * r];
+            grasp_z = (nut[2] + h[2] * r).max(PAD_BELOW_SITE + 0.003);
+        }
         let exy = (ee[0] - g[0]).hypot(ee[1] - g[1]);
         if self.arm == Arm::Panda && self.closing == 0 && !self.descending {
             // Re-planned while approaching (the nut may have moved), fixed once descending.
@@ -306,7 +368,9 @@ impl Expert {
             [g[0], g[1], grasp_z]
         };
         let close = if self.arm == Arm::Panda { 0.008 } else { 0.004 };
-        if exy <= close && yaw_err.abs() <= yaw_band && ee[2] < grasp_z + 0.004 {
+        // An askew nut may stop the hand above the handle's middle: close once the pads touch it.
+        let blocked = self.arm == Arm::Panda && tilted(w) && w.pinched;
+        if exy <= close && yaw_err.abs() <= yaw_band && (ee[2] < grasp_z + 0.004 || blocked) {
             self.descending = false;
             self.closing = 1;
             return Action { delta_pos: [0.0; 3], delta_rot: [0.0; 3], gripper: 1.0 };

@@ -61,6 +61,10 @@ pub struct WorldState {
     pub nut_pos: [f64; 3],
     /// Nut yaw: direction of its handle (local `+x`) seen from above (rad).
     pub nut_yaw: f64,
+    /// The direction of the nut's handle (its local `+x`, unit, world frame).
+    pub nut_handle: [f64; 3],
+    /// The nut's up (its local `+z`, unit, world frame; `(0, 0, 1)` when it lies flat).
+    pub nut_up: [f64; 3],
     /// Peg axis (m).
     pub peg_xy: [f64; 2],
     /// Both pads touch the nut.
@@ -455,6 +459,8 @@ impl Sim {
             width: self.width(),
             nut_pos,
             nut_yaw: yaw_of(nq),
+            nut_handle: axis_x(nq),
+            nut_up: axis_z(nq),
             peg_xy: self.peg_xy,
             pinched: self.pinched(),
             gripper: self.gripper,
@@ -526,6 +532,18 @@ impl Sim {
 pub fn yaw_of(q: [f64; 4]) -> f64 {
     let [w, x, y, z] = q;
     (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+}
+
+/// The local `+x` axis of the rotation `q` (w, x, y, z), in the world frame.
+pub fn axis_x(q: [f64; 4]) -> [f64; 3] {
+    let [w, x, y, z] = q;
+    [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)]
+}
+
+/// The local `+z` axis of the rotation `q` (w, x, y, z), in the world frame.
+pub fn axis_z(q: [f64; 4]) -> [f64; 3] {
+    let [w, x, y, z] = q;
+    [2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)]
 }
 
 /// The unit quaternion (w, x, y, z; `w ≥ 0`) of a rotation matrix.

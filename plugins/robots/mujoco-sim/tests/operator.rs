@@ -209,3 +209,42 @@ fn the_panda_operator_asks_for_counterfactuals_only_after_big_mistakes_and_react
     assert!((lost + 1 + lo..=lost + 1 + hi).contains(&first_human), "drop at {lost}, takeover at {first_human}");
     assert!(dropped.counterfactual_requested(), "a drop is a big mistake");
 }
+
+/// The Panda's operator recovers the states a policy leaves (#18's collection completion): a
+/// policy that aims the nut 12–28 mm off the peg's axis leaves it askew on the peg's top or
+/// askew in the hand; the operator grasps the tilted handle, puts the nut down away from the
+/// peg, grasps it again flat and inserts it. Before the operator knew how, 13 of these 24
+/// collections completed.
+#[test]
+fn the_panda_operator_recovers_a_nut_left_askew() {
+    use mulligan_mujoco_sim::expert::PANDA_MAX_TILT;
+    use mulligan_mujoco_sim::scene::Arm;
+    use mulligan_robot::Robot;
+    let config = SimConfig { horizon: 400, ..SimConfig::for_arm(Arm::Panda) };
+    let (mut completed, mut askew, mut total) = (0, 0, 0);
+    for (_, placement) in states(&SquareNarrow, 4, 6) {
+        for shift in [[0.012, 0.0], [0.0, 0.014], [-0.016, 0.0], [0.02, 0.02]] {
+            let mut robot = SimRobot::new(config);
+            let mut policy = Expert::new(Style::NOMINAL).with_arm(Arm::Panda);
+            policy.peg_shift = shift;
+            robot.reset(&placement, EpisodePurpose::Collection).expect("reset");
+            let mut tilted_at_takeover = None;
+            loop {
+                let w = robot.world().expect("world");
+                let human = robot.controller() == FrameSource::Human;
+                if human && tilted_at_takeover.is_none() {
+                    tilted_at_takeover = Some(w.nut_up[2] < PANDA_MAX_TILT.cos());
+                }
+                let action = (!human).then(|| policy.act(&w));
+                if robot.step(action.as_ref()).expect("step").done {
+                    break;
+                }
+            }
+            total += 1;
+            askew += usize::from(tilted_at_takeover == Some(true));
+            completed += usize::from(robot.outcome().success);
+        }
+    }
+    assert!(askew >= total / 3, "only {askew} of {total} takeovers found the nut askew");
+    assert!(completed >= 21, "the operator completed {completed} of {total}");
+}
