@@ -98,8 +98,9 @@ pub fn level(down: [f64; 3]) -> [f64; 2] {
 }
 
 /// The nut is tilted more than [`PANDA_MAX_TILT`].
+/// Upside down is not askew: the nut is the same both ways up and fits the peg either way.
 fn tilted(w: &WorldState) -> bool {
-    w.nut_up[2] < PANDA_MAX_TILT.cos()
+    w.nut_up[2].abs() < PANDA_MAX_TILT.cos()
 }
 
 /// The scripted expert.
@@ -244,9 +245,12 @@ impl Expert {
         let spot = [0, 1].map(|i| (w.peg_xy[i] + to_base[i] / n * PANDA_SET_DOWN_AWAY).clamp(-0.3, 0.3));
         let off = (nut[0] - spot[0]).hypot(nut[1] - spot[1]);
         let hand_low = (w.nut.thickness / 2.0).max(PAD_BELOW_SITE + 0.003);
-        if off < 0.01 || self.setting_down > 400 {
-            // There: lower it; let go once the hand is low or stopped (the nut rests).
-            let done = ee[2] < hand_low + 0.006 || self.setting_down > 400;
+        if off < 0.01 || self.setting_down > 150 {
+            // There (or as near as it gets): lower it; let go just above the table, so that it
+            // drops flat rather than being pressed onto its side.
+            let c = w.nut_up[2].abs();
+            let lowest = nut[2] - w.nut.handle_end * (1.0 - c * c).sqrt() - w.nut.thickness / 2.0 * c;
+            let done = lowest < 0.015 || ee[2] < hand_low + 0.006;
             let d = self.toward(ee, [ee[0], ee[1], hand_low]);
             return Action { delta_pos: d, delta_rot: [0.0; 3], gripper: if done { -1.0 } else { 1.0 } };
         }

@@ -7,8 +7,9 @@
 //!   [`GateConfig::safe_box`], or the nut pushed more than [`GateConfig::push_limit`] from where
 //!   it was placed before it was ever grasped).
 //! - **Hand back** once on track: a stage beyond the one held at the takeover is reached and
-//!   held (or, for a deviation while holding the nut, the end effector is back in the safe region
-//!   with the nut held), after at least [`GateConfig::min_operator_steps`].
+//!   held (or, for a deviation, the end effector is back in the safe region with the stages
+//!   held, up to [`GateConfig::deviation_hand_backs`] times an episode), after at least
+//!   [`GateConfig::min_operator_steps`].
 //! - **Counterfactual** after a big mistake: the operator keeps control and completes the task
 //!   (the correction), then asks for a counterfactual demonstration from the same initial state.
 //!   What counts as big is [`GateConfig::counterfactual`]: [`CounterfactualRule::EarliestStage`]
@@ -54,6 +55,10 @@ pub struct GateConfig {
     /// How far off the operator's corrections are: each step's translation gets seeded Gaussian
     /// noise of this standard deviation (m; 0: the expert's exact actions).
     pub correction_noise: f64,
+    /// How many deviations in an episode the operator hands back from once the end effector is
+    /// back in the safe region; after more, it keeps control until the next stage, as an
+    /// operator stops trusting a policy that keeps leaving (`u64::MAX`: always hands back).
+    pub deviation_hand_backs: u64,
 }
 
 impl Default for GateConfig {
@@ -66,6 +71,7 @@ impl Default for GateConfig {
             counterfactual: CounterfactualRule::EarliestStage,
             reaction_steps: [0, 0],
             correction_noise: 0.0,
+            deviation_hand_backs: u64::MAX,
         }
     }
 }
@@ -73,7 +79,8 @@ impl Default for GateConfig {
 impl GateConfig {
     /// The operator of `arm`'s scenes: the floating hand keeps the one its committed studies ran
     /// with ([`GateConfig::default`]); the Panda's is the paper's: counterfactuals only after a
-    /// big mistake, a reaction time of 0.15–0.5 s (3–10 steps) and corrections 2 mm off per step.
+    /// big mistake, a reaction time of 0.15–0.5 s (3–10 steps), corrections 2 mm off per step,
+    /// and after a second deviation in an episode the operator finishes the stage itself.
     pub fn for_arm(arm: Arm) -> Self {
         match arm {
             Arm::Floating => GateConfig::default(),
@@ -81,6 +88,7 @@ impl GateConfig {
                 counterfactual: CounterfactualRule::BigMistake,
                 reaction_steps: [3, 10],
                 correction_noise: 0.002,
+                deviation_hand_backs: 1,
                 ..GateConfig::default()
             },
         }
@@ -126,6 +134,8 @@ pub struct Gate {
     rng: SplitMix64,
     /// The trouble seen, and the steps left before the operator reacts to it.
     pending: Option<(Takeover, u64)>,
+    /// Takeovers for a deviation so far.
+    deviations: u64,
 }
 
 impl Gate {
@@ -145,6 +155,7 @@ impl Gate {
             nut_start,
             rng: SplitMix64::new(seed),
             pending: None,
+            deviations: 0,
         }
     }
 
@@ -235,6 +246,7 @@ impl Gate {
                 self.takeover = Some(reason);
                 self.takeover_progress = progress;
                 self.operator_steps = 0;
+                self.deviations += u64::from(reason == Takeover::Deviated);
                 self.counterfactual |= match self.config.counterfactual {
                     // Failure at the earliest stage, or a drop.
                     CounterfactualRule::EarliestStage => reason == Takeover::Dropped || !self.ever_grasped,
@@ -252,8 +264,9 @@ impl Gate {
                 let [x, y, z] = w.ee_pos;
                 let inside =
                     (x0 + 0.03..=x1 - 0.03).contains(&x) && (y0 + 0.03..=y1 - 0.03).contains(&y) && z < z1 - 0.03;
+                let trusted = self.deviations <= self.config.deviation_hand_backs;
                 let on_track = match self.takeover {
-                    Some(Takeover::Deviated) => inside && progress >= self.takeover_progress,
+                    Some(Takeover::Deviated) if trusted => inside && progress >= self.takeover_progress,
                     _ => progress > self.takeover_progress && inside,
                 };
                 if on_track {

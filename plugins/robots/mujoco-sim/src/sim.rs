@@ -581,3 +581,35 @@ fn normalize(q: [f64; 4]) -> [f64; 4] {
     let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
     if n > 0.0 { q.map(|v| v / n) } else { [1.0, 0.0, 0.0, 0.0] }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::expert::{Expert, Style};
+    use mulligan_task_sdk::Task;
+
+    /// A nut lying upside down is the same nut and fits the peg either way up: the Panda's
+    /// expert grasps and inserts it (it once took it for askew and put it down for ever).
+    #[test]
+    fn the_panda_expert_inserts_a_nut_lying_upside_down() {
+        let task = mulligan_task_square::SquareNarrow;
+        let state = mulligan_core::sobol::sobol(&task.describe().space, 4, 0, 1).expect("sobol").remove(0);
+        let placement = task.place(&state).expect("place");
+        let spec = SceneSpec::from_placement(&placement).expect("scene").with_arm(Arm::Panda);
+        let mut sim = Sim::new(&spec).expect("the Panda scene");
+        // Half a turn about the handle's axis: local +x stays, +z points down.
+        let (_, [w, x, y, z]) = sim.nut_pose();
+        let q = [-x, w, z, -y];
+        let at = sim.nut_qpos + 3;
+        sim.data_mut().qpos_mut()[at..at + 4].copy_from_slice(&q);
+        sim.data_mut().forward();
+        assert!(sim.world().nut_up[2] < -0.99, "upside down");
+        let mut expert = Expert::new(Style::NOMINAL).with_arm(Arm::Panda);
+        let inserted = (0..400).any(|_| {
+            let w = sim.world();
+            sim.apply(&expert.act(&w)).expect("step");
+            sim.world().inserted()
+        });
+        assert!(inserted, "the nut ends at {:?}", sim.world().nut_pos);
+    }
+}

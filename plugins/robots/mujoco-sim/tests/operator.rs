@@ -248,3 +248,28 @@ fn the_panda_operator_recovers_a_nut_left_askew() {
     assert!(askew >= total / 3, "only {askew} of {total} takeovers found the nut askew");
     assert!(completed >= 21, "the operator completed {completed} of {total}");
 }
+
+/// A policy that keeps carrying the nut out of the safe region: the Panda's operator hands back
+/// after the first deviation and finishes the task itself after the second (an operator who
+/// always handed back would take over again and again, and the episode would run out).
+#[test]
+fn the_panda_operator_finishes_the_stage_after_a_second_deviation() {
+    use mulligan_mujoco_sim::scene::Arm;
+    let (_, placement) = states(&SquareNarrow, 4, 1).remove(0);
+    let leaver = || {
+        let mut e = Expert::new(Style::NOMINAL).with_arm(Arm::Panda);
+        move |robot: &SimRobot| {
+            let w = robot.world().expect("world");
+            let a = e.act(&w);
+            if w.grasped() { Action { delta_pos: [0.0, 0.0, 0.05], delta_rot: [0.0; 3], gripper: 1.0 } } else { a }
+        }
+    };
+    let config = SimConfig { horizon: 400, ..SimConfig::for_arm(Arm::Panda) };
+    let r = run(&mut SimRobot::new(config), &placement, EpisodePurpose::Collection, leaver());
+    assert_eq!(r.count(is_start), 2, "{:?}", r.operator);
+    assert_eq!(r.count(|e| matches!(e, OperatorEvent::InterventionEnd { .. })), 1, "{:?}", r.operator);
+    assert!(r.success() && !r.counterfactual_requested(), "the operator completes it, no counterfactual");
+    let always = SimConfig { gate: GateConfig { deviation_hand_backs: u64::MAX, ..config.gate }, ..config };
+    let r = run(&mut SimRobot::new(always), &placement, EpisodePurpose::Collection, leaver());
+    assert!(r.count(is_start) > 2 && !r.success(), "handing back every time: {:?}", r.operator);
+}
