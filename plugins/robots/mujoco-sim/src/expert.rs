@@ -89,6 +89,9 @@ pub const PANDA_PEG_CLEARANCE: f64 = 0.05;
 pub const PANDA_MAX_TILT: f64 = 0.25;
 /// How far from the peg's axis the expert puts an askew nut down (m).
 pub const PANDA_SET_DOWN_AWAY: f64 = 0.18;
+/// How far from flat a nut lying on the table counts as standing on its side (rad): it cannot be
+/// grasped flat, so the expert pushes it over first.
+pub const PANDA_ON_SIDE: f64 = 1.2;
 
 /// The rotation (about the world's `x` and `y`, rad) that turns the Panda's fingers, pointing
 /// along `down`, [`PANDA_LEVEL`] of the way towards straight down: `down × (0, 0, −1)` scaled.
@@ -101,6 +104,12 @@ pub fn level(down: [f64; 3]) -> [f64; 2] {
 /// Upside down is not askew: the nut is the same both ways up and fits the peg either way.
 fn tilted(w: &WorldState) -> bool {
     w.nut_up[2].abs() < PANDA_MAX_TILT.cos()
+}
+
+/// The nut lies on the table standing on its side (tilted more than [`PANDA_ON_SIDE`], not on
+/// the peg).
+fn on_side(w: &WorldState) -> bool {
+    w.nut_up[2].abs() < PANDA_ON_SIDE.cos() && !w.on_peg() && w.nut_pos[2] < w.nut.handle_start + 0.01
 }
 
 /// The scripted expert.
@@ -123,6 +132,8 @@ pub struct Expert {
     plan_yaws: Option<(f64, f64)>,
     /// Steps spent putting an askew nut down (the Panda; 0 when not).
     setting_down: u32,
+    /// Pushing a nut that stands on its side over (the Panda).
+    toppling: bool,
 }
 
 /// Wraps an angle into (−period/2, period/2]; a period of 0 means no wrapping is wanted and
@@ -147,6 +158,7 @@ impl Expert {
             descending: false,
             plan_yaws: None,
             setting_down: 0,
+            toppling: false,
         }
     }
 
@@ -266,6 +278,38 @@ impl Expert {
         Action { delta_pos: d, delta_rot: [0.0; 3], gripper: 1.0 }
     }
 
+    /// Pushes a nut standing on its side over, towards the arm's base: the closed fingers go down
+    /// beside it, on the side away from the base along its axis, and push through its upper
+    /// half; it falls flat (either way up) and is grasped.
+    fn topple(&mut self, w: &WorldState) -> Action {
+        let (ee, nut) = (w.ee_pos, w.nut_pos);
+        let n = w.nut_up[0].hypot(w.nut_up[1]).max(1e-9);
+        let mut u = [w.nut_up[0] / n, w.nut_up[1] / n];
+        let to_base = [crate::panda::BASE[0] - nut[0], crate::panda::BASE[1] - nut[1]];
+        if u[0] * to_base[0] + u[1] * to_base[1] < 0.0 {
+            u = [-u[0], -u[1]];
+        }
+        let half = w.nut.handle_start;
+        let start = [nut[0] - u[0] * (half + 0.04), nut[1] - u[1] * (half + 0.04)];
+        let push_z = nut[2] + 0.3 * half;
+        let hover = nut[2] + half + 0.06;
+        let at_start = (ee[0] - start[0]).hypot(ee[1] - start[1]) < 0.01;
+        if at_start && ee[2] < push_z + 0.01 {
+            self.toppling = true;
+        }
+        let goal = if self.toppling {
+            [nut[0] + u[0] * half, nut[1] + u[1] * half, push_z]
+        } else if at_start {
+            [start[0], start[1], push_z]
+        } else if ee[2] < hover - 0.02 && (ee[0] - start[0]).hypot(ee[1] - start[1]) > 0.02 {
+            [ee[0], ee[1], hover]
+        } else {
+            [start[0], start[1], hover]
+        };
+        let d = self.toward(ee, goal);
+        Action { delta_pos: d, delta_rot: [0.0; 3], gripper: 1.0 }
+    }
+
     /// The plan's action for the state `w`, in the floating hand's terms.
     fn plan(&mut self, w: &WorldState) -> Action {
         let shape = w.nut;
@@ -316,7 +360,11 @@ impl Expert {
             let d = self.toward(ee, goal);
             return Action { delta_pos: d, delta_rot: [0.0, 0.0, yaw_step(yaw_err)], gripper };
         }
-        // 1. Go for the handle.
+        // 1. Go for the handle (on the Panda, a nut standing on its side is pushed over first).
+        if self.arm == Arm::Panda && on_side(w) {
+            return self.topple(w);
+        }
+        self.toppling = false;
         let along = shape.handle_start + self.style.grasp_along * (shape.handle_end - shape.handle_start);
         let r = along + self.grasp_shift;
         let (c, s) = (w.nut_yaw.cos(), w.nut_yaw.sin());

@@ -105,9 +105,19 @@ impl Default for SimConfig {
 pub struct Stages {
     grasp: bool,
     insert: bool,
+    /// A nut let go over the peg that falls around it is inserted ([`Stages::dropped_in`]).
+    drop_in: bool,
+    ever_grasped: bool,
 }
 
 impl Stages {
+    /// Stages where a nut grasped once, let go over the peg and fallen around it, counts as
+    /// inserted (and held again), as an operator would label it (the Panda's scenes; the
+    /// floating hand's keep the stricter rule their studies ran with).
+    pub fn dropped_in() -> Self {
+        Stages { drop_in: true, ..Stages::default() }
+    }
+
     /// Leading stages held.
     pub fn progress(&self) -> u32 {
         if self.grasp && self.insert { 2 } else { u32::from(self.grasp) }
@@ -116,8 +126,13 @@ impl Stages {
     /// Updates from the state; returns the events and whether the grasp was lost.
     pub fn update(&mut self, w: &WorldState, time: f64, out: &mut Vec<StageEvent>) -> bool {
         let mut dropped = false;
+        if self.drop_in && self.ever_grasped && !self.grasp && w.inserted() {
+            self.grasp = true;
+            out.push(StageEvent { stage: STAGE_GRASP, kind: EventKind::Reached, time });
+        }
         if !self.grasp && w.grasped() {
             self.grasp = true;
+            self.ever_grasped = true;
             out.push(StageEvent { stage: STAGE_GRASP, kind: EventKind::Reached, time });
         } else if self.grasp && !w.pinched && !w.on_peg() {
             self.grasp = false;
@@ -322,7 +337,7 @@ impl Robot for SimRobot {
             Expert::new(Style::sample(mix64(self.config.seed ^ mix64(self.episodes)))).with_arm(self.config.arm);
         self.episodes += 1;
         self.step = 0;
-        self.stages = Stages::default();
+        self.stages = if self.config.arm == Arm::Panda { Stages::dropped_in() } else { Stages::default() };
         self.events.clear();
         self.operator_events.clear();
         self.frames.clear();

@@ -588,28 +588,59 @@ mod tests {
     use crate::expert::{Expert, Style};
     use mulligan_task_sdk::Task;
 
-    /// A nut lying upside down is the same nut and fits the peg either way up: the Panda's
-    /// expert grasps and inserts it (it once took it for askew and put it down for ever).
-    #[test]
-    fn the_panda_expert_inserts_a_nut_lying_upside_down() {
+    /// The Panda's scene of SQUARE-NARROW's first Sobol state (seed 4) with the nut turned by
+    /// `turn` (w, x, y, z, in its own frame) and its centre raised to `z`.
+    fn turned_nut(turn: [f64; 4], z: f64) -> Sim {
         let task = mulligan_task_square::SquareNarrow;
         let state = mulligan_core::sobol::sobol(&task.describe().space, 4, 0, 1).expect("sobol").remove(0);
         let placement = task.place(&state).expect("place");
         let spec = SceneSpec::from_placement(&placement).expect("scene").with_arm(Arm::Panda);
         let mut sim = Sim::new(&spec).expect("the Panda scene");
-        // Half a turn about the handle's axis: local +x stays, +z points down.
-        let (_, [w, x, y, z]) = sim.nut_pose();
-        let q = [-x, w, z, -y];
-        let at = sim.nut_qpos + 3;
-        sim.data_mut().qpos_mut()[at..at + 4].copy_from_slice(&q);
+        let (_, [a1, b1, c1, d1]) = sim.nut_pose();
+        let [a2, b2, c2, d2] = turn;
+        let q = [
+            a1 * a2 - b1 * b2 - c1 * c2 - d1 * d2,
+            a1 * b2 + b1 * a2 + c1 * d2 - d1 * c2,
+            a1 * c2 - b1 * d2 + c1 * a2 + d1 * b2,
+            a1 * d2 + b1 * c2 - c1 * b2 + d1 * a2,
+        ];
+        let at = sim.nut_qpos;
+        sim.data_mut().qpos_mut()[at + 2] = z;
+        sim.data_mut().qpos_mut()[at + 3..at + 7].copy_from_slice(&q);
         sim.data_mut().forward();
-        assert!(sim.world().nut_up[2] < -0.99, "upside down");
+        sim
+    }
+
+    /// Whether the Panda's expert inserts the nut within 400 steps from `sim`'s state.
+    fn expert_inserts(mut sim: Sim) -> bool {
         let mut expert = Expert::new(Style::NOMINAL).with_arm(Arm::Panda);
-        let inserted = (0..400).any(|_| {
+        (0..400).any(|_| {
             let w = sim.world();
             sim.apply(&expert.act(&w)).expect("step");
             sim.world().inserted()
-        });
-        assert!(inserted, "the nut ends at {:?}", sim.world().nut_pos);
+        })
+    }
+
+    /// A nut lying upside down is the same nut and fits the peg either way up: the Panda's
+    /// expert grasps and inserts it (it once took it for askew and put it down for ever).
+    #[test]
+    fn the_panda_expert_inserts_a_nut_lying_upside_down() {
+        let sim = turned_nut([0.0, 1.0, 0.0, 0.0], 0.01);
+        assert!(sim.world().nut_up[2] < -0.99, "upside down");
+        assert!(expert_inserts(sim));
+    }
+
+    /// A nut standing on its side (a policy's drop leaves it so) cannot be grasped flat: the
+    /// Panda's expert pushes it over, then grasps and inserts it; with the handle up and with
+    /// the handle along the table.
+    #[test]
+    fn the_panda_expert_pushes_over_a_nut_standing_on_its_side() {
+        let h = core::f64::consts::FRAC_1_SQRT_2;
+        let half = mulligan_task_square::NUT_SIDE / 2.0 + 0.001;
+        for (name, turn) in [("handle up", [h, 0.0, -h, 0.0]), ("handle along the table", [h, h, 0.0, 0.0])] {
+            let sim = turned_nut(turn, half);
+            assert!(sim.world().nut_up[2].abs() < 0.01, "{name}: on its side");
+            assert!(expert_inserts(sim), "{name}");
+        }
     }
 }

@@ -273,3 +273,28 @@ fn the_panda_operator_finishes_the_stage_after_a_second_deviation() {
     let r = run(&mut SimRobot::new(always), &placement, EpisodePurpose::Collection, leaver());
     assert!(r.count(is_start) > 2 && !r.success(), "handing back every time: {:?}", r.operator);
 }
+
+/// A nut let go over the peg that falls around it is inserted on the Panda, as an operator would
+/// label it (the policy once did so, the episode counted a failure, and the operator rose off for
+/// the rest of it); the floating hand keeps the stricter rule its studies ran with.
+#[test]
+fn a_nut_dropped_around_the_peg_counts_as_inserted_on_the_panda() {
+    use mulligan_core::task::EventKind;
+    use mulligan_mujoco_sim::scene::Arm;
+    let (_, placement) = states(&SquareNarrow, 4, 1).remove(0);
+    let dropper = |arm: Arm| {
+        // Lets go with the nut's centre 3 cm above the peg's top, aligned over it.
+        let release_z = mulligan_task_square::PEG_HEIGHT + 0.03;
+        let mut e = Expert::new(Style { release_z, ..Style::NOMINAL }).with_arm(arm);
+        move |robot: &SimRobot| e.act(&robot.world().expect("world"))
+    };
+    for arm in [Arm::Panda, Arm::Floating] {
+        let mut robot = SimRobot::new(SimConfig { horizon: 300, ..SimConfig::for_arm(arm) });
+        let r = run(&mut robot, &placement, EpisodePurpose::Evaluation, dropper(arm));
+        let kinds: Vec<(u32, EventKind)> = r.steps.iter().flat_map(|s| &s.events).map(|e| (e.stage, e.kind)).collect();
+        let lost =
+            kinds.iter().position(|&k| k == (0, EventKind::Lost)).expect("let go above the peg: the grasp is lost");
+        assert!(!kinds[..lost].contains(&(1, EventKind::Reached)), "{arm:?}: {kinds:?}");
+        assert_eq!(r.success(), arm == Arm::Panda, "{arm:?}: {kinds:?}");
+    }
+}
