@@ -846,6 +846,26 @@ mod tests {
         }
     }
 
+    /// The Panda's diagnosed campaigns (`runner/campaigns/diagnoses-panda/`): HG-DAgger alone on
+    /// the Panda, and the embedded default but where their headers say.
+    #[test]
+    fn the_committed_panda_diagnoses_are_valid() {
+        let default = Config::parse(DEFAULT).unwrap();
+        for (text, task, budget, steps) in [
+            (include_str!("../../runner/campaigns/diagnoses-panda/square-narrow.toml"), "square-narrow", 100, 30000),
+            (include_str!("../../runner/campaigns/diagnoses-panda/square-broad.toml"), "square-broad", 200, 40000),
+        ] {
+            let c = Config::parse(text).unwrap();
+            assert_eq!(c.sim.map(|s| s.arm), Some(SimArm::Panda), "{task}");
+            assert_eq!((c.task.as_str(), c.arms.as_slice()), (task, &[Method::HgDagger][..]));
+            assert_eq!((c.rounds, c.budget, c.train.actor_steps, c.horizon_steps), (5, budget, steps, 400), "{task}");
+            assert_eq!(
+                (c.seed, c.evaluation, c.policy, c.train.hidden.as_slice()),
+                (default.seed, default.evaluation, default.policy.clone(), &[256, 256][..])
+            );
+        }
+    }
+
     #[test]
     fn every_method_round_trips_its_name_and_the_ablation_differs_from_mulligan_only_in_cf_demos() {
         for m in Method::ALL {
