@@ -13,7 +13,8 @@
 //!
 //! On the Panda a nut tilted more than [`PANDA_MAX_TILT`] (a policy's fumble leaves it askew on
 //! the peg's top, or in the hand) is grasped where its tilted handle is, put down on the table
-//! away from the peg ([`PANDA_SET_DOWN_AWAY`]), and grasped again flat.
+//! away from the peg ([`PANDA_SET_DOWN_AWAY`]), and grasped again flat; one standing on its side
+//! ([`PANDA_ON_SIDE`]) is pushed over first. Upside down is not askew.
 
 use core::f64::consts::PI;
 
@@ -100,8 +101,8 @@ pub fn level(down: [f64; 3]) -> [f64; 2] {
     [-PANDA_LEVEL * dy, PANDA_LEVEL * dx]
 }
 
-/// The nut is tilted more than [`PANDA_MAX_TILT`].
-/// Upside down is not askew: the nut is the same both ways up and fits the peg either way.
+/// The nut is tilted more than [`PANDA_MAX_TILT`] from flat, either way up (upside down is not
+/// askew: the nut is the same both ways up and fits the peg either way).
 fn tilted(w: &WorldState) -> bool {
     w.nut_up[2].abs() < PANDA_MAX_TILT.cos()
 }
