@@ -113,6 +113,13 @@ fn on_side(w: &WorldState) -> bool {
     w.nut_up[2].abs() < PANDA_ON_SIDE.cos() && !w.on_peg() && w.nut_pos[2] < w.nut.handle_start + 0.01
 }
 
+/// The unit vector from `p` towards the Panda's base, seen from above.
+fn toward_base(p: [f64; 2]) -> [f64; 2] {
+    let d = [crate::panda::BASE[0] - p[0], crate::panda::BASE[1] - p[1]];
+    let n = d[0].hypot(d[1]);
+    [d[0] / n, d[1] / n]
+}
+
 /// The scripted expert.
 #[derive(Clone, Debug)]
 pub struct Expert {
@@ -253,9 +260,8 @@ impl Expert {
     fn set_down(&mut self, w: &WorldState) -> Action {
         self.setting_down += 1;
         let (ee, nut) = (w.ee_pos, w.nut_pos);
-        let to_base = [crate::panda::BASE[0] - w.peg_xy[0], crate::panda::BASE[1] - w.peg_xy[1]];
-        let n = to_base[0].hypot(to_base[1]);
-        let spot = [0, 1].map(|i| (w.peg_xy[i] + to_base[i] / n * PANDA_SET_DOWN_AWAY).clamp(-0.3, 0.3));
+        let to_base = toward_base(w.peg_xy);
+        let spot = [0, 1].map(|i| (w.peg_xy[i] + to_base[i] * PANDA_SET_DOWN_AWAY).clamp(-0.3, 0.3));
         let off = (nut[0] - spot[0]).hypot(nut[1] - spot[1]);
         let hand_low = (w.nut.thickness / 2.0).max(PAD_BELOW_SITE + 0.003);
         if off < 0.01 || self.setting_down > 150 {
@@ -286,7 +292,7 @@ impl Expert {
         let (ee, nut) = (w.ee_pos, w.nut_pos);
         let n = w.nut_up[0].hypot(w.nut_up[1]).max(1e-9);
         let mut u = [w.nut_up[0] / n, w.nut_up[1] / n];
-        let to_base = [crate::panda::BASE[0] - nut[0], crate::panda::BASE[1] - nut[1]];
+        let to_base = toward_base([nut[0], nut[1]]);
         if u[0] * to_base[0] + u[1] * to_base[1] < 0.0 {
             u = [-u[0], -u[1]];
         }
@@ -321,14 +327,14 @@ impl Expert {
         let yaw_step = |e: f64| (0.7 * e).clamp(-0.15, 0.15);
         // 3. Around the peg and released: open and back off (on the Panda, not while it sits
         // askew on the peg's top: that is grasped again, phase 1).
-        let jammed = self.arm == Arm::Panda && tilted(w);
-        if w.on_peg() && (!w.pinched || w.gripper < 0.0) && !jammed {
+        let askew = self.arm == Arm::Panda && tilted(w);
+        if w.on_peg() && (!w.pinched || w.gripper < 0.0) && !askew {
             self.closing = 0;
             let up = if nut[2] < rest_z + 0.01 { 0.01 } else { 0.0 };
             return Action { delta_pos: [0.0, 0.0, up], delta_rot: [0.0; 3], gripper: -1.0 };
         }
         // 2. Holding the nut (on the Panda, put down first if it is held askew).
-        if w.pinched && w.gripper > 0.0 && self.arm == Arm::Panda && (self.setting_down > 0 || tilted(w)) {
+        if w.pinched && w.gripper > 0.0 && self.arm == Arm::Panda && (self.setting_down > 0 || askew) {
             self.closing = 0;
             return self.set_down(w);
         }
@@ -372,7 +378,7 @@ impl Expert {
         let mut g = [nut[0] + c * r, nut[1] + s * r];
         // The handle's mid-height, but the pads' tips no lower than 3 mm above the table.
         let mut grasp_z = nut[2].max(PAD_BELOW_SITE + 0.003);
-        if self.arm == Arm::Panda && tilted(w) {
+        if askew {
             // Askew (left on the peg's top, say): the grasp point where the tilted handle is.
             let h = w.nut_handle;
             g = [nut[0] + h[0] * r, nut[1] + h[1] * r];
@@ -422,7 +428,7 @@ impl Expert {
         };
         let close = if self.arm == Arm::Panda { 0.008 } else { 0.004 };
         // An askew nut may stop the hand above the handle's middle: close once the pads touch it.
-        let blocked = self.arm == Arm::Panda && tilted(w) && w.pinched;
+        let blocked = askew && w.pinched;
         if exy <= close && yaw_err.abs() <= yaw_band && (ee[2] < grasp_z + 0.004 || blocked) {
             self.descending = false;
             self.closing = 1;

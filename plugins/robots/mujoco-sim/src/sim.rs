@@ -530,8 +530,8 @@ impl Sim {
 
 /// Yaw of the frame's local `x` axis seen from above (rad), for any orientation.
 pub fn yaw_of(q: [f64; 4]) -> f64 {
-    let [w, x, y, z] = q;
-    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+    let [x, y, _] = axis_x(q);
+    y.atan2(x)
 }
 
 /// The local `+x` axis of the rotation `q` (w, x, y, z), in the world frame.
@@ -596,14 +596,9 @@ mod tests {
         let placement = task.place(&state).expect("place");
         let spec = SceneSpec::from_placement(&placement).expect("scene").with_arm(Arm::Panda);
         let mut sim = Sim::new(&spec).expect("the Panda scene");
-        let (_, [a1, b1, c1, d1]) = sim.nut_pose();
-        let [a2, b2, c2, d2] = turn;
-        let q = [
-            a1 * a2 - b1 * b2 - c1 * c2 - d1 * d2,
-            a1 * b2 + b1 * a2 + c1 * d2 - d1 * c2,
-            a1 * c2 - b1 * d2 + c1 * a2 + d1 * b2,
-            a1 * d2 + b1 * c2 - c1 * b2 + d1 * a2,
-        ];
+        let (_, [qw, qx, qy, qz]) = sim.nut_pose();
+        let q = Quaternion::new(qw, qx, qy, qz) * Quaternion::new(turn[0], turn[1], turn[2], turn[3]);
+        let q = [q.w, q.i, q.j, q.k];
         let at = sim.nut_qpos;
         sim.data_mut().qpos_mut()[at + 2] = z;
         sim.data_mut().qpos_mut()[at + 3..at + 7].copy_from_slice(&q);
